@@ -1,0 +1,69 @@
+"""The block registry: built-in blocks plus those of installed plugins.
+
+Plugins register classes under the entry-point group ``auvrig.blocks``
+(``name = "package.module:Class"``); the name must equal the class's
+``type_name``. A model file names block types only, never code.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from importlib.metadata import entry_points
+
+from ..errors import ModelError
+from .actuators import Amplifier, FinServo, Propeller, Thruster
+from .base import Block, BlockContext, Port
+from .controllers import HeadingAutopilot, LqrFin, Pid, SlidingModeFin
+from .mathblocks import (
+    Convert,
+    EncoderSpeed,
+    Gain,
+    Saturation,
+    Selector,
+    Sum,
+    Switch,
+    UnitDelay,
+)
+from .mission import ObstacleAvoidance
+from .plant import Auv3Dof
+from .sensors import Altimeter, Compass, Encoder, Sensor
+from .sources import Chirp, Constant, Disturbance, Prbs, Ramp, Sine, Step
+
+BUILTINS: tuple[type[Block], ...] = (
+    Auv3Dof, Thruster, Propeller, FinServo, Amplifier,
+    Compass, Altimeter, Encoder, Sensor,
+    Pid, SlidingModeFin, LqrFin, HeadingAutopilot,
+    ObstacleAvoidance,
+    Constant, Step, Ramp, Sine, Chirp, Prbs, Disturbance,
+    Gain, Convert, Sum, Saturation, Selector, Switch, UnitDelay, EncoderSpeed,
+)
+
+ENTRY_POINT_GROUP = "auvrig.blocks"
+
+
+@lru_cache(maxsize=1)
+def registry() -> dict[str, type[Block]]:
+    """Every block type by name: built-ins, then plugins (which may not shadow a built-in)."""
+    reg = {cls.type_name: cls for cls in BUILTINS}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in reg:
+            continue
+        try:
+            cls = ep.load()
+        except Exception as exc:  # a broken plugin must not stop the built-ins
+            raise ModelError(f"block plugin '{ep.name}' ({ep.value}) failed to load: {exc}")
+        if not (isinstance(cls, type) and issubclass(cls, Block)) or cls.type_name != ep.name:
+            raise ModelError(f"block plugin '{ep.name}' ({ep.value}) is not a Block "
+                             f"with type_name '{ep.name}'")
+        reg[ep.name] = cls
+    return reg
+
+
+def block_type(name: str) -> type[Block]:
+    try:
+        return registry()[name]
+    except KeyError:
+        raise ModelError(f"unknown block type '{name}'") from None
+
+
+__all__ = ["Block", "BlockContext", "Port", "registry", "block_type", "BUILTINS"]
