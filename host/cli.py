@@ -7,6 +7,7 @@ traceback (set ``AUVRIG_DEBUG=1`` to see one).
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import sys
@@ -14,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import click
-
 from auvrig.shared import __version__
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.params import parse_text_value
@@ -82,7 +82,7 @@ def cli():
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="Override a parameter, e.g. --set fin_ctrl.K=1.5 (repeatable).")
 @click.option("--scale", "scales", multiple=True, metavar="NAME=FACTOR",
-              help="Scale float parameters; NAME may be a glob, e.g. 'vehicle.*_dot=1.1'.")
+              help="Scale float parameters; NAME may be a glob, e.g. 'vehicle.*dot=1.1'.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @click.option("--out", "out", metavar="RUN.mcap", help="Write the run log here.")
 @click.option("--plot", metavar="FIG.png", help="Also write a figure of the run.")
@@ -198,7 +198,10 @@ def blocks(type_name, json_out):
         return
     cls = block_type(type_name)
     ins, outs = cls.ports(cls.defaults())
-    data = {"type": cls.type_name, "kind": cls.kind, "doc": (cls.__doc__ or "").strip(),
+    # A block documented in its module (the plant) has no docstring of its own.
+    own = cls.__dict__.get("__doc__")
+    doc = inspect.cleandoc(own) if own else inspect.getdoc(sys.modules[cls.__module__]) or ""
+    data = {"type": cls.type_name, "kind": cls.kind, "doc": doc,
             "feedthrough": cls.is_feedthrough(cls.defaults()),
             "inputs": [{"name": p.name, "units": p.units, "doc": p.doc} for p in ins],
             "outputs": [{"name": p.name, "units": p.units, "doc": p.doc} for p in outs],

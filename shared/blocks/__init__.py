@@ -41,20 +41,28 @@ BUILTINS: tuple[type[Block], ...] = (
 ENTRY_POINT_GROUP = "auvrig.blocks"
 
 
+_BROKEN_PLUGINS: dict[str, str] = {}
+
+
 @lru_cache(maxsize=1)
 def registry() -> dict[str, type[Block]]:
-    """Every block type by name: built-ins, then plugins (which may not shadow a built-in)."""
+    """Every block type by name: built-ins, then plugins (which may not shadow a built-in).
+
+    A plugin that fails to load is left out (and named when a model asks for
+    it), so one broken package does not take the built-ins down with it.
+    """
     reg = {cls.type_name: cls for cls in BUILTINS}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in reg:
             continue
         try:
             cls = ep.load()
-        except Exception as exc:  # a broken plugin must not stop the built-ins
-            raise ModelError(f"block plugin '{ep.name}' ({ep.value}) failed to load: {exc}")
+        except Exception as exc:
+            _BROKEN_PLUGINS[ep.name] = f"{ep.value} failed to load: {exc}"
+            continue
         if not (isinstance(cls, type) and issubclass(cls, Block)) or cls.type_name != ep.name:
-            raise ModelError(f"block plugin '{ep.name}' ({ep.value}) is not a Block "
-                             f"with type_name '{ep.name}'")
+            _BROKEN_PLUGINS[ep.name] = f"{ep.value} is not a Block with type_name '{ep.name}'"
+            continue
         reg[ep.name] = cls
     return reg
 
@@ -63,7 +71,9 @@ def block_type(name: str) -> type[Block]:
     try:
         return registry()[name]
     except KeyError:
-        raise ModelError(f"unknown block type '{name}'") from None
+        why = _BROKEN_PLUGINS.get(name)
+        raise ModelError(f"unknown block type '{name}'"
+                         + (f" (plugin {why})" if why else "")) from None
 
 
 __all__ = ["Block", "BlockContext", "Port", "registry", "block_type", "BUILTINS"]

@@ -1,4 +1,4 @@
-"""Controllers: PID, the paper's sliding-mode fin controller, LQR fin controller, heading autopilot."""
+"""Controllers: PID, the paper's sliding-mode and an LQR fin controller, heading autopilot."""
 
 from __future__ import annotations
 

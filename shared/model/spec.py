@@ -122,7 +122,7 @@ class ModelSpec:
         """A copy with parameter values replaced (validated whole) and factors applied.
 
         ``values`` maps ``block.param`` to a value; ``scales`` maps a name or a
-        glob (``vehicle.*_dot``) to a factor on a float parameter. Either all
+        glob (``vehicle.*dot``) to a factor on a float parameter. Either all
         changes are accepted or ParamError names the first bad one.
         """
         changes: dict[str, dict[str, Any]] = {}

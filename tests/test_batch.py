@@ -1,0 +1,55 @@
+"""The batch path: many perturbed vehicles stepped together give what one-by-one runs give."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from auvrig.shared.errors import ParamError
+from auvrig.shared.model import Engine, load_model
+from conftest import history
+
+SIGNALS = ["x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps"]
+
+
+def test_batch_of_perturbed_vehicles_matches_scalar_runs():
+    spec = load_model("paper").with_params({"thruster_v.value": 0.6, "fin_deg.value": 8.0})
+    rng = np.random.default_rng(0)
+    n = 5
+    factors = {k: 1 + 0.1 * rng.uniform(-1, 1, n)
+               for k in ("vehicle.X_uu", "vehicle.Y_vv", "vehicle.N_rr", "vehicle.Y_vdot")}
+    batch = {k: spec.param_value(k) * f for k, f in factors.items()}
+    e = Engine(spec, batch=n, batch_params=batch)
+    hb = history(e, SIGNALS, 1500)
+    for i in range(n):
+        one = spec.with_params({k: float(v[i]) for k, v in batch.items()})
+        hs = history(Engine(one), SIGNALS, 1500)
+        for s in SIGNALS:
+            np.testing.assert_allclose(hb[s][:, i] if hb[s].ndim > 1 else hb[s], hs[s],
+                                       rtol=1e-9, atol=1e-9)
+
+
+def test_batch_closed_loop_fin_control_matches_scalar():
+    spec = load_model("fin-control")
+    scales = np.array([0.9, 1.0, 1.1])
+    e = Engine(spec, batch=3, batch_params={"servo.K_m": 2.0 * scales})
+    hb = history(e, ["fin_rad"], 400)
+    for i, sc in enumerate(scales):
+        hs = history(Engine(spec.with_params({"servo.K_m": 2.0 * sc})), ["fin_rad"], 400)
+        np.testing.assert_allclose(np.asarray(hb["fin_rad"])[:, i], hs["fin_rad"], atol=1e-9)
+
+
+def test_batch_pool_mission_runs():
+    spec = load_model("paper-pool")
+    n = 4
+    e = Engine(spec, batch=n, batch_params={"vehicle.N_rr": 1.04 * np.linspace(0.9, 1.1, n)})
+    e.run(3000)
+    assert np.asarray(e.value("mission_phase")).shape == (n,)
+    assert np.all(np.asarray(e.value("mission_phase")) >= 2)  # every vehicle saw the wall
+
+
+def test_batch_params_are_validated():
+    spec = load_model("paper")
+    with pytest.raises(ParamError, match="shape"):
+        Engine(spec, batch=3, batch_params={"vehicle.X_uu": np.ones(2)})
+    with pytest.raises(ParamError, match="out of bounds"):
+        Engine(spec, batch=2, batch_params={"vehicle.X_uu": np.array([1.0, -1.0])})

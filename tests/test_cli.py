@@ -1,0 +1,83 @@
+"""The real ``auvrig`` console script, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+
+from conftest import run_cli
+
+
+def test_version_and_help():
+    r = run_cli("--version")
+    assert r.returncode == 0 and "auvrig" in r.stdout
+    r = run_cli("--help")
+    assert r.returncode == 0 and "sim" in r.stdout and "demo" in r.stdout
+
+
+def test_sim_json_summary(tmp_path):
+    out = tmp_path / "run.mcap"
+    r = run_cli("sim", "paper", "--duration", "20", "--set", "thruster_v.value=0.5",
+                "--out", str(out), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    assert data["model"] == "paper" and data["ticks"] == 2001 and data["log"] == str(out)
+    assert data["final"]["thrust_n"] == 0.5 * 4.03
+    assert data["real_time_factor"] > 1 and out.exists()
+
+
+def test_sim_plot_and_report(tmp_path):
+    out, fig = tmp_path / "pool.mcap", tmp_path / "pool.png"
+    r = run_cli("sim", "paper-pool", "--duration", "30", "--out", str(out), "--plot", str(fig))
+    assert r.returncode == 0, r.stderr
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = run_cli("report", str(out), "--json", "-")
+    data = json.loads(r.stdout)
+    assert data["pool"]["detected"] and not data["truncated"]
+
+
+def test_errors_are_one_line_with_nonzero_exit(tmp_path):
+    cases = [
+        (["sim", "paper", "--set", "vehicle.m=-3"], 1, "out of bounds"),
+        (["sim", "paper", "--set", "vehicle.m"], 1, "expected NAME=VALUE"),
+        (["sim", "paper", "--set", "vehicle.m=heavy"], 1, "expected a number"),
+        (["sim", "paper", "--set", "nosuch.m=1"], 1, "no block 'nosuch'"),
+        (["sim", "paper", "--scale", "vehicle.X_uu=big"], 1, "factor must be a number"),
+        (["sim", "paper", "--duration", "-1"], 1, "--duration"),
+        (["sim", "no-such-model"], 1, "neither a model file nor a preset"),
+        (["sim", "paper", "--out", str(tmp_path / "no" / "dir" / "x.mcap")], 1,
+         "cannot create log"),
+        (["sim", "paper", "--wat"], 2, "No such option"),
+        (["report", str(tmp_path / "missing.mcap")], 1, "cannot open"),
+        (["blocks", "warp"], 1, "unknown block type"),
+    ]
+    for args, code, text in cases:
+        r = run_cli(*args)
+        assert r.returncode == code, (args, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1, (args, r.stderr)
+        assert text in lines[0] and "Traceback" not in r.stderr
+
+
+def test_inspection_commands():
+    r = run_cli("presets", "--json", "-")
+    names = {p["name"] for p in json.loads(r.stdout)}
+    assert {"paper", "paper-tank", "paper-pool", "fin-control"} <= names
+    r = run_cli("model", "check", "paper-pool", "--json", "-")
+    assert json.loads(r.stdout)["name"] == "paper-pool"
+    r = run_cli("model", "params", "paper", "--json", "-")
+    rows = json.loads(r.stdout)
+    assert any(row["name"] == "vehicle.X_uu" and row["min"] == 0.0 for row in rows)
+    r = run_cli("blocks", "auv3dof", "--json", "-")
+    data = json.loads(r.stdout)
+    assert data["feedthrough"] is False and "RK4" in data["doc"]
+    r = run_cli("blocks")
+    assert "smc_fin" in r.stdout and "obstacle_avoidance" in r.stdout
+
+
+def test_demo_writes_log_and_figure(tmp_path):
+    r = run_cli("demo", "--out", str(tmp_path / "d"), "--json", str(tmp_path / "d.json"))
+    assert r.returncode == 0, r.stderr
+    data = json.loads((tmp_path / "d.json").read_text())
+    assert data["pool"]["detected"] and not data["pool"]["touched"]
+    assert (tmp_path / "d" / "paper-pool.png").stat().st_size > 10_000
+    assert "figure:" in r.stdout

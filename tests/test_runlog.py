@@ -1,0 +1,142 @@
+"""Run logs: written by the offline runner, read back with the mcap reader."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from auvrig.shared.errors import LogError
+from auvrig.shared.model import load_model
+from auvrig.shared.runlog import read_run, signal_message_bytes
+from auvrig.target.offline import run_offline
+from conftest import run_cli
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+
+
+@pytest.fixture(scope="module")
+def fin_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("log") / "fin.mcap"
+    res = run_offline(load_model("fin-control"), out=path, seed=7,
+                      overrides={"smc.K": 1.5})
+    return path, res
+
+
+def test_log_has_channels_schemas_metadata_and_model(fin_log):
+    path, res = fin_log
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert set(topics) == {"/signals", "/params", "/events", "/timing"}
+        for ch in topics.values():
+            assert ch.message_encoding == "json"
+            schema = summary.schemas[ch.schema_id]
+            assert schema.encoding == "jsonschema"
+            json.loads(schema.data)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+        assert summary.statistics.message_count > 500
+    assert meta["auvrig.run"]["run_id"] == res.run_id
+    assert meta["auvrig.model"]["sha256"] == res.model_sha256
+    assert attachments["model.toml"].decode() == load_model("fin-control").source_text
+    # Compression: zstd chunks.
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+
+
+def test_reader_returns_signals_params_and_events(fin_log):
+    path, res = fin_log
+    log = read_run(path)
+    assert not log.truncated
+    assert len(log.t_s) == res.ticks
+    np.testing.assert_allclose(np.diff(log.t_s), 0.01, atol=1e-12)
+    assert log.signal("fin_rad").dtype == float
+    assert log.initial_params()["smc.K"] == 1.5
+    assert [e["kind"] for e in log.events] == ["start", "stop"]
+    with pytest.raises(LogError):
+        log.signal("nope")
+
+
+def test_log_time_is_the_run_clock(fin_log):
+    path, _ = fin_log
+    with open(path, "rb") as fh:
+        times = [m.log_time for _, ch, m in make_reader(fh).iter_messages(topics=["/signals"])]
+    assert times[0] == 0 and times[1] == 10_000_000
+
+
+def test_two_identical_runs_write_identical_signal_data(tmp_path):
+    a, b, c = tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "c.mcap"
+    for path, seed in ((a, 3), (b, 3), (c, 4)):
+        r = run_cli("sim", "paper-pool", "--duration", "25", "--seed", str(seed),
+                    "--set", "fin_ctrl.K=1.8", "--out", str(path))
+        assert r.returncode == 0, r.stderr
+    sa, sb, sc = (signal_message_bytes(p) for p in (a, b, c))
+    assert len(sa) == 2501 and sa == sb
+    assert sa != sc  # a different seed changes the sensor noise
+    assert read_run(a).metadata["auvrig.run"]["run_id"] != \
+        read_run(b).metadata["auvrig.run"]["run_id"]
+
+
+def test_truncated_log_reads_up_to_its_last_complete_chunk(tmp_path):
+    path = tmp_path / "pool.mcap"
+    run_offline(load_model("paper-pool"), out=path, duration_s=40)
+    full = read_run(path)
+    data = Path(path).read_bytes()
+    for frac in (0.3, 0.6, 0.9):
+        cut = tmp_path / f"cut{frac}.mcap"
+        cut.write_bytes(data[: int(len(data) * frac)])
+        log = read_run(cut)
+        assert log.truncated
+        n = len(log.t_s)
+        assert 0.1 * len(full.t_s) < n < len(full.t_s)
+        np.testing.assert_array_equal(log.signal("fin_rad"), full.signal("fin_rad")[:n])
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cut=st.integers(min_value=0, max_value=10**9), junk=st.binary(max_size=64))
+def test_any_damaged_log_gives_a_clear_error_or_a_prefix(fin_log, tmp_path, cut, junk):
+    path, _ = fin_log
+    data = Path(path).read_bytes()
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(data[: cut % (len(data) + 1)] + junk)
+    try:
+        log = read_run(bad)
+    except LogError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert np.all(np.diff(log.tick) == 1)
+
+
+def test_not_a_log_is_refused(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_text("hello")
+    with pytest.raises(LogError, match="not an MCAP"):
+        read_run(p)
+    with pytest.raises(LogError, match="cannot open"):
+        read_run(tmp_path / "missing.mcap")
+
+
+def test_killed_run_is_readable_up_to_the_kill(tmp_path):
+    out = tmp_path / "killed.mcap"
+    exe = Path(sys.executable).with_name("auvrig")
+    proc = subprocess.Popen([str(exe), "sim", "paper-pool", "--duration", "3000",
+                             "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 200_000):
+            time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    log = read_run(out)
+    assert log.truncated
+    assert len(log.t_s) > 1000 and np.all(np.diff(log.tick) == 1)
