@@ -1,0 +1,97 @@
+"""Simulation speed: real-time factor of the closed-loop pool test, and batch throughput.
+
+Figures (medians of --repeat runs, measured side by side in one process):
+
+- ``pool_rtf``: simulated seconds per wall second of ``auvrig sim paper-pool
+  --duration 70`` at the model's rate (100 Hz), log written (goal >= 300);
+  ``pool_rtf_nolog`` the same without a log, to show what logging costs;
+- ``batch_vehicle_steps_per_s``: vehicle-steps per second of 1000 vehicles of
+  MODEL.md (+-10 % on the hydrodynamic coefficients) stepped together with
+  numpy, RK4 (goal >= 2e6); ``batch_model_steps_per_s`` the same for the
+  whole ``paper`` model (thruster, sources and compass too).
+
+    python benchmarks/sim_speed.py [--repeat 5] [--json FILE|-]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from auvrig.shared.model import Engine, load_model
+from auvrig.target.offline import run_offline
+
+HYDRO = ("X_udot", "Y_vdot", "N_rdot", "X_uu", "Y_vv", "N_rr")
+
+
+def pool_rtf(with_log: bool) -> float:
+    spec = load_model("paper-pool")
+    with tempfile.TemporaryDirectory() as d:
+        res = run_offline(spec, 70.0, out=Path(d) / "pool.mcap" if with_log else None)
+    return res.real_time_factor
+
+
+def perturbed(spec, n, seed=0):
+    rng = np.random.default_rng(seed)
+    return {f"vehicle.{k}": spec.param_value(f"vehicle.{k}") * (1 + rng.uniform(-0.1, 0.1, n))
+            for k in HYDRO}
+
+
+def batch_plant_rate(n=1000, ticks=500) -> float:
+    spec = load_model("paper").with_params({"fin_deg.value": 10.0})
+    e = Engine(spec, batch=n, batch_params=perturbed(spec, n))
+    plant = e.blocks["vehicle"]
+    u = (np.full(n, 2.0), np.full(n, np.radians(10.0)))
+    t0 = time.perf_counter()
+    for k in range(ticks):
+        plant.update(k * 0.01, u)
+    return n * ticks / (time.perf_counter() - t0)
+
+
+def batch_model_rate(n=1000, ticks=500) -> float:
+    spec = load_model("paper").with_params({"fin_deg.value": 10.0})
+    e = Engine(spec, batch=n, batch_params=perturbed(spec, n))
+    t0 = time.perf_counter()
+    e.run(ticks)
+    return n * ticks / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--json", dest="json_out")
+    args = ap.parse_args(argv)
+    rows = {"pool_rtf": [], "pool_rtf_nolog": [], "batch_vehicle_steps_per_s": [],
+            "batch_model_steps_per_s": []}
+    for _ in range(args.repeat):  # interleaved, so load drifts hit every figure alike
+        rows["pool_rtf"].append(pool_rtf(True))
+        rows["pool_rtf_nolog"].append(pool_rtf(False))
+        rows["batch_vehicle_steps_per_s"].append(batch_plant_rate())
+        rows["batch_model_steps_per_s"].append(batch_model_rate())
+    med = {k: statistics.median(v) for k, v in rows.items()}
+    result = {"median": med, "runs": rows, "repeat": args.repeat,
+              "goals": {"pool_rtf": 300.0, "batch_vehicle_steps_per_s": 2e6}}
+    print(f"paper-pool 70 s at 100 Hz, log on : {med['pool_rtf']:8.0f}x real time (goal 300x)")
+    print(f"paper-pool 70 s at 100 Hz, no log : {med['pool_rtf_nolog']:8.0f}x real time")
+    print(f"batch of 1000 vehicles, RK4 plant : {med['batch_vehicle_steps_per_s']:8.3g} "
+          "vehicle-steps/s (goal 2e6)")
+    print(f"batch of 1000, whole paper model  : {med['batch_model_steps_per_s']:8.3g} "
+          "vehicle-steps/s")
+    if args.json_out:
+        text = json.dumps(result, indent=2)
+        if args.json_out == "-":
+            print(text)
+        else:
+            Path(args.json_out).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

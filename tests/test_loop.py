@@ -1,0 +1,134 @@
+"""The loop: parameter changes between ticks, logged with the tick they took effect on."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import history
+
+from auvrig.shared import blocks as blocks_pkg
+from auvrig.shared.blocks.base import Block, P, Port
+from auvrig.shared.errors import ModelError
+from auvrig.shared.model import Engine, load_model, parse_model
+from auvrig.shared.runlog import RunLogWriter, read_run
+from auvrig.target.clock import LogicalClock
+from auvrig.target.loop import Loop
+
+
+def test_live_change_applies_at_the_next_tick_and_is_logged(tmp_path):
+    spec = load_model("paper")
+    engine = Engine(spec)
+    path = tmp_path / "live.mcap"
+    writer = RunLogWriter(path, list(spec.log_signals), spec.signal_units, spec.source_text,
+                          {"auvrig.run": {"run_id": "t"}})
+    loop = Loop(engine, LogicalClock(spec.rate_hz), writer)
+    loop.start()
+    loop.run(100)
+    loop.submit_params({"thruster_v.value": 0.9}, source="host")
+    assert engine.value("thruster_v") != 0.9  # nothing changes mid-step
+    loop.run(50)
+    loop.stop()
+    writer.close()
+    log = read_run(path)
+    v = log.signal("thruster_v")
+    assert np.all(v[:100] == v[0]) and np.all(v[100:] == 0.9)
+    initial = spec.param_value("thruster_v.value")
+    assert log.param_history("thruster_v.value") == [(0, initial), (100, 0.9)]
+    change = [p for p in log.params if p["source"] == "host"][0]
+    assert change["tick"] == 100 and change["t_s"] == pytest.approx(1.0)
+
+
+def test_heading_autopilot_steers_the_vehicle_to_a_new_heading():
+    text = """
+[model]
+name = "autopilot"
+rate_hz = 100.0
+[[block]]
+name = "heading_cmd"
+type = "step"
+params = { t0_s = 1.0, initial = 0.0, final = 45.0 }
+[[block]]
+name = "pilot"
+type = "heading_autopilot"
+params = { kp = 1.0, kd = 3.0, fin_limit_deg = 15.0 }
+inputs = { heading_cmd_deg = "heading_cmd.y", heading_deg = "heading_deg" }
+outputs = { fin_cmd_rad = "fin_rad" }
+[[block]]
+name = "volts"
+type = "constant"
+params = { value = 0.5 }
+[[block]]
+name = "thruster"
+type = "thruster"
+inputs = { voltage_v = "volts.y" }
+[[block]]
+name = "vehicle"
+type = "auv3dof"
+inputs = { thrust_n = "thruster.thrust_n", fin_rad = "fin_rad" }
+[[block]]
+name = "compass"
+type = "compass"
+inputs = { psi_rad = "vehicle.psi_rad" }
+outputs = { heading_deg = "heading_deg" }
+"""
+    e = Engine(parse_model(text, "autopilot.toml"))
+    h = history(e, ["vehicle.psi_rad"], 6001)
+    settled = np.degrees(h["vehicle.psi_rad"][h["t_s"] >= 40])
+    assert np.abs(settled - 45.0).max() < 2.0
+
+
+class _Doubler(Block):
+    """``y = 2 u`` (a plugin block for the test)."""
+
+    type_name = "doubler"
+    summary = "test plugin"
+    inputs = (Port("u"),)
+    outputs = (Port("y"),)
+    params = (P("unused", 1.0, "", "nothing", min=0.0, max=2.0),)
+
+    def output(self, t_s, u):
+        return (2.0 * u[0],)
+
+
+class _EP:
+    def __init__(self, name, obj=None, fail=False):
+        self.name, self.value, self._obj, self._fail = name, f"tests:{name}", obj, fail
+
+    def load(self):
+        if self._fail:
+            raise ImportError("no module named nowhere")
+        return self._obj
+
+
+def test_entry_point_plugins_add_block_types(monkeypatch):
+    monkeypatch.setattr(blocks_pkg, "entry_points",
+                        lambda group: [_EP("doubler", _Doubler), _EP("broken", fail=True),
+                                       _EP("wrong", math)])
+    blocks_pkg.registry.cache_clear()
+    try:
+        spec = parse_model("""
+[model]
+name = "plug"
+rate_hz = 10.0
+[[block]]
+name = "c"
+type = "constant"
+params = { value = 3.0 }
+[[block]]
+name = "d"
+type = "doubler"
+inputs = { u = "c.y" }
+""", "plug.toml")
+        e = Engine(spec)
+        e.step()
+        assert e.value("d.y") == 6.0
+        with pytest.raises(ModelError, match="plugin tests:broken failed to load"):
+            blocks_pkg.block_type("broken")
+        with pytest.raises(ModelError, match="is not a Block"):
+            blocks_pkg.block_type("wrong")
+        assert "constant" in blocks_pkg.registry()
+    finally:
+        monkeypatch.undo()
+        blocks_pkg.registry.cache_clear()
