@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+
 from auvrig.shared import __version__
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.params import parse_text_value

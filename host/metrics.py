@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 import numpy as np
+
 from auvrig.shared.errors import LogError
 from auvrig.shared.runlog import RunLog
 

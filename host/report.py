@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 from auvrig.shared.runlog import RunLog  # noqa: E402
 
 from .metrics import pool_geometry  # noqa: E402

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from auvrig.shared.model import Engine, load_model
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import Engine, load_model
 from conftest import history

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from auvrig.shared.blocks import registry
 from auvrig.shared.blocks.base import BlockContext
 

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+
 from auvrig.shared.blocks.actuators import FinServo
 from auvrig.shared.blocks.base import BlockContext
 from auvrig.shared.blocks.controllers import fin_servo_lqr_gain

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import history
 
 from auvrig.shared import blocks as blocks_pkg
 from auvrig.shared.blocks.base import Block, P, Port
@@ -15,6 +14,7 @@ from auvrig.shared.model import Engine, load_model, parse_model
 from auvrig.shared.runlog import RunLogWriter, read_run
 from auvrig.target.clock import LogicalClock
 from auvrig.target.loop import Loop
+from conftest import history
 
 
 def test_live_change_applies_at_the_next_tick_and_is_logged(tmp_path):

@@ -7,12 +7,13 @@ import tomllib
 
 import pytest
 import tomli_w
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from auvrig.shared.errors import AuvrigError, ModelError
 from auvrig.shared.model import load_model, parse_model
 from auvrig.shared.model.spec import preset_names
 from conftest import run_cli
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 GOOD = """
 [model]

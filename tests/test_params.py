@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from auvrig.shared.blocks import registry
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import load_model
 from auvrig.shared.params import ParamSpec, parse_text_value
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 ALL_SPECS = [(t, s) for t, cls in sorted(registry().items()) for s in cls.params]
 

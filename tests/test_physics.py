@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from auvrig.shared.blocks.base import BlockContext
 from auvrig.shared.blocks.plant import Auv3Dof
 from auvrig.shared.model import Engine, load_model

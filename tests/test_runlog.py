@@ -11,14 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+
 from auvrig.shared.errors import LogError
 from auvrig.shared.model import load_model
 from auvrig.shared.runlog import read_run, signal_message_bytes
 from auvrig.target.offline import run_offline
 from conftest import run_cli
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from mcap.reader import make_reader
 
 
 @pytest.fixture(scope="module")

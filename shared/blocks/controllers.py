@@ -48,7 +48,31 @@ class Pid(Block):
         self.core.update()
 
 
-class SlidingModeFin(Block):
+_SERVO_DESIGN = (
+    P("K_m", 2.0, "rad/s/V", "servo gain the controller was designed with", min=0.0,
+      min_open=True, max=1000.0),
+    P("tau_m_s", 0.01, "s", "servo time constant the controller was designed with",
+      min=0.0, min_open=True, max=10.0),
+    P("rate_filter_s", 0.01, "s", "filter of the rate estimates", min=0.0, max=10.0),
+    P("v_min", -10.0, "V", "lower voltage limit", min=-1000.0, max=1000.0),
+    P("v_max", 10.0, "V", "upper voltage limit", min=-1000.0, max=1000.0),
+)
+
+
+class _FinController(Block):
+    """What the fin-angle controllers share: ports, the servo they were designed for, limits."""
+
+    kind = "controller"
+    inputs = (Port("angle_cmd_rad", "rad", "desired fin angle"),
+              Port("angle_rad", "rad", "measured fin angle"))
+    outputs = (Port("voltage_v", "V", "servo voltage"),)
+
+    @classmethod
+    def check_params(cls, p):
+        check_limits(p, "v_min", "v_max")
+
+
+class SlidingModeFin(_FinController):
     """The paper's sliding-mode fin-angle controller (section 6, eqs. 10-16).
 
     Tracking error ``e = phi - phi_d``, sliding variable ``s = de/dt + lambda e``
@@ -69,9 +93,6 @@ class SlidingModeFin(Block):
     type_name = "smc_fin"
     kind = "controller"
     summary = "sliding-mode fin-angle controller (paper eqs. 10-16, sat boundary layer)"
-    inputs = (Port("angle_cmd_rad", "rad", "desired fin angle"),
-              Port("angle_rad", "rad", "measured fin angle"))
-    outputs = (Port("voltage_v", "V", "servo voltage"),)
     params = (
         P("lambda_per_s", 6.0, "1/s", "sliding-surface bandwidth lambda", min=0.0,
           min_open=True, max=1000.0),
@@ -79,19 +100,9 @@ class SlidingModeFin(Block):
         P("K", 2.0, "rad/s", "switching gain", min=0.0, max=1000.0),
         P("boundary", 0.5, "rad/s", "boundary-layer width of sat(s / boundary)", min=0.0,
           min_open=True, max=1000.0),
-        P("K_m", 2.0, "rad/s/V", "servo gain the controller was designed with", min=0.0,
-          min_open=True, max=1000.0),
-        P("tau_m_s", 0.01, "s", "servo time constant the controller was designed with",
-          min=0.0, min_open=True, max=10.0),
         P("equivalent_control", False, "", "add the model-based term phi_r'/K_m (eq. 13)"),
-        P("rate_filter_s", 0.01, "s", "filter of the rate estimates", min=0.0, max=10.0),
-        P("v_min", -10.0, "V", "lower voltage limit", min=-1000.0, max=1000.0),
-        P("v_max", 10.0, "V", "upper voltage limit", min=-1000.0, max=1000.0),
+        *_SERVO_DESIGN,
     )
-
-    @classmethod
-    def check_params(cls, p):
-        check_limits(p, "v_min", "v_max")
 
     def reset(self):
         self.rate = FilteredDerivative(self.p["rate_filter_s"], self.dt)
@@ -129,7 +140,7 @@ def fin_servo_lqr_gain(K_m: float, tau_m_s: float, q_angle: float, q_rate: float
     return (np.linalg.solve(R, B.T @ Pm)), Pm
 
 
-class LqrFin(Block):
+class LqrFin(_FinController):
     """LQR fin-angle controller: ``V = -K [phi - phi_d, phi']`` (gain from the Riccati equation).
 
     The gain is computed from the design ``K_m``, ``tau_m_s`` and the weights
@@ -139,25 +150,16 @@ class LqrFin(Block):
     type_name = "lqr_fin"
     kind = "controller"
     summary = "LQR fin-angle controller, gain from scipy.linalg.solve_continuous_are"
-    inputs = (Port("angle_cmd_rad", "rad", "desired fin angle"),
-              Port("angle_rad", "rad", "measured fin angle"))
-    outputs = (Port("voltage_v", "V", "servo voltage"),)
     params = (
         P("q_angle", 100.0, "1/rad^2", "weight on the angle error", min=0.0, max=1e9),
         P("q_rate", 0.01, "s^2/rad^2", "weight on the rate", min=0.0, max=1e9),
         P("r", 1.0, "1/V^2", "weight on the voltage", min=0.0, min_open=True, max=1e9),
-        P("K_m", 2.0, "rad/s/V", "servo gain designed with", min=0.0, min_open=True,
-          max=1000.0),
-        P("tau_m_s", 0.01, "s", "servo time constant designed with", min=0.0, min_open=True,
-          max=10.0),
-        P("rate_filter_s", 0.01, "s", "filter of the rate estimate", min=0.0, max=10.0),
-        P("v_min", -10.0, "V", "lower voltage limit", min=-1000.0, max=1000.0),
-        P("v_max", 10.0, "V", "upper voltage limit", min=-1000.0, max=1000.0),
+        *_SERVO_DESIGN,
     )
 
     @classmethod
     def check_params(cls, p):
-        check_limits(p, "v_min", "v_max")
+        super().check_params(p)
         if p["q_angle"] <= 0.0:
             raise ParamError("parameter 'q_angle' must be above 0 for the LQR to track")
 
