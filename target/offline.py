@@ -15,9 +15,9 @@ from typing import Any
 
 from auvrig.shared import __version__
 from auvrig.shared.model import Engine, ModelSpec
-from auvrig.shared.runlog import RunLogWriter
 
 from .clock import LogicalClock
+from .logproc import LogProcess
 from .loop import Loop
 
 
@@ -78,8 +78,8 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
         }
-        writer = RunLogWriter(out, list(spec.log_signals), spec.signal_units,
-                              spec.source_text, meta)
+        writer = LogProcess(out, list(spec.log_signals), spec.signal_units,
+                            spec.source_text, meta)
     loop = Loop(engine, LogicalClock(spec.rate_hz), writer)
     t0 = time.perf_counter()
     try:

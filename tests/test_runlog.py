@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -125,19 +127,48 @@ def test_not_a_log_is_refused(tmp_path):
         read_run(tmp_path / "missing.mcap")
 
 
-def test_killed_run_is_readable_up_to_the_kill(tmp_path):
-    out = tmp_path / "killed.mcap"
+def _start_long_sim(out: Path) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("auvrig")
     proc = subprocess.Popen([str(exe), "sim", "paper-pool", "--duration", "3000",
                              "--out", str(out)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 300_000):
+        time.sleep(0.05)
+    return proc
+
+
+def _wait_readable(out: Path, seconds: float = 10.0):
+    deadline = time.monotonic() + seconds
+    while True:
+        log = read_run(out)
+        if not log.truncated or time.monotonic() > deadline:
+            return log
+        time.sleep(0.1)
+
+
+def test_killed_run_and_writer_leave_a_log_readable_to_its_last_chunk(tmp_path):
+    out = tmp_path / "killed.mcap"
+    proc = _start_long_sim(out)
     try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 200_000):
-            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)  # the run and its log writer die together
     finally:
-        proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
+    time.sleep(0.2)
     log = read_run(out)
     assert log.truncated
     assert len(log.t_s) > 1000 and np.all(np.diff(log.tick) == 1)
+
+
+def test_killed_run_alone_still_gets_its_log_finished(tmp_path):
+    out = tmp_path / "killed.mcap"
+    proc = _start_long_sim(out)
+    try:
+        proc.send_signal(signal.SIGKILL)  # only the loop: the writer sees the pipe close
+    finally:
+        proc.wait(timeout=10)
+    log = _wait_readable(out)
+    assert not log.truncated
+    assert len(log.t_s) > 1000 and np.all(np.diff(log.tick) == 1)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
