@@ -79,8 +79,7 @@ class LogProcess:
         self._conn, child = ctx.Pipe()
         self.n = len(signals)
         self.batch = batch
-        self._buf = np.empty((batch, self.n + 2), dtype=np.float64)
-        self._rows = 0
+        self._rows: list[tuple] = []
         args = {"path": str(path), "signals": list(signals), "units": dict(units),
                 "model_text": model_text, "metadata": metadata}
         self._proc = ctx.Process(target=_writer_main, args=(child, self._conn, args, self.n),
@@ -94,20 +93,18 @@ class LogProcess:
         self.path = path
         self.closed = False
 
-    def signals(self, tick: int, t_ns: int, values) -> None:
-        row = self._buf[self._rows]
-        row[0] = tick
-        row[1] = t_ns
-        row[2:] = values
-        self._rows += 1
-        if self._rows == self.batch:
+    def signals(self, tick: int, t_ns: int, values: tuple) -> None:
+        """Queue one tick's values (a tuple, in the order given at open)."""
+        self._rows.append((tick, t_ns, *values))
+        if len(self._rows) == self.batch:
             self._flush_signals()
 
     def _flush_signals(self) -> None:
         if self._rows:
-            head = np.array([_SIGNALS, self._rows], dtype=np.int64).tobytes()
-            self._send(head + self._buf[: self._rows].tobytes())
-            self._rows = 0
+            block = np.array(self._rows, dtype=np.float64)  # one conversion per batch
+            head = np.array([_SIGNALS, len(self._rows)], dtype=np.int64).tobytes()
+            self._send(head + block.tobytes())
+            self._rows = []
 
     def _send(self, data: bytes) -> None:
         try:

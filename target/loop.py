@@ -16,6 +16,7 @@ by a writer thread). The clock is injected, so tests step time.
 from __future__ import annotations
 
 import time
+from operator import itemgetter
 from typing import Any, Protocol
 
 from auvrig.shared.model import Engine
@@ -37,7 +38,10 @@ class Loop:
         self.log = log
         spec = engine.spec
         self.log_signals = list(spec.log_signals if log_signals is None else log_signals)
-        self._log_idx = engine.indices(self.log_signals)
+        idx = engine.indices(self.log_signals)
+        # One C call gathers the logged values (a tuple) from the signal list.
+        self._gather = (itemgetter(*idx) if len(idx) > 1
+                        else (lambda sig, i=idx[0]: (sig[i],)) if idx else (lambda sig: ()))
         self.decimation = decimation or spec.log_decimation
         self._pending: list[tuple[dict[str, Any], str]] = []
         self.tick = 0
@@ -57,25 +61,32 @@ class Loop:
 
     def run_tick(self) -> None:
         """Run one tick (waiting for it on the clock first)."""
-        k = self.tick
-        self.clock.wait_for(k)
-        t_ns = self.clock.tick_time_ns(k)
-        t0 = time.perf_counter_ns()
-        while self._pending:
-            values, source = self._pending.pop(0)
-            self.engine.apply_params(values)
-            if self.log is not None:
-                self.log.params(k, t_ns, values, source)
-        self.engine.step()
-        if self.log is not None and k % self.decimation == 0:
-            sig = self.engine.signals
-            self.log.signals(k, t_ns, [sig[i] for i in self._log_idx])
-        self.tet_us_last = (time.perf_counter_ns() - t0) / 1000.0
-        self.tick = k + 1
+        self.run(1)
 
     def run(self, n_ticks: int) -> None:
-        for _ in range(n_ticks):
-            self.run_tick()
+        """Run ``n_ticks`` ticks, each in the order of the module docstring.
+
+        The body binds what it uses to locals once: at 1 kHz every attribute
+        lookup in here is paid a thousand times a second.
+        """
+        clock, engine, log, pending = self.clock, self.engine, self.log, self._pending
+        wait_for, tick_time_ns, step = clock.wait_for, clock.tick_time_ns, engine.step
+        gather, decimation, signals = self._gather, self.decimation, engine.signals
+        now_ns = time.perf_counter_ns
+        for k in range(self.tick, self.tick + n_ticks):
+            wait_for(k)
+            t_ns = tick_time_ns(k)
+            t0 = now_ns()
+            while pending:
+                values, source = pending.pop(0)
+                engine.apply_params(values)
+                if log is not None:
+                    log.params(k, t_ns, values, source)
+            step()
+            if log is not None and k % decimation == 0:
+                log.signals(k, t_ns, gather(signals))
+            self.tet_us_last = (now_ns() - t0) / 1000.0
+            self.tick = k + 1
 
     def stop(self, reason: str = "done") -> None:
         if self.log is not None:

@@ -70,6 +70,13 @@ class ObstacleAvoidance(Block):
           min=0.0, max=100.0),
     )
 
+    def configure(self):
+        p = self.p
+        self.a = p["rate_filter_s"] / (p["rate_filter_s"] + self.dt)
+        self.sign = 1.0 if p["turn_fin_deg"] >= 0 else -1.0
+        self.limit = abs(p["turn_fin_deg"])
+        self.after_seen = BRAKE if p["brake_max_s"] > 0.0 else TURN
+
     def reset(self):
         f = self.full
         self.phase = f(CRUISE)
@@ -81,9 +88,11 @@ class ObstacleAvoidance(Block):
         self._next = None
 
     def output(self, t_s, u):
-        ops, p = self.ops, self.p
+        # One implementation for one vehicle or a batch: each transition is
+        # computed only when some vehicle makes it (``ops.any``), which also keeps
+        # the single-vehicle tick cheap.
+        ops, p, a = self.ops, self.p, self.a
         rng, hdg = u
-        a = p["rate_filter_s"] / (p["rate_filter_s"] + self.dt)
         if self.prev is None:
             hdg_rate, rng_rate = self.hdg_rate, self.rng_rate
         else:
@@ -93,26 +102,31 @@ class ObstacleAvoidance(Block):
         phase, start, since = self.phase, self.start, self.since
         # cruise or hold -> brake (or straight to turn when braking is off)
         seen = ((phase == CRUISE) | (phase == HOLD)) & (rng <= p["detect_range_m"])
-        braking_on = p["brake_max_s"] > 0.0
-        phase = ops.where(seen, BRAKE if braking_on else TURN, phase)
-        since = ops.where(seen, t_s, since)
-        start = ops.where(seen, hdg, start)
+        if ops.any(seen):
+            phase = ops.where(seen, self.after_seen, phase)
+            since = ops.where(seen, t_s, since)
+            start = ops.where(seen, hdg, start)
         # brake -> turn once the range stops closing (or after brake_max_s)
-        released = (phase == BRAKE) & ((rng_rate > -p["brake_release_mps"])
-                                       & (t_s - since > 0.3)
-                                       | (t_s - since >= p["brake_max_s"]))
-        phase = ops.where(released, TURN, phase)
-        start = ops.where(released, hdg, start)
-        sign = 1.0 if p["turn_fin_deg"] >= 0 else -1.0
-        turned = sign * wrap_deg_180(ops, hdg - start)
-        done = (phase == TURN) & (turned >= p["turn_angle_deg"] - 1e-9)
-        phase = ops.where(done, HOLD, phase)
-        target = start + sign * p["turn_angle_deg"]
-        err = wrap_deg_180(ops, target - hdg)
-        limit = abs(p["turn_fin_deg"])
-        hold_fin = ops.clip(p["hold_kp"] * err - p["hold_kd"] * hdg_rate, -limit, limit)
-        fin_deg = ops.where(phase == TURN, p["turn_fin_deg"],
-                            ops.where(phase == HOLD, hold_fin, p["cruise_fin_deg"]))
+        braking = phase == BRAKE
+        if ops.any(braking):
+            released = braking & ((rng_rate > -p["brake_release_mps"]) & (t_s - since > 0.3)
+                                  | (t_s - since >= p["brake_max_s"]))
+            phase = ops.where(released, TURN, phase)
+            start = ops.where(released, hdg, start)
+        turning = phase == TURN
+        if ops.any(turning):
+            done = turning & (self.sign * wrap_deg_180(ops, hdg - start)
+                              >= p["turn_angle_deg"] - 1e-9)
+            phase = ops.where(done, HOLD, phase)
+            turning = phase == TURN
+        target = start + self.sign * p["turn_angle_deg"]
+        fin_deg = ops.where(turning, p["turn_fin_deg"], p["cruise_fin_deg"])
+        holding = phase == HOLD
+        if ops.any(holding):
+            err = wrap_deg_180(ops, target - hdg)
+            hold_fin = ops.clip(p["hold_kp"] * err - p["hold_kd"] * hdg_rate,
+                                -self.limit, self.limit)
+            fin_deg = ops.where(holding, hold_fin, fin_deg)
         speed = ops.where(phase == CRUISE, p["cruise_speed_rps"], p["turn_speed_rps"])
         brake = ops.where(phase == BRAKE, 1.0, 0.0)
         self._next = (phase, start, since, (rng, hdg), hdg_rate, rng_rate)

@@ -92,7 +92,7 @@ class Auv3Dof(Block):
         beta = p["current_dir_deg"] * _DEG
         self.h = self.dt / p["substeps"]
         self.n_sub = int(p["substeps"])
-        self.deriv = _make_deriv(
+        self.rk4 = _make_rk4(self.h, self.n_sub,
             m11=self.m11, m22=self.m22, m66=self.m66, X_uu=p["X_uu"], Y_vv=p["Y_vv"],
             N_rr=p["N_rr"], X_u=p["X_u"], Y_v=p["Y_v"], N_r=p["N_r"],
             munk=p["munk_moment"] * (a11 - a22), half_L=0.5 * p["L"],
@@ -110,29 +110,7 @@ class Auv3Dof(Block):
         return (s[3], s[4], s[5], s[0], s[1], s[2])
 
     def update(self, t_s, u):
-        tau_x, phi = u
-        sin_phi = self.ops.sin(phi)
-        f, h = self.deriv, self.h
-        hh, h6 = 0.5 * h, h / 6.0
-        u_, v, r, x, y, psi = self.s
-        for _ in range(self.n_sub):
-            du1, dv1, dr1, dx1, dy1 = f(u_, v, r, psi, tau_x, sin_phi)
-            du2, dv2, dr2, dx2, dy2 = f(u_ + hh * du1, v + hh * dv1, r + hh * dr1,
-                                        psi + hh * r, tau_x, sin_phi)
-            r2 = r + hh * dr1
-            du3, dv3, dr3, dx3, dy3 = f(u_ + hh * du2, v + hh * dv2, r + hh * dr2,
-                                        psi + hh * r2, tau_x, sin_phi)
-            r3 = r + hh * dr2
-            du4, dv4, dr4, dx4, dy4 = f(u_ + h * du3, v + h * dv3, r + h * dr3,
-                                        psi + h * r3, tau_x, sin_phi)
-            r4 = r + h * dr3
-            x = x + h6 * (dx1 + 2.0 * dx2 + 2.0 * dx3 + dx4)
-            y = y + h6 * (dy1 + 2.0 * dy2 + 2.0 * dy3 + dy4)
-            psi = psi + h6 * (r + 2.0 * r2 + 2.0 * r3 + r4)
-            u_ = u_ + h6 * (du1 + 2.0 * du2 + 2.0 * du3 + du4)
-            v = v + h6 * (dv1 + 2.0 * dv2 + 2.0 * dv3 + dv4)
-            r = r + h6 * (dr1 + 2.0 * dr2 + 2.0 * dr3 + dr4)
-        self.s = (u_, v, r, x, y, psi)
+        self.s = self.rk4(self.s, u[0], self.ops.sin(u[1]))
 
     def kinetic_energy_j(self):
         """Kinetic energy of vehicle plus added mass, relative to the water (J)."""
@@ -140,22 +118,46 @@ class Auv3Dof(Block):
         return 0.5 * (self.m11 * u * u + self.m22 * v * v + self.m66 * r * r)
 
 
-def _make_deriv(m11, m22, m66, X_uu, Y_vv, N_rr, X_u, Y_v, N_r, munk, half_L, cx, cy,
-                sin, cos):
-    """The right-hand side of MODEL.md's equations with its constants bound.
+def _make_rk4(h, n_sub, m11, m22, m66, X_uu, Y_vv, N_rr, X_u, Y_v, N_r, munk, half_L, cx,
+              cy, sin, cos):
+    """One tick of classical RK4 on MODEL.md's equations, constants bound.
 
-    Returns ``f(u, v, r, psi, tau_x, sin_phi) -> (udot, vdot, rdot, xdot, ydot)``
-    (``psidot = r``); works on floats or on numpy arrays alike.
+    Returns ``rk4(state, tau_x, sin_phi) -> state`` advancing ``(u, v, r, x, y,
+    psi)`` by ``n_sub`` steps of ``h`` seconds with the inputs held; works on
+    floats or numpy arrays alike. The right-hand side ``f`` is written once;
+    ``psidot = r`` is used directly.
     """
     i11, i22, i66 = 1.0 / m11, 1.0 / m22, 1.0 / m66
+    hh, h6 = 0.5 * h, h / 6.0
 
-    def f(u, v, r, psi, tau_x, sin_phi):
-        tau_y = tau_x * sin_phi
+    def f(u, v, r, psi, tau_x, tau_y):
         c, s = cos(psi), sin(psi)
-        return ((tau_x + m22 * v * r - X_uu * abs(u) * u - X_u * u) * i11,
-                (tau_y - m11 * u * r - Y_vv * abs(v) * v - Y_v * v) * i22,
-                (half_L * tau_y + munk * u * v - N_rr * abs(r) * r - N_r * r) * i66,
+        return ((tau_x + m22 * v * r - (X_uu * abs(u) + X_u) * u) * i11,
+                (tau_y - m11 * u * r - (Y_vv * abs(v) + Y_v) * v) * i22,
+                (half_L * tau_y + munk * u * v - (N_rr * abs(r) + N_r) * r) * i66,
                 u * c - v * s + cx,
                 u * s + v * c + cy)
 
-    return f
+    def rk4(state, tau_x, sin_phi):
+        u, v, r, x, y, psi = state
+        tau_y = tau_x * sin_phi
+        for _ in range(n_sub):
+            du1, dv1, dr1, dx1, dy1 = f(u, v, r, psi, tau_x, tau_y)
+            r2 = r + hh * dr1
+            du2, dv2, dr2, dx2, dy2 = f(u + hh * du1, v + hh * dv1, r2, psi + hh * r, tau_x,
+                                        tau_y)
+            r3 = r + hh * dr2
+            du3, dv3, dr3, dx3, dy3 = f(u + hh * du2, v + hh * dv2, r3, psi + hh * r2, tau_x,
+                                        tau_y)
+            r4 = r + h * dr3
+            du4, dv4, dr4, dx4, dy4 = f(u + h * du3, v + h * dv3, r4, psi + h * r3, tau_x,
+                                        tau_y)
+            x = x + h6 * (dx1 + 2.0 * (dx2 + dx3) + dx4)
+            y = y + h6 * (dy1 + 2.0 * (dy2 + dy3) + dy4)
+            psi = psi + h6 * (r + 2.0 * (r2 + r3) + r4)
+            u = u + h6 * (du1 + 2.0 * (du2 + du3) + du4)
+            v = v + h6 * (dv1 + 2.0 * (dv2 + dv3) + dv4)
+            r = r + h6 * (dr1 + 2.0 * (dr2 + dr3) + dr4)
+        return (u, v, r, x, y, psi)
+
+    return rk4
