@@ -7,6 +7,7 @@ traceback (set ``AUVRIG_DEBUG=1`` to see one).
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import json
 import os
@@ -73,8 +74,25 @@ def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="auvrig")
-def cli():
+@click.option("--target", "target_name", default=lambda: os.environ.get("AUVRIG_TARGET", "auv1"),
+              show_default="auv1 or $AUVRIG_TARGET", help="Target name.")
+@click.option("--connect", "endpoint",
+              default=lambda: os.environ.get("AUVRIG_CONNECT", "tcp/127.0.0.1:7447"),
+              show_default="tcp/127.0.0.1:7447 or $AUVRIG_CONNECT",
+              help="Zenoh endpoint of the target (or of a router).")
+@click.option("--timeout", "timeout_s", type=float, default=5.0, show_default=True,
+              help="Seconds to wait for the target.")
+@click.pass_context
+def cli(ctx, target_name, endpoint, timeout_s):
     """auvrig: rapid control prototyping for small marine robotic vehicles."""
+    ctx.obj = {"target": target_name, "connect": endpoint, "timeout": timeout_s}
+
+
+def _target(ctx):
+    from .client import Target
+
+    o = ctx.find_root().obj
+    return Target(o["target"], o["connect"], o["timeout"])
 
 
 @cli.command()
@@ -244,6 +262,261 @@ def demo(out_dir, json_out):
 
     data = run_demo(Path(out_dir), echo=lambda s: click.echo(s, err=json_out == "-"))
     emit_json(json_out, data)
+
+
+# ---- talking to a target ------------------------------------------------------------
+@cli.command()
+@json_option
+@click.pass_context
+def status(ctx, json_out):
+    """Show the target's state, model, ticks, overruns and timing."""
+    with _target(ctx) as t:
+        st = t.status()
+    if json_out != "-":
+        click.echo(f"{st['target']}: {st['state']}"
+                   + (f", model {st['model']} at {st['rate_hz']:g} Hz" if st["model"] else ""))
+        if st.get("run"):
+            w, e = st["wake_latency_us"], st["tet_us"]
+            click.echo(f"  run {st['run']}: {st['ticks']} ticks, {st['overruns']} overruns")
+            click.echo(f"  wake latency us p50 {w['p50']:.0f} p99 {w['p99']:.0f} "
+                       f"max {w['max']:.0f}; TET us p50 {e['p50']:.0f} p99 {e['p99']:.0f} "
+                       f"max {e['max']:.0f}")
+            click.echo(f"  log {st['log_file']}")
+    emit_json(json_out, st)
+
+
+@cli.command("load")
+@click.argument("model_ref", metavar="MODEL")
+@json_option
+@click.pass_context
+def load_cmd(ctx, model_ref, json_out):
+    """Download MODEL (file or preset) to the target; a bad one changes nothing."""
+    with _target(ctx) as t:
+        r = t.load(model_ref)
+    click.echo(f"loaded {r['model']} ({r['sha256'][:12]})", err=json_out == "-")
+    emit_json(json_out, r)
+
+
+@cli.command("start")
+@json_option
+@click.pass_context
+def start_cmd(ctx, json_out):
+    """Start the loaded model in real time (a new run and log)."""
+    with _target(ctx) as t:
+        r = t.start()
+    click.echo(f"started run {r['run']}", err=json_out == "-")
+    emit_json(json_out, r)
+
+
+@cli.command("stop")
+@json_option
+@click.pass_context
+def stop_cmd(ctx, json_out):
+    """Stop the running model; its log is closed and listed."""
+    with _target(ctx) as t:
+        r = t.stop()
+    click.echo(f"stopped run {r['run']} after {r['ticks']} ticks", err=json_out == "-")
+    emit_json(json_out, r)
+
+
+@cli.group()
+def param():
+    """List, read, set, dump and load the target's parameters."""
+
+
+@param.command("list")
+@json_option
+@click.pass_context
+def param_list(ctx, json_out):
+    """Every parameter: value, bounds, units, tunable, doc."""
+    with _target(ctx) as t:
+        rows = t.params()
+    if json_out != "-":
+        for r in rows:
+            ro = "" if r["tunable"] else " (read-only)"
+            click.echo(f"{r['name']:32s} {r['value']!s:>12} {r['units']:10s}{ro}  {r['doc']}")
+    emit_json(json_out, rows)
+
+
+@param.command("get")
+@click.argument("name")
+@json_option
+@click.pass_context
+def param_get(ctx, name, json_out):
+    """Print one parameter's running value."""
+    with _target(ctx) as t:
+        value = t.get(name)
+    if json_out != "-":
+        click.echo(value)
+    emit_json(json_out, {"name": name, "value": value})
+
+
+@param.command("set", context_settings={"ignore_unknown_options": True})
+@click.argument("pairs", nargs=-1, required=True, metavar="NAME VALUE [NAME VALUE ...]")
+@json_option
+@click.pass_context
+def param_set(ctx, pairs, json_out):
+    """Set one or many parameters atomically at the next tick boundary."""
+    if len(pairs) % 2:
+        raise AuvrigError("param set takes NAME VALUE pairs")
+    with _target(ctx) as t:
+        schema = {r["name"]: r for r in t.params()}
+        values = {}
+        for name, text in zip(pairs[::2], pairs[1::2], strict=True):
+            if name not in schema:
+                raise AuvrigError(f"target '{t.name}' has no parameter '{name}'")
+            values[name] = _typed(schema[name], text)
+        tick = t.set_params(values)
+    when = f"at tick {tick}" if tick is not None else "(not running: from the next start)"
+    click.echo(f"set {', '.join(values)} {when}", err=json_out == "-")
+    emit_json(json_out, {"tick": tick, "values": values})
+
+
+def _typed(row, text):
+    from auvrig.shared.params import ParamSpec
+
+    spec = ParamSpec(name=row["name"], type=row["type"], default=row["default"])
+    return parse_text_value(spec, text)
+
+
+@param.command("dump")
+@click.argument("file")
+@click.pass_context
+def param_dump(ctx, file):
+    """Write the running values to FILE (TOML)."""
+    with _target(ctx) as t:
+        path = t.dump(file)
+    click.echo(f"wrote {path}")
+
+
+@param.command("load")
+@click.argument("file")
+@json_option
+@click.pass_context
+def param_load(ctx, file, json_out):
+    """Apply the values of FILE that differ from the running ones (one atomic set)."""
+    with _target(ctx) as t:
+        changes = t.diff(file)
+        tick = t.load_params(file)
+    click.echo(f"applied {len(changes)} changes" + (f" at tick {tick}" if tick else ""),
+               err=json_out == "-")
+    emit_json(json_out, {"tick": tick, "changes": changes})
+
+
+@param.command("diff")
+@click.argument("file")
+@json_option
+@click.pass_context
+def param_diff(ctx, file, json_out):
+    """Show where FILE differs from the running values."""
+    with _target(ctx) as t:
+        diffs = t.diff(file)
+    if json_out != "-":
+        for d in diffs:
+            click.echo(f"{d['name']:32s} file {d['file']!s:>12}  running {d['running']!s:>12}")
+        if not diffs:
+            click.echo("no differences")
+    emit_json(json_out, diffs)
+
+
+@cli.command()
+@click.argument("signals", nargs=-1, required=True)
+@click.option("--duration", "duration_s", type=float, help="Stop after this many seconds.")
+@click.option("--rate", "rate_hz", type=float, default=5.0, show_default=True,
+              help="Screen refreshes per second.")
+@json_option
+@click.pass_context
+def watch(ctx, signals, duration_s, rate_hz, json_out):
+    """Show live values of SIGNAL ... (a refreshing table with sparklines)."""
+    from .watch import Watcher
+
+    with _target(ctx) as t:
+        known = {s["name"] for s in t.signals()}
+        missing = [s for s in signals if s not in known]
+        if missing:
+            raise AuvrigError(f"target '{t.name}' has no signal '{missing[0]}'")
+        w = Watcher(list(signals), rate_hz, echo=None if json_out == "-" else click.echo)
+        with contextlib.suppress(KeyboardInterrupt):
+            t.watch(list(signals), w.add, duration_s=duration_s)
+        w.refresh(force=True)
+    emit_json(json_out, w.summary())
+
+
+@cli.group()
+def logs():
+    """List and pull the target's run logs."""
+
+
+@logs.command("list")
+@json_option
+@click.pass_context
+def logs_list(ctx, json_out):
+    """The target's runs: id, model, start, stop, size, SHA-256."""
+    with _target(ctx) as t:
+        runs = t.logs()
+    if json_out != "-":
+        for r in runs:
+            state = "open" if r.get("stop") is None else "closed"
+            click.echo(f"{r['run']:48s} {r['model']:14s} {r['size']:>12,d} B  {state}")
+    emit_json(json_out, runs)
+
+
+@logs.command("pull")
+@click.argument("run")
+@click.option("--out", "out_dir", default=".", show_default=True, help="Folder to write to.")
+@json_option
+@click.pass_context
+def logs_pull(ctx, run, out_dir, json_out):
+    """Download RUN's log (resumable, SHA-256 verified)."""
+    from tqdm import tqdm
+
+    with _target(ctx) as t:
+        bar = tqdm(total=0, unit="B", unit_scale=True, desc=run[:24], leave=False,
+                   disable=json_out == "-" or None)
+
+        def progress(done, total):
+            bar.total = total
+            bar.update(done - bar.n)
+
+        try:
+            path = t.pull(run, out_dir, progress)
+        finally:
+            bar.close()
+    click.echo(f"pulled {path}", err=json_out == "-")
+    emit_json(json_out, {"run": run, "path": str(path), "size": path.stat().st_size})
+
+
+@cli.group()
+def target():
+    """Run a target daemon."""
+
+
+@target.command("serve")
+@click.option("--name", help="Target name (default auv1).")
+@click.option("--listen", "listen", multiple=True, metavar="ENDPOINT",
+              help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447).")
+@click.option("--connect", "connect", multiple=True, metavar="ENDPOINT",
+              help="Zenoh endpoint to connect to (a router).")
+@click.option("--log-dir", help="Where run logs go (default ./auvrig-logs).")
+@click.option("--autostart", metavar="MODEL", help="Load and start MODEL at boot.")
+@click.option("--config", "config_file", metavar="FILE", help="Target config (TOML).")
+def target_serve(name, listen, connect, log_dir, autostart, config_file):
+    """Serve models in real time over Zenoh until SIGINT/SIGTERM."""
+    from auvrig.target.daemon import Daemon, DaemonConfig
+
+    cfg = DaemonConfig.from_file(config_file) if config_file else DaemonConfig()
+    for attr, value in (("name", name), ("log_dir", log_dir), ("autostart", autostart)):
+        if value:
+            setattr(cfg, attr, value)
+    if listen:
+        cfg.listen = list(listen)
+    if connect:
+        cfg.connect = list(connect)
+    if cfg.autostart:
+        from auvrig.shared.model import load_model
+
+        load_model(cfg.autostart)  # a bad model: one line now, not a dead daemon later
+    Daemon(cfg).serve_forever()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -123,6 +123,11 @@ class RunLogWriter:
             data = '{"tick":%d,"t_s":%s%s}' % (tick, t_s, body)
         self._add(SIGNALS_TOPIC, t_ns, data.encode())
 
+    def tick(self, tick: int, t_ns: int, values, tet_us: float, wake_latency_us: float) -> None:
+        """Log one tick: its signal values and its timing (the loop's log sink method)."""
+        self.signals(tick, t_ns, values)
+        self.timing(tick, t_ns, tet_us, wake_latency_us)
+
     def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None:
         """Log parameter values that took effect on ``tick``."""
         for name, value in values.items():
@@ -135,8 +140,9 @@ class RunLogWriter:
         self._add(EVENTS_TOPIC, t_ns, json.dumps(msg, default=str).encode())
 
     def timing(self, tick: int, t_ns: int, tet_us: float, wake_latency_us: float) -> None:
-        msg = {"tick": tick, "tet_us": tet_us, "wake_latency_us": wake_latency_us}
-        self._add(TIMING_TOPIC, t_ns, json.dumps(msg).encode())
+        data = '{"tick":%d,"tet_us":%.1f,"wake_latency_us":%.1f}' % (tick, tet_us,
+                                                                    wake_latency_us)
+        self._add(TIMING_TOPIC, t_ns, data.encode())
 
     def flush(self) -> None:
         """Close the chunk in progress and push it to the OS (bounds what a kill can lose)."""

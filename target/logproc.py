@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import pickle
+import time
 from typing import Any
 
 import numpy as np
@@ -26,6 +28,7 @@ from auvrig.shared.errors import LogError
 from auvrig.shared.runlog import RunLogWriter
 
 _SIGNALS, _PARAMS, _EVENT, _CLOSE = 0, 1, 2, 3
+FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
 
 
 def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None:
@@ -40,19 +43,30 @@ def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None
         return
     conn.send_bytes(pickle.dumps(("ready", None)))
     close_meta = None
+    failed = None
+    last_flush = time.monotonic()
     try:
         while True:
+            # Push the chunk in progress to the file at least every FLUSH_S, so a
+            # kill of everything loses at most that much.
+            if not conn.poll(FLUSH_S):
+                writer.flush()
+                last_flush = time.monotonic()
+                continue
             try:
                 msg = conn.recv_bytes()
             except (EOFError, OSError):  # the loop's process went away: finish the file
                 break
+            if time.monotonic() - last_flush > FLUSH_S:
+                writer.flush()
+                last_flush = time.monotonic()
             kind = msg[0]
             if kind == _SIGNALS:
                 meta = np.frombuffer(msg, dtype=np.int64, count=1, offset=8)[0]
                 block = np.frombuffer(msg, dtype=np.float64, offset=16).reshape(
-                    int(meta), n_signals + 2)
+                    int(meta), n_signals + 4)
                 for row in block.tolist():
-                    writer.signals(int(row[0]), int(row[1]), row[2:])
+                    writer.tick(int(row[0]), int(row[1]), row[4:], row[2], row[3])
             elif kind == _CLOSE:
                 close_meta = pickle.loads(msg[1:])
                 break
@@ -63,10 +77,15 @@ def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None
                 else:
                     tick, t_ns, ev_kind, detail = record
                     writer.event(tick, t_ns, ev_kind, **detail)
-    finally:
+    except OSError as exc:  # disk full, device gone: stop; the loop hears of it
+        failed = exc.strerror or str(exc)
+    with contextlib.suppress(OSError):
         writer.close(close_meta)
     with contextlib.suppress(BrokenPipeError, OSError):
-        conn.send_bytes(pickle.dumps(("closed", None)))
+        conn.send_bytes(pickle.dumps(("failed" if failed else "closed", failed)))
+    conn.close()
+    if failed:
+        os._exit(3)
 
 
 class LogProcess:
@@ -74,12 +93,15 @@ class LogProcess:
 
     def __init__(self, path, signals: list[str], units: dict[str, str], model_text: str,
                  metadata: dict[str, dict[str, str]], batch: int = 256,
-                 start_method: str = "fork"):
+                 start_method: str = "fork", handover_s: float | None = 0.25):
         ctx = mp.get_context(start_method)
         self._conn, child = ctx.Pipe()
         self.n = len(signals)
         self.batch = batch
         self._rows: list[tuple] = []
+        # A real-time run hands ticks over at least every handover_s of run time;
+        # an offline run (None) only in full batches.
+        self._handover_ns = 1 << 62 if handover_s is None else int(handover_s * 1e9)
         args = {"path": str(path), "signals": list(signals), "units": dict(units),
                 "model_text": model_text, "metadata": metadata}
         self._proc = ctx.Process(target=_writer_main, args=(child, self._conn, args, self.n),
@@ -93,10 +115,12 @@ class LogProcess:
         self.path = path
         self.closed = False
 
-    def signals(self, tick: int, t_ns: int, values: tuple) -> None:
-        """Queue one tick's values (a tuple, in the order given at open)."""
-        self._rows.append((tick, t_ns, *values))
-        if len(self._rows) == self.batch:
+    def tick(self, tick: int, t_ns: int, values: tuple, tet_us: float,
+             wake_latency_us: float) -> None:
+        """Queue one tick's values (a tuple, in the order given at open) and timing."""
+        rows = self._rows
+        rows.append((tick, t_ns, tet_us, wake_latency_us, *values))
+        if len(rows) == self.batch or t_ns - rows[0][1] >= self._handover_ns:
             self._flush_signals()
 
     def _flush_signals(self) -> None:

@@ -79,7 +79,7 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
         }
         writer = LogProcess(out, list(spec.log_signals), spec.signal_units,
-                            spec.source_text, meta)
+                            spec.source_text, meta, handover_s=None)
     loop = Loop(engine, LogicalClock(spec.rate_hz), writer)
     t0 = time.perf_counter()
     try:

@@ -1,0 +1,324 @@
+"""The real daemon as a subprocess on loopback, driven by the real client and CLI."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from auvrig.shared.codec import RemoteError
+from auvrig.shared.runlog import read_run
+from conftest import DaemonProcess, free_port, run_cli
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def wait_until(cond, timeout_s=10.0, step=0.05):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        value = cond()
+        if value:
+            return value
+        time.sleep(step)
+    raise AssertionError("condition not met in time")
+
+
+def test_host_attached_run_load_start_set_watch_stop_list_pull(daemon, tmp_path):
+    d = daemon()
+    with d.client() as t:
+        assert t.status()["state"] == "idle"
+        assert t.load("paper-pool")["model"] == "paper-pool"
+        assert t.status()["state"] == "loaded"
+        run = t.start()["run"]
+        wait_until(lambda: t.status()["ticks"] > 50)
+        tick = t.set_params({"fin_ctrl.K": 1.5, "prop_pid.kp": 0.35})
+        assert isinstance(tick, int) and tick > 0
+        assert t.get("fin_ctrl.K") == 1.5
+        samples = []
+        t.watch(["heading_deg", "range_m"], samples.append, duration_s=1.0)
+        assert len(samples) >= 10  # 20 Hz telemetry
+        assert set(samples[-1]["signals"]) == {"heading_deg", "range_m"}
+        st = t.status()
+        assert st["state"] == "running" and st["rate_hz"] == 100.0
+        for k in ("wake_latency_us", "tet_us"):
+            assert set(st[k]) == {"p50", "p99", "max"}
+        stopped = t.stop()
+        assert stopped["run"] == run and stopped["ticks"] > tick
+        runs = {r["run"]: r for r in t.logs()}
+        entry = runs[run]
+        assert {"run", "model", "start", "stop", "size", "sha256"} <= set(entry)
+        path = t.pull(run, tmp_path / "pulled")
+    target_file = d.log_dir / f"{run}.mcap"
+    assert _sha(path) == _sha(target_file) == entry["sha256"]
+    log = read_run(path)
+    assert not log.truncated
+    assert log.param_history("fin_ctrl.K")[-1] == (tick, 1.5)
+    assert np.all(np.diff(log.tick) == 1) and log.tick[0] == 0
+    kinds = [e["kind"] for e in log.events]
+    assert kinds[0] == "start" and kinds[-1] == "stop"
+
+
+def test_a_rejected_set_changes_nothing(daemon):
+    d = daemon()
+    with d.client() as t:
+        t.load("fin-control")
+        t.start()
+        before = {r["name"]: r["value"] for r in t.params()}
+        bad = [
+            {"smc.K": 1.0, "servo.K_m": -5.0},          # second one out of bounds
+            {"smc.K": "strong"},                         # wrong type
+            {"smc.nope": 1.0},                           # unknown parameter
+            {"servo.angle0_deg": 3.0},                   # read-only
+            {"select.select": "mpc"},                    # not one of the options
+            {"smc.v_min": 20.0},                         # v_min above v_max
+            {},                                          # empty
+        ]
+        for values in bad:
+            with pytest.raises(RemoteError) as err:
+                t.set_params(values)
+            assert "\n" not in str(err.value)
+        after = {r["name"]: r["value"] for r in t.params()}
+        assert after == before
+        t.stop()
+
+
+def test_a_bad_model_leaves_the_running_one_untouched(daemon):
+    d = daemon()
+    with d.client() as t:
+        t.load("fin-control")
+        t.start()
+        for text in ("[model\n", "[model]\nname='x'\nrate_hz=-1\n", "x" * (2 << 20)):
+            with pytest.raises(RemoteError):
+                t.load_text(text)
+        with pytest.raises(RemoteError, match="running"):
+            t.load("paper")  # good, but a model is running
+        st = t.status()
+        assert st["state"] == "running" and st["model"] == "fin-control"
+        t.stop()
+
+
+def test_log_requests_stay_inside_the_log_directory(daemon):
+    d = daemon()
+    with d.client() as t:
+        for run in ("../../etc/passwd", "/etc/passwd", "..", "a/b", "", 5):
+            with pytest.raises(RemoteError, match="bad run id|no run"):
+                t.read_chunk(run, 0, 10)
+        with pytest.raises(RemoteError, match="no run"):
+            t.read_chunk("nosuchrun", 0, 10)
+        with pytest.raises(RemoteError, match="length"):
+            t.read_chunk("nosuchrun", 0, 1 << 30)
+
+
+def test_autostarted_standalone_run_and_a_host_that_comes_and_goes(daemon, tmp_path):
+    d = daemon("--autostart", "paper-pool")
+    time.sleep(2.0)  # no host connected at all
+    # A host process connects, then is killed mid-run.
+    code = (f"from auvrig.host.client import Target\n"
+            f"t = Target('auv1', '{d.endpoint}')\n"
+            f"t.set_params({{'fin_ctrl.K': 1.7}})\n"
+            f"print('set', flush=True)\nimport time\ntime.sleep(60)\n")
+    host = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert host.stdout.readline().strip() == "set"
+    finally:
+        host.send_signal(signal.SIGKILL)
+        host.wait(timeout=10)
+    with d.client() as t:
+        first = t.status()
+        assert first["state"] == "running" and first["model"] == "paper-pool"
+        time.sleep(1.0)
+        assert t.status()["ticks"] > first["ticks"] + 50  # kept running without a host
+        assert t.get("fin_ctrl.K") == 1.7
+        run = t.stop()["run"]
+        path = t.pull(run, tmp_path)
+    log = read_run(path)
+    assert log.tick[0] == 0 and len(log.t_s) > 300
+    assert log.param_history("fin_ctrl.K")[-1][1] == 1.7
+
+
+def test_host_and_target_find_each_other_after_a_target_restart(daemon, tmp_path):
+    d = daemon("--autostart", "fin-control")
+    with d.client(timeout_s=10.0) as t:
+        assert t.status()["state"] == "running"
+        d.kill()  # SIGKILL to the daemon and its log writer
+        d2 = DaemonProcess(tmp_path, "--autostart", "fin-control", port=d.port)
+        try:
+            st = wait_until(lambda: _status_or_none(t), timeout_s=15.0)
+            assert st["state"] == "running"
+        finally:
+            d2.stop()
+
+
+def _status_or_none(t):
+    try:
+        return t.status()
+    except Exception:
+        return None
+
+
+def test_target_killed_mid_run_leaves_a_log_readable_to_the_last_second(daemon):
+    d = daemon("--autostart", "paper-pool")
+    with d.client() as t:
+        wait_until(lambda: t.status()["ticks"] > 300)
+        ticks_at_kill = t.status()["ticks"]
+        log_file = Path(t.status()["log_file"])
+    d.kill()  # the daemon, its writer process, everything
+    log = read_run(log_file)
+    assert log.truncated
+    assert len(log.t_s) >= ticks_at_kill - 100  # at most ~1 s (100 ticks) lost
+    assert np.all(np.diff(log.tick) == 1)
+
+
+def test_a_full_log_directory_stops_logging_but_not_control(daemon):
+    d = daemon("--autostart", "paper-pool", fsize_limit=48_000)
+    with d.client() as t:
+        st = wait_until(lambda: (s := t.status()) and not s.get("logging", True) and s,
+                        timeout_s=30.0)
+        assert "log_error" in st
+        ticks = st["ticks"]
+        time.sleep(0.5)
+        assert t.status()["ticks"] > ticks + 20 and t.status()["state"] == "running"
+        run = t.stop()["run"]
+    log = read_run(d.log_dir / f"{run}.mcap")
+    assert len(log.t_s) > 50
+
+
+def test_unreachable_target_is_a_one_line_error(tmp_path):
+    r = run_cli("--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1", "status")
+    assert r.returncode == 1
+    assert r.stderr.strip().count("\n") == 0 and "did not answer within 1 s" in r.stderr
+
+
+def test_cli_against_the_daemon(daemon, tmp_path):
+    d = daemon()
+    base = ["--connect", d.endpoint]
+    assert run_cli(*base, "load", "fin-control").returncode == 0
+    assert run_cli(*base, "start").returncode == 0
+    r = run_cli(*base, "param", "set", "smc.K", "1.25", "smc.K_d", "0.6", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["tick"] > 0
+    r = run_cli(*base, "param", "set", "smc.K", "-3")
+    assert r.returncode == 1 and "out of bounds" in r.stderr
+    r = run_cli(*base, "param", "list", "--json", "-")
+    rows = json.loads(r.stdout)
+    assert all({"name", "value", "min", "max", "units", "tunable", "doc"} <= set(x)
+               for x in rows)
+    dump = tmp_path / "p.toml"
+    assert run_cli(*base, "param", "dump", str(dump)).returncode == 0
+    text = dump.read_text().replace('"smc.K" = 1.25', '"smc.K" = 1.5')
+    dump.write_text(text)
+    r = run_cli(*base, "param", "diff", str(dump), "--json", "-")
+    assert json.loads(r.stdout) == [{"name": "smc.K", "file": 1.5, "running": 1.25}]
+    assert run_cli(*base, "param", "load", str(dump)).returncode == 0
+    assert json.loads(run_cli(*base, "param", "get", "smc.K", "--json", "-").stdout)[
+        "value"] == 1.5
+    r = run_cli(*base, "watch", "fin_rad", "--duration", "1", "--json", "-")
+    assert json.loads(r.stdout)["samples"] >= 5
+    r = run_cli(*base, "status", "--json", "-")
+    st = json.loads(r.stdout)
+    assert {"state", "model", "rate_hz", "ticks", "overruns", "wake_latency_us", "tet_us",
+            "log_file"} <= set(st)
+    assert run_cli(*base, "stop").returncode == 0
+    r = run_cli(*base, "logs", "list", "--json", "-")
+    runs = json.loads(r.stdout)
+    assert all({"run", "model", "start", "stop", "size", "sha256"} <= set(x) for x in runs)
+    r = run_cli(*base, "logs", "pull", runs[-1]["run"], "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "o" / f"{runs[-1]['run']}.mcap").exists()
+    r = run_cli(*base, "logs", "pull", "nosuchrun")
+    assert r.returncode == 1 and "no run" in r.stderr
+
+
+AUTH = """
+[target]
+name = "auv1"
+[zenoh]
+"transport/auth/usrpwd/user" = "auv"
+"transport/auth/usrpwd/password" = "target-secret"
+"transport/auth/usrpwd/dictionary_file" = "{dict}"
+"""
+
+
+def test_an_unauthenticated_host_gets_nothing(tmp_path):
+    from auvrig.host.client import Unreachable
+    from conftest import DaemonProcess
+
+    users = tmp_path / "users.txt"
+    users.write_text("auv:target-secret\noperator:op-secret\n")
+    d = DaemonProcess(tmp_path, config=AUTH.format(dict=users))
+    try:
+        good = {"transport/auth/usrpwd/user": "operator",
+                "transport/auth/usrpwd/password": "op-secret"}
+        with d.client(timeout_s=15.0, zenoh=good) as t:
+            assert t.status()["state"] == "idle"
+        for creds in ({}, {"transport/auth/usrpwd/user": "operator",
+                           "transport/auth/usrpwd/password": "wrong"}):
+            with d.client(timeout_s=1.5, zenoh=creds) as t:
+                with pytest.raises(Unreachable):
+                    t.status()
+                assert not t.alive(0.5)
+    finally:
+        d.stop()
+
+
+# ---- hypothesis: many bad requests against one live daemon ------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+PARAM_NAMES = ["smc.K", "smc.K_d", "servo.K_m", "select.select", "disturbance.enabled",
+               "servo.angle0_deg", "nope.x", "smc", "", "pid.out_min", "pid.out_max"]
+json_values = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+                        st.floats(allow_nan=False, allow_infinity=False, width=32),
+                        st.text(max_size=6), st.lists(st.integers(), max_size=2))
+
+
+@pytest.fixture(scope="module")
+def live_target(tmp_path_factory):
+    d = DaemonProcess(tmp_path_factory.mktemp("fuzz"), "--autostart", "fin-control")
+    try:
+        with d.client() as t:
+            t.wait_alive(20)
+            yield t
+    finally:
+        d.stop()
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(values=st.dictionaries(st.sampled_from(PARAM_NAMES), json_values, max_size=4))
+def test_fuzzed_parameter_sets_apply_whole_or_not_at_all(live_target, values):
+    t = live_target
+    before = {r["name"]: r["value"] for r in t.params()}
+    try:
+        tick = t.set_params(values)
+    except RemoteError as exc:
+        assert "\n" not in str(exc)
+        assert {r["name"]: r["value"] for r in t.params()} == before
+        return
+    after = {r["name"]: r["value"] for r in t.params()}
+    assert isinstance(tick, int)
+    for name, value in values.items():
+        assert after[name] == value or after[name] == float(value)
+
+
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.text(max_size=300), keep=st.booleans())
+def test_fuzzed_model_payloads_are_refused_cleanly(live_target, text, keep):
+    t = live_target
+    payload = ("[model]\nname = 'f'\nrate_hz = 50.0\n" + text) if keep else text
+    try:
+        t.load_text(payload)
+    except RemoteError as exc:
+        assert "\n" not in str(exc)
+    st_ = t.status()
+    assert st_["model"] == "fin-control" and st_["state"] == "running"
