@@ -254,13 +254,24 @@ def presets(json_out):
 
 @cli.command()
 @click.option("--out", "out_dir", default="demo-out", show_default=True,
-              help="Folder for the log and figures.")
+              help="Folder for the log and the report.")
+@click.option("--offline", is_flag=True, help="Run in logical time, no target daemon.")
+@click.option("--seconds", "run_s", type=float, default=40.0, show_default=True,
+              help="How long the real-time run lasts.")
+@click.option("--remote", is_flag=True,
+              help="Use the target named by --target/--connect instead of starting one.")
 @json_option
-def demo(out_dir, json_out):
-    """The main job on embedded defaults: the paper's pool test, log and figure."""
+@click.pass_context
+def demo(ctx, out_dir, offline, run_s, remote, json_out):
+    """The main job: a target on loopback runs the paper's pool test; report at the end."""
     from .demo import run_demo
 
-    data = run_demo(Path(out_dir), echo=lambda s: click.echo(s, err=json_out == "-"))
+    if run_s < 25.0:
+        raise AuvrigError("--seconds must be at least 25 (the demo reconnects at 20 s)")
+    o = ctx.find_root().obj
+    data = run_demo(Path(out_dir), echo=lambda s: click.echo(s, err=json_out == "-"),
+                    run_s=run_s, offline=offline,
+                    remote=(o["target"], o["connect"]) if remote else None)
     emit_json(json_out, data)
 
 

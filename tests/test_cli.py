@@ -75,9 +75,10 @@ def test_inspection_commands():
 
 
 def test_demo_writes_log_and_figure(tmp_path):
-    r = run_cli("demo", "--out", str(tmp_path / "d"), "--json", str(tmp_path / "d.json"))
+    r = run_cli("demo", "--offline", "--out", str(tmp_path / "d"), "--json",
+                str(tmp_path / "d.json"))
     assert r.returncode == 0, r.stderr
     data = json.loads((tmp_path / "d.json").read_text())
     assert data["pool"]["detected"] and not data["pool"]["touched"]
     assert (tmp_path / "d" / "paper-pool.png").stat().st_size > 10_000
-    assert "figure:" in r.stdout
+    assert "report:" in r.stdout and (tmp_path / "d" / "report.html").exists()
