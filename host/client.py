@@ -18,7 +18,6 @@ import hashlib
 import os
 import threading
 import time
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from auvrig.shared import codec
 from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import load_model
+from auvrig.shared.tomlio import read_toml
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 CHUNK_BYTES = 4 << 20
@@ -161,21 +161,16 @@ class Target:
 
     @staticmethod
     def read_param_file(path: str | Path) -> dict[str, Any]:
-        try:
-            doc = tomllib.loads(Path(path).read_text())
-        except OSError as exc:
-            raise AuvrigError(f"cannot read {path}: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise AuvrigError(f"{path}: not valid TOML: {exc}") from None
-        table = doc.get("params")
+        table = read_toml(path, "parameter file").get("params")
         if not isinstance(table, dict):
             raise AuvrigError(f"{path}: needs a [params] table of \"block.param\" = value")
         return table
 
-    def diff(self, path: str | Path) -> list[dict[str, Any]]:
-        """Parameters whose file value differs from the running one."""
+    def diff(self, path: str | Path, rows: list[dict[str, Any]] | None = None
+             ) -> list[dict[str, Any]]:
+        """Parameters whose file value differs from the running one (``rows``: a fresh list)."""
         wanted = self.read_param_file(path)
-        running = {row["name"]: row["value"] for row in self.params()}
+        running = {row["name"]: row["value"] for row in (rows or self.params())}
         out = []
         for name, value in wanted.items():
             if name not in running:
@@ -185,11 +180,15 @@ class Target:
         return out
 
     def load_params(self, path: str | Path) -> int | None:
-        """Apply the tunable values of a dump that differ from the running ones."""
-        changed = {d["name"]: d["file"] for d in self.diff(path)}
-        tunable = {row["name"] for row in self.params() if row["tunable"]}
-        changed = {k: v for k, v in changed.items() if k in tunable or k not in
-                   {row["name"] for row in self.params()}}
+        """Apply a dump's values that differ from the running ones, in one atomic set.
+
+        Read-only parameters are skipped (a dump holds them too); names the
+        target does not know are sent, so the target refuses the set whole.
+        """
+        rows = self.params()
+        read_only = {row["name"] for row in rows if not row["tunable"]}
+        changed = {d["name"]: d["file"] for d in self.diff(path, rows)
+                   if d["name"] not in read_only}
         return self.set_params(changed) if changed else None
 
     # --- live signals --------------------------------------------------------------

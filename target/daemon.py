@@ -10,14 +10,15 @@ manifest ``<run>.json``. The daemon keeps running with no host connected;
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
+import os
 import re
 import signal
 import sys
 import threading
 import time
-import tomllib
 import traceback
 import uuid
 from collections import deque
@@ -32,6 +33,7 @@ from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError, LogError
 from auvrig.shared.model import Engine, ModelSpec, load_model, parse_model
 from auvrig.shared.model.spec import MAX_MODEL_BYTES
+from auvrig.shared.tomlio import read_toml
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 from .clock import MonotonicClock
@@ -62,16 +64,14 @@ class DaemonConfig:
     # The GIL passes between threads at most this often: the loop thread, woken
     # from its sleep, waits at most about this long for Zenoh's and the publisher's.
     switch_interval_us: float = 100.0
+    # SCHED_FIFO priority of the loop thread (1-99; 0 leaves it to the normal
+    # scheduler). Needs CAP_SYS_NICE or root; refused, the run goes on and says so.
+    realtime_priority: int = 0
     zenoh: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_file(cls, path: str | Path) -> DaemonConfig:
-        try:
-            doc = tomllib.loads(Path(path).read_text())
-        except OSError as exc:
-            raise AuvrigError(f"cannot read config {path}: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise AuvrigError(f"{path}: not valid TOML: {exc}") from None
+        doc = read_toml(path, "config")
         table = doc.get("target", {})
         zenoh_extra = doc.get("zenoh", {})
         if not isinstance(table, dict) or not isinstance(zenoh_extra, dict):
@@ -99,6 +99,7 @@ class Run:
 
     def __init__(self, daemon: Daemon, spec: ModelSpec, store: ParamStore):
         cfg = daemon.cfg
+        self.daemon_cfg = cfg
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
         self.run_id = f"{stamp}-{spec.name}-{uuid.uuid4().hex[:6]}"
         self.spec = spec
@@ -139,10 +140,21 @@ class Run:
         self.stop_reason = "stopped"
 
     def start(self) -> None:
+        # Everything built so far lives as long as the run: take it out of the
+        # collector's view, so a full collection (which holds the GIL, in
+        # whichever thread it happens) stays short and does not stall the loop.
+        gc.collect()
+        gc.freeze()
         self.thread.start()
 
     def _main(self) -> None:
         loop = self.loop
+        prio = self.daemon_cfg.realtime_priority
+        if prio:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            except (OSError, AttributeError) as exc:
+                loop.event(0, 0, "warning", message=f"realtime_priority {prio} refused: {exc}")
         try:
             loop.start()
             loop.run(stop=self.stop_flag)

@@ -54,12 +54,13 @@ class DaemonProcess:
     """``auvrig target serve`` as a subprocess on a free loopback port (its own session)."""
 
     def __init__(self, tmp_path: Path, *args: str, name: str = "auv1", config: str | None = None,
-                 fsize_limit: int | None = None, port: int | None = None):
+                 fsize_limit: int | None = None, port: int | None = None,
+                 scheme: str = "tcp", host: str = "127.0.0.1"):
         import signal as _signal
         import time as _time
 
         self.port = port or free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = f"{scheme}/{host}:{self.port}"
         self.name = name
         self.log_dir = tmp_path / f"logs-{self.port}"
         cmd = [str(Path(sys.executable).with_name("auvrig")), "target", "serve", "--name", name,

@@ -322,3 +322,67 @@ def test_fuzzed_model_payloads_are_refused_cleanly(live_target, text, keep):
         assert "\n" not in str(exc)
     st_ = t.status()
     assert st_["model"] == "fin-control" and st_["state"] == "running"
+
+
+def test_pull_resumes_after_a_broken_transfer_and_never_leaves_a_partial_final_file(
+        daemon, tmp_path):
+    d = daemon("--autostart", "paper-pool")
+    with d.client() as t:
+        time.sleep(3.0)
+        run = t.stop()["run"]
+        size = next(r for r in t.logs() if r["run"] == run)["size"]
+        out = tmp_path / "pull"
+
+        class Broken(Exception):
+            pass
+
+        def break_after_first(done, total):
+            if done < total:
+                raise Broken  # the connection "drops" after the first chunk
+
+        with pytest.raises(Broken):
+            t.pull(run, out, progress=break_after_first, chunk_bytes=size // 3)
+        part = out / f"{run}.mcap.part"
+        assert part.exists() and 0 < part.stat().st_size < size
+        assert not (out / f"{run}.mcap").exists()
+        resumed_from = []
+        path = t.pull(run, out, progress=lambda done, total: resumed_from.append(done),
+                      chunk_bytes=size // 3)
+        assert resumed_from[0] > size // 3  # it went on from the .part, not from 0
+        assert not part.exists()
+    assert _sha(path) == _sha(d.log_dir / f"{run}.mcap")
+
+
+def _make_certs(folder: Path) -> dict[str, Path]:
+    import shutil
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed")
+    def run(*args):
+        subprocess.run(["openssl", *args], cwd=folder, check=True, capture_output=True)
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem",
+        "-days", "2", "-subj", "/CN=auvrig-test-ca")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "key.pem", "-out", "srv.csr",
+        "-subj", "/CN=localhost")
+    (folder / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n"
+                                    "basicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth\n")
+    run("x509", "-req", "-in", "srv.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+        "-CAcreateserial", "-out", "cert.pem", "-days", "2", "-extfile", "ext.cnf")
+    return {k: folder / f"{k}.pem" for k in ("ca", "cert", "key")}
+
+
+def test_tls_target_serves_hosts_that_trust_its_ca(tmp_path):
+    from auvrig.host.client import Unreachable
+
+    certs = _make_certs(tmp_path)
+    config = (f'[zenoh]\n"transport/link/tls/listen_certificate" = "{certs["cert"]}"\n'
+              f'"transport/link/tls/listen_private_key" = "{certs["key"]}"\n')
+    d = DaemonProcess(tmp_path, config=config, scheme="tls", host="localhost")
+    try:
+        trust = {"transport/link/tls/root_ca_certificate": str(certs["ca"])}
+        with d.client(timeout_s=15.0, zenoh=trust) as t:
+            assert t.status()["state"] == "idle"
+        with d.client(timeout_s=1.5) as t, pytest.raises(Unreachable):
+            t.status()  # no CA: the TLS handshake fails, nothing gets through
+    finally:
+        d.stop()

@@ -132,3 +132,71 @@ inputs = { u = "c.y" }
     finally:
         monkeypatch.undo()
         blocks_pkg.registry.cache_clear()
+
+
+class ScriptedClock:
+    """A clock whose wake-up latency per tick is scripted (us); time never really passes."""
+
+    def __init__(self, rate_hz, late_us):
+        self.rate_hz, self.late_us = rate_hz, late_us
+
+    def tick_time_ns(self, tick):
+        return round(tick * 1e9 / self.rate_hz)
+
+    def wait_for(self, tick):
+        return self.late_us.get(tick, 0.0)
+
+
+def _events_loop(policy, late):
+    from auvrig.target.loop import OverrunPolicy
+
+    events = []
+    engine = Engine(load_model("fin-control"))
+    loop = Loop(engine, ScriptedClock(100.0, late), None, policy=OverrunPolicy(**policy),
+                on_event=lambda k, t, kind, d: events.append((k, kind, d)))
+    loop.start()
+    loop.run(300)
+    return loop, events
+
+
+def test_overruns_are_counted_after_the_grace_period_and_warned():
+    late = {5: 20_000.0, 150: 20_000.0, 151: 15_000.0}  # 100 Hz: a 10 ms period
+    loop, events = _events_loop({"max_overruns": 0, "grace_ticks": 100, "action": "warn"}, late)
+    assert loop.overruns == 2 and not loop.halted and loop.tick == 300
+    overruns = [e for e in events if e[1] == "overrun"]
+    assert [e[0] for e in overruns] == [150, 151]
+    assert overruns[0][2]["late_us"] == 20_000.0 and "tet_us" in overruns[0][2]
+
+
+def test_halt_policy_stops_the_loop_at_the_overrun_limit():
+    late = {120: 20_000.0, 130: 20_000.0, 140: 20_000.0}
+    loop, events = _events_loop({"max_overruns": 1, "grace_ticks": 100, "action": "halt"}, late)
+    assert loop.halted and loop.overruns == 2 and loop.tick == 131
+    assert events[-1][1] == "halt"
+
+
+def test_monotonic_clock_sleeps_then_spins_to_absolute_deadlines():
+    from auvrig.target.clock import MonotonicClock
+
+    now = [1_000_000_000]
+    slept = []
+
+    def time_ns():
+        now[0] += 1_000  # every reading costs 1 us
+        return now[0]
+
+    def sleep(s):
+        slept.append(s)
+        now[0] += int(s * 1e9)
+
+    clock = MonotonicClock(100.0, spin_us=200.0, time_ns=time_ns, sleep=sleep)
+    for k in range(5):
+        late = clock.wait_for(k)
+        assert 0.0 <= late < 5.0
+    t0 = clock.t0_ns
+    assert now[0] >= t0 + 4 * 10_000_000  # tick 4 is due 40 ms after tick 0
+    assert all(0.0095 < s < 0.0100 for s in slept[1:])  # sleep to 200 us before, then spin
+    now[0] += 500_000_000  # a long stall
+    assert clock.wait_for(5) > 400_000  # us late
+    clock.rebase(6)
+    assert clock.wait_for(6) < 5.0
