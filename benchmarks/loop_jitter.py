@@ -3,8 +3,10 @@
 For 100, 500 and 1000 Hz, side by side in one run (alternating, medians over
 --repeat): a bare Python loop that only sleeps to the same absolute deadlines
 (the same clock code, in a process of its own), then the real daemon running
-``paper-pool`` at that rate for the same time. Reports median, p99 and max of
-wake-up latency and TET, overruns, and the ratio of the two p99s.
+``paper-pool`` at that rate for the same time, with its default
+``realtime_priority = 50`` (SCHED_FIFO, when permitted) and with
+``realtime_priority = 0`` (the normal scheduler). Reports median,
+p99 and max of wake-up latency and TET, overruns, and the daemon/bare p99 ratio.
 Goals: daemon p99 within 1.5x of the bare loop's at 500 Hz; 0 overruns at 100 Hz.
 
     python benchmarks/loop_jitter.py [--seconds 5] [--repeat 3] [--json FILE|-]
@@ -62,26 +64,33 @@ def main(argv=None) -> int:
     ap.add_argument("--json", dest="json_out")
     args = ap.parse_args(argv)
     rates = (100, 500, 1000)
-    rows = {r: {"bare": [], "daemon": []} for r in rates}
-    with BenchDaemon() as d:
+    rows = {r: {"bare": [], "daemon": [], "fifo": []} for r in rates}
+    with BenchDaemon() as f, BenchDaemon(config="[target]\nrealtime_priority = 0\n") as d:
         for _ in range(args.repeat):
             for r in rates:
                 rows[r]["bare"].append(bare(r, args.seconds))
+                rows[r]["fifo"].append(daemon_run(f, r, args.seconds))
                 rows[r]["daemon"].append(daemon_run(d, r, args.seconds))
     result = {}
+    print("loop: bare = sleeping loop only; fifo = daemon (default, SCHED_FIFO 50); "
+          "daemon = daemon with realtime_priority 0")
     print(f"{'rate':>6} {'loop':>7} {'wake p50':>9} {'p99':>8} {'max':>8} {'TET p50':>8} "
           f"{'p99':>7} {'overruns':>9}   (us, medians of {args.repeat})")
     for r in rates:
         med = {k: {f: statistics.median(x[f] for x in v) for f in v[0]}
                for k, v in rows[r].items()}
-        ratio = med["daemon"]["wake_p99_us"] / max(med["bare"]["wake_p99_us"], 1e-3)
-        result[str(r)] = {**med, "p99_ratio": ratio}
-        for kind in ("bare", "daemon"):
+        # Below 1 us a p99 is the granularity of reading the clock: floor both there.
+        ratio = max(med["fifo"]["wake_p99_us"], 1.0) / max(med["bare"]["wake_p99_us"], 1.0)
+        ratio_normal = (max(med["daemon"]["wake_p99_us"], 1.0)
+                        / max(med["bare"]["wake_p99_us"], 1.0))
+        result[str(r)] = {**med, "p99_ratio": ratio, "p99_ratio_normal_scheduler": ratio_normal}
+        for kind in ("bare", "daemon", "fifo"):
             m = med[kind]
             print(f"{r:>6} {kind:>7} {m['wake_p50_us']:9.1f} {m['wake_p99_us']:8.1f} "
                   f"{m['wake_max_us']:8.0f} {m.get('tet_p50_us', 0):8.1f} "
                   f"{m.get('tet_p99_us', 0):7.1f} {m['overruns']:9.0f}")
-        print(f"{r:>6} p99 ratio daemon/bare: {ratio:.2f}")
+        print(f"{r:>6} p99 ratio daemon/bare (1 us floor): {ratio:.2f} with SCHED_FIFO, "
+              f"{ratio_normal:.2f} without")
     if args.json_out:
         text = json.dumps({"seconds": args.seconds, "repeat": args.repeat, "rates": result},
                           indent=2)

@@ -65,8 +65,9 @@ class DaemonConfig:
     # from its sleep, waits at most about this long for Zenoh's and the publisher's.
     switch_interval_us: float = 100.0
     # SCHED_FIFO priority of the loop thread (1-99; 0 leaves it to the normal
-    # scheduler). Needs CAP_SYS_NICE or root; refused, the run goes on and says so.
-    realtime_priority: int = 0
+    # scheduler), as ros2_control_node does by default. Needs CAP_SYS_NICE or
+    # root; refused, the run goes on under the normal scheduler and logs a warning.
+    realtime_priority: int = 50
     zenoh: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
