@@ -37,10 +37,15 @@ def pool_figure(log: RunLog, path: str | Path, title: str | None = None) -> Path
     a.legend(loc="best", fontsize=8)
     a.set_title("track")
     a = ax[0, 1]
-    # Unwrapped, so noise around north does not paint 0-360 stripes.
-    a.plot(t, _unwrap_deg(s["heading_deg"]), label="compass heading")
+    # Unwrapped (starting within +-180), so noise around north paints no 0-360
+    # stripes; the target is drawn on the same turn as the heading.
+    heading = _unwrap_deg(s["heading_deg"])
+    heading -= 360.0 * np.round(heading[0] / 360.0)
+    a.plot(t, heading, label="compass heading")
     if "target_heading_deg" in s:
-        a.plot(t, _unwrap_deg(s["target_heading_deg"]), "--", label="turn target", alpha=0.7)
+        target = s["target_heading_deg"]
+        target = target + 360.0 * np.round((heading - target) / 360.0)
+        a.plot(t, target, "--", label="turn target", alpha=0.7)
     a.set_ylabel("heading (deg)")
     a.set_xlabel("t (s)")
     a.legend(fontsize=8)
