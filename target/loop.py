@@ -4,9 +4,9 @@ One tick ``k``:
 
 1. wait for the tick's deadline on the clock (logical clock: no wait);
 2. parameter changes accepted since the last tick are applied (tick boundary);
-3. drivers are read (sensor channels into the model);
+3. drivers are read (sensor channels into the model): ``io.read(tick, t_ns)``;
 4. the engine runs every block (``Engine.step``);
-5. drivers are written (actuator channels out of the model);
+5. drivers are written (actuator channels out of the model): ``io.write(tick, t_ns)``;
 6. every ``decimation``-th tick the logged signals and the tick's timing go to
    the log sink, and every ``telemetry_every``-th tick to the telemetry hook;
 7. the task execution time (TET, steps 2-6) and the wake-up latency are
@@ -32,6 +32,13 @@ from auvrig.shared.errors import LogError
 from auvrig.shared.model import Engine
 
 from .stats import RollingStats
+
+
+class DriverIO(Protocol):
+    """The driver side of a tick (the driver back-ends bind model channels to it)."""
+
+    def read(self, tick: int, t_ns: int) -> None: ...
+    def write(self, tick: int, t_ns: int) -> None: ...
 
 
 class LogSink(Protocol):
@@ -72,8 +79,10 @@ class Loop:
                  log_signals: list[str] | None = None, decimation: int | None = None,
                  policy: OverrunPolicy | None = None,
                  on_event: Callable[[int, int, str, dict], None] | None = None,
-                 telemetry: Callable[[int, int], None] | None = None, telemetry_every: int = 0):
+                 telemetry: Callable[[int, int], None] | None = None, telemetry_every: int = 0,
+                 io: DriverIO | None = None):
         self.engine = engine
+        self.io = io
         self.clock = clock
         self.log = log
         spec = engine.spec
@@ -146,6 +155,7 @@ class Loop:
         tet_add, wake_add = self.tet.add, self.wake.add
         telemetry, tel_every = self.telemetry, self.telemetry_every
         period_us = self.period_us
+        io = self.io
         now_ns = time.perf_counter_ns
         end = None if n_ticks is None else self.tick + n_ticks
         k = self.tick
@@ -160,7 +170,11 @@ class Loop:
                     self._guard(self.log.params, k, t_ns, values, source)
                 if done is not None:
                     done(k)
+            if io is not None:
+                io.read(k, t_ns)
             step()
+            if io is not None:
+                io.write(k, t_ns)
             log = self.log
             tet_us = (now_ns() - t0) / 1000.0
             if log is not None and k % decimation == 0:

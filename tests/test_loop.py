@@ -200,3 +200,27 @@ def test_monotonic_clock_sleeps_then_spins_to_absolute_deadlines():
     assert clock.wait_for(5) > 400_000  # us late
     clock.rebase(6)
     assert clock.wait_for(6) < 5.0
+
+
+def test_drivers_are_read_before_and_written_after_the_step():
+    order = []
+    engine = Engine(load_model("fin-control"))
+    real_step = engine.step
+
+    def step():
+        order.append(("step", engine.tick))
+        real_step()
+
+    engine.step = step
+
+    class IO:
+        def read(self, tick, t_ns):
+            order.append(("read", tick))
+
+        def write(self, tick, t_ns):
+            order.append(("write", tick))
+
+    loop = Loop(engine, LogicalClock(100.0), None, io=IO())
+    loop.run(2)
+    assert order == [("read", 0), ("step", 0), ("write", 0), ("read", 1), ("step", 1),
+                     ("write", 1)]
