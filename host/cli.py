@@ -498,6 +498,64 @@ def logs_pull(ctx, run, out_dir, json_out):
 
 
 @cli.group()
+def compass():
+    """Compass tools."""
+
+
+@compass.command("calibrate")
+@click.argument("spin")
+@click.option("--raw", "raw_col", default="heading_deg", show_default=True,
+              help="Column (CSV) or signal (MCAP) of the compass's raw heading, deg.")
+@click.option("--reference", "ref_col", default="reference_deg", show_default=True,
+              help="Column or signal of the true heading during the spin, deg.")
+@click.option("--out", "out", default="compass-calibration.toml", show_default=True)
+@json_option
+def compass_calibrate(spin, raw_col, ref_col, out, json_out):
+    """Fit the heading error (offset, hard- and soft-iron terms) to a slow full-circle SPIN.
+
+    SPIN is a CSV with a header line or a run log (MCAP); the table written to
+    --out is what the serial-compass driver's 'calibration' setting takes.
+    """
+    from auvrig.drivers.calibration import fit_calibration
+
+    raw, ref = _two_columns(spin, raw_col, ref_col)
+    cal = fit_calibration(raw, ref)
+    path = cal.save(out)
+    click.echo(f"wrote {path}: " + ", ".join(f"{k} {v:+.3f}" for k, v in cal.coef.items())
+               + f" deg; residual rms {cal.rms_deg:.3f} deg", err=json_out == "-")
+    emit_json(json_out, {"calibration": str(path), **cal.coef, "rms_deg": cal.rms_deg,
+                         "samples": len(raw)})
+
+
+def _two_columns(path, a, b):
+    import numpy as np
+
+    if str(path).endswith(".mcap"):
+        from auvrig.shared.runlog import read_run
+
+        log = read_run(path)
+        return log.signal(a), log.signal(b)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except OSError as exc:
+        raise AuvrigError(f"cannot read {path}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise AuvrigError(f"{path}: not a numeric CSV: {exc}") from None
+    cols = [h.strip() for h in header]
+    for name in (a, b):
+        if name not in cols:
+            raise AuvrigError(f"{path}: no column '{name}' (columns: {', '.join(cols)})")
+    if data.shape[1] != len(cols):
+        raise AuvrigError(f"{path}: rows have {data.shape[1]} values, header {len(cols)}")
+    raw, ref = data[:, cols.index(a)], data[:, cols.index(b)]
+    if not (np.isfinite(raw).all() and np.isfinite(ref).all()):
+        raise AuvrigError(f"{path}: NaN or inf in '{a}' or '{b}'")
+    return raw, ref
+
+
+@cli.group()
 def target():
     """Run a target daemon."""
 

@@ -86,3 +86,26 @@ def test_calibration_fit_recovers_offset_and_hard_iron_terms(tmp_path):
     assert np.abs(err).max() < 0.6
     with pytest.raises(Exception, match="full circle"):
         fit_calibration(np.linspace(0, 90, 50), np.linspace(0, 90, 50))
+
+
+def test_compass_calibrate_command(tmp_path):
+    from conftest import run_cli
+
+    true = np.linspace(0, 360, 200, endpoint=False)
+    raw = (true + 4.0 + 2.5 * np.sin(np.radians(true))) % 360
+    csv = tmp_path / "spin.csv"
+    csv.write_text("t_s,heading_deg,reference_deg\n" + "".join(
+        f"{i * 0.5},{r:.3f},{t:.3f}\n" for i, (r, t) in enumerate(zip(raw, true, strict=True))))
+    out = tmp_path / "cal.toml"
+    r = run_cli("compass", "calibrate", str(csv), "--out", str(out), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    data = json.loads(r.stdout)
+    assert data["a0"] == pytest.approx(4.0, abs=0.1) and data["rms_deg"] < 0.2
+    drv = SerialCompass("c", {"port": "/dev/null", "calibration": str(out)})
+    assert drv.calibration.correct(float(raw[50])) == pytest.approx(true[50], abs=0.3)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("heading_deg\n1\n2\n")
+    r = run_cli("compass", "calibrate", str(bad))
+    assert r.returncode == 1 and "no column 'reference_deg'" in r.stderr
