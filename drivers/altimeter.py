@@ -34,6 +34,7 @@ class AnalogAltimeter(Driver):
         P("detect_m", 2.0, "m", "obstacle line on at or below this range", min=0.0,
           max=1000.0),
         P("release_m", 2.5, "m", "obstacle line off above this range", min=0.0, max=1000.0),
+        P("source", "daq.ai0", "", "the analog input it is wired to: <driver>.ai<n>"),
     )
 
     @classmethod
@@ -64,6 +65,9 @@ class AnalogAltimeter(Driver):
         elif rng > c["release_m"]:
             self.obstacle = False
         return Reading(rng, age_s, True, self.count)
+
+    def config_source(self) -> str:
+        return self.config["source"]
 
     def volts_for(self, range_m: float) -> float:
         """The device's output voltage for a range (the simulated side uses this)."""

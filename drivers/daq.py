@@ -16,7 +16,12 @@ RANGES = {"0-10": (0.0, 10.0), "+-10": (-10.0, 10.0), "+-5": (-5.0, 5.0)}
 
 @dataclass(frozen=True)
 class Converter:
-    """An ``bits``-bit converter over ``[lo, hi]`` volts: codes 0 .. 2^bits - 1."""
+    """A ``bits``-bit converter over ``[lo, hi)`` volts, offset binary like real cards.
+
+    Codes run 0 .. 2^bits - 1 with ``lsb = (hi - lo) / 2^bits``, so 0 V of a
+    bipolar range is a code of its own (mid-scale) and the top code is one LSB
+    below ``hi``.
+    """
 
     bits: int
     span: str = "+-10"
@@ -28,7 +33,7 @@ class Converter:
     @property
     def lsb_v(self) -> float:
         lo, hi = self.limits
-        return (hi - lo) / (2 ** self.bits - 1)
+        return (hi - lo) / 2 ** self.bits
 
     def code(self, volts: float) -> int:
         """The code for ``volts``, saturated at the range ends (round to nearest)."""
@@ -36,7 +41,7 @@ class Converter:
         if not math.isfinite(volts):
             volts = lo
         v = min(max(volts, lo), hi)
-        return int(math.floor((v - lo) / self.lsb_v + 0.5))
+        return min(int(math.floor((v - lo) / self.lsb_v + 0.5)), 2 ** self.bits - 1)
 
     def volts(self, code: int) -> float:
         lo, _ = self.limits

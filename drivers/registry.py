@@ -10,8 +10,10 @@ from auvrig.shared.errors import ParamError
 from .altimeter import AnalogAltimeter
 from .base import Driver
 from .compass import SerialCompass
+from .sim_devices import SimCompass
+from .sim_pc104 import SimPc104
 
-BUILTINS: tuple[type[Driver], ...] = (SerialCompass, AnalogAltimeter)
+BUILTINS: tuple[type[Driver], ...] = (SerialCompass, AnalogAltimeter, SimCompass, SimPc104)
 ENTRY_POINT_GROUP = "auvrig.drivers"
 
 

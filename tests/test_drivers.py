@@ -15,14 +15,16 @@ from auvrig.shared.errors import ParamError
 
 
 def test_converter_resolution_and_saturation():
-    assert DAC12.lsb_v == pytest.approx(20.0 / 4095)
-    assert ADC16.lsb_v == pytest.approx(20.0 / 65535)
+    assert DAC12.lsb_v == pytest.approx(20.0 / 4096)
+    assert ADC16.lsb_v == pytest.approx(20.0 / 65536)
+    assert DAC12.quantise(0.0) == 0.0 and DAC12.code(0.0) == 2048  # mid-scale is 0 V
+    assert DAC12.quantise(10.0) == pytest.approx(10.0 - 20.0 / 4096)
     uni = Converter(12, "0-10")
     assert uni.code(-3.0) == 0 and uni.code(12.0) == 4095 and uni.code(5.0) == 2048
     assert uni.quantise(math.nan) == 0.0
 
 
-@given(v=st.floats(min_value=-10, max_value=10))
+@given(v=st.floats(min_value=-10, max_value=9.99))
 def test_quantisation_error_is_at_most_half_an_lsb(v):
     for conv in (DAC12, ADC16):
         assert abs(conv.quantise(v) - v) <= conv.lsb_v / 2 + 1e-12

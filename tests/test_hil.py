@@ -1,0 +1,109 @@
+"""Hardware in the loop, simulated: the pool test through the drivers, and the failsafe."""
+
+from __future__ import annotations
+
+import time
+import tomllib
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from auvrig.host.metrics import pool_metrics
+from auvrig.shared.errors import ParamError
+from auvrig.shared.model import Engine, load_model
+from auvrig.shared.runlog import read_run
+from auvrig.target.clock import MonotonicClock
+from auvrig.target.io import DriverIO
+from auvrig.target.logproc import LogProcess
+from auvrig.target.loop import Loop
+from auvrig.target.offline import run_offline
+
+
+def sim_pool_config():
+    text = resources.files("auvrig.target.configs").joinpath("sim-pool.toml").read_text()
+    return tomllib.loads(text)
+
+
+def hil_run(tmp_path, seconds, during=None, overrides=None):
+    spec = load_model("paper-pool").with_params(overrides or {})
+    cfg = sim_pool_config()
+    ctrl = Engine(spec, side="controller")
+    events = []
+    io = DriverIO(spec, ctrl, cfg["driver"], cfg["channel"],
+                  on_event=lambda k, t, kind, d: events.append((k, kind, d)))
+    path = tmp_path / "hil.mcap"
+    log = LogProcess(path, list(spec.log_signals), spec.signal_units, spec.source_text,
+                     {"auvrig.run": {"run_id": "hil"}})
+    io.open()
+    io.start()
+    loop = Loop(ctrl, MonotonicClock(spec.rate_hz), log, io=io,
+                on_event=lambda k, t, kind, d: None)
+    io.on_event = lambda k, t, kind, d: (events.append((k, kind, d)), loop.event(k, t, kind, **d))
+    loop.start()
+    n = int(seconds * spec.rate_hz) + 1
+    if during is None:
+        loop.run(n)
+    else:
+        loop.run(n // 2)
+        during(io)
+        loop.run(n - n // 2)
+    loop.stop()
+    log.close()
+    io.stop()
+    io.close()
+    return spec, read_run(path), events, loop
+
+
+def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path):
+    spec, hil, events, loop = hil_run(tmp_path, 32.0)
+    off_path = tmp_path / "off.mcap"
+    run_offline(spec, 32.0, out=off_path)
+    off = read_run(off_path)
+    m, m_off = pool_metrics(hil), pool_metrics(off)
+    assert m["detected"] and 1.8 <= m["detect_range_m"] <= 2.0
+    assert m["turn_deg"] == pytest.approx(90.0, abs=5.0)
+    assert not m["touched"]
+    assert abs(m["detect_t_s"] - m_off["detect_t_s"]) <= 0.2
+    assert not [e for e in events if e[1] == "stale"], events
+    assert loop.overruns == 0
+    # Before the wall the loop is quiet: the DAQ's 12-bit outputs and the compass's
+    # 0.1 deg sentences are all that differ.
+    before = hil.t_s < m_off["detect_t_s"] - 0.5
+    for name, tol in (("x_m", 0.05), ("y_m", 0.01), ("thruster_v", 0.02)):
+        d = np.abs(hil.signal(name)[before] - off.signal(name)[before])
+        assert d.max() <= tol, (name, d.max())
+    dh = (hil.signal("heading_deg")[before] - off.signal("heading_deg")[before] + 180) % 360
+    assert np.abs(dh - 180).max() <= 1.0
+
+
+def test_unplugged_compass_goes_stale_and_the_failsafe_stops_the_thrusters(tmp_path):
+    def unplug(io):
+        io.drivers["compass"].unplug()
+
+    spec, log, events, _ = hil_run(tmp_path, 6.0, during=unplug)
+    kinds = [(k, kind) for k, kind, _ in events]
+    unplug_tick = 301
+    stale = [k for k, kind in kinds if kind == "stale"]
+    assert stale and 0 < stale[0] - unplug_tick <= 0.5 * 100 + 10  # within timeout + a tick
+    assert ("failsafe_on" in [kind for _, kind in kinds])
+    after = log.t_s > (stale[0] + 2) / 100
+    assert np.all(log.signal("thruster_v")[after] == 0.0)  # safe output: 0 V
+    logged = [e["kind"] for e in log.events]
+    assert "stale" in logged and "failsafe_on" in logged
+
+
+def test_bad_channel_bindings_are_refused():
+    spec = load_model("paper-pool")
+    cfg = sim_pool_config()
+    ctrl = Engine(spec, side="controller")
+    with pytest.raises(ParamError, match="no \\[\\[channel\\]\\] binds it"):
+        DriverIO(spec, ctrl, cfg["driver"], cfg["channel"][1:])
+    bad = [dict(c) for c in cfg["channel"]]
+    bad[0]["driver"] = "nope"
+    with pytest.raises(ParamError, match="no driver named 'nope'"):
+        DriverIO(spec, ctrl, cfg["driver"], bad)
+    bad = [dict(c) for c in cfg["channel"]] + [{"signal": "x_m", "driver": "daq"}]
+    with pytest.raises(ParamError, match="not a signal crossing"):
+        DriverIO(spec, ctrl, cfg["driver"], bad)
+    time.sleep(0)
