@@ -74,7 +74,8 @@ def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path):
         d = np.abs(hil.signal(name)[before] - off.signal(name)[before])
         assert d.max() <= tol, (name, d.max())
     dh = (hil.signal("heading_deg")[before] - off.signal("heading_deg")[before] + 180) % 360
-    assert np.abs(dh - 180).max() <= 1.0
+    # The compass: noise of 0.2 deg, sampled 20 Hz, arriving ~30 ms later over the line.
+    assert np.abs(dh - 180).max() <= 1.5
 
 
 def test_unplugged_compass_goes_stale_and_the_failsafe_stops_the_thrusters(tmp_path):
