@@ -10,6 +10,7 @@ manifest ``<run>.json``. The daemon keeps running with no host connected;
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import hashlib
 import json
@@ -37,6 +38,7 @@ from auvrig.shared.tomlio import read_toml
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 from .clock import MonotonicClock
+from .io import DriverIO, Watchdog
 from .logproc import LogProcess
 from .loop import Loop, OverrunPolicy
 from .paramstore import ParamStore
@@ -69,20 +71,37 @@ class DaemonConfig:
     # root; refused, the run goes on under the normal scheduler and logs a warning.
     realtime_priority: int = 50
     zenoh: dict[str, Any] = field(default_factory=dict)
+    # [[driver]] and [[channel]] tables (see auvrig.target.io); none: the whole
+    # model runs on the target, vehicle included (pure simulation).
+    drivers: list[dict[str, Any]] = field(default_factory=list)
+    channels: list[dict[str, Any]] = field(default_factory=list)
 
     @classmethod
     def from_file(cls, path: str | Path) -> DaemonConfig:
+        """Read a config file, or a shipped one by name (``sim-pool``)."""
+        from importlib import resources
+
+        shipped = resources.files("auvrig.target.configs").joinpath(f"{path}.toml")
+        if not Path(path).exists() and shipped.is_file():
+            path = str(shipped)
         doc = read_toml(path, "config")
+        unknown = sorted(set(doc) - {"target", "zenoh", "driver", "channel"})
+        if unknown:
+            raise AuvrigError(f"{path}: unknown table '{unknown[0]}'")
         table = doc.get("target", {})
         zenoh_extra = doc.get("zenoh", {})
         if not isinstance(table, dict) or not isinstance(zenoh_extra, dict):
             raise AuvrigError(f"{path}: [target] and [zenoh] must be tables")
-        known = set(cls.__dataclass_fields__) - {"zenoh"}
+        known = set(cls.__dataclass_fields__) - {"zenoh", "drivers", "channels"}
         unknown = sorted(set(table) - known)
         if unknown:
             raise AuvrigError(f"{path}: [target] has unknown key '{unknown[0]}'")
         cfg = cls(**table)
         cfg.zenoh = zenoh_extra
+        cfg.drivers = doc.get("driver", [])
+        cfg.channels = doc.get("channel", [])
+        if not isinstance(cfg.drivers, list) or not isinstance(cfg.channels, list):
+            raise AuvrigError(f"{path}: [[driver]] and [[channel]] must be arrays of tables")
         cfg.check()
         return cfg
 
@@ -108,7 +127,20 @@ class Run:
         self.log_path = Path(cfg.log_dir) / f"{self.run_id}.mcap"
         self.manifest_path = self.log_path.with_suffix(".json")
         self.started = datetime.now(UTC).isoformat(timespec="milliseconds")
-        self.engine = Engine(spec.with_params(store.values_now()), seed=cfg.seed)
+        running = spec.with_params(store.values_now())
+        self.io = None
+        log_signals = list(spec.log_signals)
+        if cfg.channels:
+            self.engine = Engine(running, seed=cfg.seed, side="controller")
+            self.io = DriverIO(running, self.engine, cfg.drivers, cfg.channels, seed=cfg.seed)
+            if self.io.vehicle is None:  # real hardware: log what the target knows only
+                known = set(self.engine.boundary_in) | {
+                    sig for b in spec.blocks if b.side == "controller"
+                    for sig in b.outputs.values()}
+                log_signals = [s for s in log_signals if s in known]
+            self.io.open()
+        else:
+            self.engine = Engine(running, seed=cfg.seed)
         meta = {
             "auvrig.run": {"run_id": self.run_id, "seed": cfg.seed, "mode": "realtime",
                            "started": self.started, "auvrig_version": __version__,
@@ -116,10 +148,10 @@ class Run:
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
         }
-        self.log = LogProcess(self.log_path, list(spec.log_signals), spec.signal_units,
+        self.log = LogProcess(self.log_path, log_signals, spec.signal_units,
                               spec.source_text, meta, start_method="forkserver")
         self._write_manifest(stop=None)
-        tel_sigs = list(spec.log_signals)
+        tel_sigs = log_signals
         idx = self.engine.indices(tel_sigs)
         gather = itemgetter(*idx) if len(idx) > 1 else (lambda s, i=idx[0]: (s[i],))
         signals = self.engine.signals
@@ -130,10 +162,13 @@ class Run:
 
         every = max(1, round(spec.rate_hz / cfg.telemetry_hz))
         self.loop = Loop(self.engine, MonotonicClock(spec.rate_hz, cfg.spin_us), self.log,
+                         log_signals=log_signals,
                          policy=OverrunPolicy(cfg.max_overruns, cfg.grace_ticks,
                                               cfg.overrun_action),
                          on_event=daemon.publish_event, telemetry=telemetry,
-                         telemetry_every=every)
+                         telemetry_every=every, io=self.io)
+        if self.io is not None:
+            self.io.on_event = lambda k, t, kind, d: self.loop.event(k, t, kind, **d)
         self.stop_flag = threading.Event()
         self.thread = threading.Thread(target=self._main, name=f"loop-{spec.name}",
                                        daemon=True)
@@ -157,6 +192,8 @@ class Run:
             except (OSError, AttributeError) as exc:
                 loop.event(0, 0, "warning", message=f"realtime_priority {prio} refused: {exc}")
         try:
+            if self.io is not None:
+                self.io.start()
             loop.start()
             loop.run(stop=self.stop_flag)
             if loop.halted:
@@ -166,6 +203,10 @@ class Run:
             loop.event(loop.tick, 0, "fault", error=self.stop_reason,
                        trace=traceback.format_exc(limit=3))
         finally:
+            if self.io is not None:
+                with contextlib.suppress(Exception):
+                    self.io.stop()  # outputs to their safe values
+                    self.io.close()
             loop.stop(self.stop_reason)
             self._close_log()
             self.ended.set()
@@ -322,8 +363,17 @@ class Daemon:
 
     def _publish_main(self) -> None:
         next_status = 0.0
+        dog: Watchdog | None = None
         while not self._closing.is_set():
             try:
+                run = self.run
+                if run is not None and not run.ended.is_set():
+                    if dog is None or dog.loop is not run.loop:
+                        dog = Watchdog(run.loop)
+                    was = dog.tripped
+                    if dog.check() and not was:
+                        self.publish_event(run.loop.tick, 0, "watchdog",
+                                           {"stalled_s": dog.limit_s})
                 while self.telemetry_queue:
                     tick, t_ns, names, values = self.telemetry_queue.popleft()
                     msg = {"tick": tick, "t_s": t_ns * 1e-9, "signals": dict(zip(names, values,

@@ -108,3 +108,19 @@ def test_bad_channel_bindings_are_refused():
     with pytest.raises(ParamError, match="not a signal crossing"):
         DriverIO(spec, ctrl, cfg["driver"], bad)
     time.sleep(0)
+
+
+def test_the_daemon_runs_the_pool_test_against_simulated_drivers(daemon, tmp_path):
+    d = daemon("--config", "sim-pool", "--autostart", "paper-pool")
+    with d.client() as t:
+        time.sleep(3.0)
+        st = t.status()
+        assert st["state"] == "running" and st["overruns"] == 0
+        samples = []
+        t.watch(["heading_deg", "x_m"], samples.append, duration_s=0.5)
+        assert samples and samples[-1]["signals"]["x_m"] > 14.2  # the virtual vehicle moves
+        run = t.stop()["run"]
+        path = t.pull(run, tmp_path)
+    log = read_run(path)
+    assert log.signal("prop_speed_rps").max() > 0.2  # from counts through the DAQ counter
+    assert not [e for e in log.events if e["kind"] in ("stale", "failsafe_on")]
