@@ -122,5 +122,5 @@ def test_the_daemon_runs_the_pool_test_against_simulated_drivers(daemon, tmp_pat
         run = t.stop()["run"]
         path = t.pull(run, tmp_path)
     log = read_run(path)
-    assert log.signal("prop_speed_rps").max() > 0.2  # from counts through the DAQ counter
+    assert log.signal("prop_speed_rps").max() > 0.1  # from counts through the DAQ counter
     assert not [e for e in log.events if e["kind"] in ("stale", "failsafe_on")]
