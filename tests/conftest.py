@@ -124,3 +124,17 @@ def daemon(tmp_path):
     yield start
     for d in started:
         d.stop()
+
+
+def pytest_addoption(parser):
+    parser.addoption("--hardware", action="store_true",
+                     help="also run tests that need real hardware attached")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--hardware"):
+        return
+    skip = pytest.mark.skip(reason="needs real hardware (run with --hardware)")
+    for item in items:
+        if "hardware" in item.keywords:
+            item.add_marker(skip)

@@ -154,3 +154,30 @@ def test_disturbance_is_a_2_hz_sine_that_switches_off():
     assert d.output(0.125, (1.0,))[0] == pytest.approx(1.5)
     d.set_params({"enabled": False})
     assert d.output(0.125, (1.0,))[0] == 1.0
+
+
+def test_dc_motor_reaches_the_torque_balance_speed_and_its_time_constant():
+    # Without propeller load and friction, eq. 3 is first order: the speed settles
+    # at V / K_e with time constant J R / (K_m K_e).
+    m = make("dc_motor", dt=0.001, K_Q=0.0, b=0.0, substeps=4)
+    v = 6.0
+    y = run(m, (v,), 3000, dt=0.001)
+    w_ss = v / 0.05
+    tau = 2e-4 * 2.0 / (0.05 * 0.05)
+    k_tau = int(round(tau / 0.001))
+    assert y[-1, 0] * 2 * math.pi == pytest.approx(w_ss, rel=1e-3)
+    assert y[k_tau, 0] * 2 * math.pi == pytest.approx(w_ss * (1 - math.exp(-1)), rel=0.02)
+    # With the propeller's torque, the steady speed solves K_m (V - K_e w)/R = K_Q w^2.
+    p = make("dc_motor", dt=0.001, b=0.0, substeps=4)
+    y = run(p, (v,), 5000, dt=0.001)
+    a, b_, c = 2e-6, 0.05 * 0.05 / 2.0, -0.05 * v / 2.0
+    w_load = (-b_ + math.sqrt(b_ * b_ - 4 * a * c)) / (2 * a)
+    assert y[-1, 0] * 2 * math.pi == pytest.approx(w_load, rel=1e-3)
+    assert y[-1, 1] == pytest.approx((v - 0.05 * w_load) / 2.0, rel=1e-3)
+
+
+def test_dc_motor_with_inductance_draws_current_gradually():
+    m = make("dc_motor", dt=0.001, L_m=0.002, substeps=20)
+    y = run(m, (12.0,), 50, dt=0.001)
+    assert y[1, 1] < y[5, 1]  # L/R = 1 ms: the current rises over the first ticks
+    assert y[1, 1] < 12.0 / 2.0

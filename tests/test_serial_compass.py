@@ -109,3 +109,20 @@ def test_compass_calibrate_command(tmp_path):
     bad.write_text("heading_deg\n1\n2\n")
     r = run_cli("compass", "calibrate", str(bad))
     assert r.returncode == 1 and "no column 'reference_deg'" in r.stderr
+
+
+@pytest.mark.hardware
+def test_a_real_compass_on_a_serial_port():
+    """Set AUVRIG_COMPASS_PORT (and AUVRIG_COMPASS_BAUD) to the compass's port."""
+    import os
+
+    port = os.environ.get("AUVRIG_COMPASS_PORT")
+    if not port:
+        pytest.skip("AUVRIG_COMPASS_PORT is not set")
+    drv = SerialCompass("compass", {"port": port,
+                                    "baud": int(os.environ.get("AUVRIG_COMPASS_BAUD", "9600"))})
+    with drv:
+        drv.start()
+        time.sleep(3.0)
+        r = drv.read()
+    assert r.valid and r.count >= 2 and 0.0 <= r.value < 360.0

@@ -11,7 +11,7 @@ from functools import lru_cache
 from importlib.metadata import entry_points
 
 from ..errors import ModelError
-from .actuators import Amplifier, FinServo, Propeller, Thruster
+from .actuators import Amplifier, DcMotor, FinServo, Propeller, Thruster
 from .base import Block, BlockContext, Port
 from .controllers import HeadingAutopilot, LqrFin, Pid, SlidingModeFin
 from .mathblocks import (
@@ -30,7 +30,7 @@ from .sensors import Altimeter, Compass, Encoder, Sensor
 from .sources import Chirp, Constant, Disturbance, Prbs, Ramp, Sine, Step
 
 BUILTINS: tuple[type[Block], ...] = (
-    Auv3Dof, Thruster, Propeller, FinServo, Amplifier,
+    Auv3Dof, Thruster, Propeller, FinServo, Amplifier, DcMotor,
     Compass, Altimeter, Encoder, Sensor,
     Pid, SlidingModeFin, LqrFin, HeadingAutopilot,
     ObstacleAvoidance,

@@ -186,3 +186,72 @@ class Amplifier(Block):
     def output(self, t_s, u):
         p = self.p
         return (self.ops.clip(p["gain"] * u[0] + p["offset_v"], p["v_min"], p["v_max"]),)
+
+
+class DcMotor(Block):
+    """Brushed DC motor with a propeller load, the paper's eqs. 3-4.
+
+        L_m dI/dt = V - R_m I - K_e Omega                    (4)
+        J_m dOmega/dt = K_m I - b Omega - K_Q |Omega| Omega    (3, with the load Q)
+
+    ``Omega`` in rad/s, ``I`` in A. With ``L_m = 0`` the current follows the
+    voltage at once (``I = (V - K_e Omega) / R_m``), which is eq. 3 as the paper
+    writes it. RK4 with ``substeps`` per tick (the electrical time constant
+    ``L_m / R_m`` is short). The paper gives none of these constants; the
+    defaults are those of a small 12 V brushed motor with a 0.18 m propeller.
+    """
+
+    type_name = "dc_motor"
+    kind = "actuator"
+    summary = "brushed DC motor with propeller load (paper eqs. 3-4), RK4"
+    feedthrough = False
+    inputs = (Port("voltage_v", "V", "armature voltage"),)
+    outputs = (Port("speed_rps", "rev/s", "shaft speed"),
+               Port("current_a", "A", "armature current"))
+    states = (Port("speed_radps", "rad/s"), Port("current_a", "A"))
+    params = (
+        P("R_m", 2.0, "ohm", "armature resistance", min=0.0, min_open=True, max=1e4),
+        P("L_m", 0.0, "H", "armature inductance (0: eq. 3, current follows at once)",
+          min=0.0, max=10.0),
+        P("K_m", 0.05, "N m/A", "torque constant", min=0.0, min_open=True, max=100.0),
+        P("K_e", 0.05, "V s/rad", "back-emf constant", min=0.0, min_open=True, max=100.0),
+        P("J_m", 2e-4, "kg m^2", "rotor and propeller inertia", min=0.0, min_open=True,
+          max=100.0),
+        P("b", 1e-5, "N m s/rad", "viscous friction", min=0.0, max=100.0),
+        P("K_Q", 2e-6, "N m s^2/rad^2", "propeller torque coefficient, Q = K_Q |W| W",
+          min=0.0, max=100.0),
+        P("substeps", 10, "", "RK4 steps per tick", tunable=False, min=1, max=10000),
+    )
+
+    def reset(self):
+        self.w = self.full(0.0)
+        self.i = self.full(0.0)
+
+    def output(self, t_s, u):
+        return (self.w * (1.0 / (2.0 * math.pi)), self.i)
+
+    def _deriv(self, w, i, v):
+        p = self.p
+        if p["L_m"] > 0.0:
+            di = (v - p["R_m"] * i - p["K_e"] * w) / p["L_m"]
+        else:
+            i = (v - p["K_e"] * w) / p["R_m"]
+            di = 0.0 * i
+        dw = (p["K_m"] * i - p["b"] * w - p["K_Q"] * abs(w) * w) / p["J_m"]
+        return dw, di, i
+
+    def update(self, t_s, u):
+        v = u[0]
+        n = int(self.p["substeps"])
+        h = self.dt / n
+        w, i = self.w, self.i
+        for _ in range(n):
+            k1w, k1i, _ = self._deriv(w, i, v)
+            k2w, k2i, _ = self._deriv(w + 0.5 * h * k1w, i + 0.5 * h * k1i, v)
+            k3w, k3i, _ = self._deriv(w + 0.5 * h * k2w, i + 0.5 * h * k2i, v)
+            k4w, k4i, _ = self._deriv(w + h * k3w, i + h * k3i, v)
+            w = w + h / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
+            i = i + h / 6.0 * (k1i + 2 * k2i + 2 * k3i + k4i)
+        if self.p["L_m"] == 0.0:
+            i = (v - self.p["K_e"] * w) / self.p["R_m"]
+        self.w, self.i = w, i
