@@ -21,9 +21,10 @@ Configured by the target's ``[[driver]]`` and ``[[channel]]`` tables::
 A channel's model value is ``scale * device value + offset``. The loop calls
 :meth:`DriverIO.read` before the model steps and :meth:`DriverIO.write` after
 it. A sensor older than its timeout (or flagged invalid) is stale: the model
-keeps its last good value and sees the staleness in ``<signal>_ok`` when the
-model has such a signal, the failsafe drives every output to its safe value,
-and an event is logged; fresh again, control resumes, with another event.
+keeps its last good value and sees the staleness through any ``health`` block
+watching it (its ``ok`` output drops to 0), the failsafe drives every output
+to its safe value, and an event is logged; fresh again, control resumes, with
+another event.
 """
 
 from __future__ import annotations
@@ -93,6 +94,10 @@ class DriverIO:
             kw = {"vehicle": self.vehicle} if typ.startswith("sim-") else {}
             self.drivers[name] = cls(name, d.get("config", {}), **kw)
         inputs, outputs = set(engine.boundary_in), set(engine.boundary_out)
+        # health blocks' outputs are set from their channel's freshness, not read
+        health = {sig: b.params["signal"] for b in spec.blocks if b.type == "health"
+                  for sig in b.outputs.values() if sig in inputs}
+        inputs -= set(health)
         for c in self.channels:
             if c.driver not in self.drivers:
                 raise ParamError(f"channel '{c.signal}': no driver named '{c.driver}'")
@@ -108,12 +113,18 @@ class DriverIO:
                        if c.signal in inputs]
         self.outputs = [(c, engine.index[c.signal], self._writer(c)) for c in self.channels
                         if c.signal in outputs]
-        self.ok_idx = {c.signal: engine.index.get(f"{c.signal}_ok") for c, _, _ in self.inputs}
+        bound = {c.signal for c, _, _ in self.inputs}
+        for sig, watched in health.items():
+            if watched not in bound:
+                raise ParamError(f"health signal '{sig}' watches '{watched}', which no input "
+                                 "[[channel]] binds")
+        self.health = [(engine.index[sig], watched) for sig, watched in health.items()]
         # The vehicle's own signals (the truth) go to the log too, but never the
         # sensor signals: those the controller gets through its drivers only.
         self._vehicle_idx = ([] if self.vehicle is None else
                              [i for s, i in engine.index.items()
-                              if s in self._vehicle_written(spec) and s not in inputs])
+                              if s in self._vehicle_written(spec)
+                              and s not in engine.boundary_in])
         self.failsafe = False
         self.stale: set[str] = set()
 
@@ -191,9 +202,8 @@ class DriverIO:
                 stale_now.add(c.signal)
             else:
                 sig[idx] = c.scale * r.value + c.offset
-            ok = self.ok_idx[c.signal]
-            if ok is not None:
-                sig[ok] = 0.0 if c.signal in stale_now else 1.0
+        for idx, watched in self.health:
+            sig[idx] = 0.0 if watched in stale_now else 1.0
         if stale_now != self.stale:
             for s in sorted(stale_now - self.stale):
                 self.on_event(tick, t_ns, "stale", {"signal": s})

@@ -11,7 +11,7 @@ import pytest
 
 from auvrig.host.metrics import pool_metrics
 from auvrig.shared.errors import ParamError
-from auvrig.shared.model import Engine, load_model
+from auvrig.shared.model import Engine, load_model, parse_model
 from auvrig.shared.runlog import read_run
 from auvrig.target.clock import MonotonicClock
 from auvrig.target.io import DriverIO
@@ -25,8 +25,29 @@ def sim_pool_config():
     return tomllib.loads(text)
 
 
-def hil_run(tmp_path, seconds, during=None, overrides=None):
-    spec = load_model("paper-pool").with_params(overrides or {})
+HEALTH = """
+[[block]]
+name = "heading_health"
+type = "health"
+params = { signal = "heading_deg" }
+outputs = { ok = "heading_ok" }
+
+[[block]]
+name = "heading_ok_seen"
+type = "gain"
+inputs = { u = "heading_ok" }
+"""
+
+
+def pool_with_health():
+    text = load_model("paper-pool").source_text
+    head, _, log = text.partition("[log]")
+    log = log.replace('"target_heading_deg"]', '"target_heading_deg", "heading_ok"]')
+    return parse_model(head + HEALTH + "\n[log]" + log, "paper-pool-health.toml")
+
+
+def hil_run(tmp_path, seconds, during=None, overrides=None, spec=None):
+    spec = (spec or load_model("paper-pool")).with_params(overrides or {})
     cfg = sim_pool_config()
     ctrl = Engine(spec, side="controller")
     events = []
@@ -82,7 +103,7 @@ def test_unplugged_compass_goes_stale_and_the_failsafe_stops_the_thrusters(tmp_p
     def unplug(io):
         io.drivers["compass"].unplug()
 
-    spec, log, events, _ = hil_run(tmp_path, 6.0, during=unplug)
+    spec, log, events, _ = hil_run(tmp_path, 6.0, during=unplug, spec=pool_with_health())
     kinds = [(k, kind) for k, kind, _ in events]
     unplug_tick = 301
     stale = [k for k, kind in kinds if kind == "stale"]
@@ -92,6 +113,8 @@ def test_unplugged_compass_goes_stale_and_the_failsafe_stops_the_thrusters(tmp_p
     assert np.all(log.signal("thruster_v")[after] == 0.0)  # safe output: 0 V
     logged = [e["kind"] for e in log.events]
     assert "stale" in logged and "failsafe_on" in logged
+    ok = log.signal("heading_ok")  # the model sees the staleness
+    assert np.all(ok[log.t_s < 2.9] == 1.0) and np.all(ok[after] == 0.0)
 
 
 def test_bad_channel_bindings_are_refused():

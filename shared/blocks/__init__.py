@@ -26,12 +26,12 @@ from .mathblocks import (
 )
 from .mission import ObstacleAvoidance
 from .plant import Auv3Dof
-from .sensors import Altimeter, Compass, Encoder, Sensor
+from .sensors import Altimeter, Compass, Encoder, Health, Sensor
 from .sources import Chirp, Constant, Disturbance, Prbs, Ramp, Sine, Step
 
 BUILTINS: tuple[type[Block], ...] = (
     Auv3Dof, Thruster, Propeller, FinServo, Amplifier, DcMotor,
-    Compass, Altimeter, Encoder, Sensor,
+    Compass, Altimeter, Encoder, Sensor, Health,
     Pid, SlidingModeFin, LqrFin, HeadingAutopilot,
     ObstacleAvoidance,
     Constant, Step, Ramp, Sine, Chirp, Prbs, Disturbance,

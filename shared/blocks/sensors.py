@@ -192,3 +192,23 @@ class Sensor(_Sampled):
         if p["noise"] > 0.0:
             x = x + self.noise(p["noise"])
         return (self.quantise(x, p["resolution"]),)
+
+
+class Health(Block):
+    """Whether a sensor is fresh: ``ok`` is 1 while ``signal`` is fresh, 0 while stale.
+
+    Offline there is nothing to go stale, so it is always 1; on a target the
+    driver layer sets it from the channel of ``signal`` (older than the
+    channel's timeout, or flagged invalid: 0). This is how a model sees the
+    staleness of its sensors.
+    """
+
+    type_name = "health"
+    kind = "sensor"
+    summary = "1 while a sensor channel is fresh, 0 while stale (set by the drivers)"
+    outputs = (Port("ok", "", "1 fresh, 0 stale"),)
+    params = (P("signal", "heading_deg", "", "the sensor signal it reports on",
+                tunable=False),)
+
+    def output(self, t_s, u):
+        return (self.full(1.0),)
