@@ -21,25 +21,27 @@ from .calibration import CompassCalibration
 from .nmea import HeadingParser
 
 BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
+#: what every compass on a serial line is configured with
+LINE_CONFIG = (
+    P("baud", 9600, "bit/s", "line speed", min=1200, max=115200),
+    P("require_checksum", True, "", "refuse NMEA sentences without a checksum"),
+    P("calibration", "", "", "calibration table file (TOML); empty: none"),
+)
 
 
 class SerialCompass(Driver):
     type_name = "serial-compass"
     role = "compass"
     summary = "NMEA HDT/HDG or plain ASCII heading over a serial port"
-    config_schema = (
-        P("port", "/dev/ttyS0", "", "serial device path (or a pyserial URL)"),
-        P("baud", 9600, "bit/s", "line speed", min=1200, max=115200),
-        P("require_checksum", True, "", "refuse NMEA sentences without a checksum"),
-        P("calibration", "", "", "calibration table file (TOML); empty: none"),
-    )
+    config_schema = (P("port", "/dev/ttyS0", "", "serial device path (or a pyserial URL)"),
+                     *LINE_CONFIG)
 
     @classmethod
     def check_config(cls, config):
         from auvrig.shared.errors import ParamError
 
         if config["baud"] not in BAUDS:
-            raise ParamError(f"driver 'serial-compass': baud {config['baud']} is not one of "
+            raise ParamError(f"driver '{cls.type_name}': baud {config['baud']} is not one of "
                              f"{', '.join(map(str, BAUDS))}")
 
     def __init__(self, name, config=None, clock_ns=time.monotonic_ns):

@@ -6,6 +6,7 @@ from functools import lru_cache
 from importlib.metadata import entry_points
 
 from auvrig.shared.errors import ParamError
+from auvrig.shared.plugins import load_registry
 
 from .altimeter import AnalogAltimeter
 from .base import Driver
@@ -17,24 +18,19 @@ BUILTINS: tuple[type[Driver], ...] = (SerialCompass, AnalogAltimeter, SimCompass
 ENTRY_POINT_GROUP = "auvrig.drivers"
 
 
+_BROKEN: dict[str, str] = {}
+
+
 @lru_cache(maxsize=1)
 def drivers() -> dict[str, type[Driver]]:
-    reg = {cls.type_name: cls for cls in BUILTINS}
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in reg:
-            continue
-        try:
-            cls = ep.load()
-        except Exception:  # a broken plugin leaves the built-ins usable
-            continue
-        if isinstance(cls, type) and issubclass(cls, Driver) and cls.type_name == ep.name:
-            reg[ep.name] = cls
-    return reg
+    """Every driver back-end by type name: built-ins, then entry-point plugins."""
+    return load_registry(entry_points(group=ENTRY_POINT_GROUP), Driver, BUILTINS, _BROKEN)
 
 
 def driver_type(name: str) -> type[Driver]:
     try:
         return drivers()[name]
     except KeyError:
+        why = f"; plugin {_BROKEN[name]}" if name in _BROKEN else ""
         raise ParamError(f"unknown driver type '{name}' "
-                         f"(known: {', '.join(sorted(drivers()))})") from None
+                         f"(known: {', '.join(sorted(drivers()))}{why})") from None

@@ -12,7 +12,7 @@ from __future__ import annotations
 from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
 
-from .compass import SerialCompass
+from .compass import LINE_CONFIG, SerialCompass
 from .sim_compass import SimulatedCompassDevice
 
 
@@ -23,10 +23,8 @@ class SimCompass(SerialCompass):
     config_schema = (
         P("signal", "heading_deg", "", "vehicle signal the device measures (deg)"),
         P("rate_hz", 20.0, "Hz", "sentences per second", min=0.1, max=100.0),
-        P("baud", 9600, "bit/s", "line speed", min=1200, max=115200),
         P("sentence", "HDT", "", "what the device prints", choices=("HDT", "HDG", "plain")),
-        P("require_checksum", True, "", "refuse NMEA sentences without a checksum"),
-        P("calibration", "", "", "calibration table file (TOML); empty: none"),
+        *LINE_CONFIG,
     )
 
     def __init__(self, name, config=None, vehicle=None):

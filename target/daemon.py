@@ -148,8 +148,13 @@ class Run:
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
         }
-        self.log = LogProcess(self.log_path, log_signals, spec.signal_units,
-                              spec.source_text, meta, start_method="forkserver")
+        try:
+            self.log = LogProcess(self.log_path, log_signals, spec.signal_units,
+                                  spec.source_text, meta, start_method="forkserver")
+        except Exception:
+            if self.io is not None:  # release the devices opened above
+                self.io.close()
+            raise
         self._write_manifest(stop=None)
         tel_sigs = log_signals
         idx = self.engine.indices(tel_sigs)

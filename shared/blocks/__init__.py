@@ -11,6 +11,7 @@ from functools import lru_cache
 from importlib.metadata import entry_points
 
 from ..errors import ModelError
+from ..plugins import load_registry
 from .actuators import Amplifier, DcMotor, FinServo, Propeller, Thruster
 from .base import Block, BlockContext, Port
 from .controllers import HeadingAutopilot, LqrFin, Pid, SlidingModeFin
@@ -51,20 +52,8 @@ def registry() -> dict[str, type[Block]]:
     A plugin that fails to load is left out (and named when a model asks for
     it), so one broken package does not take the built-ins down with it.
     """
-    reg = {cls.type_name: cls for cls in BUILTINS}
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in reg:
-            continue
-        try:
-            cls = ep.load()
-        except Exception as exc:
-            _BROKEN_PLUGINS[ep.name] = f"{ep.value} failed to load: {exc}"
-            continue
-        if not (isinstance(cls, type) and issubclass(cls, Block)) or cls.type_name != ep.name:
-            _BROKEN_PLUGINS[ep.name] = f"{ep.value} is not a Block with type_name '{ep.name}'"
-            continue
-        reg[ep.name] = cls
-    return reg
+    return load_registry(entry_points(group=ENTRY_POINT_GROUP), Block, BUILTINS,
+                         _BROKEN_PLUGINS)
 
 
 def block_type(name: str) -> type[Block]:
@@ -74,6 +63,7 @@ def block_type(name: str) -> type[Block]:
         why = _BROKEN_PLUGINS.get(name)
         raise ModelError(f"unknown block type '{name}'"
                          + (f" (plugin {why})" if why else "")) from None
+
 
 
 __all__ = ["Block", "BlockContext", "Port", "registry", "block_type", "BUILTINS"]
