@@ -76,8 +76,9 @@ def hil_run(tmp_path, seconds, during=None, overrides=None, spec=None):
     return spec, read_run(path), events, loop
 
 
-def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path):
-    spec, hil, events, loop = hil_run(tmp_path, 32.0)
+@pytest.mark.parametrize("preset", ["paper-pool", "paper-pool-hil"])
+def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path, preset):
+    spec, hil, events, loop = hil_run(tmp_path, 32.0, spec=load_model(preset))
     off_path = tmp_path / "off.mcap"
     run_offline(spec, 32.0, out=off_path)
     off = read_run(off_path)

@@ -224,3 +224,22 @@ def test_drivers_are_read_before_and_written_after_the_step():
     loop.run(2)
     assert order == [("read", 0), ("step", 0), ("write", 0), ("read", 1), ("step", 1),
                      ("write", 1)]
+
+
+def test_watchdog_notices_a_loop_that_stopped_ticking():
+    from auvrig.target.io import Watchdog
+
+    class FakeLoop:
+        tick = 0
+
+    loop = FakeLoop()
+    dog = Watchdog(loop, limit_s=0.05)
+    assert not dog.check()
+    loop.tick = 5
+    assert not dog.check()
+    import time as _t
+
+    _t.sleep(0.08)
+    assert dog.check()  # no tick for longer than the limit
+    loop.tick = 6
+    assert not dog.check()  # ticking again
