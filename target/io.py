@@ -127,6 +127,7 @@ class DriverIO:
                               and s not in engine.boundary_in])
         self.failsafe = False
         self.stale: set[str] = set()
+        self._tick_cache: dict[str, Reading] = {}
 
     @staticmethod
     def _vehicle_written(spec) -> set[str]:
@@ -147,7 +148,18 @@ class DriverIO:
             if daq is None:
                 raise ParamError(f"altimeter '{drv.name}': no driver '{src}' for its input")
             ai = self._port(Channel(c.signal, src, port), "ai")
-            return lambda: drv.convert(daq.read_ai(ai))
+
+            def sample():  # one conversion per tick, shared by its range and detect ports
+                if drv.name not in self._tick_cache:
+                    self._tick_cache[drv.name] = drv.convert(daq.read_ai(ai))
+                return self._tick_cache[drv.name]
+
+            if c.port == "detect":  # the TTL-like obstacle line, with hysteresis
+                return lambda: (lambda r: Reading(1.0 if drv.obstacle else 0.0, r.age_s,
+                                                  True, r.count))(sample())
+            if c.port not in ("", "range"):
+                raise ParamError(f"channel '{c.signal}': altimeter ports are range, detect")
+            return sample
         if drv.role == "daq":
             if c.port.startswith("ctr"):
                 n = self._port(c, "ctr")
@@ -193,6 +205,7 @@ class DriverIO:
     # --- every tick ------------------------------------------------------------------
     def read(self, tick: int, t_ns: int) -> None:
         sig = self.engine.signals
+        self._tick_cache.clear()
         if self.vehicle is not None:
             self.vehicle.sense()
         stale_now = set()

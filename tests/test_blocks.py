@@ -181,3 +181,10 @@ def test_dc_motor_with_inductance_draws_current_gradually():
     y = run(m, (12.0,), 50, dt=0.001)
     assert y[1, 1] < y[5, 1]  # L/R = 1 ms: the current rises over the first ticks
     assert y[1, 1] < 12.0 / 2.0
+
+
+def test_altimeter_detect_line_has_hysteresis():
+    a = make("altimeter", noise_m=0.0, mount_offset_m=0.0, x_max_m=10.0, rate_hz=100.0)
+    line = [a.output(k * 0.01, (x, 0.0, 0.0))[1] for k, x in
+            enumerate([5.0, 7.9, 8.1, 7.8, 7.6, 7.4, 7.0])]  # ranges 5, 2.1, 1.9, 2.2, 2.4, 2.6, 3
+    assert line == [0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0]

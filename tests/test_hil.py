@@ -148,3 +148,38 @@ def test_the_daemon_runs_the_pool_test_against_simulated_drivers(daemon, tmp_pat
     log = read_run(path)
     assert log.signal("prop_speed_rps").max() > 0.1  # from counts through the DAQ counter
     assert not [e for e in log.events if e["kind"] in ("stale", "failsafe_on")]
+
+
+DETECT = """
+[[block]]
+name = "wall_flag"
+type = "gain"
+inputs = { u = "obstacle" }
+"""
+
+
+def test_the_altimeter_detect_line_reaches_the_model_through_the_drivers():
+    text = load_model("paper-pool").source_text
+    head, _, log = text.partition("[log]")
+    head = head.replace('outputs = { range_m = "range_m" }',
+                        'outputs = { range_m = "range_m", obstacle = "obstacle_truth" }')
+    cfg = sim_pool_config()
+    cfg["channel"].append({"signal": "obstacle", "driver": "altimeter", "port": "detect"})
+    # The model's controller reads the line; offline its writer is the vehicle's altimeter.
+    head += DETECT.replace('"obstacle"', '"obstacle_line"')
+    head = head.replace('obstacle = "obstacle_truth"', 'obstacle = "obstacle_line"')
+    cfg["channel"][-1]["signal"] = "obstacle_line"
+    for x0, expected in ((14.2, 0.0), (22.9, 1.0)):  # 10.5 m from the wall, then 1.8 m
+        spec = parse_model(head + "\n[log]" + log, "detect.toml").with_params(
+            {"vehicle.x0_m": x0})
+        ctrl = Engine(spec, side="controller")
+        io = DriverIO(spec, ctrl, cfg["driver"], cfg["channel"])
+        io.open()
+        io.start()
+        try:
+            io.read(0, 0)
+            assert ctrl.value("obstacle_line") == expected
+            assert ctrl.value("range_m") == pytest.approx(25.0 - x0 - 0.3, abs=0.05)  # noise
+        finally:
+            io.stop()
+            io.close()

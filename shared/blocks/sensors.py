@@ -89,6 +89,8 @@ class Altimeter(_Sampled):
     ahead of the centre), clipped to ``[min_range_m, max_range_m]``; beyond
     ``max_range_m`` the device reports ``max_range_m``. Pool walls are the
     lines ``x = x_min, x_max`` and ``y = y_min, y_max`` (earth frame, m).
+    ``obstacle`` is the device's detect line (the paper's TTL signal): 1 from
+    the moment the range falls to ``detect_m``, 0 again only above ``release_m``.
     """
 
     type_name = "altimeter"
@@ -98,9 +100,13 @@ class Altimeter(_Sampled):
         Port("y_m", "m", "east position"),
         Port("psi_rad", "rad", "heading"),
     )
-    outputs = (Port("range_m", "m", "measured range ahead"),)
+    outputs = (Port("range_m", "m", "measured range ahead"),
+               Port("obstacle", "", "detect line: 1 near an obstacle, with hysteresis"))
     params = (
         _rate_param(10.0),
+        P("detect_m", 2.0, "m", "detect line on at or below this range", min=0.0,
+          max=1000.0),
+        P("release_m", 2.5, "m", "detect line off above this range", min=0.0, max=1000.0),
         P("x_min_m", -5.0, "m", "south wall", min=-1e4, max=1e4),
         P("x_max_m", 25.0, "m", "north wall", min=-1e4, max=1e4),
         P("y_min_m", -10.0, "m", "west wall", min=-1e4, max=1e4),
@@ -119,6 +125,12 @@ class Altimeter(_Sampled):
 
         if p["x_min_m"] >= p["x_max_m"] or p["y_min_m"] >= p["y_max_m"]:
             raise ParamError("pool walls must satisfy x_min_m < x_max_m and y_min_m < y_max_m")
+        if p["release_m"] < p["detect_m"]:
+            raise ParamError("release_m must be >= detect_m")
+
+    def reset(self):
+        super().reset()
+        self.line = self.full(0.0)
 
     def measure(self, u):
         rng = ray_to_walls(self.ops, u[0], u[1], u[2], self.p)
@@ -126,8 +138,12 @@ class Altimeter(_Sampled):
         rng = rng - p["mount_offset_m"]
         if p["noise_m"] > 0.0:
             rng = rng + self.noise(p["noise_m"])
-        rng = self.quantise(rng, p["resolution_m"])
-        return (self.ops.clip(rng, p["min_range_m"], p["max_range_m"]),)
+        rng = self.ops.clip(self.quantise(rng, p["resolution_m"]), p["min_range_m"],
+                            p["max_range_m"])
+        ops = self.ops
+        self.line = ops.where(rng <= p["detect_m"], 1.0,
+                              ops.where(rng > p["release_m"], 0.0, self.line))
+        return (rng, self.line)
 
 
 def ray_to_walls(ops, x, y, psi, p):
