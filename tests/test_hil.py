@@ -154,23 +154,21 @@ DETECT = """
 [[block]]
 name = "wall_flag"
 type = "gain"
-inputs = { u = "obstacle" }
+inputs = { u = "obstacle_line" }
 """
 
 
 def test_the_altimeter_detect_line_reaches_the_model_through_the_drivers():
+    # The controller reads the altimeter's detect line: offline its writer is the
+    # vehicle's altimeter block; on the target, the altimeter driver's detect port.
     text = load_model("paper-pool").source_text
     head, _, log = text.partition("[log]")
     head = head.replace('outputs = { range_m = "range_m" }',
-                        'outputs = { range_m = "range_m", obstacle = "obstacle_truth" }')
+                        'outputs = { range_m = "range_m", obstacle = "obstacle_line" }')
     cfg = sim_pool_config()
-    cfg["channel"].append({"signal": "obstacle", "driver": "altimeter", "port": "detect"})
-    # The model's controller reads the line; offline its writer is the vehicle's altimeter.
-    head += DETECT.replace('"obstacle"', '"obstacle_line"')
-    head = head.replace('obstacle = "obstacle_truth"', 'obstacle = "obstacle_line"')
-    cfg["channel"][-1]["signal"] = "obstacle_line"
+    cfg["channel"].append({"signal": "obstacle_line", "driver": "altimeter", "port": "detect"})
     for x0, expected in ((14.2, 0.0), (22.9, 1.0)):  # 10.5 m from the wall, then 1.8 m
-        spec = parse_model(head + "\n[log]" + log, "detect.toml").with_params(
+        spec = parse_model(head + DETECT + "\n[log]" + log, "detect.toml").with_params(
             {"vehicle.x0_m": x0})
         ctrl = Engine(spec, side="controller")
         io = DriverIO(spec, ctrl, cfg["driver"], cfg["channel"])
