@@ -17,15 +17,16 @@ A driver is one device back-end bound to one role. The target calls:
 
 Back-ends register under the entry-point group ``auvrig.drivers`` by type
 name (``sim-pc104``, ``serial-compass`` ...), so swapping simulated for real
-hardware changes the target's config only. The roles are the ``role`` class
-attribute: ``analog_out``, ``analog_in``, ``counter``, ``compass``,
+hardware changes the target's config only. A back-end's ``roles`` say which
+of the role interfaces at the end of this module it offers: ``analog_out``,
+``analog_in``, ``counter`` (a DAQ card offers all three), ``compass``,
 ``rangefinder``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from auvrig.shared.errors import AuvrigError, ParamError
 from auvrig.shared.params import ParamSpec
@@ -105,3 +106,39 @@ class Driver:
     def __exit__(self, *exc):
         self.stop()
         self.close()
+
+
+# --- the roles' methods (what the driver layer calls on a back-end of that role) -----
+class AnalogOutput(Protocol):
+    """``analog_out``: converters that drive amplifiers. Called after the model steps."""
+
+    def write_ao(self, channel: int, volts: float) -> float:
+        """Set output ``channel`` (V); returns the voltage really put out (quantised)."""
+
+
+class AnalogInput(Protocol):
+    """``analog_in``: sampled voltages. Called before the model steps."""
+
+    def read_ai(self, channel: int) -> float:
+        """Sample input ``channel``; volts as the converter reads them."""
+
+
+class QuadratureCounter(Protocol):
+    """``counter``: encoder counts. Called before the model steps."""
+
+    def read_counter(self, channel: int) -> int:
+        """The counter register of ``channel`` (counts, signed)."""
+
+
+class Compass(Protocol):
+    """``compass``: the latest heading. Called before the model steps; never blocks."""
+
+    def read(self, t_ns: int | None = None) -> Reading:
+        """Heading in degrees 0-360, with its age."""
+
+
+class Rangefinder(Protocol):
+    """``rangefinder``: a range from a raw sample (an analog input's voltage)."""
+
+    def convert(self, volts: float, age_s: float = 0.0) -> Reading:
+        """Range in metres, flagged invalid for dropouts and out-of-range values."""

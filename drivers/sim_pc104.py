@@ -51,6 +51,7 @@ def _channels(value, keys: dict[str, Any], what: str) -> list[dict[str, Any]]:
 class SimPc104(Driver):
     type_name = "sim-pc104"
     role = "daq"
+    roles = ("analog_out", "analog_in", "counter")
     summary = "simulated PC104 DAQ: 12-bit AO, 16-bit AI, counters; the virtual vehicle behind"
 
     def __init__(self, name: str, config: dict[str, Any] | None = None, vehicle=None,

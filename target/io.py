@@ -41,7 +41,8 @@ from auvrig.drivers.vehicle import VirtualVehicle
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import Engine, ModelSpec
 
-_CHANNEL_KEYS = {"signal", "driver", "port", "scale", "offset", "timeout_s", "safe"}
+_CHANNEL_KEYS = {"signal", "driver", "port", "scale", "offset", "timeout_s", "safe",
+                 "safe_feedback", "safe_gain"}
 
 
 @dataclass
@@ -53,6 +54,10 @@ class Channel:
     offset: float = 0.0
     timeout_s: float = 0.5
     safe: float = 0.0
+    # In failsafe, an output can close a loop of its own on a sensor signal:
+    # value = safe_gain * (safe - sensor), e.g. drive the fin back to 0 deg.
+    safe_feedback: str = ""
+    safe_gain: float = 0.0
 
     @classmethod
     def from_table(cls, t: dict[str, Any]) -> Channel:
@@ -65,13 +70,21 @@ class Channel:
             if not isinstance(t.get(key), str):
                 raise ParamError(f"channel {t.get('signal')!r}: '{key}' must be a string")
         ch = cls(**t)
-        for key in ("scale", "offset", "timeout_s", "safe"):
+        for key in ("scale", "offset", "timeout_s", "safe", "safe_gain"):
             v = getattr(ch, key)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ParamError(f"channel '{ch.signal}': {key} must be a finite number")
         if ch.timeout_s <= 0:
             raise ParamError(f"channel '{ch.signal}': timeout_s must be above 0")
+        if not isinstance(ch.safe_feedback, str):
+            raise ParamError(f"channel '{ch.signal}': safe_feedback must name a signal")
         return ch
+
+    def safe_value(self, sig, index) -> float:
+        """What the failsafe puts out on this channel (model units)."""
+        if self.safe_feedback:
+            return self.safe_gain * (self.safe - sig[index[self.safe_feedback]])
+        return self.safe
 
 
 class DriverIO:
@@ -113,6 +126,10 @@ class DriverIO:
                        if c.signal in inputs]
         self.outputs = [(c, engine.index[c.signal], self._writer(c)) for c in self.channels
                         if c.signal in outputs]
+        for c, _, _ in self.outputs:
+            if c.safe_feedback and c.safe_feedback not in inputs:
+                raise ParamError(f"channel '{c.signal}': safe_feedback '{c.safe_feedback}' "
+                                 "is not a sensor signal bound by a [[channel]]")
         bound = {c.signal for c, _, _ in self.inputs}
         for sig, watched in health.items():
             if watched not in bound:
@@ -230,8 +247,9 @@ class DriverIO:
 
     def write(self, tick: int, t_ns: int) -> None:
         sig = self.engine.signals
+        index = self.engine.index
         for c, idx, write in self.outputs:
-            v = c.safe if self.failsafe else sig[idx]
+            v = c.safe_value(sig, index) if self.failsafe else sig[idx]
             write((v - c.offset) / c.scale)
         if self.vehicle is not None:
             self.vehicle.act()

@@ -104,7 +104,9 @@ def test_unplugged_compass_goes_stale_and_the_failsafe_stops_the_thrusters(tmp_p
     def unplug(io):
         io.drivers["compass"].unplug()
 
-    spec, log, events, _ = hil_run(tmp_path, 6.0, during=unplug, spec=pool_with_health())
+    # Cruise with the fin at 5 deg, so the failsafe has a fin to bring back to 0.
+    spec, log, events, _ = hil_run(tmp_path, 6.0, during=unplug, spec=pool_with_health(),
+                                   overrides={"mission.cruise_fin_deg": 5.0})
     kinds = [(k, kind) for k, kind, _ in events]
     unplug_tick = 301
     stale = [k for k, kind in kinds if kind == "stale"]
@@ -112,6 +114,9 @@ def test_unplugged_compass_goes_stale_and_the_failsafe_stops_the_thrusters(tmp_p
     assert ("failsafe_on" in [kind for _, kind in kinds])
     after = log.t_s > (stale[0] + 2) / 100
     assert np.all(log.signal("thruster_v")[after] == 0.0)  # safe output: 0 V
+    fin_deg = np.degrees(log.signal("fin_rad"))
+    assert fin_deg[log.t_s < 2.9][-1] == pytest.approx(5.0, abs=0.3)
+    assert abs(fin_deg[-1]) < 0.2  # the failsafe brought the fin back to 0
     logged = [e["kind"] for e in log.events]
     assert "stale" in logged and "failsafe_on" in logged
     ok = log.signal("heading_ok")  # the model sees the staleness
