@@ -60,3 +60,12 @@ def test_driver_configs_are_validated():
     assert driver_type("serial-compass").role == "compass"
     with pytest.raises(ParamError, match="unknown driver type"):
         driver_type("warp-core")
+
+
+def test_built_in_back_ends_are_registered_by_entry_point():
+    from importlib.metadata import entry_points
+
+    names = {e.name for e in entry_points(group="auvrig.drivers")}
+    assert {"serial-compass", "sim-compass", "sim-pc104", "analog-altimeter"} <= names
+    for name in names:
+        assert driver_type(name).type_name == name
