@@ -108,21 +108,27 @@ class SlidingModeFin(_FinController):
         self.rate = FilteredDerivative(self.p["rate_filter_s"], self.dt)
         self.cmd_rate = FilteredDerivative(self.p["rate_filter_s"], self.dt)
 
+    def configure(self):
+        p = self.p
+        self.lam, self.inv_bl, self.inv_km = p["lambda_per_s"], 1.0 / p["boundary"], 1.0 / p["K_m"]
+
     def output(self, t_s, u):
         p, ops = self.p, self.ops
         phi_d, phi = u
         e = phi - phi_d
-        e_rate = self.rate.peek(phi) - self.cmd_rate.peek(phi_d)
-        s = e_rate + p["lambda_per_s"] * e
-        sat = ops.clip(s / p["boundary"], -1.0, 1.0)
-        v = -(p["K_d"] * s + p["K"] * sat) / p["K_m"]
+        rate, cmd_rate = self.rate.peek(phi), self.cmd_rate.peek(phi_d)
+        s = rate - cmd_rate + self.lam * e
+        sat = ops.clip(s * self.inv_bl, -1.0, 1.0)
+        v = -(p["K_d"] * s + p["K"] * sat) * self.inv_km
         if p["equivalent_control"]:
-            v = v + (self.cmd_rate.peek(phi_d) - p["lambda_per_s"] * e) / p["K_m"]
+            v = v + (cmd_rate - self.lam * e) * self.inv_km
+        self._rates = (rate, cmd_rate)
         return (ops.clip(v, p["v_min"], p["v_max"]),)
 
     def update(self, t_s, u):
-        self.cmd_rate.commit(u[0])
-        self.rate.commit(u[1])
+        rate, cmd_rate = self._rates
+        self.cmd_rate.advance(u[0], cmd_rate)
+        self.rate.advance(u[1], rate)
 
 
 def fin_servo_lqr_gain(K_m: float, tau_m_s: float, q_angle: float, q_rate: float, r: float):
@@ -173,11 +179,12 @@ class LqrFin(_FinController):
 
     def output(self, t_s, u):
         p = self.p
-        v = -(self.k_angle * (u[1] - u[0]) + self.k_rate * self.rate.peek(u[1]))
+        self._rate = self.rate.peek(u[1])
+        v = -(self.k_angle * (u[1] - u[0]) + self.k_rate * self._rate)
         return (self.ops.clip(v, p["v_min"], p["v_max"]),)
 
     def update(self, t_s, u):
-        self.rate.commit(u[1])
+        self.rate.advance(u[1], self._rate)
 
 
 class HeadingAutopilot(Block):

@@ -59,6 +59,11 @@ class FilteredDerivative:
         self.prev = x
         return self.y
 
+    def advance(self, x, y):
+        """Advance with ``x`` whose estimate ``y = peek(x)`` the caller already has."""
+        self.y = y
+        self.prev = x
+
 
 class PidCore:
     """PID with filtered derivative, output limits and anti-windup.
@@ -90,15 +95,15 @@ class PidCore:
     def output(self, error, measurement):
         ops = self.ops
         d_in = -measurement if self.on_measurement else error
-        d = self.kd * self.deriv.peek(d_in)
-        u_raw = self.kp * error + self.integral + d
+        rate = self.deriv.peek(d_in)
+        u_raw = self.kp * error + self.integral + self.kd * rate
         u = ops.clip(u_raw, self.lo, self.hi)
-        self._pending = (error, d_in, u_raw, u)
+        self._pending = (error, d_in, rate, u_raw, u)
         return u
 
     def update(self):
-        error, d_in, u_raw, u = self._pending
-        self.deriv.commit(d_in)
+        error, d_in, rate, u_raw, u = self._pending
+        self.deriv.advance(d_in, rate)
         step = self.ki * error * self.dt
         if self.mode == "clamp":
             pushing_out = ((u_raw > self.hi) & (error > 0)) | ((u_raw < self.lo) & (error < 0))

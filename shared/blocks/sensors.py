@@ -22,6 +22,10 @@ class _Sampled(Block):
 
     kind = "sensor"
 
+    def configure(self):
+        # A device at least as fast as the tick samples every tick: no timing to keep.
+        self.every_tick = self.p["rate_hz"] * self.dt >= 1.0 - 1e-9
+
     def reset(self):
         self.next_sample_s = 0.0
         self.held = None
@@ -43,6 +47,8 @@ class _Sampled(Block):
         return self.ops.round(x / resolution) * resolution
 
     def output(self, t_s, u):
+        if self.every_tick:
+            return self.measure(u)
         if self.due(t_s):
             self.held = self.measure(u)
         return self.held
