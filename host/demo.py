@@ -1,7 +1,9 @@
 """``auvrig demo``: the main job on embedded defaults.
 
-1. starts a target daemon as a subprocess on loopback (the vehicle is simulated
-   inside the model until the driver back-ends arrive; peer mode, no router);
+1. starts a target daemon as a subprocess on loopback (peer mode, no router)
+   with simulated drivers (``--config sim-pool``: the simulated PC104 card, an
+   NMEA compass on a pseudo-terminal, the analog altimeter; the virtual
+   vehicle behind them);
 2. downloads ``paper-pool``, starts it in real time;
 3. tunes a controller parameter live part-way (the fin controller's gain);
 4. disconnects the host while the target runs on standalone, then reconnects;
@@ -50,11 +52,12 @@ def run_demo(out_dir: Path, echo: Callable[[str], None] = print, run_s: float = 
         name, endpoint = "auv1", f"tcp/127.0.0.1:{_free_port()}"
         log_dir = out_dir / "target-logs"
         exe = Path(sys.executable).with_name("auvrig")
-        echo(f"starting a target on {endpoint} (vehicle simulated in the model; "
-             f"logs in {log_dir})")
+        echo(f"starting a target on {endpoint} with simulated drivers (PC104 DAQ, NMEA "
+             f"compass on a pty, analog altimeter); logs in {log_dir}")
         daemon = subprocess.Popen([str(exe), "target", "serve", "--listen", endpoint,
-                                   "--log-dir", str(log_dir)], stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL, start_new_session=True)
+                                   "--log-dir", str(log_dir), "--config", "sim-pool"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  start_new_session=True)
     else:
         name, endpoint = remote
         echo(f"using target '{name}' via {endpoint}")
