@@ -498,6 +498,62 @@ def logs_pull(ctx, run, out_dir, json_out):
 
 
 @cli.group()
+def sysid():
+    """System identification: the paper's methods."""
+
+
+@sysid.command("damping")
+@click.option("--table", "table", required=True, metavar="FILE.csv",
+              help="Steady speeds and the forces that held them: columns speed, force (SI).")
+@click.option("--axis", type=click.Choice(["surge", "sway", "yaw"]), default="surge",
+              show_default=True)
+@click.option("--plot", metavar="FIG.png", help="Also draw the points and both fits.")
+@json_option
+def sysid_damping(table, axis, plot, json_out):
+    """Per-point X_uu = tau/u^2 (the paper's Table 1) and quadratic / linear+quadratic fits."""
+    from .sysid.damping import AXES, identify_damping
+    from .sysid.tables import read_columns
+
+    cols = read_columns(table, ["speed", "force"], min_rows=3)
+    r = identify_damping(cols["speed"], cols["force"], axis)
+    lin, quad = AXES[axis]
+    if json_out != "-":
+        for p in r["points"]:
+            c = "-" if p[quad] is None else f"{p[quad]:.3f}"
+            click.echo(f"  speed {p['speed']:7.3f}  force {p['force']:8.3f}  {quad} {c}")
+        q, lq = r["quadratic"], r["linear_quadratic"]
+        click.echo(f"grand average {quad} {r['grand_average'][quad]:.3f} (as the paper's table)")
+        click.echo(f"quadratic:        {quad} = {q[quad]:.4f}  95% [{q[quad + '_ci95'][0]:.4f}, "
+                   f"{q[quad + '_ci95'][1]:.4f}]")
+        click.echo(f"linear+quadratic: {lin} = {lq[lin]:.4f} [{lq[lin + '_ci95'][0]:.4f}, "
+                   f"{lq[lin + '_ci95'][1]:.4f}], {quad} = {lq[quad]:.4f} "
+                   f"[{lq[quad + '_ci95'][0]:.4f}, {lq[quad + '_ci95'][1]:.4f}]")
+        click.echo(f"the data support: {r['supported']} (F test p = {r['f_test_p']:.3g})")
+    if plot:
+        from .report import damping_figure
+
+        r["figure"] = str(damping_figure(cols["speed"], cols["force"], r, plot))
+    emit_json(json_out, r)
+
+
+@sysid.command("added-mass")
+@click.option("--length", "length_m", type=float, required=True, help="Hull length (m).")
+@click.option("--diameter", "diameter_m", type=float, required=True, help="Hull diameter (m).")
+@click.option("--rho", "rho", type=float, default=1000.0, show_default=True,
+              help="Water density (kg/m^3).")
+@json_option
+def sysid_added_mass(length_m, diameter_m, rho, json_out):
+    """Slender-body strip-theory added mass of a cylinder-like hull (Fossen)."""
+    from .sysid.added_mass import added_mass
+
+    r = added_mass(length_m, diameter_m, rho)
+    if json_out != "-":
+        for k in ("X_udot", "Y_vdot", "N_rdot"):
+            click.echo(f"{k:7s} = {r[k]:9.3f} {r['units'][k]:7s} ({r['methods'][k]})")
+    emit_json(json_out, r)
+
+
+@cli.group()
 def compass():
     """Compass tools."""
 

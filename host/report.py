@@ -104,3 +104,25 @@ def _mark_param_changes(log: RunLog, axes) -> None:
 def is_pool_run(log: RunLog) -> bool:
     need = {"x_m", "y_m", "heading_deg", "fin_rad", "range_m"}
     return need <= set(log.signals)
+
+
+def damping_figure(speed, force, result, path) -> Path:
+    """Steady-speed points with the quadratic and linear+quadratic fits."""
+    axis = result["axis"]
+    lin = {"surge": "X_u", "sway": "Y_v", "yaw": "N_r"}[axis]
+    quad = {"surge": "X_uu", "sway": "Y_vv", "yaw": "N_rr"}[axis]
+    u = np.linspace(min(0.0, float(np.min(speed))), float(np.max(speed)), 100)
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    ax.plot(speed, force, "o", label="measured")
+    q, lq = result["quadratic"], result["linear_quadratic"]
+    ax.plot(u, q[quad] * u * np.abs(u), label=f"quadratic {quad}={q[quad]:.3f}")
+    ax.plot(u, lq[lin] * u + lq[quad] * u * np.abs(u), "--",
+            label=f"linear+quadratic {lin}={lq[lin]:.3f}, {quad}={lq[quad]:.3f}")
+    ax.set_xlabel("speed")
+    ax.set_ylabel("force")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{axis} damping; supported: {result['supported']}")
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
