@@ -536,6 +536,45 @@ def sysid_damping(table, axis, plot, json_out):
     emit_json(json_out, r)
 
 
+@sysid.command("thruster")
+@click.option("--table", metavar="FILE.csv", help="Thrust tests: columns voltage, thrust.")
+@click.option("--speed", "speed_file", metavar="FILE.csv",
+              help="Propeller record: t_s, voltage and speed_rps (or counts with --cpr).")
+@click.option("--cpr", type=int, default=24, show_default=True,
+              help="Encoder counts per revolution (when the record has counts).")
+@json_option
+def sysid_thruster(table, speed_file, cpr, json_out):
+    """Thrust per volt (eq. 7a, correlation factor) and the propeller's FOPDT speed model."""
+    from .sysid.tables import read_columns
+    from .sysid.thruster import fit_fopdt, fit_thrust, speed_from_counts
+
+    if not table and not speed_file:
+        raise AuvrigError("give --table (thrust tests), --speed (a speed record) or both")
+    out = {}
+    if table:
+        cols = read_columns(table, ["voltage", "thrust"], min_rows=3)
+        out["thrust"] = r = fit_thrust(cols["voltage"], cols["thrust"])
+        click.echo(f"f_T = {r['f_T']:.3f} N/V, 95% [{r['f_T_ci95'][0]:.3f}, "
+                   f"{r['f_T_ci95'][1]:.3f}], correlation {r['correlation']:.3f}",
+                   err=json_out == "-")
+    if speed_file:
+        import numpy as np
+
+        with open(speed_file, encoding="utf-8") as fh:
+            header = [h.strip() for h in fh.readline().split(",")]
+        if "counts" in header and "speed_rps" not in header:
+            cols = read_columns(speed_file, ["t_s", "voltage", "counts"], min_rows=20)
+            speed = speed_from_counts(cols["t_s"], cols["counts"], cpr)
+        else:
+            cols = read_columns(speed_file, ["t_s", "voltage", "speed_rps"], min_rows=20)
+            speed = cols["speed_rps"]
+        out["speed"] = r = fit_fopdt(cols["t_s"], cols["voltage"], np.asarray(speed))
+        click.echo(f"propeller: gain {r['gain']:.4f} rev/s/V, time constant "
+                   f"{r['time_constant_s']:.3f} s, dead time {r['delay_s']:.2f} s, "
+                   f"fit {r['fit_percent']:.1f} %", err=json_out == "-")
+    emit_json(json_out, out)
+
+
 @sysid.command("added-mass")
 @click.option("--length", "length_m", type=float, required=True, help="Hull length (m).")
 @click.option("--diameter", "diameter_m", type=float, required=True, help="Hull diameter (m).")

@@ -100,3 +100,48 @@ def test_strip_theory_gives_the_papers_sway_added_mass():
     assert json.loads(r.stdout)["Y_vdot"] == pytest.approx(-29.45, abs=0.01)
     r = run_cli("sysid", "added-mass", "--length", "0.2", "--diameter", "0.25")
     assert r.returncode == 1 and "slender" in r.stderr
+
+
+def test_thrust_fit_and_correlation(tmp_path):
+    rng = np.random.default_rng(2)
+    v = np.linspace(0.2, 1.0, 15)
+    thrust = 4.03 * v + rng.normal(0, 0.05, v.size)
+    path = tmp_path / "thrust.csv"
+    path.write_text("voltage,thrust\n" + "".join(f"{a},{b}\n" for a, b in zip(v, thrust,
+                                                                             strict=True)))
+    r = run_cli("sysid", "thruster", "--table", str(path), "--json", "-")
+    data = json.loads(r.stdout)["thrust"]
+    assert data["f_T"] == pytest.approx(4.03, abs=0.05)
+    assert data["f_T_ci95"][0] < 4.03 < data["f_T_ci95"][1]
+    assert 0.99 < data["correlation"] <= 1.0
+
+
+def test_fopdt_fit_recovers_the_papers_propeller_model_from_encoder_counts(tmp_path):
+    # Simulate the paper's propeller (K 0.028... here 0.9 rev/s/V so 24-count encoders
+    # resolve it, 1 s dead time, 0.3 s lag) with the project's block, read through an
+    # encoder, and fit it back.
+    from auvrig.shared.blocks import registry
+    from auvrig.shared.blocks.base import BlockContext
+
+    dt = 0.01
+    prop = registry()["propeller"]("p", {"gain_rps_per_v": 0.9, "delay_s": 1.0,
+                                         "time_constant_s": 0.3}, BlockContext(dt_s=dt))
+    enc = registry()["encoder"]("e", {"cpr": 24}, BlockContext(dt_s=dt))
+    t = np.arange(0, 12, dt)
+    v = np.where(t >= 1.0, 8.0, 0.0)
+    counts = []
+    for k, vk in enumerate(v):
+        s = prop.output(k * dt, (vk,))[0]
+        counts.append(enc.output(k * dt, (s,))[0])
+        enc.update(k * dt, (s,))
+        prop.update(k * dt, (vk,))
+    path = tmp_path / "step.csv"
+    path.write_text("t_s,voltage,counts\n" + "".join(
+        f"{a:.2f},{b},{c}\n" for a, b, c in zip(t, v, counts, strict=True)))
+    r = run_cli("sysid", "thruster", "--speed", str(path), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    fit = json.loads(r.stdout)["speed"]
+    assert fit["gain"] == pytest.approx(0.9, rel=0.05)
+    # The encoder's 0.5 s differencing window adds about 0.25 s of apparent delay/lag.
+    assert 1.0 <= fit["delay_s"] + fit["time_constant_s"] <= 1.3 + 0.3 + 0.3
+    assert fit["fit_percent"] > 80

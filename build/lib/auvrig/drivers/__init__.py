@@ -1,0 +1,1 @@
+"""auvrig.drivers: role interfaces and back-ends (simulated PC104 DAQ, compass, altimeter)."""

@@ -1,0 +1,274 @@
+"""The host's Python API to a target: ``Target`` (used by the CLI, scripts and campaigns).
+
+    from auvrig.host.client import Target
+    with Target("auv1", connect="tcp/127.0.0.1:7447") as t:
+        t.load("paper-pool"); t.start()
+        tick = t.set_params({"fin_ctrl.K": 1.5})   # the tick it took effect on
+        t.watch(["heading_deg"], print, duration_s=5)
+        t.stop(); t.pull(t.logs()[-1]["run"], "logs/")
+
+Every call has a timeout; an unreachable target raises :class:`Unreachable`,
+a refused request :class:`auvrig.shared.codec.RemoteError` with the target's
+one-line reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from auvrig.shared import codec
+from auvrig.shared import topics as T
+from auvrig.shared.errors import AuvrigError
+from auvrig.shared.model import load_model
+from auvrig.shared.tomlio import read_toml
+from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
+
+CHUNK_BYTES = 4 << 20
+
+
+class Unreachable(AuvrigError):
+    """No target answered within the timeout."""
+
+
+class Target:
+    """A connection to one target (``auvrig/<name>/...``)."""
+
+    def __init__(self, name: str = "auv1", connect: str | list[str] | None = DEFAULT_ENDPOINT,
+                 timeout_s: float = 5.0, zenoh: dict[str, Any] | None = None,
+                 mode: str = "peer"):
+        if not T.TARGET_NAME.fullmatch(name):
+            raise AuvrigError(f"target name {name!r}: use 1-64 of A-Z a-z 0-9 _ -")
+        self.name = name
+        self.timeout_s = timeout_s
+        endpoints = [connect] if isinstance(connect, str) else list(connect or [])
+        self.endpoints = endpoints
+        self.session = open_session(session_config(mode, None, endpoints, zenoh))
+        self._answered_at = -1e9
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    # --- plumbing ----------------------------------------------------------------
+    def _get(self, topic: str, request: dict | None, timeout_s: float | None) -> bytes:
+        import zenoh
+
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout
+        payload = codec.encode(request or {})
+        # A query only reaches queryables known when it is sent, so first wait
+        # (up to the timeout) for the target's token; then send exactly once, as
+        # requests such as start or a parameter set must not be repeated.
+        if time.monotonic() - self._answered_at > 1.0:
+            while not self.alive(min(0.3, max(0.05, deadline - time.monotonic()))):
+                if time.monotonic() >= deadline:
+                    raise self._unreachable(timeout)
+                time.sleep(0.05)
+        replies = self.session.get(T.key(self.name, topic), payload=payload,
+                                   timeout=max(0.1, deadline - time.monotonic()),
+                                   congestion_control=zenoh.CongestionControl.BLOCK)
+        for reply in replies:
+            if reply.ok is not None:
+                self._answered_at = time.monotonic()
+                return reply.ok.payload.to_bytes()
+            raise AuvrigError(f"target '{self.name}': {reply.err.payload.to_bytes()!r}")
+        raise self._unreachable(timeout)
+
+    def _unreachable(self, timeout: float) -> Unreachable:
+        where = ", ".join(self.endpoints) or "the network"
+        return Unreachable(f"target '{self.name}' did not answer within {timeout:g} s "
+                           f"(via {where})")
+
+    def request(self, topic: str, request: dict | None = None,
+                timeout_s: float | None = None) -> dict[str, Any]:
+        """Send one query and return the reply object (``ok`` removed)."""
+        reply = codec.decode_reply(self._get(topic, request, timeout_s))
+        reply.pop("ok", None)
+        return reply
+
+    def alive(self, timeout_s: float = 1.0) -> bool:
+        """Whether the target's liveliness token is present."""
+        replies = self.session.liveliness().get(T.key(self.name, "alive"), timeout=timeout_s)
+        return any(r.ok is not None for r in replies)
+
+    def wait_alive(self, timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.alive(0.3):
+                return
+            time.sleep(0.05)
+        raise Unreachable(f"target '{self.name}' not seen within {timeout_s:g} s")
+
+    # --- model, run ----------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        return self.request("q/status")
+
+    def load(self, model: str | Path) -> dict[str, Any]:
+        """Download a model (a file path or a preset name); it is validated locally first."""
+        spec = load_model(model)
+        return self.request("q/load", {"model_text": spec.source_text,
+                                       "source": spec.source_name})
+
+    def load_text(self, text: str, source: str = "<host>") -> dict[str, Any]:
+        """Download model text as it is (validated by the target only)."""
+        return self.request("q/load", {"model_text": text, "source": source})
+
+    def start(self) -> dict[str, Any]:
+        return self.request("q/start")
+
+    def stop(self) -> dict[str, Any]:
+        return self.request("q/stop", timeout_s=max(self.timeout_s, 35.0))
+
+    def signals(self) -> list[dict[str, Any]]:
+        return self.request("q/signals")["signals"]
+
+    # --- parameters ----------------------------------------------------------------
+    def params(self) -> list[dict[str, Any]]:
+        """Every parameter: ``name, value, min, max, units, tunable, doc``."""
+        return self.request("q/params/list")["params"]
+
+    def get(self, name: str) -> Any:
+        for row in self.params():
+            if row["name"] == name:
+                return row["value"]
+        raise AuvrigError(f"target '{self.name}' has no parameter '{name}'")
+
+    def set_params(self, values: dict[str, Any]) -> int | None:
+        """Set many values at once (all or none); returns the tick they took effect on."""
+        return self.request("q/params/set", {"values": values})["tick"]
+
+    def dump(self, path: str | Path) -> Path:
+        """Write the running values as TOML ``{"block.param" = value}``."""
+        table = {row["name"]: row["value"] for row in self.params()}
+        path = Path(path)
+        path.write_text(tomli_w.dumps({"params": table}))
+        return path
+
+    @staticmethod
+    def read_param_file(path: str | Path) -> dict[str, Any]:
+        table = read_toml(path, "parameter file").get("params")
+        if not isinstance(table, dict):
+            raise AuvrigError(f"{path}: needs a [params] table of \"block.param\" = value")
+        return table
+
+    def diff(self, path: str | Path, rows: list[dict[str, Any]] | None = None
+             ) -> list[dict[str, Any]]:
+        """Parameters whose file value differs from the running one (``rows``: a fresh list)."""
+        wanted = self.read_param_file(path)
+        running = {row["name"]: row["value"] for row in (rows or self.params())}
+        out = []
+        for name, value in wanted.items():
+            if name not in running:
+                out.append({"name": name, "file": value, "running": None})
+            elif running[name] != value:
+                out.append({"name": name, "file": value, "running": running[name]})
+        return out
+
+    def load_params(self, path: str | Path) -> int | None:
+        """Apply a dump's values that differ from the running ones, in one atomic set.
+
+        Read-only parameters are skipped (a dump holds them too); names the
+        target does not know are sent, so the target refuses the set whole.
+        """
+        rows = self.params()
+        read_only = {row["name"] for row in rows if not row["tunable"]}
+        changed = {d["name"]: d["file"] for d in self.diff(path, rows)
+                   if d["name"] not in read_only}
+        return self.set_params(changed) if changed else None
+
+    # --- live signals --------------------------------------------------------------
+    def watch(self, signals: list[str], callback: Callable[[dict[str, Any]], None],
+              duration_s: float | None = None, stop: threading.Event | None = None) -> None:
+        """Call ``callback({tick, t_s, signals})`` for each telemetry sample, filtered.
+
+        Runs until ``duration_s`` has passed or ``stop`` is set.
+        """
+        wanted = set(signals)
+
+        def on_sample(sample):
+            try:
+                msg = codec.decode(sample.payload.to_bytes())
+            except codec.CodecError:
+                return
+            sig = msg.get("signals", {})
+            if wanted and not wanted & set(sig):
+                return
+            msg["signals"] = {k: v for k, v in sig.items() if not wanted or k in wanted}
+            callback(msg)
+
+        sub = self.session.declare_subscriber(T.key(self.name, "telemetry"), on_sample)
+        try:
+            end = None if duration_s is None else time.monotonic() + duration_s
+            stop = stop or threading.Event()
+            while not stop.is_set() and (end is None or time.monotonic() < end):
+                stop.wait(0.05)
+        finally:
+            sub.undeclare()
+
+    # --- logs ------------------------------------------------------------------------
+    def logs(self) -> list[dict[str, Any]]:
+        """The target's runs: ``run, model, start, stop, size, sha256``."""
+        return self.request("q/logs/list")["runs"]
+
+    def read_chunk(self, run: str, offset: int, length: int) -> tuple[dict, bytes]:
+        return codec.unpack_blob(self._get("q/logs/read", {"run": run, "offset": offset,
+                                                           "length": length}, None))
+
+    def pull(self, run: str, out_dir: str | Path = ".", progress=None,
+             chunk_bytes: int = CHUNK_BYTES) -> Path:
+        """Download a closed run's log into ``out_dir/<run>.mcap``.
+
+        Resumes a ``.part`` file left by an interrupted pull, verifies the
+        SHA-256 from the manifest, and renames to the final name only then.
+        ``progress(done_bytes, total_bytes)`` is called after each chunk.
+        """
+        entry = next((r for r in self.logs() if r.get("run") == run), None)
+        if entry is None:
+            raise AuvrigError(f"target '{self.name}' has no run '{run}'")
+        if entry.get("stop") is None or not entry.get("sha256"):
+            raise AuvrigError(f"run '{run}' is still being written; stop it first")
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        final = out_dir / f"{run}.mcap"
+        part = final.with_name(final.name + ".part")
+        size = int(entry["size"])
+        done = part.stat().st_size if part.exists() else 0
+        if done > size:
+            part.unlink()
+            done = 0
+        with open(part, "ab") as fh:
+            while done < size:
+                meta, data = self.read_chunk(run, done, min(chunk_bytes, size - done))
+                if meta.get("offset") != done or not data:
+                    raise AuvrigError(f"run '{run}': bad chunk at offset {done}")
+                fh.write(data)
+                done += len(data)
+                if progress is not None:
+                    progress(done, size)
+            fh.flush()
+            os.fsync(fh.fileno())
+        h = hashlib.sha256()
+        with open(part, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        if h.hexdigest() != entry["sha256"]:
+            part.unlink()
+            raise AuvrigError(f"run '{run}': SHA-256 mismatch after download (removed); "
+                              "pull again")
+        part.replace(final)
+        return final

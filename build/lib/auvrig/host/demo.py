@@ -1,0 +1,160 @@
+"""``auvrig demo``: the main job on embedded defaults.
+
+1. starts a target daemon as a subprocess on loopback (peer mode, no router)
+   with simulated drivers (``--config sim-pool``: the simulated PC104 card, an
+   NMEA compass on a pseudo-terminal, the analog altimeter; the virtual
+   vehicle behind them);
+2. downloads ``paper-pool``, starts it in real time;
+3. tunes a controller parameter live part-way (the fin controller's gain);
+4. disconnects the host while the target runs on standalone, then reconnects;
+5. stops the run, pulls the log (SHA-256 checked), and writes a report: PNG
+   figures and a short HTML page (track, heading, fin, altimeter, the
+   parameter change marked), whose path it prints.
+
+``offline=True`` runs the same model in logical time instead (no daemon).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from auvrig.shared.model import load_model
+from auvrig.shared.runlog import read_run
+
+from .metrics import pool_metrics
+from .report import pool_figure, signals_figure
+
+TUNED = ("fin_ctrl.K", 1.5)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_demo(out_dir: Path, echo: Callable[[str], None] = print, run_s: float = 40.0,
+             offline: bool = False, remote: tuple[str, str] | None = None) -> dict[str, Any]:
+    """Run the demo; ``remote=(name, endpoint)`` uses that target instead of starting one."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if offline:
+        return _offline(out_dir, echo)
+    daemon = None
+    if remote is None:
+        name, endpoint = "auv1", f"tcp/127.0.0.1:{_free_port()}"
+        log_dir = out_dir / "target-logs"
+        exe = Path(sys.executable).with_name("auvrig")
+        echo(f"starting a target on {endpoint} with simulated drivers (PC104 DAQ, NMEA "
+             f"compass on a pty, analog altimeter); logs in {log_dir}")
+        daemon = subprocess.Popen([str(exe), "target", "serve", "--listen", endpoint,
+                                   "--log-dir", str(log_dir), "--config", "sim-pool"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  start_new_session=True)
+    else:
+        name, endpoint = remote
+        echo(f"using target '{name}' via {endpoint}")
+    try:
+        return _session(out_dir, echo, run_s, name, endpoint)
+    finally:
+        if daemon is not None:
+            daemon.terminate()
+            try:
+                daemon.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                daemon.kill()
+
+
+def _session(out_dir, echo, run_s, name, endpoint) -> dict[str, Any]:
+    """Load, start, tune, disconnect, reconnect, stop, pull: the host's side of the demo."""
+    from .client import Target
+
+    t0 = time.monotonic()
+    with Target(name, endpoint, timeout_s=10.0) as t:
+        t.wait_alive(20.0)
+        spec_info = t.load("paper-pool")
+        run = t.start()["run"]
+        echo(f"loaded {spec_info['model']}, started run {run} in real time")
+        time.sleep(8.0)
+        tick = t.set_params({TUNED[0]: TUNED[1]})
+        echo(f"t = {time.monotonic() - t0:4.1f} s: set {TUNED[0]} = {TUNED[1]} "
+             f"(took effect on tick {tick})")
+    echo(f"t = {time.monotonic() - t0:4.1f} s: host disconnected; the target runs on")
+    time.sleep(12.0)
+    with Target(name, endpoint, timeout_s=10.0) as t:
+        st = t.status()
+        echo(f"t = {time.monotonic() - t0:4.1f} s: reconnected: {st['state']}, "
+             f"{st['ticks']} ticks, {st['overruns']} overruns")
+        time.sleep(max(0.0, run_s - (time.monotonic() - t0)))
+        final = t.status()
+        t.stop()
+        path = t.pull(run, out_dir)
+        echo(f"t = {time.monotonic() - t0:4.1f} s: stopped and pulled {path.name}")
+    return _report(out_dir, path, echo, final)
+
+
+def _offline(out_dir: Path, echo) -> dict[str, Any]:
+    from auvrig.target.offline import run_offline  # an offline run: host may start one
+
+    path = out_dir / "paper-pool.mcap"
+    res = run_offline(load_model("paper-pool"), out=path)
+    echo(f"offline: {res.ticks} ticks in {res.wall_s:.2f} s "
+         f"({res.real_time_factor:.0f}x real time)")
+    return _report(out_dir, path, echo, None)
+
+
+def _report(out_dir: Path, log_path: Path, echo, status) -> dict[str, Any]:
+    log = read_run(log_path)
+    m = pool_metrics(log)
+    fig = pool_figure(log, out_dir / "paper-pool.png",
+                      title="paper-pool: obstacle avoidance at the pool wall")
+    extra = signals_figure(log, out_dir / "paper-pool-signals.png",
+                           ["thruster_v", "prop_speed_rps", "u_mps", "fin_cmd_v",
+                            "mission_phase"])
+    changes = [p for p in log.params if p.get("source") != "initial"]
+    page = out_dir / "report.html"
+    rows = "".join(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(_fmt(v))}</td></tr>"
+                   for k, v in m.items())
+    change_rows = "".join(
+        f"<li>tick {c['tick']} (t = {c['t_s']:.2f} s): {html.escape(c['name'])} = "
+        f"{html.escape(str(c['value']))} ({html.escape(c['source'])})</li>" for c in changes)
+    timing = ""
+    if status:
+        w, e = status["wake_latency_us"], status["tet_us"]
+        timing = (f"<p>Real-time loop: {status['ticks']} ticks at {status['rate_hz']:g} Hz, "
+                  f"{status['overruns']} overruns; wake-up latency p50 {w['p50']:.0f} us, "
+                  f"p99 {w['p99']:.0f} us; TET p50 {e['p50']:.0f} us, p99 {e['p99']:.0f} us."
+                  "</p>")
+    page.write_text(f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>auvrig demo: paper-pool</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}
+td{{padding:2px 12px}}</style></head><body>
+<h1>paper-pool: obstacle avoidance at the pool wall</h1>
+<p>Run <code>{html.escape(log.metadata['auvrig.run'].get('run_id', ''))}</code> of model
+<code>{html.escape(log.metadata['auvrig.model'].get('name', ''))}</code>
+({len(log.t_s)} logged ticks{', cut short' if log.truncated else ''}).</p>
+{timing}
+<h2>Figures of merit</h2><table>{rows}</table>
+<h2>Parameter changes</h2><ul>{change_rows or '<li>none</li>'}</ul>
+<img src="{fig.name}" width="100%"><img src="{extra.name}" width="100%">
+</body></html>
+""")
+    if m["detected"]:
+        echo(f"  wall seen at t = {m['detect_t_s']:.1f} s (range {m['detect_range_m']:.2f} m); "
+             f"turned {m['turn_deg']:.1f} deg; hull's closest approach "
+             f"{m['clearance_m']:.2f} m; touched: {'yes' if m['touched'] else 'no'}")
+    echo(f"log:    {log_path}")
+    echo(f"report: {page}")
+    return {"log": str(log_path), "report": str(page), "figures": [str(fig), str(extra)],
+            "pool": m, "param_changes": changes, "status": status}
+
+
+def _fmt(v) -> str:
+    return f"{v:.3f}" if isinstance(v, float) else json.dumps(v)

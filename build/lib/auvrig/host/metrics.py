@@ -1,0 +1,78 @@
+"""Figures of merit computed from a run log (pool test now; campaigns add more)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from auvrig.shared.errors import LogError
+from auvrig.shared.runlog import RunLog
+
+
+def _param_by_suffix(params: dict[str, Any], suffix: str) -> Any:
+    hits = [v for k, v in params.items() if k.endswith(suffix)]
+    if not hits:
+        raise LogError(f"the log has no parameter '*{suffix}'")
+    return hits[0]
+
+
+def pool_geometry(log: RunLog) -> dict[str, float]:
+    """Pool walls (m) and vehicle length (m) from the logged initial parameters."""
+    p = log.initial_params()
+    geo = {k: float(_param_by_suffix(p, f".{k}")) for k in
+           ("x_min_m", "x_max_m", "y_min_m", "y_max_m")}
+    geo["length_m"] = float(_param_by_suffix(p, ".L"))
+    return geo
+
+
+def pool_metrics(log: RunLog) -> dict[str, Any]:
+    """The pool test's figures: detection, the first turn, wall clearance.
+
+    ``clearance_m`` is the smallest distance from the vehicle's hull (its centre
+    minus half its length, a conservative circle) to any wall; ``touched`` says
+    whether it ever reached 0. ``turn_deg`` is the heading change from the
+    detection to the settled heading (mean over the last 10 s of the first hold,
+    or of the run); ``settle_spread_deg`` the heading's spread over that window.
+    """
+    t = log.t_s
+    x, y = log.signal("x_m"), log.signal("y_m")
+    psi = log.signal("psi_rad")
+    phase = log.signal("mission_phase")
+    rng = log.signal("range_m")
+    geo = pool_geometry(log)
+    wall_dist = np.minimum.reduce([x - geo["x_min_m"], geo["x_max_m"] - x,
+                                   y - geo["y_min_m"], geo["y_max_m"] - y])
+    clearance = wall_dist - 0.5 * geo["length_m"]
+    out: dict[str, Any] = {
+        "clearance_m": float(clearance.min()),
+        "touched": bool(clearance.min() <= 0.0),
+        "detected": bool((phase > 0).any()),
+    }
+    if not out["detected"]:
+        return out
+    i0 = int(np.argmax(phase > 0))
+    hold = np.nonzero(phase >= 3)[0]
+    # The first hold lasts until the next detection (phase leaves 3), or to the end.
+    if hold.size:
+        h0 = hold[0]
+        after = np.nonzero(phase[h0:] < 3)[0]
+        h1 = h0 + after[0] if after.size else len(t)
+    else:
+        h0 = h1 = len(t)
+    window = (t >= t[h1 - 1] - 10.0) & (np.arange(len(t)) >= h0) & (np.arange(len(t)) < h1)
+    psi_deg = np.degrees(np.unwrap(psi))
+    if window.any():
+        settled = float(psi_deg[window].mean())
+        spread = float(psi_deg[window].max() - psi_deg[window].min())
+    else:
+        settled, spread = float(psi_deg[-1]), math.nan
+    out.update({
+        "detect_t_s": float(t[i0]),
+        "detect_range_m": float(rng[i0]),
+        "turn_deg": settled - float(psi_deg[i0]),
+        "settle_spread_deg": spread,
+        "hold_t_s": float(t[h0]) if h0 < len(t) else None,
+    })
+    return out

@@ -1,0 +1,128 @@
+"""Figures of run logs (PNG, matplotlib's Agg back-end: no screen needed)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from auvrig.shared.runlog import RunLog  # noqa: E402
+
+from .metrics import pool_geometry  # noqa: E402
+
+
+def pool_figure(log: RunLog, path: str | Path, title: str | None = None) -> Path:
+    """Track with the pool walls, heading, fin angle and altimeter range, as one PNG."""
+    t = log.t_s
+    s = log.signals
+    geo = pool_geometry(log)
+    fig, ax = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
+    a = ax[0, 0]
+    xw = [geo["x_min_m"], geo["x_max_m"], geo["x_max_m"], geo["x_min_m"], geo["x_min_m"]]
+    yw = [geo["y_min_m"], geo["y_min_m"], geo["y_max_m"], geo["y_max_m"], geo["y_min_m"]]
+    a.plot(yw, xw, color="0.3", lw=2, label="pool walls")
+    a.plot(s["y_m"], s["x_m"], color="C0", label="track")
+    a.plot(s["y_m"][0], s["x_m"][0], "o", color="C2", label="start")
+    if "mission_phase" in s and (s["mission_phase"] > 0).any():
+        i = int(np.argmax(s["mission_phase"] > 0))
+        a.plot(s["y_m"][i], s["x_m"][i], "x", color="C3", ms=10, label="wall seen")
+    a.set_xlabel("y east (m)")
+    a.set_ylabel("x north (m)")
+    a.set_aspect("equal")
+    a.legend(loc="best", fontsize=8)
+    a.set_title("track")
+    a = ax[0, 1]
+    # Unwrapped (starting within +-180), so noise around north paints no 0-360
+    # stripes; the target is drawn on the same turn as the heading.
+    heading = _unwrap_deg(s["heading_deg"])
+    heading -= 360.0 * np.round(heading[0] / 360.0)
+    a.plot(t, heading, label="compass heading")
+    if "target_heading_deg" in s:
+        target = s["target_heading_deg"]
+        target = target + 360.0 * np.round((heading - target) / 360.0)
+        a.plot(t, target, "--", label="turn target", alpha=0.7)
+    a.set_ylabel("heading (deg)")
+    a.set_xlabel("t (s)")
+    a.legend(fontsize=8)
+    a = ax[1, 0]
+    if "fin_cmd_rad" in s:
+        a.plot(t, np.degrees(s["fin_cmd_rad"]), label="fin command")
+    a.plot(t, np.degrees(s["fin_rad"]), label="fin angle")
+    a.set_ylabel("fin (deg)")
+    a.set_xlabel("t (s)")
+    a.legend(fontsize=8)
+    a = ax[1, 1]
+    a.plot(t, s["range_m"], label="altimeter range")
+    a.axhline(2.0, color="C3", ls=":", label="2 m")
+    a.set_ylabel("range (m)")
+    a.set_xlabel("t (s)")
+    a.legend(fontsize=8)
+    _mark_param_changes(log, ax.flat[1:])
+    fig.suptitle(title or f"{log.metadata.get('auvrig.model', {}).get('name', 'run')}")
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _unwrap_deg(deg):
+    return np.degrees(np.unwrap(np.radians(deg)))
+
+
+def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = None) -> Path:
+    """Any run: each signal (up to 8) against time, one panel each."""
+    names = signals or list(log.signals)[:8]
+    fig, axes = plt.subplots(len(names), 1, figsize=(9, 1.8 * len(names) + 0.6),
+                             sharex=True, constrained_layout=True, squeeze=False)
+    for a, name in zip(axes[:, 0], names, strict=True):
+        a.plot(log.t_s, log.signal(name))
+        a.set_ylabel(name, fontsize=8)
+    axes[-1, 0].set_xlabel("t (s)")
+    _mark_param_changes(log, axes[:, 0])
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _mark_param_changes(log: RunLog, axes) -> None:
+    for p in log.params:
+        if p.get("source") == "initial" or not math.isfinite(p.get("t_s", math.nan)):
+            continue
+        for a in axes:
+            a.axvline(p["t_s"], color="C5", ls="--", lw=0.8)
+        axes[0].annotate(f"{p['name']}={p['value']}", (p["t_s"], 1.0),
+                         xycoords=("data", "axes fraction"), fontsize=7, rotation=90,
+                         va="top", ha="right", color="C5")
+
+
+def is_pool_run(log: RunLog) -> bool:
+    need = {"x_m", "y_m", "heading_deg", "fin_rad", "range_m"}
+    return need <= set(log.signals)
+
+
+def damping_figure(speed, force, result, path) -> Path:
+    """Steady-speed points with the quadratic and linear+quadratic fits."""
+    axis = result["axis"]
+    lin = {"surge": "X_u", "sway": "Y_v", "yaw": "N_r"}[axis]
+    quad = {"surge": "X_uu", "sway": "Y_vv", "yaw": "N_rr"}[axis]
+    u = np.linspace(min(0.0, float(np.min(speed))), float(np.max(speed)), 100)
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    ax.plot(speed, force, "o", label="measured")
+    q, lq = result["quadratic"], result["linear_quadratic"]
+    ax.plot(u, q[quad] * u * np.abs(u), label=f"quadratic {quad}={q[quad]:.3f}")
+    ax.plot(u, lq[lin] * u + lq[quad] * u * np.abs(u), "--",
+            label=f"linear+quadratic {lin}={lq[lin]:.3f}, {quad}={lq[quad]:.3f}")
+    ax.set_xlabel("speed")
+    ax.set_ylabel("force")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{axis} damping; supported: {result['supported']}")
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

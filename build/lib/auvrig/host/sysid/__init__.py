@@ -1,0 +1,1 @@
+"""System identification on the host: the paper's methods (damping tests, added mass)."""

@@ -1,0 +1,473 @@
+"""Model files: TOML, declarative, validated completely before anything runs.
+
+Layout of a model file::
+
+    [model]
+    name = "fin-control"          # identifier-like, required
+    rate_hz = 200.0               # tick rate, > 0, required
+    duration_s = 5.0              # default length of an offline run
+    description = "..."
+
+    [[block]]
+    name = "servo"                # unique within the model
+    type = "fin_servo"            # a block type of the registry
+    side = "vehicle"              # "vehicle" or "controller"; default by kind
+    params = { K_m = 2.0 }        # anything left out takes the block's default
+    inputs = { voltage_v = "servo_v" }   # every input port names a signal
+    outputs = { angle_rad = "fin_rad" }  # optional; default "<block>.<port>"
+
+    [log]
+    signals = ["fin_rad", "servo_v"]     # or ["*"] for every signal
+    decimation = 1                       # log every n-th tick
+
+    [scale]                              # model uncertainty: factors on parameters
+    "servo.K_m" = 1.1
+
+The controller side never sees the plant: a controller-side block may read a
+vehicle-side signal only when a sensor block produces it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ..blocks import block_type
+from ..blocks.base import VEHICLE_KINDS, Block
+from ..errors import AuvrigError, ModelError, ParamError
+
+MAX_MODEL_BYTES = 1 << 20
+MAX_RATE_HZ = 10_000.0
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
+_SIGNAL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,127}")
+_TOP_KEYS = {"model", "block", "log", "scale"}
+_MODEL_KEYS = {"name", "rate_hz", "duration_s", "description"}
+_BLOCK_KEYS = {"name", "type", "side", "params", "inputs", "outputs"}
+_LOG_KEYS = {"signals", "decimation"}
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    """One validated block: full parameter values (defaults filled in) and its wiring."""
+
+    name: str
+    type: str
+    side: str
+    params: dict[str, Any]
+    inputs: dict[str, str]
+    outputs: dict[str, str]
+    line: int | None = None
+
+    @property
+    def cls(self) -> type[Block]:
+        return block_type(self.type)
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A validated model. Build one with :func:`load_model` or :func:`parse_model`."""
+
+    name: str
+    rate_hz: float
+    duration_s: float
+    description: str
+    blocks: tuple[BlockSpec, ...]
+    log_signals: tuple[str, ...]
+    log_decimation: int
+    scale: dict[str, float]
+    source_text: str
+    source_name: str
+    signal_units: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.source_text.encode()).hexdigest()
+
+    def block(self, name: str) -> BlockSpec:
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise ParamError(f"model '{self.name}' has no block '{name}'")
+
+    def param_names(self) -> list[str]:
+        return [f"{b.name}.{s.name}" for b in self.blocks for s in b.cls.params]
+
+    def param_value(self, full_name: str) -> Any:
+        block, pname = split_param_name(full_name)
+        b = self.block(block)
+        b.cls.param_spec(pname)
+        return b.params[pname]
+
+    def param_table(self) -> list[dict[str, Any]]:
+        """Every parameter with its value and schema (``name``, ``value``, ``min`` ...)."""
+        rows = []
+        for b in self.blocks:
+            for s in b.cls.params:
+                rows.append({"name": f"{b.name}.{s.name}", "value": b.params[s.name],
+                             **s.as_dict()})
+        return rows
+
+    def with_params(self, values: dict[str, Any], scales: dict[str, float] | None = None
+                    ) -> ModelSpec:
+        """A copy with parameter values replaced (validated whole) and factors applied.
+
+        ``values`` maps ``block.param`` to a value; ``scales`` maps a name or a
+        glob (``vehicle.*dot``) to a factor on a float parameter. Either all
+        changes are accepted or ParamError names the first bad one.
+        """
+        changes: dict[str, dict[str, Any]] = {}
+        for full, value in values.items():
+            block, pname = split_param_name(full)
+            spec = self.block(block).cls.param_spec(pname)
+            changes.setdefault(block, {})[pname] = spec.validate(value, f"block '{block}'")
+        for pattern, factor in (scales or {}).items():
+            _check_factor(pattern, factor)
+        blocks = []
+        for b in self.blocks:
+            if b.name in changes:
+                b = replace(b, params={**b.params, **changes[b.name]})
+                try:
+                    b.cls.check_params(b.params)
+                except ParamError as exc:
+                    raise ParamError(f"block '{b.name}': {exc}") from None
+            blocks.append(b)
+        blocks = _apply_scale(blocks, scales or {})
+        # Ports may depend on parameters (a selector's options): check the wiring again.
+        _check_wiring(blocks, self.source_name, self.source_text)
+        return replace(self, blocks=tuple(blocks), scale={**self.scale, **(scales or {})})
+
+
+def split_param_name(full: str) -> tuple[str, str]:
+    block, sep, pname = full.rpartition(".")
+    if not sep or not block or not pname:
+        raise ParamError(f"parameter name '{full}' must look like 'block.param'")
+    return block, pname
+
+
+# ---------------------------------------------------------------------------
+def load_model(ref: str | Path) -> ModelSpec:
+    """Load a model from a file path or a shipped preset name (``paper``, ``paper-pool`` ...)."""
+    path = Path(ref)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ModelError(f"{ref}: no such model file")
+        if path.stat().st_size > MAX_MODEL_BYTES:
+            raise ModelError(f"{ref}: model file larger than {MAX_MODEL_BYTES} bytes")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ModelError(f"{ref}: cannot read model file: {exc}") from None
+        return parse_model(text, str(ref))
+    name = str(ref)
+    if name not in preset_names():
+        raise ModelError(f"'{name}' is neither a model file nor a preset "
+                         f"(presets: {', '.join(preset_names())})")
+    text = resources.files("auvrig.shared.presets").joinpath(f"{name}.toml").read_text()
+    return parse_model(text, f"{name}.toml")
+
+
+def preset_names() -> list[str]:
+    files = resources.files("auvrig.shared.presets").iterdir()
+    return sorted(f.name[:-5] for f in files if f.name.endswith(".toml"))
+
+
+def parse_model(text: str | bytes, source: str = "<model>") -> ModelSpec:
+    """Validate a model file's text completely; raise ModelError with one line on any fault."""
+    if isinstance(text, bytes):
+        if len(text) > MAX_MODEL_BYTES:
+            raise ModelError(f"{source}: model file larger than {MAX_MODEL_BYTES} bytes")
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError:
+            raise ModelError(f"{source}: model file is not UTF-8 text") from None
+    if len(text) > MAX_MODEL_BYTES:
+        raise ModelError(f"{source}: model file larger than {MAX_MODEL_BYTES} bytes")
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError(f"{source}: not valid TOML: {exc}") from None
+    try:
+        return _build(doc, text, source)
+    except ModelError:
+        raise
+    except AuvrigError as exc:
+        raise ModelError(f"{source}: {exc}") from None
+    except RecursionError:
+        raise ModelError(f"{source}: model is nested too deeply") from None
+
+
+def _err(source: str, text: str, where: str, msg: str, needle: str | None = None) -> ModelError:
+    line = _line_of(text, needle) if needle else None
+    loc = f"{source}:{line}" if line else source
+    return ModelError(f"{loc}: {where}: {msg}" if where else f"{loc}: {msg}")
+
+
+def _line_of(text: str, needle: str) -> int | None:
+    for i, line in enumerate(text.splitlines(), 1):
+        if needle in line:
+            return i
+    return None
+
+
+def _check_table(value, where, allowed, source, text, needle=None):
+    if not isinstance(value, dict):
+        raise _err(source, text, where, "must be a table", needle)
+    unknown = sorted(set(value) - allowed)
+    if unknown:
+        raise _err(source, text, where, f"unknown key '{unknown[0]}' "
+                   f"(expected {', '.join(sorted(allowed))})", unknown[0])
+
+
+def _number(value, where, source, text, needle, positive=True):
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _err(source, text, where, f"expected a number, got {value!r}", needle)
+    value = float(value)
+    if not math.isfinite(value):
+        raise _err(source, text, where, f"expected a finite number, got {value!r}", needle)
+    if positive and value <= 0:
+        raise _err(source, text, where, f"must be positive, got {value:g}", needle)
+    return value
+
+
+def _build(doc: dict, text: str, source: str) -> ModelSpec:
+    _check_table(doc, "model file", _TOP_KEYS, source, text)
+    if "model" not in doc:
+        raise _err(source, text, "", "missing [model] table")
+    m = doc["model"]
+    _check_table(m, "[model]", _MODEL_KEYS, source, text, "[model]")
+    name = m.get("name")
+    if not isinstance(name, str) or not _IDENT.fullmatch(name):
+        raise _err(source, text, "[model] name", f"must be an identifier, got {name!r}", "name")
+    if "rate_hz" not in m:
+        raise _err(source, text, "[model]", "missing rate_hz", "[model]")
+    rate = _number(m["rate_hz"], "[model] rate_hz", source, text, "rate_hz")
+    if rate > MAX_RATE_HZ:
+        raise _err(source, text, "[model] rate_hz", f"{rate:g} Hz is above {MAX_RATE_HZ:g} Hz",
+                   "rate_hz")
+    duration = _number(m.get("duration_s", 60.0), "[model] duration_s", source, text,
+                       "duration_s")
+    desc = m.get("description", "")
+    if not isinstance(desc, str):
+        raise _err(source, text, "[model] description", "must be a string", "description")
+
+    raw_blocks = doc.get("block")
+    if not isinstance(raw_blocks, list) or not raw_blocks:
+        raise _err(source, text, "", "no [[block]] entries")
+    blocks: list[BlockSpec] = []
+    seen: set[str] = set()
+    for i, rb in enumerate(raw_blocks):
+        blocks.append(_build_block(rb, i, seen, source, text))
+
+    blocks = _apply_scale(blocks, {}, source, text, doc.get("scale", {}))
+    signal_units = _check_wiring(blocks, source, text)
+
+    log = doc.get("log", {})
+    _check_table(log, "[log]", _LOG_KEYS, source, text, "[log]")
+    sigs = log.get("signals", ["*"])
+    if not isinstance(sigs, list) or not all(isinstance(s, str) for s in sigs):
+        raise _err(source, text, "[log] signals", "must be a list of signal names", "signals")
+    if sigs == ["*"]:
+        sigs = list(signal_units)
+    for s in sigs:
+        if s not in signal_units:
+            raise _err(source, text, "[log] signals", f"no block writes signal '{s}'", s)
+    if len(set(sigs)) != len(sigs):
+        raise _err(source, text, "[log] signals", "lists a signal twice", "signals")
+    dec = log.get("decimation", 1)
+    if isinstance(dec, bool) or not isinstance(dec, int) or not 1 <= dec <= 1_000_000:
+        raise _err(source, text, "[log] decimation", f"must be a whole number >= 1, got {dec!r}",
+                   "decimation")
+    scale = {k: float(v) for k, v in doc.get("scale", {}).items()}
+    return ModelSpec(name=name, rate_hz=rate, duration_s=duration, description=desc,
+                     blocks=tuple(blocks), log_signals=tuple(sigs), log_decimation=dec,
+                     scale=scale, source_text=text, source_name=source,
+                     signal_units=signal_units)
+
+
+def _build_block(rb, index, seen, source, text) -> BlockSpec:
+    where = f"block #{index + 1}"
+    if not isinstance(rb, dict):
+        raise _err(source, text, where, "must be a table")
+    bname = rb.get("name")
+    if not isinstance(bname, str) or not _IDENT.fullmatch(bname):
+        raise _err(source, text, where, f"name must be an identifier, got {bname!r}")
+    needle = f'"{bname}"'
+    where = f"block '{bname}'"
+    _check_table(rb, where, _BLOCK_KEYS, source, text, needle)
+    if bname in seen:
+        raise _err(source, text, where, "name used twice", needle)
+    seen.add(bname)
+    btype = rb.get("type")
+    if not isinstance(btype, str):
+        raise _err(source, text, where, "missing type", needle)
+    try:
+        cls = block_type(btype)
+    except ModelError as exc:
+        raise _err(source, text, where, str(exc), f'"{btype}"') from None
+    params_in = rb.get("params", {})
+    if not isinstance(params_in, dict):
+        raise _err(source, text, where, "params must be a table", needle)
+    params = cls.defaults()
+    for key, value in params_in.items():
+        try:
+            spec = cls.param_spec(key)
+            params[key] = spec.validate(value)
+        except ParamError as exc:
+            raise _err(source, text, where, str(exc), key) from None
+    try:
+        cls.check_params(params)
+    except ParamError as exc:
+        raise _err(source, text, where, str(exc), needle) from None
+    side = rb.get("side", "vehicle" if cls.kind in VEHICLE_KINDS else "controller")
+    if side not in ("vehicle", "controller"):
+        raise _err(source, text, where, f"side must be 'vehicle' or 'controller', got {side!r}",
+                   needle)
+    in_ports, out_ports = cls.ports(params)
+    wiring = {}
+    for key, ports in (("inputs", in_ports), ("outputs", out_ports)):
+        table = rb.get(key, {})
+        if not isinstance(table, dict):
+            raise _err(source, text, where, f"{key} must be a table", needle)
+        names = {p.name for p in ports}
+        for port, sig in table.items():
+            if port not in names:
+                raise _err(source, text, where, f"{key[:-1]} port '{port}' does not exist "
+                           f"(ports: {', '.join(sorted(names)) or 'none'})", port)
+            if not isinstance(sig, str) or not _SIGNAL.fullmatch(sig):
+                raise _err(source, text, where, f"{key[:-1]} '{port}' must name a signal, "
+                           f"got {sig!r}", port)
+        wiring[key] = dict(table)
+    outputs = {p.name: wiring["outputs"].get(p.name, f"{bname}.{p.name}") for p in out_ports}
+    return BlockSpec(name=bname, type=btype, side=side, params=params,
+                     inputs=wiring["inputs"], outputs=outputs, line=_line_of(text, needle))
+
+
+def _check_factor(pattern, factor):
+    if isinstance(factor, bool) or not isinstance(factor, int | float) \
+            or not math.isfinite(factor) or factor <= 0:
+        raise ParamError(f"scale '{pattern}': factor must be a positive finite number, "
+                         f"got {factor!r}")
+
+
+def _apply_scale(blocks, scales, source="", text="", file_scale=None):
+    """Multiply float parameters by factors; patterns may use * and ? globs."""
+    from fnmatch import fnmatchcase
+
+    if file_scale is not None and not isinstance(file_scale, dict):
+        raise _err(source, text, "[scale]", "must be a table of 'block.param' = factor",
+                   "[scale]")
+    table = dict(file_scale or {})
+    table.update(scales)
+    if not table:
+        return blocks
+    out = list(blocks)
+    for pattern, factor in table.items():
+        try:
+            _check_factor(pattern, factor)
+        except ParamError as exc:
+            raise _err(source, text, "[scale]", str(exc), pattern) if source else exc from None
+        hit = False
+        for i, b in enumerate(out):
+            for s in b.cls.params:
+                full = f"{b.name}.{s.name}"
+                if s.type == "float" and fnmatchcase(full, pattern):
+                    hit = True
+                    params = dict(out[i].params)
+                    try:
+                        params[s.name] = s.validate(params[s.name] * factor,
+                                                    f"block '{b.name}' scaled by {factor:g}")
+                    except ParamError as exc:
+                        raise (_err(source, text, "[scale]", str(exc), pattern) if source
+                               else exc) from None
+                    out[i] = replace(out[i], params=params)
+        if not hit:
+            msg = f"'{pattern}' matches no float parameter"
+            raise _err(source, text, "[scale]", msg, pattern) if source else ParamError(msg)
+    return out
+
+
+def _check_wiring(blocks: list[BlockSpec], source: str, text: str) -> dict[str, str]:
+    """Check writers, readers, the vehicle/controller boundary and algebraic loops."""
+    writer: dict[str, tuple[BlockSpec, str]] = {}
+    units: dict[str, str] = {}
+    for b in blocks:
+        in_ports, out_ports = b.cls.ports(b.params)
+        port_units = {p.name: p.units for p in out_ports}
+        for port, sig in b.outputs.items():
+            if sig in writer:
+                other = writer[sig][0].name
+                raise _err(source, text, f"block '{b.name}'",
+                           f"signal '{sig}' has two writers ('{other}' and '{b.name}')", sig)
+            writer[sig] = (b, port)
+            units[sig] = port_units.get(port, "")
+    for b in blocks:
+        in_ports, _ = b.cls.ports(b.params)
+        for p in in_ports:
+            if p.name not in b.inputs:
+                raise _err(source, text, f"block '{b.name}'", f"input '{p.name}' is not "
+                           f"connected", f'"{b.name}"')
+        for port, sig in b.inputs.items():
+            if sig not in writer:
+                raise _err(source, text, f"block '{b.name}'",
+                           f"input '{port}' reads signal '{sig}' that no block writes", sig)
+            src = writer[sig][0]
+            if (b.side == "controller" and src.side == "vehicle"
+                    and src.cls.kind != "sensor"):
+                raise _err(source, text, f"block '{b.name}'",
+                           f"controller reads '{sig}' straight from vehicle block "
+                           f"'{src.name}' (only sensors cross to the controller)", sig)
+    # Algebraic loops: edges into feedthrough blocks only.
+    feed = {b.name: b.cls.is_feedthrough(b.params) for b in blocks}
+    deps = {b.name: sorted({writer[s][0].name for s in b.inputs.values()}) if feed[b.name]
+            else [] for b in blocks}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n):
+        state[n] = 1
+        stack.append(n)
+        for d in deps[n]:
+            if state.get(d) == 1:
+                cyc = stack[stack.index(d):] + [d]
+                raise _err(source, text, "", "algebraic loop without a state: "
+                           + " -> ".join(reversed(cyc)), f'"{d}"')
+            if d not in state:
+                visit(d)
+        stack.pop()
+        state[n] = 2
+
+    for b in blocks:
+        if b.name not in state:
+            visit(b.name)
+    return units
+
+
+def execution_order(spec: ModelSpec) -> list[BlockSpec]:
+    """Blocks in dataflow order: each feedthrough block after the writers of its inputs."""
+    writer = {sig: b.name for b in spec.blocks for sig in b.outputs.values()}
+    by_name = {b.name: b for b in spec.blocks}
+    done: set[str] = set()
+    order: list[BlockSpec] = []
+
+    def place(b: BlockSpec):
+        if b.name in done:
+            return
+        done.add(b.name)
+        if b.cls.is_feedthrough(b.params):
+            for sig in b.inputs.values():
+                place(by_name[writer[sig]])
+        order.append(b)
+
+    for b in spec.blocks:
+        place(b)
+    return order

@@ -1,0 +1,1 @@
+"""Shipped model presets (TOML), usable by name wherever a MODEL is taken."""

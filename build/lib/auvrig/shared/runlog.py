@@ -1,0 +1,273 @@
+"""Run logs: the one module that writes and reads the project's MCAP files.
+
+A run log holds, on JSON-schema channels Foxglove opens as they are:
+
+- ``/signals``: one message per logged tick, ``{"tick", "t_s", <signal>: value ...}``
+  (values with 12 significant digits; NaN and inf as ``null``);
+- ``/params``: every parameter value at the start, then every change, each with
+  the tick it took effect on;
+- ``/events``: start, stop, overruns, faults ``{"tick", "t_s", "kind", "detail"}``;
+- ``/timing``: wall-clock figures (task execution time, wake-up latency), kept
+  apart so the signal channels of two identical runs are identical.
+
+Message log times are the run's own clock (``t_ns`` from the first tick;
+logical time offline). The model file is an attachment; run and model identity
+are metadata records. Chunks are zstd-compressed; a file cut short (process
+killed) reads back up to its last complete chunk.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import CompressionType, Writer
+
+from . import __version__
+from .errors import LogError
+
+SIGNALS_TOPIC = "/signals"
+PARAMS_TOPIC = "/params"
+EVENTS_TOPIC = "/events"
+TIMING_TOPIC = "/timing"
+PROFILE = "auvrig"
+MODEL_ATTACHMENT = "model.toml"
+
+_PARAMS_SCHEMA = {
+    "title": "auvrig.ParamChange", "type": "object",
+    "properties": {
+        "tick": {"type": "integer", "description": "tick the value took effect on"},
+        "t_s": {"type": "number", "description": "run time of that tick (s)"},
+        "name": {"type": "string"}, "value": {},
+        "source": {"type": "string", "description": "initial, host, mavlink, ..."},
+    },
+}
+_EVENTS_SCHEMA = {
+    "title": "auvrig.Event", "type": "object",
+    "properties": {"tick": {"type": "integer"}, "t_s": {"type": "number"},
+                   "kind": {"type": "string"}, "detail": {"type": "object"}},
+}
+_TIMING_SCHEMA = {
+    "title": "auvrig.Timing", "type": "object",
+    "properties": {"tick": {"type": "integer"},
+                   "tet_us": {"type": "number", "description": "task execution time (us)"},
+                   "wake_latency_us": {"type": "number",
+                                       "description": "wake-up after the deadline (us)"}},
+}
+
+
+def _num(v) -> str:
+    f = float(v)
+    return "%.12g" % f if math.isfinite(f) else "null"
+
+
+class RunLogWriter:
+    """Writes one run to an MCAP file, message by message.
+
+    Call :meth:`signals` once per logged tick, :meth:`params` and
+    :meth:`event` as things happen, :meth:`close` at the end. Not
+    thread-safe: the target's logger thread owns it.
+    """
+
+    def __init__(self, path: str | Path, signals: list[str], units: dict[str, str],
+                 model_text: str, metadata: dict[str, dict[str, str]],
+                 chunk_size: int = 256 * 1024):
+        self.path = Path(path)
+        try:
+            self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        except OSError as exc:
+            raise LogError(f"cannot create log {self.path}: {exc.strerror}") from None
+        self._w = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._w.start(profile=PROFILE, library=f"auvrig {__version__}")
+        self.signal_names = list(signals)
+        props = {"tick": {"type": "integer"}, "t_s": {"type": "number", "description": "s"}}
+        for s in signals:
+            props[s] = {"type": "number", "description": units.get(s, "")}
+        sig_schema = {"title": "auvrig.Signals", "type": "object", "properties": props}
+        self._ch = {}
+        for topic, schema in ((SIGNALS_TOPIC, sig_schema), (PARAMS_TOPIC, _PARAMS_SCHEMA),
+                              (EVENTS_TOPIC, _EVENTS_SCHEMA), (TIMING_TOPIC, _TIMING_SCHEMA)):
+            sid = self._w.register_schema(schema["title"], "jsonschema",
+                                          json.dumps(schema).encode())
+            self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        for name, data in metadata.items():
+            self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
+        self._w.add_attachment(0, 0, MODEL_ATTACHMENT, "application/toml", model_text.encode())
+        # Field names never change within a run: one format string for every tick.
+        # 12 significant digits: far beyond any sensor, and 2.5x cheaper than repr.
+        keys = "".join(f",{json.dumps(s)}:%.12g" for s in signals)
+        self._sig_fmt = '{"tick":%d,"t_s":%s' + keys + "}"
+        self._sig_keys = [json.dumps(s) for s in signals]
+        self._seq = {topic: 0 for topic in self._ch}
+        self.closed = False
+
+    def _add(self, topic: str, t_ns: int, data: bytes) -> None:
+        seq = self._seq[topic]
+        self._seq[topic] = seq + 1
+        self._w.add_message(self._ch[topic], t_ns, data, t_ns, seq)
+
+    def signals(self, tick: int, t_ns: int, values) -> None:
+        """Log the values of the logged signals (in the order given at open) at ``tick``."""
+        t_s = t_ns * 1e-9
+        if math.isfinite(sum(values)):
+            data = self._sig_fmt % (tick, t_s, *values)
+        else:  # NaN or inf is no JSON number: write null (rare, so the slow path)
+            body = "".join(f",{k}:{_num(v)}" for k, v in zip(self._sig_keys, values,
+                                                             strict=True))
+            data = '{"tick":%d,"t_s":%s%s}' % (tick, t_s, body)
+        self._add(SIGNALS_TOPIC, t_ns, data.encode())
+
+    def tick(self, tick: int, t_ns: int, values, tet_us: float, wake_latency_us: float) -> None:
+        """Log one tick: its signal values and its timing (the loop's log sink method)."""
+        self.signals(tick, t_ns, values)
+        self.timing(tick, t_ns, tet_us, wake_latency_us)
+
+    def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None:
+        """Log parameter values that took effect on ``tick``."""
+        for name, value in values.items():
+            v = value.tolist() if isinstance(value, np.ndarray) else value
+            msg = {"tick": tick, "t_s": t_ns * 1e-9, "name": name, "value": v, "source": source}
+            self._add(PARAMS_TOPIC, t_ns, json.dumps(msg).encode())
+
+    def event(self, tick: int, t_ns: int, kind: str, **detail) -> None:
+        msg = {"tick": tick, "t_s": t_ns * 1e-9, "kind": kind, "detail": detail}
+        self._add(EVENTS_TOPIC, t_ns, json.dumps(msg, default=str).encode())
+
+    def timing(self, tick: int, t_ns: int, tet_us: float, wake_latency_us: float) -> None:
+        data = '{"tick":%d,"tet_us":%.1f,"wake_latency_us":%.1f}' % (tick, tet_us,
+                                                                    wake_latency_us)
+        self._add(TIMING_TOPIC, t_ns, data.encode())
+
+    def flush(self) -> None:
+        """Close the chunk in progress and push it to the OS (bounds what a kill can lose)."""
+        self._w.flush()
+
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        if self.closed:
+            return
+        for name, data in (metadata or {}).items():
+            self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
+        self._w.finish()
+        self._file.close()
+        self.closed = True
+
+
+@dataclass
+class RunLog:
+    """A run log read back: signals as numpy arrays, parameters, events, identity."""
+
+    path: Path
+    tick: np.ndarray
+    t_s: np.ndarray
+    signals: dict[str, np.ndarray]
+    params: list[dict[str, Any]]
+    events: list[dict[str, Any]]
+    timing: dict[str, np.ndarray]
+    metadata: dict[str, dict[str, str]]
+    attachments: dict[str, bytes]
+    truncated: bool = False
+    channels: list[str] = field(default_factory=list)
+
+    def signal(self, name: str) -> np.ndarray:
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise LogError(f"{self.path}: no signal '{name}' in the log "
+                           f"(logged: {', '.join(self.signals) or 'none'})") from None
+
+    def initial_params(self) -> dict[str, Any]:
+        return {p["name"]: p["value"] for p in self.params if p.get("source") == "initial"}
+
+    def param_history(self, name: str) -> list[tuple[int, Any]]:
+        return [(p["tick"], p["value"]) for p in self.params if p["name"] == name]
+
+    @property
+    def model_text(self) -> str:
+        return self.attachments.get(MODEL_ATTACHMENT, b"").decode()
+
+
+def read_run(path: str | Path) -> RunLog:
+    """Read a run log; a file cut short reads up to its last complete chunk (``truncated``)."""
+    path = Path(path)
+    try:
+        fh = open(path, "rb")  # noqa: SIM115
+    except OSError as exc:
+        raise LogError(f"cannot open log {path}: {exc.strerror}") from None
+    channels: dict[int, str] = {}
+    rows: dict[str, list[bytes]] = {SIGNALS_TOPIC: [], PARAMS_TOPIC: [], EVENTS_TOPIC: [],
+                                    TIMING_TOPIC: []}
+    metadata: dict[str, dict[str, str]] = {}
+    attachments: dict[str, bytes] = {}
+    truncated = False
+    seen_any = False
+
+    def take(rec):
+        if isinstance(rec, Channel):
+            channels[rec.id] = rec.topic
+        elif isinstance(rec, Message):
+            topic = channels.get(rec.channel_id)
+            if topic in rows:
+                rows[topic].append(rec.data)
+
+    with fh:
+        reader = StreamReader(fh, emit_chunks=True, validate_crcs=True,
+                              record_size_limit=1 << 30)
+        try:
+            for rec in reader.records:
+                seen_any = True
+                if isinstance(rec, Chunk):
+                    for inner in breakup_chunk(rec, validate_crc=True):
+                        take(inner)
+                elif isinstance(rec, Metadata):
+                    metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Attachment):
+                    attachments[rec.name] = bytes(rec.data)
+                elif isinstance(rec, Schema):
+                    pass
+                else:
+                    take(rec)
+        except Exception as exc:  # a cut-short or damaged tail: keep what was complete
+            if not seen_any:
+                raise LogError(f"{path}: not an MCAP run log ({type(exc).__name__})") from None
+            truncated = True
+    if metadata.get("auvrig.run") is None:
+        raise LogError(f"{path}: not an auvrig run log (no run metadata)")
+    try:
+        sig_rows = [json.loads(d) for d in rows[SIGNALS_TOPIC]]
+        params = [json.loads(d) for d in rows[PARAMS_TOPIC]]
+        events = [json.loads(d) for d in rows[EVENTS_TOPIC]]
+        timing_rows = [json.loads(d) for d in rows[TIMING_TOPIC]]
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise LogError(f"{path}: damaged message ({exc})") from None
+    names = [k for k in (sig_rows[0] if sig_rows else {}) if k not in ("tick", "t_s")]
+    tick = np.array([r["tick"] for r in sig_rows], dtype=np.int64)
+    t_s = np.array([r["t_s"] for r in sig_rows], dtype=float)
+    signals = {n: np.array([np.nan if r.get(n) is None else r[n] for r in sig_rows],
+                           dtype=float) for n in names}
+    timing = {k: np.array([r[k] for r in timing_rows], dtype=float)
+              for k in ("tick", "tet_us", "wake_latency_us")}
+    return RunLog(path=path, tick=tick, t_s=t_s, signals=signals, params=params, events=events,
+                  timing=timing, metadata=metadata, attachments=attachments,
+                  truncated=truncated, channels=sorted(set(channels.values())))
+
+
+def signal_message_bytes(path: str | Path) -> list[bytes]:
+    """The raw payloads of the ``/signals`` channel, in order (for bit-for-bit comparisons)."""
+    out: list[bytes] = []
+    channels: dict[int, str] = {}
+    with open(path, "rb") as fh:
+        for rec in StreamReader(fh).records:
+            if isinstance(rec, Channel):
+                channels[rec.id] = rec.topic
+            elif isinstance(rec, Message) and channels.get(rec.channel_id) == SIGNALS_TOPIC:
+                out.append(bytes(rec.data))
+    return out
+
+
+__all__ = ["RunLog", "RunLogWriter", "read_run", "signal_message_bytes"]

@@ -1,0 +1,67 @@
+"""The one table of Zenoh keys: every key of a target, its payload and its rate.
+
+Everything of one target lives under ``auvrig/<target>/``. Nothing else in
+the project spells a key: the daemon and the client both call :func:`key`.
+Payloads are JSON objects encoded and decoded by :mod:`auvrig.shared.codec`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+PREFIX = "auvrig"
+TARGET_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One key below ``auvrig/<target>/``."""
+
+    name: str
+    kind: str          # "liveliness", "publish" or "query"
+    request: str       # what a query carries (or "-")
+    reply: str         # what is published or replied
+    rate: str          # how often
+    reliable: bool = True  # blocking delivery (everything but telemetry)
+
+
+TOPICS: dict[str, Topic] = {t.name: t for t in (
+    Topic("alive", "liveliness", "-", "token present while the daemon runs", "-"),
+    Topic("status", "publish", "-", "status object (see Daemon.status)", "1 Hz"),
+    Topic("telemetry", "publish", "-", "{tick, t_s, signals: {name: value}}",
+          "telemetry_hz (default 20 Hz)", reliable=False),
+    Topic("events", "publish", "-", "{tick, t_s, kind, detail}", "as they happen"),
+    Topic("q/status", "query", "{}", "status object", "on request"),
+    Topic("q/load", "query", "{model_text, source}", "{model, sha256, signals}", "on request"),
+    Topic("q/start", "query", "{}", "{run, log_file}", "on request"),
+    Topic("q/stop", "query", "{}", "{run, ticks}", "on request"),
+    Topic("q/params/list", "query", "{}", "[{name, value, min, max, units, tunable, doc}]",
+          "on request"),
+    Topic("q/params/set", "query", "{values: {name: value}}", "{tick, values}", "on request"),
+    Topic("q/signals", "query", "{}", "[{name, units}]", "on request"),
+    Topic("q/logs/list", "query", "{}", "[{run, model, start, stop, size, sha256}]",
+          "on request"),
+    Topic("q/logs/read", "query", "{run, offset, length}", "{run, offset, size, data_b64}",
+          "on request"),
+)}
+
+
+def key(target: str, topic: str) -> str:
+    """The full key of ``topic`` for ``target`` (``auvrig/<target>/<topic>``)."""
+    if topic not in TOPICS:
+        raise KeyError(f"no topic '{topic}'")
+    return f"{PREFIX}/{target}/{topic}"
+
+
+def all_targets(topic: str) -> str:
+    """A key expression matching ``topic`` of every target."""
+    if topic not in TOPICS:
+        raise KeyError(f"no topic '{topic}'")
+    return f"{PREFIX}/*/{topic}"
+
+
+def target_of(key_expr: str) -> str:
+    """The target name in a full key."""
+    parts = str(key_expr).split("/")
+    return parts[1] if len(parts) > 2 and parts[0] == PREFIX else ""

@@ -1,0 +1,58 @@
+"""Zenoh session configuration shared by the target daemon and the host client.
+
+Embedded default: peer mode on loopback, multicast scouting off, a short
+lease (a dead peer is noticed within about 2 s) and connect retries with a
+short back-off, so host and target find each other again after either
+restarts. ``extra`` carries anything else of Zenoh's configuration (JSON5
+paths such as ``transport/auth/usrpwd/user`` or ``transport/link/tls/...``),
+which is how TLS and user/password authentication are switched on.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from .errors import AuvrigError
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LEASE_MS = 1000
+KEEP_ALIVE = 4  # keep-alives per lease
+
+
+def session_config(mode: str = "peer", listen: list[str] | None = None,
+                   connect: list[str] | None = None, extra: dict[str, Any] | None = None):
+    """A ``zenoh.Config`` for this project; raises AuvrigError for a bad setting."""
+    import zenoh
+
+    cfg = zenoh.Config()
+    settings: dict[str, Any] = {
+        "mode": mode,
+        "scouting/multicast/enabled": False,
+        "transport/link/tx/lease": LEASE_MS,
+        "transport/link/tx/keep_alive": KEEP_ALIVE,
+        "connect/timeout_ms": 1000,
+        "connect/exit_on_failure": False,
+        "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000,
+                          "period_increase_factor": 2},
+    }
+    if listen:
+        settings["listen/endpoints"] = list(listen)
+    if connect:
+        settings["connect/endpoints"] = list(connect)
+    settings.update(extra or {})
+    for path, value in settings.items():
+        try:
+            cfg.insert_json5(path, json.dumps(value))
+        except Exception as exc:  # zenoh.ZError: unknown key or bad value
+            raise AuvrigError(f"zenoh setting '{path}' = {value!r} refused: {exc}") from None
+    return cfg
+
+
+def open_session(cfg):
+    import zenoh
+
+    try:
+        return zenoh.open(cfg)
+    except Exception as exc:
+        raise AuvrigError(f"cannot open a Zenoh session: {exc}") from None

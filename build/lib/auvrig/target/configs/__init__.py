@@ -1,0 +1,1 @@
+"""Target configurations shipped with the package (``auvrig target serve --config NAME``)."""

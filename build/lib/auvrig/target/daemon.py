@@ -1,0 +1,547 @@
+"""The target daemon (``auvrig target serve``): runs models in real time behind Zenoh.
+
+Threads: Zenoh's own (query callbacks: validate, then hand work to the loop),
+one loop thread per run (the real-time loop; never touches the network or
+the disk), and one publisher thread (status at 1 Hz, telemetry, events).
+Each run logs through a writer process to ``<log_dir>/<run>.mcap`` with a
+manifest ``<run>.json``. The daemon keeps running with no host connected;
+``autostart`` loads and starts a model at boot.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import hashlib
+import json
+import os
+import re
+import signal
+import sys
+import threading
+import time
+import traceback
+import uuid
+from collections import deque
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from operator import itemgetter
+from pathlib import Path
+from typing import Any
+
+from auvrig.shared import __version__, codec
+from auvrig.shared import topics as T
+from auvrig.shared.errors import AuvrigError, LogError
+from auvrig.shared.model import Engine, ModelSpec, load_model, parse_model
+from auvrig.shared.model.spec import MAX_MODEL_BYTES
+from auvrig.shared.tomlio import read_toml
+from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
+
+from .clock import MonotonicClock
+from .io import DriverIO, Watchdog
+from .logproc import LogProcess
+from .loop import Loop, OverrunPolicy
+from .paramstore import ParamStore
+
+RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+MAX_READ_BYTES = 8 << 20
+
+
+@dataclass
+class DaemonConfig:
+    """Settings of a target, from ``--config FILE`` (TOML, table ``[target]``) and flags."""
+
+    name: str = "auv1"
+    listen: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
+    connect: list[str] = field(default_factory=list)
+    mode: str = "peer"
+    log_dir: str = "auvrig-logs"
+    autostart: str | None = None
+    telemetry_hz: float = 20.0
+    spin_us: float = 200.0
+    max_overruns: int = 10
+    grace_ticks: int = 100
+    overrun_action: str = "warn"
+    seed: int = 0
+    # The GIL passes between threads at most this often: the loop thread, woken
+    # from its sleep, waits at most about this long for Zenoh's and the publisher's.
+    switch_interval_us: float = 100.0
+    # SCHED_FIFO priority of the loop thread (1-99; 0 leaves it to the normal
+    # scheduler), as ros2_control_node does by default. Needs CAP_SYS_NICE or
+    # root; refused, the run goes on under the normal scheduler and logs a warning.
+    realtime_priority: int = 50
+    zenoh: dict[str, Any] = field(default_factory=dict)
+    # [[driver]] and [[channel]] tables (see auvrig.target.io); none: the whole
+    # model runs on the target, vehicle included (pure simulation).
+    drivers: list[dict[str, Any]] = field(default_factory=list)
+    channels: list[dict[str, Any]] = field(default_factory=list)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> DaemonConfig:
+        """Read a config file, or a shipped one by name (``sim-pool``)."""
+        from importlib import resources
+
+        shipped = resources.files("auvrig.target.configs").joinpath(f"{path}.toml")
+        if not Path(path).exists() and shipped.is_file():
+            path = str(shipped)
+        doc = read_toml(path, "config")
+        unknown = sorted(set(doc) - {"target", "zenoh", "driver", "channel"})
+        if unknown:
+            raise AuvrigError(f"{path}: unknown table '{unknown[0]}'")
+        table = doc.get("target", {})
+        zenoh_extra = doc.get("zenoh", {})
+        if not isinstance(table, dict) or not isinstance(zenoh_extra, dict):
+            raise AuvrigError(f"{path}: [target] and [zenoh] must be tables")
+        known = set(cls.__dataclass_fields__) - {"zenoh", "drivers", "channels"}
+        unknown = sorted(set(table) - known)
+        if unknown:
+            raise AuvrigError(f"{path}: [target] has unknown key '{unknown[0]}'")
+        cfg = cls(**table)
+        cfg.zenoh = zenoh_extra
+        cfg.drivers = doc.get("driver", [])
+        cfg.channels = doc.get("channel", [])
+        if not isinstance(cfg.drivers, list) or not isinstance(cfg.channels, list):
+            raise AuvrigError(f"{path}: [[driver]] and [[channel]] must be arrays of tables")
+        cfg.check()
+        return cfg
+
+    def check(self) -> None:
+        if not T.TARGET_NAME.fullmatch(self.name):
+            raise AuvrigError(f"target name {self.name!r}: use 1-64 of A-Z a-z 0-9 _ -")
+        if self.overrun_action not in ("warn", "halt"):
+            raise AuvrigError("overrun_action must be 'warn' or 'halt'")
+        if not 0 < self.telemetry_hz <= 1000:
+            raise AuvrigError("telemetry_hz must be in (0, 1000]")
+
+
+class Run:
+    """One run of a model: engine, real-time loop thread, log, manifest."""
+
+    def __init__(self, daemon: Daemon, spec: ModelSpec, store: ParamStore):
+        cfg = daemon.cfg
+        self.daemon_cfg = cfg
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+        self.run_id = f"{stamp}-{spec.name}-{uuid.uuid4().hex[:6]}"
+        self.spec = spec
+        self.store = store
+        self.log_path = Path(cfg.log_dir) / f"{self.run_id}.mcap"
+        self.manifest_path = self.log_path.with_suffix(".json")
+        self.started = datetime.now(UTC).isoformat(timespec="milliseconds")
+        running = spec.with_params(store.values_now())
+        self.io = None
+        log_signals = list(spec.log_signals)
+        if cfg.channels:
+            self.engine = Engine(running, seed=cfg.seed, side="controller")
+            self.io = DriverIO(running, self.engine, cfg.drivers, cfg.channels, seed=cfg.seed)
+            if self.io.vehicle is None:  # real hardware: log what the target knows only
+                known = set(self.engine.boundary_in) | {
+                    sig for b in spec.blocks if b.side == "controller"
+                    for sig in b.outputs.values()}
+                log_signals = [s for s in log_signals if s in known]
+            self.io.open()
+        else:
+            self.engine = Engine(running, seed=cfg.seed)
+        meta = {
+            "auvrig.run": {"run_id": self.run_id, "seed": cfg.seed, "mode": "realtime",
+                           "started": self.started, "auvrig_version": __version__,
+                           "target": cfg.name},
+            "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
+                             "rate_hz": spec.rate_hz, "source": spec.source_name},
+        }
+        try:
+            self.log = LogProcess(self.log_path, log_signals, spec.signal_units,
+                                  spec.source_text, meta, start_method="forkserver")
+        except Exception:
+            if self.io is not None:  # release the devices opened above
+                self.io.close()
+            raise
+        self._write_manifest(stop=None)
+        tel_sigs = log_signals
+        idx = self.engine.indices(tel_sigs)
+        gather = itemgetter(*idx) if len(idx) > 1 else (lambda s, i=idx[0]: (s[i],))
+        signals = self.engine.signals
+        queue = daemon.telemetry_queue
+
+        def telemetry(tick, t_ns):  # loop thread: only queue
+            queue.append((tick, t_ns, tel_sigs, gather(signals)))
+
+        every = max(1, round(spec.rate_hz / cfg.telemetry_hz))
+        self.loop = Loop(self.engine, MonotonicClock(spec.rate_hz, cfg.spin_us), self.log,
+                         log_signals=log_signals,
+                         policy=OverrunPolicy(cfg.max_overruns, cfg.grace_ticks,
+                                              cfg.overrun_action),
+                         on_event=daemon.publish_event, telemetry=telemetry,
+                         telemetry_every=every, io=self.io)
+        if self.io is not None:
+            self.io.on_event = lambda k, t, kind, d: self.loop.event(k, t, kind, **d)
+        self.stop_flag = threading.Event()
+        self.thread = threading.Thread(target=self._main, name=f"loop-{spec.name}",
+                                       daemon=True)
+        self.ended = threading.Event()
+        self.stop_reason = "stopped"
+
+    def start(self) -> None:
+        # Everything built so far lives as long as the run: take it out of the
+        # collector's view, so a full collection (which holds the GIL, in
+        # whichever thread it happens) stays short and does not stall the loop.
+        gc.collect()
+        gc.freeze()
+        self.thread.start()
+
+    def _main(self) -> None:
+        loop = self.loop
+        prio = self.daemon_cfg.realtime_priority
+        if prio:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            except (OSError, AttributeError) as exc:
+                loop.event(0, 0, "warning", message=f"realtime_priority {prio} refused: {exc}")
+        try:
+            if self.io is not None:
+                self.io.start()
+            loop.start()
+            loop.run(stop=self.stop_flag)
+            if loop.halted:
+                self.stop_reason = "halted"
+        except Exception as exc:  # a block raised: stop, say so, keep the daemon up
+            self.stop_reason = f"fault: {type(exc).__name__}: {exc}"
+            loop.event(loop.tick, 0, "fault", error=self.stop_reason,
+                       trace=traceback.format_exc(limit=3))
+        finally:
+            if self.io is not None:
+                with contextlib.suppress(Exception):
+                    self.io.stop()  # outputs to their safe values
+                    self.io.close()
+            loop.stop(self.stop_reason)
+            self._close_log()
+            self.ended.set()
+
+    def _close_log(self) -> None:
+        try:
+            if self.loop.log is not None:
+                self.log.close({"auvrig.result": {"ticks": self.loop.tick,
+                                                  "overruns": self.loop.overruns,
+                                                  "stop_reason": self.stop_reason}})
+        except LogError as exc:
+            self.loop.log_failed = str(exc)
+        self._write_manifest(stop=datetime.now(UTC).isoformat(timespec="milliseconds"))
+
+    def _write_manifest(self, stop: str | None) -> None:
+        size = self.log_path.stat().st_size if self.log_path.exists() else 0
+        sha = None
+        if stop is not None and self.log_path.exists():
+            h = hashlib.sha256()
+            with open(self.log_path, "rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(block)
+            sha = h.hexdigest()
+        manifest = {"run": self.run_id, "model": self.spec.name,
+                    "model_sha256": self.spec.sha256, "start": self.started, "stop": stop,
+                    "size": size, "sha256": sha, "log": self.log_path.name}
+        tmp = self.manifest_path.with_suffix(".json.tmp")
+        try:
+            tmp.write_text(json.dumps(manifest, indent=1))
+            tmp.replace(self.manifest_path)
+        except OSError:
+            pass  # a full disk: the run goes on; the manifest is rewritten at the end
+
+    def stop(self, timeout_s: float = 30.0) -> None:
+        self.stop_flag.set()
+        self.thread.join(timeout_s)
+
+
+class Daemon:
+    """A target: one Zenoh session, one model at a time, runs logged to ``log_dir``."""
+
+    def __init__(self, cfg: DaemonConfig):
+        cfg.check()
+        self.cfg = cfg
+        Path(cfg.log_dir).mkdir(parents=True, exist_ok=True)
+        self.log_dir = Path(cfg.log_dir).resolve()
+        self.spec: ModelSpec | None = None
+        self.store: ParamStore | None = None
+        self.run: Run | None = None
+        self.last_run: Run | None = None
+        self.telemetry_queue: deque = deque(maxlen=200)
+        self.event_queue: deque = deque(maxlen=10_000)
+        self._lock = threading.RLock()
+        self._closing = threading.Event()
+        self.session = None
+
+    # --- lifecycle -----------------------------------------------------------
+    def open(self) -> None:
+        import zenoh
+
+        cfg = self.cfg
+        zc = session_config(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh)
+        self.session = open_session(zc)
+        s = self.session
+        self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
+        block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
+        self.pub_status = s.declare_publisher(T.key(cfg.name, "status"),
+                                              congestion_control=block)
+        self.pub_events = s.declare_publisher(T.key(cfg.name, "events"),
+                                              congestion_control=block)
+        self.pub_telemetry = s.declare_publisher(T.key(cfg.name, "telemetry"),
+                                                 congestion_control=drop, express=True)
+        handlers = {
+            "q/status": self.q_status, "q/load": self.q_load, "q/start": self.q_start,
+            "q/stop": self.q_stop, "q/params/list": self.q_params_list,
+            "q/params/set": self.q_params_set, "q/signals": self.q_signals,
+            "q/logs/list": self.q_logs_list,
+        }
+        self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(fn))
+                           for topic, fn in handlers.items()]
+        self.queryables.append(s.declare_queryable(T.key(cfg.name, "q/logs/read"),
+                                                   self._serve_read))
+        self.publisher = threading.Thread(target=self._publish_main, name="publisher",
+                                          daemon=True)
+        self.publisher.start()
+        if cfg.autostart:
+            spec = load_model(cfg.autostart)
+            with self._lock:
+                self._load(spec)
+                self._start()
+
+    def serve_forever(self) -> None:
+        """Open, then run until SIGINT or SIGTERM; stop the run and close cleanly."""
+        stop = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        sys.setswitchinterval(self.cfg.switch_interval_us / 1e6)
+        # Log writes past a file-size limit fail with an error instead of killing us.
+        if hasattr(signal, "SIGXFSZ"):
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        self.open()
+        print(f"auvrig target '{self.cfg.name}' serving on {', '.join(self.cfg.listen)}; "
+              f"logs in {self.log_dir}", flush=True)
+        while not stop.wait(0.5):
+            pass
+        self.close()
+
+    def close(self) -> None:
+        self._closing.set()
+        with self._lock:
+            if self.run is not None:
+                self.run.stop()
+                self.run = None
+        if self.session is not None:
+            self.publisher.join(2.0)
+            self.session.close()
+            self.session = None
+
+    # --- request plumbing ----------------------------------------------------
+    def _serve(self, fn):
+        import zenoh
+
+        block = zenoh.CongestionControl.BLOCK
+
+        def callback(query):
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                req = codec.decode(payload)
+                reply = codec.ok(**fn(req))
+            except AuvrigError as exc:
+                reply = codec.error(str(exc))
+            except Exception as exc:  # a bug must not take the daemon down
+                reply = codec.error(f"internal error: {type(exc).__name__}: {exc}")
+            query.reply(query.key_expr, reply, congestion_control=block)
+
+        return callback
+
+    def _serve_read(self, query):
+        import zenoh
+
+        block = zenoh.CongestionControl.BLOCK
+        try:
+            req = codec.decode(query.payload.to_bytes() if query.payload is not None else b"")
+            meta, data = self.read_log(req)
+            query.reply(query.key_expr, codec.pack_blob(meta, data), congestion_control=block)
+        except AuvrigError as exc:
+            query.reply(query.key_expr, codec.pack_blob({"ok": False, "error": str(exc)}, b""),
+                        congestion_control=block)
+
+    def publish_event(self, tick: int, t_ns: int, kind: str, detail: dict) -> None:
+        """From the loop thread: queue an event for the publisher (never blocks)."""
+        self.event_queue.append({"tick": tick, "t_s": t_ns * 1e-9, "kind": kind,
+                                 "detail": detail})
+
+    def _publish_main(self) -> None:
+        next_status = 0.0
+        dog: Watchdog | None = None
+        while not self._closing.is_set():
+            try:
+                run = self.run
+                if run is not None and not run.ended.is_set():
+                    if dog is None or dog.loop is not run.loop:
+                        dog = Watchdog(run.loop)
+                    was = dog.tripped
+                    if dog.check() and not was:
+                        self.publish_event(run.loop.tick, 0, "watchdog",
+                                           {"stalled_s": dog.limit_s})
+                while self.telemetry_queue:
+                    tick, t_ns, names, values = self.telemetry_queue.popleft()
+                    msg = {"tick": tick, "t_s": t_ns * 1e-9, "signals": dict(zip(names, values,
+                                                                                  strict=True))}
+                    self.pub_telemetry.put(codec.encode(msg))
+                while self.event_queue:
+                    self.pub_events.put(codec.encode(self.event_queue.popleft()))
+                now = time.monotonic()
+                if now >= next_status:
+                    self.pub_status.put(codec.encode(self.status()))
+                    next_status = now + 1.0
+            except Exception:  # the session closing under us, or a transient fault
+                if self._closing.is_set():
+                    return
+            self._closing.wait(0.01)
+
+    # --- the requests ----------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            run, spec = self.run, self.spec
+            if run is not None and run.ended.is_set():  # halted or faulted by itself
+                self.last_run, self.run, run = run, None, None
+            shown = run or self.last_run
+            if run is not None:
+                state = "running"
+            elif self.last_run is not None and self.last_run.stop_reason != "stopped":
+                state = "halted" if self.last_run.stop_reason == "halted" else "faulted"
+            else:
+                state = "loaded" if spec is not None else "idle"
+        out: dict[str, Any] = {"target": self.cfg.name, "state": state,
+                               "model": spec.name if spec else None,
+                               "rate_hz": spec.rate_hz if spec else None,
+                               "ticks": 0, "overruns": 0,
+                               "wake_latency_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
+                               "tet_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
+                               "log_file": None, "run": None, "version": __version__}
+        if shown is not None:
+            out.update(shown.loop.timing())
+            out["log_file"] = str(shown.log_path)
+            out["run"] = shown.run_id
+            out["logging"] = shown.loop.log is not None
+            if shown.loop.log_failed:
+                out["log_error"] = shown.loop.log_failed
+            out["stop_reason"] = None if run is not None else shown.stop_reason
+        return out
+
+    def q_status(self, req):
+        return self.status()
+
+    def q_load(self, req):
+        text = req.get("model_text")
+        if not isinstance(text, str):
+            raise AuvrigError("load needs 'model_text', the model file's text")
+        if len(text.encode()) > MAX_MODEL_BYTES:
+            raise AuvrigError(f"model file larger than {MAX_MODEL_BYTES} bytes")
+        source = str(req.get("source", "<host>"))[:200]
+        spec = parse_model(text, source)  # validated completely before anything changes
+        with self._lock:
+            self._load(spec)
+        return {"model": spec.name, "sha256": spec.sha256, "signals": len(spec.signal_units)}
+
+    def _load(self, spec: ModelSpec) -> None:
+        if self.run is not None and not self.run.ended.is_set():
+            raise AuvrigError(f"model '{self.run.spec.name}' is running; stop it first")
+        self.spec = spec
+        self.store = ParamStore(spec)
+        self.run = None
+        self.last_run = None
+
+    def q_start(self, req):
+        with self._lock:
+            run = self._start()
+        return {"run": run.run_id, "log_file": str(run.log_path)}
+
+    def _start(self) -> Run:
+        if self.spec is None:
+            raise AuvrigError("no model loaded")
+        if self.run is not None and not self.run.ended.is_set():
+            raise AuvrigError(f"model '{self.spec.name}' is already running")
+        self.run = Run(self, self.spec, self.store)
+        self.run.start()
+        return self.run
+
+    def q_stop(self, req):
+        with self._lock:
+            run = self.run
+            if run is None:
+                raise AuvrigError("nothing is running")
+            run.stop()
+            self.last_run, self.run = run, None
+        return {"run": run.run_id, "ticks": run.loop.tick, "overruns": run.loop.overruns}
+
+    def _need_model(self) -> ParamStore:
+        if self.store is None:
+            raise AuvrigError("no model loaded")
+        return self.store
+
+    def q_params_list(self, req):
+        return {"params": self._need_model().table()}
+
+    def q_params_set(self, req):
+        store = self._need_model()
+        values = store.validate(req.get("values"))
+        with self._lock:
+            run = self.run if self.run is not None and not self.run.ended.is_set() else None
+        if run is None:  # not running: the values hold from the next start
+            store.commit(values)
+            return {"tick": None, "values": values}
+        applied = threading.Event()
+        at: list[int] = []
+
+        def done(tick):
+            store.commit(values)
+            at.append(tick)
+            applied.set()
+
+        run.loop.submit_params(values, "host", done)
+        if not applied.wait(5.0):
+            raise AuvrigError("the loop did not reach a tick boundary within 5 s")
+        return {"tick": at[0], "values": values}
+
+    def q_signals(self, req):
+        spec = self.spec
+        if spec is None:
+            raise AuvrigError("no model loaded")
+        return {"signals": [{"name": n, "units": u, "logged": n in spec.log_signals}
+                            for n, u in spec.signal_units.items()]}
+
+    def q_logs_list(self, req):
+        runs = []
+        for m in sorted(self.log_dir.glob("*.json")):
+            try:
+                runs.append(json.loads(m.read_text()))
+            except (OSError, json.JSONDecodeError):
+                continue
+        for r in runs:  # a running log's size changes: report it as it is now
+            log = self.log_dir / f"{r.get('run')}.mcap"
+            if r.get("stop") is None and log.exists():
+                r["size"] = log.stat().st_size
+        return {"runs": runs}
+
+    def _log_file(self, run_id) -> tuple[Path, dict]:
+        if not isinstance(run_id, str) or not RUN_ID.fullmatch(run_id):
+            raise AuvrigError(f"bad run id {run_id!r}")
+        manifest = (self.log_dir / f"{run_id}.json").resolve()
+        path = (self.log_dir / f"{run_id}.mcap").resolve()
+        if path.parent != self.log_dir or manifest.parent != self.log_dir:
+            raise AuvrigError(f"bad run id {run_id!r}")
+        if not manifest.exists() or not path.exists():
+            raise AuvrigError(f"no run '{run_id}'")
+        return path, json.loads(manifest.read_text())
+
+    def read_log(self, req) -> tuple[dict, bytes]:
+        offset, length = req.get("offset", 0), req.get("length", 1 << 20)
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in (offset, length)) \
+                or offset < 0 or not 0 < length <= MAX_READ_BYTES:
+            raise AuvrigError(f"offset must be >= 0 and length in 1..{MAX_READ_BYTES}")
+        path, manifest = self._log_file(req.get("run"))
+        with open(path, "rb") as fh:
+            fh.seek(offset)
+            data = fh.read(length)
+        size = path.stat().st_size
+        return {"ok": True, "run": manifest["run"], "offset": offset, "size": size,
+                "closed": manifest.get("stop") is not None,
+                "sha256": manifest.get("sha256")}, data
+

@@ -1,0 +1,276 @@
+"""The driver layer of a run: binds model channels to driver back-ends, with failsafes.
+
+Configured by the target's ``[[driver]]`` and ``[[channel]]`` tables::
+
+    [[driver]]
+    name = "daq"
+    type = "sim-pc104"            # a real card's back-end: only the type changes
+    config = { ao = [...], ai = [...], counters = [...] }
+
+    [[channel]]
+    signal = "thruster_cmd_v"     # a model signal the controller writes ...
+    driver = "daq"
+    port = "ao0"                  # ... to analog output 0
+    safe = 0.0                    # what the failsafe puts out
+
+    [[channel]]
+    signal = "heading_deg"        # a sensor signal the controller reads
+    driver = "compass"
+    timeout_s = 0.5               # older than this: stale
+
+A channel's model value is ``scale * device value + offset``. The loop calls
+:meth:`DriverIO.read` before the model steps and :meth:`DriverIO.write` after
+it. A sensor older than its timeout (or flagged invalid) is stale: the model
+keeps its last good value and sees the staleness through any ``health`` block
+watching it (its ``ok`` output drops to 0), the failsafe drives every output
+to its safe value, and an event is logged; fresh again, control resumes, with
+another event.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from auvrig.drivers.altimeter import AnalogAltimeter
+from auvrig.drivers.base import Driver, Reading
+from auvrig.drivers.registry import driver_type
+from auvrig.drivers.vehicle import VirtualVehicle
+from auvrig.shared.errors import ParamError
+from auvrig.shared.model import Engine, ModelSpec
+
+_CHANNEL_KEYS = {"signal", "driver", "port", "scale", "offset", "timeout_s", "safe",
+                 "safe_feedback", "safe_gain"}
+
+
+@dataclass
+class Channel:
+    signal: str
+    driver: str
+    port: str = ""
+    scale: float = 1.0
+    offset: float = 0.0
+    timeout_s: float = 0.5
+    safe: float = 0.0
+    # In failsafe, an output can close a loop of its own on a sensor signal:
+    # value = safe_gain * (safe - sensor), e.g. drive the fin back to 0 deg.
+    safe_feedback: str = ""
+    safe_gain: float = 0.0
+
+    @classmethod
+    def from_table(cls, t: dict[str, Any]) -> Channel:
+        if not isinstance(t, dict):
+            raise ParamError("a [[channel]] must be a table")
+        unknown = sorted(set(t) - _CHANNEL_KEYS)
+        if unknown:
+            raise ParamError(f"channel {t.get('signal')!r}: unknown key '{unknown[0]}'")
+        for key in ("signal", "driver"):
+            if not isinstance(t.get(key), str):
+                raise ParamError(f"channel {t.get('signal')!r}: '{key}' must be a string")
+        ch = cls(**t)
+        for key in ("scale", "offset", "timeout_s", "safe", "safe_gain"):
+            v = getattr(ch, key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ParamError(f"channel '{ch.signal}': {key} must be a finite number")
+        if ch.timeout_s <= 0:
+            raise ParamError(f"channel '{ch.signal}': timeout_s must be above 0")
+        if not isinstance(ch.safe_feedback, str):
+            raise ParamError(f"channel '{ch.signal}': safe_feedback must name a signal")
+        return ch
+
+    def safe_value(self, sig, index) -> float:
+        """What the failsafe puts out on this channel (model units)."""
+        if self.safe_feedback:
+            return self.safe_gain * (self.safe - sig[index[self.safe_feedback]])
+        return self.safe
+
+
+class DriverIO:
+    """Built per run from the target config; owns the drivers and the virtual vehicle."""
+
+    def __init__(self, spec: ModelSpec, engine: Engine, drivers_cfg: list[dict],
+                 channels_cfg: list[dict], seed: int = 0, on_event=None):
+        self.engine = engine
+        self.on_event = on_event or (lambda *a: None)
+        self.channels = [Channel.from_table(c) for c in channels_cfg]
+        names = {c.signal for c in self.channels}
+        needs_vehicle = any(d.get("type", "").startswith("sim-") for d in drivers_cfg)
+        self.vehicle = VirtualVehicle(spec, seed) if needs_vehicle else None
+        self.drivers: dict[str, Driver] = {}
+        for d in drivers_cfg:
+            name, typ = d.get("name"), d.get("type")
+            if not isinstance(name, str) or not isinstance(typ, str):
+                raise ParamError("a [[driver]] needs a 'name' and a 'type'")
+            cls = driver_type(typ)
+            kw = {"vehicle": self.vehicle} if typ.startswith("sim-") else {}
+            self.drivers[name] = cls(name, d.get("config", {}), **kw)
+        inputs, outputs = set(engine.boundary_in), set(engine.boundary_out)
+        # health blocks' outputs are set from their channel's freshness, not read
+        health = {sig: b.params["signal"] for b in spec.blocks if b.type == "health"
+                  for sig in b.outputs.values() if sig in inputs}
+        inputs -= set(health)
+        for c in self.channels:
+            if c.driver not in self.drivers:
+                raise ParamError(f"channel '{c.signal}': no driver named '{c.driver}'")
+            if c.signal not in inputs | outputs:
+                raise ParamError(f"channel '{c.signal}' is not a signal crossing between "
+                                 f"controller and vehicle (those: "
+                                 f"{', '.join(sorted(inputs | outputs))})")
+        missing = sorted((inputs | outputs) - names)
+        if missing:
+            raise ParamError(f"model signal '{missing[0]}' crosses to the vehicle but no "
+                             "[[channel]] binds it")
+        self.inputs = [(c, engine.index[c.signal], self._reader(c)) for c in self.channels
+                       if c.signal in inputs]
+        self.outputs = [(c, engine.index[c.signal], self._writer(c)) for c in self.channels
+                        if c.signal in outputs]
+        for c, _, _ in self.outputs:
+            if c.safe_feedback and c.safe_feedback not in inputs:
+                raise ParamError(f"channel '{c.signal}': safe_feedback '{c.safe_feedback}' "
+                                 "is not a sensor signal bound by a [[channel]]")
+        bound = {c.signal for c, _, _ in self.inputs}
+        for sig, watched in health.items():
+            if watched not in bound:
+                raise ParamError(f"health signal '{sig}' watches '{watched}', which no input "
+                                 "[[channel]] binds")
+        self.health = [(engine.index[sig], watched) for sig, watched in health.items()]
+        # The vehicle's own signals (the truth) go to the log too, but never the
+        # sensor signals: those the controller gets through its drivers only.
+        self._vehicle_idx = ([] if self.vehicle is None else
+                             [i for s, i in engine.index.items()
+                              if s in self._vehicle_written(spec)
+                              and s not in engine.boundary_in])
+        self.failsafe = False
+        self.stale: set[str] = set()
+        self._tick_cache: dict[str, Reading] = {}
+
+    @staticmethod
+    def _vehicle_written(spec) -> set[str]:
+        return {sig for b in spec.blocks if b.side == "vehicle" for sig in b.outputs.values()}
+
+    def _port(self, c: Channel, prefix: str) -> int:
+        if not c.port.startswith(prefix) or not c.port[len(prefix):].isdigit():
+            raise ParamError(f"channel '{c.signal}': port {c.port!r} should be {prefix}<n>")
+        return int(c.port[len(prefix):])
+
+    def _reader(self, c: Channel):
+        drv = self.drivers[c.driver]
+        if drv.role == "compass":
+            return drv.read
+        if isinstance(drv, AnalogAltimeter):
+            src, _, port = drv.config_source().partition(".")
+            daq = self.drivers.get(src)
+            if daq is None:
+                raise ParamError(f"altimeter '{drv.name}': no driver '{src}' for its input")
+            ai = self._port(Channel(c.signal, src, port), "ai")
+
+            def sample():  # one conversion per tick, shared by its range and detect ports
+                if drv.name not in self._tick_cache:
+                    self._tick_cache[drv.name] = drv.convert(daq.read_ai(ai))
+                return self._tick_cache[drv.name]
+
+            if c.port == "detect":  # the TTL-like obstacle line, with hysteresis
+                return lambda: (lambda r: Reading(1.0 if drv.obstacle else 0.0, r.age_s,
+                                                  True, r.count))(sample())
+            if c.port not in ("", "range"):
+                raise ParamError(f"channel '{c.signal}': altimeter ports are range, detect")
+            return sample
+        if drv.role == "daq":
+            if c.port.startswith("ctr"):
+                n = self._port(c, "ctr")
+                return lambda: Reading(float(drv.read_counter(n)), 0.0)
+            n = self._port(c, "ai")
+            return lambda: Reading(drv.read_ai(n), 0.0)
+        raise ParamError(f"channel '{c.signal}': driver '{c.driver}' ({drv.type_name}) "
+                         "cannot be read")
+
+    def _writer(self, c: Channel):
+        drv = self.drivers[c.driver]
+        if drv.role != "daq":
+            raise ParamError(f"channel '{c.signal}': driver '{c.driver}' cannot be written")
+        n = self._port(c, "ao")
+        return lambda v: drv.write_ao(n, v)
+
+    # --- lifecycle -------------------------------------------------------------
+    def open(self) -> None:
+        for d in self.drivers.values():
+            d.open()
+
+    def start(self, first_reading_s: float = 2.0) -> None:
+        """Start every driver, then wait (up to ``first_reading_s``) for one valid reading
+        on every input, so the first ticks are not stale only because nothing came yet."""
+        if self.vehicle is not None:
+            self.vehicle.sense()  # the first sentences describe the initial state
+        for d in self.drivers.values():
+            d.start()
+        deadline = time.monotonic() + first_reading_s
+        while time.monotonic() < deadline:
+            if all(read().valid for _, _, read in self.inputs):
+                return
+            time.sleep(0.005)
+
+    def stop(self) -> None:
+        for d in self.drivers.values():
+            d.stop()
+
+    def close(self) -> None:
+        for d in self.drivers.values():
+            d.close()
+
+    # --- every tick ------------------------------------------------------------------
+    def read(self, tick: int, t_ns: int) -> None:
+        sig = self.engine.signals
+        self._tick_cache.clear()
+        if self.vehicle is not None:
+            self.vehicle.sense()
+        stale_now = set()
+        for c, idx, read in self.inputs:
+            r = read()
+            if r.stale(c.timeout_s):
+                stale_now.add(c.signal)
+            else:
+                sig[idx] = c.scale * r.value + c.offset
+        for idx, watched in self.health:
+            sig[idx] = 0.0 if watched in stale_now else 1.0
+        if stale_now != self.stale:
+            for s in sorted(stale_now - self.stale):
+                self.on_event(tick, t_ns, "stale", {"signal": s})
+            for s in sorted(self.stale - stale_now):
+                self.on_event(tick, t_ns, "fresh", {"signal": s})
+            was, self.failsafe = self.failsafe, bool(stale_now)
+            if self.failsafe != was:
+                self.on_event(tick, t_ns, "failsafe_on" if self.failsafe else "failsafe_off",
+                              {"stale": sorted(stale_now)})
+            self.stale = stale_now
+
+    def write(self, tick: int, t_ns: int) -> None:
+        sig = self.engine.signals
+        index = self.engine.index
+        for c, idx, write in self.outputs:
+            v = c.safe_value(sig, index) if self.failsafe else sig[idx]
+            write((v - c.offset) / c.scale)
+        if self.vehicle is not None:
+            self.vehicle.act()
+            vsig = self.vehicle.engine.signals
+            for i in self._vehicle_idx:  # this tick's truth, for the log and telemetry
+                sig[i] = vsig[i]
+
+
+class Watchdog:
+    """Notices a loop that stopped ticking: ``check()`` from another thread, every second."""
+
+    def __init__(self, loop, limit_s: float = 0.5):
+        self.loop, self.limit_s = loop, limit_s
+        self.last_tick, self.last_change = -1, time.monotonic()
+        self.tripped = False
+
+    def check(self) -> bool:
+        now = time.monotonic()
+        if self.loop.tick != self.last_tick:
+            self.last_tick, self.last_change = self.loop.tick, now
+            self.tripped = False
+        elif now - self.last_change > self.limit_s:
+            self.tripped = True
+        return self.tripped

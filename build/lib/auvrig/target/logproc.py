@@ -1,0 +1,164 @@
+"""A log sink that writes in a child process, so the loop never formats or waits on disk.
+
+The loop's side (:class:`LogProcess`) packs each logged tick's values into a
+preallocated float64 block and hands the block to a writer process every
+``batch`` ticks through a pipe; parameter changes and events go through the
+same pipe, after the signals logged before them, so the file keeps the loop's
+order. The writer process owns the :class:`~auvrig.shared.runlog.RunLogWriter`.
+If the loop's process dies, the writer sees the pipe close and still finishes
+the file, so a killed run leaves a complete log up to its last handed-over tick.
+
+The writer is forked (cheap, and an offline run has no other threads); a
+process that runs threads of its own (the Zenoh daemon) should pass
+``start_method="forkserver"``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import os
+import pickle
+import time
+from typing import Any
+
+import numpy as np
+
+from auvrig.shared.errors import LogError
+from auvrig.shared.runlog import RunLogWriter
+
+_SIGNALS, _PARAMS, _EVENT, _CLOSE = 0, 1, 2, 3
+FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
+
+
+def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None:
+    """Child process: receive records, write the MCAP file, report errors back."""
+    # The forked child holds a copy of the loop's end too; close it, or the pipe
+    # never reports EOF when the loop's process dies.
+    parent_end.close()
+    try:
+        writer = RunLogWriter(**args)
+    except LogError as exc:
+        conn.send_bytes(pickle.dumps(("error", str(exc))))
+        return
+    conn.send_bytes(pickle.dumps(("ready", None)))
+    close_meta = None
+    failed = None
+    last_flush = time.monotonic()
+    try:
+        while True:
+            # Push the chunk in progress to the file at least every FLUSH_S, so a
+            # kill of everything loses at most that much.
+            if not conn.poll(FLUSH_S):
+                writer.flush()
+                last_flush = time.monotonic()
+                continue
+            try:
+                msg = conn.recv_bytes()
+            except (EOFError, OSError):  # the loop's process went away: finish the file
+                break
+            if time.monotonic() - last_flush > FLUSH_S:
+                writer.flush()
+                last_flush = time.monotonic()
+            kind = msg[0]
+            if kind == _SIGNALS:
+                meta = np.frombuffer(msg, dtype=np.int64, count=1, offset=8)[0]
+                block = np.frombuffer(msg, dtype=np.float64, offset=16).reshape(
+                    int(meta), n_signals + 4)
+                for row in block.tolist():
+                    writer.tick(int(row[0]), int(row[1]), row[4:], row[2], row[3])
+            elif kind == _CLOSE:
+                close_meta = pickle.loads(msg[1:])
+                break
+            else:
+                record = pickle.loads(msg[1:])
+                if kind == _PARAMS:
+                    writer.params(*record)
+                else:
+                    tick, t_ns, ev_kind, detail = record
+                    writer.event(tick, t_ns, ev_kind, **detail)
+    except OSError as exc:  # disk full, device gone: stop; the loop hears of it
+        failed = exc.strerror or str(exc)
+    with contextlib.suppress(OSError):
+        writer.close(close_meta)
+    with contextlib.suppress(BrokenPipeError, OSError):
+        conn.send_bytes(pickle.dumps(("failed" if failed else "closed", failed)))
+    conn.close()
+    if failed:
+        os._exit(3)
+
+
+class LogProcess:
+    """The loop's log sink, backed by a writer process (same methods as RunLogWriter)."""
+
+    def __init__(self, path, signals: list[str], units: dict[str, str], model_text: str,
+                 metadata: dict[str, dict[str, str]], batch: int = 256,
+                 start_method: str = "fork", handover_s: float | None = 0.25):
+        ctx = mp.get_context(start_method)
+        self._conn, child = ctx.Pipe()
+        self.n = len(signals)
+        self.batch = batch
+        self._rows: list[tuple] = []
+        # A real-time run hands ticks over at least every handover_s of run time;
+        # an offline run (None) only in full batches.
+        self._handover_ns = 1 << 62 if handover_s is None else int(handover_s * 1e9)
+        args = {"path": str(path), "signals": list(signals), "units": dict(units),
+                "model_text": model_text, "metadata": metadata}
+        self._proc = ctx.Process(target=_writer_main, args=(child, self._conn, args, self.n),
+                                 daemon=True, name="auvrig-log-writer")
+        self._proc.start()
+        child.close()
+        status, detail = pickle.loads(self._conn.recv_bytes())
+        if status == "error":
+            self._proc.join()
+            raise LogError(detail)
+        self.path = path
+        self.closed = False
+
+    def tick(self, tick: int, t_ns: int, values: tuple, tet_us: float,
+             wake_latency_us: float) -> None:
+        """Queue one tick's values (a tuple, in the order given at open) and timing."""
+        rows = self._rows
+        rows.append((tick, t_ns, tet_us, wake_latency_us, *values))
+        if len(rows) == self.batch or t_ns - rows[0][1] >= self._handover_ns:
+            self._flush_signals()
+
+    def _flush_signals(self) -> None:
+        if self._rows:
+            block = np.array(self._rows, dtype=np.float64)  # one conversion per batch
+            head = np.array([_SIGNALS, len(self._rows)], dtype=np.int64).tobytes()
+            self._send(head + block.tobytes())
+            self._rows = []
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self._conn.send_bytes(data)
+        except (BrokenPipeError, OSError):
+            raise LogError(f"log writer for {self.path} stopped") from None
+
+    def _record(self, kind: int, record) -> None:
+        self._flush_signals()  # keep the loop's order in the file
+        self._send(bytes([kind]) + pickle.dumps(record))
+
+    def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None:
+        self._record(_PARAMS, (tick, t_ns, values, source))
+
+    def event(self, tick: int, t_ns: int, kind: str, **detail) -> None:
+        self._record(_EVENT, (tick, t_ns, kind, detail))
+
+    def flush(self) -> None:
+        self._flush_signals()
+
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        """Hand over what is left, let the writer finish the file, wait for it."""
+        if self.closed:
+            return
+        self.closed = True
+        self._flush_signals()
+        self._send(bytes([_CLOSE]) + pickle.dumps(metadata))
+        with contextlib.suppress(EOFError, OSError):
+            pickle.loads(self._conn.recv_bytes())
+        self._proc.join(timeout=60)
+        self._conn.close()
+        if self._proc.exitcode not in (0, None):
+            raise LogError(f"log writer for {self.path} failed (exit {self._proc.exitcode})")

@@ -1,0 +1,219 @@
+"""The loop: owns the order of a tick (apply params, read, update, write, log).
+
+One tick ``k``:
+
+1. wait for the tick's deadline on the clock (logical clock: no wait);
+2. parameter changes accepted since the last tick are applied (tick boundary);
+3. drivers are read (sensor channels into the model): ``io.read(tick, t_ns)``;
+4. the engine runs every block (``Engine.step``);
+5. drivers are written (actuator channels out of the model): ``io.write(tick, t_ns)``;
+6. every ``decimation``-th tick the logged signals and the tick's timing go to
+   the log sink, and every ``telemetry_every``-th tick to the telemetry hook;
+7. the task execution time (TET, steps 2-6) and the wake-up latency are
+   recorded; a tick that ends after the next deadline is an overrun, and the
+   :class:`OverrunPolicy` decides what follows.
+
+The loop never waits on the disk or the network: the log sink must be cheap
+(a writer process takes the data), the telemetry hook only queues. Changes
+are submitted from other threads through a deque, which is safe without a
+lock under the GIL. The clock is injected, so tests step time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from operator import itemgetter
+from typing import Any, Protocol
+
+from auvrig.shared.errors import LogError
+from auvrig.shared.model import Engine
+
+from .stats import RollingStats
+
+
+class DriverIO(Protocol):
+    """The driver side of a tick (the driver back-ends bind model channels to it)."""
+
+    def read(self, tick: int, t_ns: int) -> None: ...
+    def write(self, tick: int, t_ns: int) -> None: ...
+
+
+class LogSink(Protocol):
+    def tick(self, tick: int, t_ns: int, values: tuple, tet_us: float,
+             wake_latency_us: float) -> None: ...
+    def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None: ...
+    def event(self, tick: int, t_ns: int, kind: str, **detail) -> None: ...
+
+
+@dataclass
+class OverrunPolicy:
+    """What an overrun leads to, like Simulink Real-Time's overload options.
+
+    ``action`` ``warn`` counts and logs overruns and goes on; ``halt`` stops
+    the loop once more than ``max_overruns`` have happened (0: at the first).
+    Overruns in the first ``grace_ticks`` ticks (start-up) are not counted.
+    """
+
+    max_overruns: int = 10
+    grace_ticks: int = 100
+    action: str = "warn"
+
+    def __post_init__(self):
+        if self.action not in ("warn", "halt"):
+            raise ValueError(f"overrun action must be warn or halt, got {self.action!r}")
+
+
+class Loop:
+    """Runs an :class:`Engine` tick by tick against a clock, logging to a sink."""
+
+    # Events logged individually before they are only counted (a storm of
+    # overruns must not flood the log).
+    MAX_LOGGED_OVERRUNS = 1000
+    # A tick this many periods late re-anchors the schedule instead of racing.
+    REBASE_PERIODS = 10
+
+    def __init__(self, engine: Engine, clock, log: LogSink | None = None,
+                 log_signals: list[str] | None = None, decimation: int | None = None,
+                 policy: OverrunPolicy | None = None,
+                 on_event: Callable[[int, int, str, dict], None] | None = None,
+                 telemetry: Callable[[int, int], None] | None = None, telemetry_every: int = 0,
+                 io: DriverIO | None = None):
+        self.engine = engine
+        self.io = io
+        self.clock = clock
+        self.log = log
+        spec = engine.spec
+        self.log_signals = list(spec.log_signals if log_signals is None else log_signals)
+        idx = engine.indices(self.log_signals)
+        # One C call gathers the logged values (a tuple) from the signal list.
+        self._gather = (itemgetter(*idx) if len(idx) > 1
+                        else (lambda sig, i=idx[0]: (sig[i],)) if idx else (lambda sig: ()))
+        self.decimation = decimation or spec.log_decimation
+        self.policy = policy or OverrunPolicy()
+        self.on_event = on_event
+        self.telemetry = telemetry
+        self.telemetry_every = telemetry_every
+        self.period_us = 1e6 / spec.rate_hz
+        self._pending: deque = deque()
+        self.tick = 0
+        self.tet = RollingStats()
+        self.wake = RollingStats()
+        self.overruns = 0
+        self.halted = False
+        self.log_failed: str | None = None
+
+    # --- called from other threads -----------------------------------------
+    def submit_params(self, values: dict[str, Any], source: str = "host",
+                      done: Callable[[int], None] | None = None) -> None:
+        """Queue already-validated changes for the next tick boundary.
+
+        ``done(tick)`` is called from the loop thread once they took effect.
+        """
+        self._pending.append((dict(values), source, done))
+
+    # --- the loop thread ---------------------------------------------------
+    def start(self) -> None:
+        """Log the initial parameter values and the start event (tick 0)."""
+        spec = self.engine.spec
+        if self.log is not None:
+            initial = {row["name"]: row["value"] for row in spec.param_table()}
+            self._guard(self.log.params, 0, 0, initial, "initial")
+        self.event(0, 0, "start", model=spec.name, rate_hz=spec.rate_hz)
+
+    def event(self, tick: int, t_ns: int, kind: str, **detail) -> None:
+        if self.log is not None:
+            self._guard(self.log.event, tick, t_ns, kind, **detail)
+        if self.on_event is not None:
+            self.on_event(tick, t_ns, kind, detail)
+
+    def _guard(self, fn, *args, **kw) -> None:
+        """Call a log method; if the log fails, stop logging and say so (control goes on)."""
+        try:
+            fn(*args, **kw)
+        except LogError as exc:
+            self.log = None
+            self.log_failed = str(exc)
+            if self.on_event is not None:
+                self.on_event(self.tick, 0, "log_stopped", {"reason": str(exc)})
+
+    def run_tick(self) -> None:
+        """Run one tick (waiting for it on the clock first)."""
+        self.run(1)
+
+    def run(self, n_ticks: int | None = None, stop=None) -> None:
+        """Run ``n_ticks`` ticks (or until ``stop.is_set()``), in the order above.
+
+        The body binds what it uses to locals once: at 1 kHz every attribute
+        lookup in here is paid a thousand times a second.
+        """
+        clock, engine, pending = self.clock, self.engine, self._pending
+        wait_for, tick_time_ns, step = clock.wait_for, clock.tick_time_ns, engine.step
+        gather, decimation, signals = self._gather, self.decimation, engine.signals
+        tet_add, wake_add = self.tet.add, self.wake.add
+        telemetry, tel_every = self.telemetry, self.telemetry_every
+        period_us = self.period_us
+        io = self.io
+        now_ns = time.perf_counter_ns
+        end = None if n_ticks is None else self.tick + n_ticks
+        k = self.tick
+        while (end is None or k < end) and not (stop is not None and stop.is_set()):
+            late_us = wait_for(k)
+            t_ns = tick_time_ns(k)
+            t0 = now_ns()
+            while pending:
+                values, source, done = pending.popleft()
+                engine.apply_params(values)
+                if self.log is not None:
+                    self._guard(self.log.params, k, t_ns, values, source)
+                if done is not None:
+                    done(k)
+            if io is not None:
+                io.read(k, t_ns)
+            step()
+            if io is not None:
+                io.write(k, t_ns)
+            log = self.log
+            tet_us = (now_ns() - t0) / 1000.0
+            if log is not None and k % decimation == 0:
+                try:
+                    log.tick(k, t_ns, gather(signals), tet_us, late_us)
+                except LogError as exc:
+                    self.log = None
+                    self.log_failed = str(exc)
+                    self.event(k, t_ns, "log_stopped", reason=str(exc))
+            if tel_every and k % tel_every == 0:
+                telemetry(k, t_ns)
+            tet_add(tet_us)
+            wake_add(late_us)
+            k += 1
+            self.tick = k
+            if late_us + tet_us > period_us:
+                self._overrun(k - 1, t_ns, tet_us, late_us)
+                if self.halted:
+                    return
+                if late_us > self.REBASE_PERIODS * period_us and hasattr(clock, "rebase"):
+                    clock.rebase(k)
+
+    def _overrun(self, k: int, t_ns: int, tet_us: float, late_us: float) -> None:
+        pol = self.policy
+        if k < pol.grace_ticks:
+            return
+        self.overruns += 1
+        if self.overruns <= self.MAX_LOGGED_OVERRUNS:
+            self.event(k, t_ns, "overrun", tet_us=round(tet_us, 1), late_us=round(late_us, 1),
+                       count=self.overruns)
+        if pol.action == "halt" and self.overruns > pol.max_overruns:
+            self.halted = True
+            self.event(k, t_ns, "halt", reason="overruns", overruns=self.overruns)
+
+    def stop(self, reason: str = "done") -> None:
+        k = max(self.tick - 1, 0)
+        self.event(k, self.clock.tick_time_ns(k), "stop", reason=reason, ticks=self.tick,
+                   overruns=self.overruns)
+
+    def timing(self) -> dict[str, Any]:
+        return {"ticks": self.tick, "overruns": self.overruns,
+                "tet_us": self.tet.summary(), "wake_latency_us": self.wake.summary()}

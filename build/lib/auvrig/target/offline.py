@@ -1,0 +1,105 @@
+"""Offline runs (``auvrig sim``): the loop on logical time, as fast as it goes.
+
+Deterministic: the same model, parameter values and seed give the same
+logged signal values, bit for bit (the run id and wall-clock figures differ).
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from auvrig.shared import __version__
+from auvrig.shared.model import Engine, ModelSpec
+
+from .clock import LogicalClock
+from .logproc import LogProcess
+from .loop import Loop
+
+
+@dataclass
+class OfflineResult:
+    """What an offline run returns: identity, timing, final values and the log path."""
+
+    run_id: str
+    model: str
+    model_sha256: str
+    seed: int
+    rate_hz: float
+    duration_s: float
+    ticks: int
+    wall_s: float
+    log_path: str | None
+    final: dict[str, float]
+    engine: Engine
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.duration_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+    def summary(self) -> dict[str, Any]:
+        return {"run_id": self.run_id, "model": self.model, "model_sha256": self.model_sha256,
+                "seed": self.seed, "rate_hz": self.rate_hz, "duration_s": self.duration_s,
+                "ticks": self.ticks, "wall_s": self.wall_s,
+                "real_time_factor": self.real_time_factor, "log": self.log_path,
+                "final": self.final}
+
+
+def ticks_for(duration_s: float, rate_hz: float) -> int:
+    """Ticks covering ``[0, duration_s]`` inclusive at ``rate_hz``."""
+    return int(round(duration_s * rate_hz)) + 1
+
+
+def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
+                out: str | Path | None = None, overrides: dict[str, Any] | None = None,
+                scales: dict[str, float] | None = None, drive=None) -> OfflineResult:
+    """Run ``spec`` for ``duration_s`` (default: the model's) in logical time.
+
+    ``overrides``/``scales`` are applied (validated whole) before anything runs;
+    ``out`` is the MCAP log to write (none if ``None``); ``drive`` replays
+    recorded signals (see :class:`Engine`).
+    """
+    if overrides or scales:
+        spec = spec.with_params(overrides or {}, scales)
+    duration = spec.duration_s if duration_s is None else float(duration_s)
+    n = ticks_for(duration, spec.rate_hz)
+    run_id = uuid.uuid4().hex[:12]
+    engine = Engine(spec, seed=seed, drive=drive)
+    writer = None
+    if out is not None:
+        meta = {
+            "auvrig.run": {"run_id": run_id, "seed": seed, "mode": "offline",
+                           "started": datetime.now(UTC).isoformat(timespec="seconds"),
+                           "auvrig_version": __version__, "target": "offline"},
+            "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
+                             "rate_hz": spec.rate_hz, "source": spec.source_name},
+        }
+        writer = LogProcess(out, list(spec.log_signals), spec.signal_units,
+                            spec.source_text, meta, handover_s=None)
+    loop = Loop(engine, LogicalClock(spec.rate_hz), writer)
+    t0 = time.perf_counter()
+    try:
+        loop.start()
+        loop.run(n)
+        loop.stop("duration reached")
+    finally:
+        if writer is not None:
+            writer.close({"auvrig.result": {"ticks": loop.tick,
+                                            "wall_s": time.perf_counter() - t0}})
+    wall = time.perf_counter() - t0
+    final = {s: _plain(engine.value(s)) for s in spec.log_signals}
+    return OfflineResult(run_id=run_id, model=spec.name, model_sha256=spec.sha256, seed=seed,
+                         rate_hz=spec.rate_hz, duration_s=(n - 1) / spec.rate_hz, ticks=n,
+                         wall_s=wall, log_path=str(out) if out is not None else None,
+                         final=final, engine=engine)
+
+
+def _plain(v):
+    try:
+        return float(v)
+    except TypeError:
+        return [float(x) for x in v]
