@@ -65,17 +65,19 @@ def fit_fopdt(t_s, voltage, speed, max_delay_s: float = 5.0) -> dict[str, Any]:
     if np.ptp(v) <= 0:
         raise AuvrigError("the voltage never changes: nothing to identify")
     dt = float(np.median(dts))
-    best = None
-    for d in range(0, min(int(max_delay_s / dt), t.size // 2) + 1):
-        def resid(p, d=d):
-            return simulate_fopdt(t, v, p[0], p[1], d) - y
+    x0 = [max(np.max(np.abs(y)), 1e-3) / max(np.max(np.abs(v)), 1e-9), 5 * dt]
 
-        sol = optimize.least_squares(resid, x0=[max(np.max(np.abs(y)), 1e-3)
-                                                / max(np.max(np.abs(v)), 1e-9), 5 * dt],
+    def fit_at(d):
+        sol = optimize.least_squares(lambda p: simulate_fopdt(t, v, p[0], p[1], d) - y, x0=x0,
                                      bounds=([0, 1e-4], [np.inf, 1e3]))
-        sse = float(sol.fun @ sol.fun)
-        if best is None or sse < best[0]:
-            best = (sse, d, sol.x)
+        return float(sol.fun @ sol.fun), d, sol.x
+
+    # Dead time: a coarse search over whole samples, then every sample around the best.
+    top = min(int(max_delay_s / dt), t.size // 2)
+    step = max(1, top // 40)
+    best = min(fit_at(d) for d in range(0, top + 1, step))
+    best = min([best] + [fit_at(d) for d in range(max(0, best[1] - step),
+                                                  min(top, best[1] + step) + 1)])
     sse, d, (gain, tau) = best
     fit = 1.0 - math.sqrt(sse) / max(np.linalg.norm(y - y.mean()), 1e-12)
     return {"gain": float(gain), "time_constant_s": float(tau), "delay_s": d * dt,
