@@ -75,9 +75,12 @@ def fit_fopdt(t_s, voltage, speed, max_delay_s: float = 5.0) -> dict[str, Any]:
     # Dead time: a coarse search over whole samples, then every sample around the best.
     top = min(int(max_delay_s / dt), t.size // 2)
     step = max(1, top // 40)
-    best = min(fit_at(d) for d in range(0, top + 1, step))
+    def sse(r):
+        return r[0]
+
+    best = min((fit_at(d) for d in range(0, top + 1, step)), key=sse)
     best = min([best] + [fit_at(d) for d in range(max(0, best[1] - step),
-                                                  min(top, best[1] + step) + 1)])
+                                                  min(top, best[1] + step) + 1)], key=sse)
     sse, d, (gain, tau) = best
     fit = 1.0 - math.sqrt(sse) / max(np.linalg.norm(y - y.mean()), 1e-12)
     return {"gain": float(gain), "time_constant_s": float(tau), "delay_s": d * dt,
