@@ -575,6 +575,45 @@ def sysid_thruster(table, speed_file, cpr, json_out):
     emit_json(json_out, out)
 
 
+@sysid.command("compare")
+@click.option("--model", "model_ref", required=True, metavar="MODEL",
+              help="Model file or preset with thruster_v and fin_deg inputs (e.g. paper).")
+@click.option("--measured", "measured", required=True, metavar="RUN",
+              help="Measured run: the CSV of MODEL.md or a run log (.mcap).")
+@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+              help="Override a model parameter for the comparison.")
+@click.option("--plot", metavar="FIG.png", help="Overlay of measured and simulated.")
+@json_option
+def sysid_compare(model_ref, measured, sets, plot, json_out):
+    """Replay a measured run's inputs through MODEL; report the gap channel by channel."""
+    from auvrig.shared.model import load_model
+
+    from .sysid.compare import compare
+    from .sysid.measured import load_measured
+
+    spec = load_model(model_ref)
+    spec = spec.with_params(parse_assignments(spec, sets))
+    run = load_measured(measured)
+    r = compare(spec, run)
+    sim = r.pop("_sim")
+    if json_out != "-":
+        for name, c in r["channels"].items():
+            fit = "-" if c["fit_percent"] is None else f"{c['fit_percent']:.1f} %"
+            click.echo(f"{name:12s} rms {c['rms']:8.3f} {c['units']:5s} fit {fit:>8s}  "
+                       f"max {c['max_abs']:.3f} at {c['t_at_max_s']:.1f} s  "
+                       f"white p={r['residuals'][name]['p_white']:.2g}")
+        click.echo(f"position rms {r['position_rms_m']:.3f} m, heading rms "
+                   f"{r['heading_rms_deg']:.2f} deg, score {r['score']:.3f}")
+        for w in r["windows"][:3]:
+            click.echo(f"  {100 * w['share']:4.0f} % of the gap in {w['t0_s']:.1f}-"
+                       f"{w['t1_s']:.1f} s ({w['regime']})")
+    if plot:
+        from .report import compare_figure
+
+        r["figure"] = str(compare_figure(run, sim, plot))
+    emit_json(json_out, r)
+
+
 @sysid.command("added-mass")
 @click.option("--length", "length_m", type=float, required=True, help="Hull length (m).")
 @click.option("--diameter", "diameter_m", type=float, required=True, help="Hull diameter (m).")

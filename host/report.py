@@ -126,3 +126,32 @@ def damping_figure(speed, force, result, path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def compare_figure(run, sim, path) -> Path:
+    """Measured against simulated: track, heading, and each further measured channel."""
+    t = run.t_s - run.t_s[0]
+    names = [n for n in ("heading_deg", "u_mps", "r_dps") if n in run.outputs]
+    fig, axes = plt.subplots(1 + len(names), 1, figsize=(9, 3 + 2.2 * len(names)),
+                             constrained_layout=True, squeeze=False)
+    a = axes[0, 0]
+    a.plot(run.outputs["y_m"], run.outputs["x_m"], label="measured")
+    a.plot(sim["y_m"], sim["x_m"], "--", label="simulated")
+    a.set_xlabel("y east (m)")
+    a.set_ylabel("x north (m)")
+    a.set_aspect("equal", adjustable="datalim")
+    a.legend(fontsize=8)
+    for a, name in zip(axes[1:, 0], names, strict=True):
+        meas, s = run.outputs[name], sim[name]
+        if name == "heading_deg":  # unwrapped, starting within +-180 deg
+            shift = 360.0 * np.round(_unwrap_deg(meas)[0] / 360.0)
+            meas, s = _unwrap_deg(meas) - shift, _unwrap_deg(s) - shift
+        a.plot(t, meas, label="measured")
+        a.plot(t, s, "--", label="simulated")
+        a.set_ylabel(name)
+        a.legend(fontsize=8)
+    axes[-1, 0].set_xlabel("t (s)")
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

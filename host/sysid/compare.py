@@ -1,0 +1,171 @@
+"""Simulated against measured: replay a measured run's inputs through a model and report the gap.
+
+The model must have blocks writing ``thruster_v`` (V) and ``fin_deg`` (deg),
+like the ``paper`` preset; they are replaced by the measured series (zero-order
+hold). The vehicle starts where and as the measured run starts: at rest, at
+its first position and heading. Per channel: RMS error, fit (NRMSE, percent),
+the largest error and when; the windows where the disagreement concentrates,
+with the regime each falls in (accelerating, cruising, turning, stopped); and
+residual diagnostics: whiteness (Ljung-Box) and cross-correlation with each
+input.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from auvrig.shared.errors import AuvrigError
+from auvrig.shared.model import Engine, ModelSpec
+
+from .measured import MeasuredRun
+
+UNITS = {"heading_deg": "deg", "x_m": "m", "y_m": "m", "u_mps": "m/s", "r_dps": "deg/s"}
+SIM_SIGNAL = {"heading_deg": "psi_rad", "x_m": "x_m", "y_m": "y_m", "u_mps": "u_mps",
+              "r_dps": "r_radps"}
+
+
+def _plant(spec: ModelSpec):
+    plants = [b for b in spec.blocks if b.type == "auv3dof"]
+    if len(plants) != 1:
+        raise AuvrigError(f"model '{spec.name}' must have exactly one auv3dof block to compare "
+                          f"against a measured run (it has {len(plants)})")
+    return plants[0]
+
+
+def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0) -> dict[str, np.ndarray]:
+    """The model's response to the run's inputs, sampled at the run's times."""
+    plant = _plant(spec)
+    writers = {sig for b in spec.blocks for sig in b.outputs.values()}
+    for sig in ("thruster_v", "fin_deg"):
+        if sig not in writers:
+            raise AuvrigError(f"model '{spec.name}' has no signal '{sig}' to drive with the "
+                              "measured input (the paper preset has both)")
+    out = run.outputs
+    spec = spec.with_params({f"{plant.name}.x0_m": float(out["x_m"][0]),
+                             f"{plant.name}.y0_m": float(out["y_m"][0]),
+                             f"{plant.name}.psi0_deg": float(out["heading_deg"][0]) % 360.0})
+    t0 = run.t_s[0]
+    engine = Engine(spec, seed=seed, drive={"thruster_v": (run.t_s - t0, run.thruster_v),
+                                            "fin_deg": (run.t_s - t0, run.fin_deg)})
+    names = [plant.outputs[p] for p in ("x_m", "y_m", "psi_rad", "u_mps", "r_radps")]
+    idx = engine.indices(names)
+    n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1
+    rows = np.empty((n, len(idx)))
+    for k in range(n):
+        engine.step()
+        sig = engine.signals
+        rows[k] = [sig[i] for i in idx]
+    t_sim = np.arange(n) / spec.rate_hz
+    at = run.t_s - t0
+    sim = {"x_m": np.interp(at, t_sim, rows[:, 0]), "y_m": np.interp(at, t_sim, rows[:, 1]),
+           "heading_deg": np.degrees(np.interp(at, t_sim, rows[:, 2])) % 360.0,
+           "u_mps": np.interp(at, t_sim, rows[:, 3]),
+           "r_dps": np.degrees(np.interp(at, t_sim, rows[:, 4]))}
+    return sim
+
+
+def _residual(name, measured, simulated):
+    e = measured - simulated
+    return (e + 180.0) % 360.0 - 180.0 if name == "heading_deg" else e
+
+
+def regimes(run: MeasuredRun) -> np.ndarray:
+    """Per sample: 'stopped', 'turning', 'accelerating' or 'cruising' (from measured data)."""
+    t, out = run.t_s, run.outputs
+    half = max(1, int(round(0.5 / float(np.median(np.diff(t))))))  # differences over ~1 s
+
+    def rate(x):
+        d = np.empty_like(x)
+        d[half:-half] = (x[2 * half:] - x[:-2 * half]) / (t[2 * half:] - t[:-2 * half])
+        d[:half], d[-half:] = d[half], d[-half - 1]
+        return d
+
+    speed = np.hypot(rate(out["x_m"]), rate(out["y_m"]))
+    accel = rate(speed)
+    yaw = rate(np.degrees(np.unwrap(np.radians(out["heading_deg"]))))
+    labels = np.full(t.size, "cruising", dtype=object)
+    labels[np.abs(accel) > 0.02] = "accelerating"
+    labels[np.abs(yaw) > 3.0] = "turning"
+    labels[(np.abs(run.thruster_v) < 0.02) & (speed < 0.05)] = "stopped"
+    return labels
+
+
+def ljung_box(e: np.ndarray, lags: int) -> tuple[float, float]:
+    e = e - e.mean()
+    denom = float(e @ e)
+    if denom == 0.0:
+        return 0.0, 1.0
+    n = e.size
+    q = 0.0
+    for k in range(1, lags + 1):
+        rho = float(e[k:] @ e[:-k]) / denom
+        q += rho * rho / (n - k)
+    q *= n * (n + 2)
+    return q, float(stats.chi2.sf(q, lags))
+
+
+def xcorr(e: np.ndarray, x: np.ndarray, max_lag: int, dt: float) -> dict[str, float]:
+    e, x = e - e.mean(), x - x.mean()
+    norm = math.sqrt(float(e @ e) * float(x @ x))
+    if norm == 0.0:
+        return {"max_abs": 0.0, "lag_s": 0.0}
+    best, lag_best = 0.0, 0
+    for lag in range(-max_lag, max_lag + 1):
+        c = float(e[lag:] @ x[:e.size - lag]) if lag >= 0 else float(e[:lag] @ x[-lag:])
+        if abs(c) > abs(best):
+            best, lag_best = c, lag
+    return {"max_abs": abs(best) / norm, "lag_s": lag_best * dt}
+
+
+def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0) -> dict[str, Any]:
+    sim = simulate(spec, run, seed)
+    t = run.t_s - run.t_s[0]
+    dt = float(np.median(np.diff(t)))
+    channels, residuals = {}, {}
+    for name, meas in run.outputs.items():
+        if name not in sim:
+            continue
+        e = _residual(name, meas, sim[name])
+        spread = float(np.linalg.norm(meas - meas.mean()))
+        fit = 100.0 * (1.0 - float(np.linalg.norm(e)) / spread) if spread > 0 else None
+        i = int(np.argmax(np.abs(e)))
+        channels[name] = {"rms": float(np.sqrt(np.mean(e * e))), "fit_percent": fit,
+                          "max_abs": float(abs(e[i])), "t_at_max_s": float(t[i]),
+                          "units": UNITS.get(name, "")}
+        lags = max(1, min(20, e.size // 5))
+        q, p = ljung_box(e, lags)
+        residuals[name] = {"ljung_box_q": q, "p_white": p, "lags": lags,
+                           "xcorr": {inp: xcorr(e, x, lags, dt) for inp, x in
+                                     (("thruster_v", run.thruster_v), ("fin_deg", run.fin_deg))}}
+    pos_e = np.hypot(_residual("x_m", run.outputs["x_m"], sim["x_m"]),
+                     _residual("y_m", run.outputs["y_m"], sim["y_m"]))
+    head_e = _residual("heading_deg", run.outputs["heading_deg"], sim["heading_deg"])
+    # Combined per-sample disagreement: position in metres plus heading in tens of degrees.
+    combined = pos_e ** 2 + (head_e / 10.0) ** 2
+    labels = regimes(run)
+    width = max(2.0, (t[-1] - t[0]) / 20.0)
+    windows = []
+    edges = np.arange(t[0], t[-1] + width, width)
+    total = float(combined.sum()) or 1.0
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        m = (t >= a) & (t < b)
+        if not m.any():
+            continue
+        kinds, counts = np.unique(labels[m], return_counts=True)
+        windows.append({"t0_s": float(a), "t1_s": float(min(b, t[-1])),
+                        "share": float(combined[m].sum()) / total,
+                        "regime": str(kinds[int(np.argmax(counts))])})
+    windows.sort(key=lambda w: -w["share"])
+    score = float(np.sqrt(np.mean(combined)))
+    return {"model": spec.name, "measured": run.source, "samples": int(t.size),
+            "duration_s": float(t[-1]), "channels": channels, "residuals": residuals,
+            "position_rms_m": float(np.sqrt(np.mean(pos_e ** 2))),
+            "heading_rms_deg": float(np.sqrt(np.mean(head_e ** 2))),
+            "score": score, "windows": windows[:5],
+            "regime_share": {k: float(np.mean(labels == k)) for k in
+                             ("accelerating", "cruising", "turning", "stopped")},
+            "_sim": sim}

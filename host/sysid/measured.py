@@ -1,0 +1,94 @@
+"""Measured runs: the CSV of MODEL.md or the project's own MCAP logs, in one form.
+
+A :class:`MeasuredRun` holds time (s), the inputs that drove the vehicle
+(``thruster_v`` in V, ``fin_deg`` in deg) and what was measured
+(``heading_deg`` 0-360, ``x_m``, ``y_m``; optionally ``u_mps``, ``r_dps``,
+``range_m``). The vehicle starts at rest at ``t_s = 0`` (MODEL.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from auvrig.shared.errors import AuvrigError
+
+REQUIRED = ("t_s", "thruster_v", "fin_deg", "heading_deg", "x_m", "y_m")
+OPTIONAL = ("u_mps", "r_dps", "range_m")
+MIN_SAMPLES = 20
+MIN_SECONDS = 2.0
+
+
+@dataclass
+class MeasuredRun:
+    t_s: np.ndarray
+    thruster_v: np.ndarray
+    fin_deg: np.ndarray
+    outputs: dict[str, np.ndarray] = field(default_factory=dict)
+    source: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0])
+
+
+def load_measured(path: str | Path) -> MeasuredRun:
+    """Read a measured run; one-line errors for missing columns, bad time, NaN, short runs."""
+    path = Path(path)
+    cols = _from_mcap(path) if path.suffix == ".mcap" else _from_csv(path)
+    t = cols["t_s"]
+    if t.size < MIN_SAMPLES or t[-1] - t[0] < MIN_SECONDS:
+        raise AuvrigError(f"{path}: {t.size} samples over {t[-1] - t[0]:.2f} s is too short to "
+                          f"identify anything (need {MIN_SAMPLES} samples and {MIN_SECONDS} s)")
+    if np.any(np.diff(t) <= 0):
+        i = int(np.argmax(np.diff(t) <= 0)) + 1
+        raise AuvrigError(f"{path}: time does not increase at row {i + 1} (t_s = {t[i]:g})")
+    outputs = {k: cols[k] for k in ("heading_deg", "x_m", "y_m", *OPTIONAL) if k in cols}
+    return MeasuredRun(t, cols["thruster_v"], cols["fin_deg"], outputs, str(path))
+
+
+def _from_csv(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            header = [h.strip() for h in fh.readline().strip().split(",")]
+            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except OSError as exc:
+        raise AuvrigError(f"cannot read {path}: {exc.strerror}") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise AuvrigError(f"{path}: not a numeric CSV ({exc})") from None
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        raise AuvrigError(f"{path}: missing column '{missing[0]}' (a measured run needs "
+                          f"{', '.join(REQUIRED)})")
+    if data.shape[1] != len(header):
+        raise AuvrigError(f"{path}: rows have {data.shape[1]} values, the header {len(header)}")
+    cols = {c: data[:, header.index(c)] for c in (*REQUIRED, *OPTIONAL) if c in header}
+    for name, col in cols.items():
+        if not np.isfinite(col).all():
+            i = int(np.argmax(~np.isfinite(col)))
+            raise AuvrigError(f"{path}: NaN or inf in '{name}' at row {i + 2}")
+    return cols
+
+
+def _from_mcap(path: Path) -> dict[str, np.ndarray]:
+    from auvrig.shared.runlog import read_run
+
+    log = read_run(path)
+    s = log.signals
+    fin = s.get("fin_meas_rad", s.get("fin_rad"))
+    need = {"thruster_v": s.get("thruster_v"), "fin": fin, "heading_deg": s.get("heading_deg"),
+            "x_m": s.get("x_m"), "y_m": s.get("y_m")}
+    missing = [k for k, v in need.items() if v is None]
+    if missing:
+        raise AuvrigError(f"{path}: the log has no '{missing[0]}' signal for a measured run")
+    cols = {"t_s": log.t_s, "thruster_v": need["thruster_v"], "fin_deg": np.degrees(fin),
+            "heading_deg": need["heading_deg"], "x_m": need["x_m"], "y_m": need["y_m"]}
+    if "u_mps" in s:
+        cols["u_mps"] = s["u_mps"]
+    if "r_radps" in s:
+        cols["r_dps"] = np.degrees(s["r_radps"])
+    if "range_m" in s:
+        cols["range_m"] = s["range_m"]
+    return cols

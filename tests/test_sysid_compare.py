@@ -1,0 +1,97 @@
+"""sysid compare: measured runs made by the simulator with a known difference."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from auvrig.host.sysid.compare import compare
+from auvrig.host.sysid.measured import load_measured
+from auvrig.shared.errors import AuvrigError
+from auvrig.shared.model import Engine, load_model
+from conftest import run_cli
+
+
+def make_measured(tmp_path, overrides=None, seconds=60.0, noise=True, name="run.csv"):
+    """A 20 Hz measured run from the simulator: thrust steps and a slow fin sine."""
+    spec = load_model("paper").with_params(overrides or {})
+    t = np.arange(0, seconds, 0.01)
+    volts = np.where(t < 5, 0.0, np.where(t < 35, 0.5, 0.3))
+    fin = np.where(t < 10, 0.0, 8.0 * np.sin(2 * np.pi * t / 25.0))
+    e = Engine(spec, drive={"thruster_v": (t, volts), "fin_deg": (t, fin)})
+    rows = []
+    rng = np.random.default_rng(4)
+    for k in range(t.size):
+        e.step()
+        if k % 5 == 0:
+            h = np.degrees(e.value("psi_rad")) % 360
+            x, y = e.value("x_m"), e.value("y_m")
+            if noise:
+                h, x, y = (h + rng.normal(0, 0.2)) % 360, x + rng.normal(0, 0.02), \
+                    y + rng.normal(0, 0.02)
+            rows.append((t[k], volts[k], fin[k], round(h, 1), x, y))
+    path = tmp_path / name
+    path.write_text("t_s,thruster_v,fin_deg,heading_deg,x_m,y_m\n" +
+                    "".join(",".join(f"{v:.6g}" for v in r) + "\n" for r in rows))
+    return path
+
+
+def test_the_true_model_leaves_only_the_noise(tmp_path):
+    r = compare(load_model("paper"), load_measured(make_measured(tmp_path)))
+    # Noise (2 cm, 0.2 deg) plus replaying 20 Hz samples of the inputs (zero-order hold).
+    assert r["position_rms_m"] < 0.15 and r["heading_rms_deg"] < 0.5
+    assert r["channels"]["heading_deg"]["fit_percent"] > 99
+
+
+def test_a_wrong_damping_shows_where_and_when(tmp_path):
+    run = load_measured(make_measured(tmp_path, {"vehicle.X_uu": 1.1}))
+    r = compare(load_model("paper"), run)
+    true = compare(load_model("paper"), load_measured(make_measured(tmp_path, name="t.csv")))
+    assert r["position_rms_m"] > 1.0 > 10 * true["position_rms_m"]
+    # A model error is coloured: far from white, far more than what replay leaves.
+    assert r["residuals"]["x_m"]["p_white"] < 1e-6
+    assert r["residuals"]["x_m"]["ljung_box_q"] > 2 * true["residuals"]["x_m"]["ljung_box_q"]
+    assert r["windows"][0]["share"] > 1 / len(r["windows"])
+    assert set(r["regime_share"]) == {"accelerating", "cruising", "turning", "stopped"}
+    assert r["regime_share"]["stopped"] > 0.0 and r["regime_share"]["turning"] > 0.0
+    i_max = r["channels"]["x_m"]["t_at_max_s"]
+    assert i_max > 30.0  # the error grows with distance travelled
+
+
+def test_compare_cli_and_mcap_runs(tmp_path):
+    csv = make_measured(tmp_path, {"vehicle.N_rr": 1.5})
+    r = run_cli("sysid", "compare", "--model", "paper", "--measured", str(csv),
+                "--plot", str(tmp_path / "c.png"), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    assert {"channels", "residuals", "windows", "position_rms_m", "heading_rms_deg",
+            "score"} <= set(data)
+    assert (tmp_path / "c.png").stat().st_size > 5000
+    # A project log as the measured run (paper-pool's log has the signals needed).
+    log = tmp_path / "pool.mcap"
+    assert run_cli("sim", "paper-pool", "--duration", "30", "--out", str(log)).returncode == 0
+    run = load_measured(log)
+    assert run.duration_s == pytest.approx(30.0) and "u_mps" in run.outputs
+
+
+def test_bad_measured_runs_are_one_line_errors(tmp_path):
+    good = make_measured(tmp_path, seconds=10.0, noise=False).read_text().splitlines()
+    cases = {
+        "missing": "t_s,thruster_v,heading_deg,x_m,y_m\n0,0,0,0,0\n",
+        "backwards": "\n".join(good[:5] + [good[3]] + good[5:]) + "\n",
+        "nan": "\n".join(good[:4] + [good[4].replace(good[4].split(",")[4], "nan", 1)]
+                         + good[5:]) + "\n",
+        "short": "\n".join(good[:6]) + "\n",
+    }
+    for label, text in cases.items():
+        p = tmp_path / f"{label}.csv"
+        p.write_text(text)
+        with pytest.raises(AuvrigError) as err:
+            load_measured(p)
+        assert "\n" not in str(err.value), label
+        r = run_cli("sysid", "compare", "--model", "paper", "--measured", str(p))
+        assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, label
+    with pytest.raises(AuvrigError, match="auv3dof"):
+        compare(load_model("paper-tank"), load_measured(make_measured(tmp_path, seconds=10)))
