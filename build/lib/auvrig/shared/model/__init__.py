@@ -1,6 +1,0 @@
-"""Model files: the TOML schema, validation, presets, and the engine that steps a model."""
-
-from .engine import Engine
-from .spec import BlockSpec, ModelSpec, load_model, parse_model
-
-__all__ = ["BlockSpec", "Engine", "ModelSpec", "load_model", "parse_model"]

@@ -1,1 +1,0 @@
-"""Shipped model presets (TOML), usable by name wherever a MODEL is taken."""

@@ -1,1 +1,0 @@
-"""Target configurations shipped with the package (``auvrig target serve --config NAME``)."""
