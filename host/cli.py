@@ -558,17 +558,15 @@ def sysid_thruster(table, speed_file, cpr, json_out):
                    f"{r['f_T_ci95'][1]:.3f}], correlation {r['correlation']:.3f}",
                    err=json_out == "-")
     if speed_file:
-        import numpy as np
-
-        with open(speed_file, encoding="utf-8") as fh:
-            header = [h.strip() for h in fh.readline().split(",")]
-        if "counts" in header and "speed_rps" not in header:
-            cols = read_columns(speed_file, ["t_s", "voltage", "counts"], min_rows=20)
+        cols = read_columns(speed_file, ["t_s", "voltage"], min_rows=20,
+                            optional=("speed_rps", "counts"))
+        if "speed_rps" in cols:
+            speed = cols["speed_rps"]
+        elif "counts" in cols:
             speed = speed_from_counts(cols["t_s"], cols["counts"], cpr)
         else:
-            cols = read_columns(speed_file, ["t_s", "voltage", "speed_rps"], min_rows=20)
-            speed = cols["speed_rps"]
-        out["speed"] = r = fit_fopdt(cols["t_s"], cols["voltage"], np.asarray(speed))
+            raise AuvrigError(f"{speed_file}: needs a 'speed_rps' or a 'counts' column")
+        out["speed"] = r = fit_fopdt(cols["t_s"], cols["voltage"], speed)
         click.echo(f"propeller: gain {r['gain']:.4f} rev/s/V, time constant "
                    f"{r['time_constant_s']:.3f} s, dead time {r['delay_s']:.2f} s, "
                    f"fit {r['fit_percent']:.1f} %", err=json_out == "-")
@@ -662,31 +660,15 @@ def compass_calibrate(spin, raw_col, ref_col, out, json_out):
 
 
 def _two_columns(path, a, b):
-    import numpy as np
-
     if str(path).endswith(".mcap"):
         from auvrig.shared.runlog import read_run
 
         log = read_run(path)
         return log.signal(a), log.signal(b)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            header = fh.readline().strip().split(",")
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    except OSError as exc:
-        raise AuvrigError(f"cannot read {path}: {exc.strerror}") from None
-    except ValueError as exc:
-        raise AuvrigError(f"{path}: not a numeric CSV: {exc}") from None
-    cols = [h.strip() for h in header]
-    for name in (a, b):
-        if name not in cols:
-            raise AuvrigError(f"{path}: no column '{name}' (columns: {', '.join(cols)})")
-    if data.shape[1] != len(cols):
-        raise AuvrigError(f"{path}: rows have {data.shape[1]} values, header {len(cols)}")
-    raw, ref = data[:, cols.index(a)], data[:, cols.index(b)]
-    if not (np.isfinite(raw).all() and np.isfinite(ref).all()):
-        raise AuvrigError(f"{path}: NaN or inf in '{a}' or '{b}'")
-    return raw, ref
+    from .sysid.tables import read_columns
+
+    cols = read_columns(path, [a, b])
+    return cols[a], cols[b]
 
 
 @cli.group()

@@ -171,9 +171,12 @@ class DriverIO:
                     self._tick_cache[drv.name] = drv.convert(daq.read_ai(ai))
                 return self._tick_cache[drv.name]
 
-            if c.port == "detect":  # the TTL-like obstacle line, with hysteresis
-                return lambda: (lambda r: Reading(1.0 if drv.obstacle else 0.0, r.age_s,
-                                                  True, r.count))(sample())
+            def detect():  # the TTL-like obstacle line, with hysteresis
+                r = sample()
+                return Reading(1.0 if drv.obstacle else 0.0, r.age_s, True, r.count)
+
+            if c.port == "detect":
+                return detect
             if c.port not in ("", "range"):
                 raise ParamError(f"channel '{c.signal}': altimeter ports are range, detect")
             return sample

@@ -50,26 +50,9 @@ def load_measured(path: str | Path) -> MeasuredRun:
 
 
 def _from_csv(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            header = [h.strip() for h in fh.readline().strip().split(",")]
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    except OSError as exc:
-        raise AuvrigError(f"cannot read {path}: {exc.strerror}") from None
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise AuvrigError(f"{path}: not a numeric CSV ({exc})") from None
-    missing = [c for c in REQUIRED if c not in header]
-    if missing:
-        raise AuvrigError(f"{path}: missing column '{missing[0]}' (a measured run needs "
-                          f"{', '.join(REQUIRED)})")
-    if data.shape[1] != len(header):
-        raise AuvrigError(f"{path}: rows have {data.shape[1]} values, the header {len(header)}")
-    cols = {c: data[:, header.index(c)] for c in (*REQUIRED, *OPTIONAL) if c in header}
-    for name, col in cols.items():
-        if not np.isfinite(col).all():
-            i = int(np.argmax(~np.isfinite(col)))
-            raise AuvrigError(f"{path}: NaN or inf in '{name}' at row {i + 2}")
-    return cols
+    from .tables import read_columns
+
+    return read_columns(path, REQUIRED, optional=OPTIONAL)
 
 
 def _from_mcap(path: Path) -> dict[str, np.ndarray]:
