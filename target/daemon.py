@@ -276,7 +276,6 @@ class Daemon:
         zc = session_config(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh)
         self.session = open_session(zc)
         s = self.session
-        self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
         self.pub_status = s.declare_publisher(T.key(cfg.name, "status"),
                                               congestion_control=block)
@@ -290,18 +289,20 @@ class Daemon:
             "q/params/set": self.q_params_set, "q/signals": self.q_signals,
             "q/logs/list": self.q_logs_list,
         }
-        self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(fn))
-                           for topic, fn in handlers.items()]
-        self.queryables.append(s.declare_queryable(T.key(cfg.name, "q/logs/read"),
-                                                   self._serve_read))
         self.publisher = threading.Thread(target=self._publish_main, name="publisher",
                                           daemon=True)
         self.publisher.start()
         if cfg.autostart:
+            # Before the token and queryables exist, so no host ever sees a half-booted target.
             spec = load_model(cfg.autostart)
             with self._lock:
                 self._load(spec)
                 self._start()
+        self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(fn))
+                           for topic, fn in handlers.items()]
+        self.queryables.append(s.declare_queryable(T.key(cfg.name, "q/logs/read"),
+                                                   self._serve_read))
+        self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
 
     def serve_forever(self) -> None:
         """Open, then run until SIGINT or SIGTERM; stop the run and close cleanly."""
