@@ -128,8 +128,9 @@ class Target:
         """Download model text as it is (validated by the target only)."""
         return self.request("q/load", {"model_text": text, "source": source})
 
-    def start(self) -> dict[str, Any]:
-        return self.request("q/start")
+    def start(self, seed: int | None = None) -> dict[str, Any]:
+        """Start the loaded model; ``seed`` (default: the target's) seeds its noise."""
+        return self.request("q/start", None if seed is None else {"seed": int(seed)})
 
     def stop(self) -> dict[str, Any]:
         return self.request("q/stop", timeout_s=max(self.timeout_s, 35.0))

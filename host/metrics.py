@@ -20,7 +20,11 @@ def _param_by_suffix(params: dict[str, Any], suffix: str) -> Any:
 
 def pool_geometry(log: RunLog) -> dict[str, float]:
     """Pool walls (m) and vehicle length (m) from the logged initial parameters."""
-    p = log.initial_params()
+    return pool_geometry_from_params(log.initial_params())
+
+
+def pool_geometry_from_params(p: dict[str, Any]) -> dict[str, float]:
+    """Pool walls (m) and vehicle length (m) from ``block.param`` values."""
     geo = {k: float(_param_by_suffix(p, f".{k}")) for k in
            ("x_min_m", "x_max_m", "y_min_m", "y_max_m")}
     geo["length_m"] = float(_param_by_suffix(p, ".L"))

@@ -34,7 +34,7 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("events", "publish", "-", "{tick, t_s, kind, detail}", "as they happen"),
     Topic("q/status", "query", "{}", "status object", "on request"),
     Topic("q/load", "query", "{model_text, source}", "{model, sha256, signals}", "on request"),
-    Topic("q/start", "query", "{}", "{run, log_file}", "on request"),
+    Topic("q/start", "query", "{seed?}", "{run, log_file, seed}", "on request"),
     Topic("q/stop", "query", "{}", "{run, ticks}", "on request"),
     Topic("q/params/list", "query", "{}", "[{name, value, min, max, units, tunable, doc}]",
           "on request"),

@@ -117,8 +117,11 @@ class DaemonConfig:
 class Run:
     """One run of a model: engine, real-time loop thread, log, manifest."""
 
-    def __init__(self, daemon: Daemon, spec: ModelSpec, store: ParamStore):
+    def __init__(self, daemon: Daemon, spec: ModelSpec, store: ParamStore,
+                 seed: int | None = None):
         cfg = daemon.cfg
+        seed = cfg.seed if seed is None else seed
+        self.seed = seed
         self.daemon_cfg = cfg
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
         self.run_id = f"{stamp}-{spec.name}-{uuid.uuid4().hex[:6]}"
@@ -131,8 +134,8 @@ class Run:
         self.io = None
         log_signals = list(spec.log_signals)
         if cfg.channels:
-            self.engine = Engine(running, seed=cfg.seed, side="controller")
-            self.io = DriverIO(running, self.engine, cfg.drivers, cfg.channels, seed=cfg.seed)
+            self.engine = Engine(running, seed=seed, side="controller")
+            self.io = DriverIO(running, self.engine, cfg.drivers, cfg.channels, seed=seed)
             if self.io.vehicle is None:  # real hardware: log what the target knows only
                 known = set(self.engine.boundary_in) | {
                     sig for b in spec.blocks if b.side == "controller"
@@ -140,9 +143,9 @@ class Run:
                 log_signals = [s for s in log_signals if s in known]
             self.io.open()
         else:
-            self.engine = Engine(running, seed=cfg.seed)
+            self.engine = Engine(running, seed=seed)
         meta = {
-            "auvrig.run": {"run_id": self.run_id, "seed": cfg.seed, "mode": "realtime",
+            "auvrig.run": {"run_id": self.run_id, "seed": seed, "mode": "realtime",
                            "started": self.started, "auvrig_version": __version__,
                            "target": cfg.name},
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
@@ -450,16 +453,20 @@ class Daemon:
         self.last_run = None
 
     def q_start(self, req):
+        seed = req.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)
+                                 or not 0 <= seed < 2**63):
+            raise AuvrigError(f"seed must be a non-negative integer, got {seed!r}")
         with self._lock:
-            run = self._start()
-        return {"run": run.run_id, "log_file": str(run.log_path)}
+            run = self._start(seed)
+        return {"run": run.run_id, "log_file": str(run.log_path), "seed": run.seed}
 
-    def _start(self) -> Run:
+    def _start(self, seed: int | None = None) -> Run:
         if self.spec is None:
             raise AuvrigError("no model loaded")
         if self.run is not None and not self.run.ended.is_set():
             raise AuvrigError(f"model '{self.spec.name}' is already running")
-        self.run = Run(self, self.spec, self.store)
+        self.run = Run(self, self.spec, self.store, seed)
         self.run.start()
         return self.run
 
@@ -482,12 +489,13 @@ class Daemon:
 
     def q_params_set(self, req):
         store = self._need_model()
-        values = store.validate(req.get("values"))
         with self._lock:
             run = self.run if self.run is not None and not self.run.ended.is_set() else None
-        if run is None:  # not running: the values hold from the next start
-            store.commit(values)
-            return {"tick": None, "values": values}
+            if run is None:  # not running: the values (read-only ones too) hold from next start
+                values = store.validate(req.get("values"), running=False)
+                store.commit(values)
+                return {"tick": None, "values": values}
+        values = store.validate(req.get("values"))
         applied = threading.Event()
         at: list[int] = []
 

@@ -15,6 +15,7 @@ from typing import Any
 
 from auvrig.shared import __version__
 from auvrig.shared.model import Engine, ModelSpec
+from auvrig.shared.runlog import RunLogWriter
 
 from .clock import LogicalClock
 from .logproc import LogProcess
@@ -56,12 +57,16 @@ def ticks_for(duration_s: float, rate_hz: float) -> int:
 
 def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
                 out: str | Path | None = None, overrides: dict[str, Any] | None = None,
-                scales: dict[str, float] | None = None, drive=None) -> OfflineResult:
+                scales: dict[str, float] | None = None, drive=None,
+                inline_log: bool = False) -> OfflineResult:
     """Run ``spec`` for ``duration_s`` (default: the model's) in logical time.
 
     ``overrides``/``scales`` are applied (validated whole) before anything runs;
     ``out`` is the MCAP log to write (none if ``None``); ``drive`` replays
-    recorded signals (see :class:`Engine`).
+    recorded signals (see :class:`Engine`). ``inline_log`` writes the log in
+    this process instead of a writer process: slower for long runs, but
+    cheaper for many short ones and usable where a process may not fork
+    (a Dask worker).
     """
     if overrides or scales:
         spec = spec.with_params(overrides or {}, scales)
@@ -78,8 +83,12 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
         }
-        writer = LogProcess(out, list(spec.log_signals), spec.signal_units,
-                            spec.source_text, meta, handover_s=None)
+        if inline_log:
+            writer = RunLogWriter(out, list(spec.log_signals), spec.signal_units,
+                                  spec.source_text, meta)
+        else:
+            writer = LogProcess(out, list(spec.log_signals), spec.signal_units,
+                                spec.source_text, meta, handover_s=None)
     loop = Loop(engine, LogicalClock(spec.rate_hz), writer)
     t0 = time.perf_counter()
     try:

@@ -25,8 +25,12 @@ class ParamStore:
         self._lock = threading.Lock()
         self.values: dict[str, Any] = {r["name"]: r["value"] for r in spec.param_table()}
 
-    def validate(self, changes: dict[str, Any]) -> dict[str, Any]:
-        """Return the changes coerced to their types, or raise ParamError for the first fault."""
+    def validate(self, changes: dict[str, Any], running: bool = True) -> dict[str, Any]:
+        """Return the changes coerced to their types, or raise ParamError for the first fault.
+
+        ``running`` says whether a run is in progress: read-only parameters may
+        be set only while none is (they take effect at the next start).
+        """
         if not isinstance(changes, dict) or not changes:
             raise ParamError("a parameter set needs at least one NAME VALUE pair")
         if len(changes) > MAX_VALUES_PER_SET:
@@ -38,7 +42,7 @@ class ParamStore:
                 raise ParamError(f"parameter name {full!r} must be a string")
             block, pname = split_param_name(full)
             spec = self.spec.block(block).cls.param_spec(pname)
-            if not spec.tunable:
+            if running and not spec.tunable:
                 raise ParamError(f"parameter '{full}' is read-only while the model runs")
             out[full] = spec.validate(value, f"block '{block}'")
             by_block.setdefault(block, {})[pname] = out[full]

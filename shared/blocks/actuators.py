@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .base import Block, P, Port
 from .dsp import DelayLine, check_limits, lag_coefficient
 
@@ -143,7 +145,8 @@ class FinServo(Block):
     )
 
     def configure(self):
-        self.a = math.exp(-self.dt / self.p["tau_m_s"])
+        a = np.exp(-self.dt / np.asarray(self.p["tau_m_s"], float))  # an array when batched
+        self.a = float(a) if a.ndim == 0 else a
         self.limit = self.p["limit_deg"] * _DEG
 
     def reset(self):

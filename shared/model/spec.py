@@ -32,7 +32,6 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -41,6 +40,8 @@ from typing import Any
 from ..blocks import block_type
 from ..blocks.base import VEHICLE_KINDS, Block
 from ..errors import AuvrigError, ModelError, ParamError
+from ..params import ParamSpec
+from ..tomlio import parse_toml_text
 
 MAX_MODEL_BYTES = 1 << 20
 MAX_RATE_HZ = 10_000.0
@@ -102,11 +103,15 @@ class ModelSpec:
     def param_names(self) -> list[str]:
         return [f"{b.name}.{s.name}" for b in self.blocks for s in b.cls.params]
 
+    def param_spec(self, full_name: str) -> ParamSpec:
+        """The schema of ``block.param`` (ParamError if there is no such parameter)."""
+        block, pname = split_param_name(full_name)
+        return self.block(block).cls.param_spec(pname)
+
     def param_value(self, full_name: str) -> Any:
         block, pname = split_param_name(full_name)
-        b = self.block(block)
-        b.cls.param_spec(pname)
-        return b.params[pname]
+        self.param_spec(full_name)
+        return self.block(block).params[pname]
 
     def param_table(self) -> list[dict[str, Any]]:
         """Every parameter with its value and schema (``name``, ``value``, ``min`` ...)."""
@@ -183,19 +188,7 @@ def preset_names() -> list[str]:
 
 def parse_model(text: str | bytes, source: str = "<model>") -> ModelSpec:
     """Validate a model file's text completely; raise ModelError with one line on any fault."""
-    if isinstance(text, bytes):
-        if len(text) > MAX_MODEL_BYTES:
-            raise ModelError(f"{source}: model file larger than {MAX_MODEL_BYTES} bytes")
-        try:
-            text = text.decode("utf-8")
-        except UnicodeDecodeError:
-            raise ModelError(f"{source}: model file is not UTF-8 text") from None
-    if len(text) > MAX_MODEL_BYTES:
-        raise ModelError(f"{source}: model file larger than {MAX_MODEL_BYTES} bytes")
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelError(f"{source}: not valid TOML: {exc}") from None
+    text, doc = parse_toml_text(text, source, "model file", MAX_MODEL_BYTES, ModelError)
     try:
         return _build(doc, text, source)
     except ModelError:

@@ -1,0 +1,389 @@
+"""Executors: where a campaign's runs happen, behind one interface.
+
+Every executor takes a list of :class:`Job` and calls ``on_done(result)`` in
+the calling thread as each run finishes, in whatever order they finish:
+
+- :class:`LocalExecutor`: offline runs in local processes (``--workers N``;
+  1 runs them in this process);
+- :class:`DaskExecutor`: offline runs on a Dask distributed cluster; logs come
+  back to the host with the results, so workers need no shared disk;
+- :class:`LiveExecutor`: runs on live targets over Zenoh, spread over them;
+  each run is load, set, start, wait, stop, pull the log, score;
+- :class:`BatchExecutor`: runs that differ only in float parameters stepped
+  together as one numpy batch (the engine's batch path), scored in memory.
+
+A result is a plain dict (``key, index, seed, status, metrics, failed, error,
+log, wall_s, executor``); ``status`` is ``passed``, ``failed`` (a criterion)
+or ``error`` (the run itself failed; ``error`` says why in one line).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import queue
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from auvrig.shared.errors import AuvrigError
+from auvrig.shared.model import Engine, ModelSpec, parse_model
+from auvrig.shared.runlog import read_run
+
+from .metrics import MetricSpec, Trace, score
+
+OnDone = Callable[[dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run, as sent to an executor (picklable: plain data only)."""
+
+    key: str
+    index: int
+    model_text: str
+    model_source: str
+    values: dict[str, Any]
+    scales: dict[str, float]
+    duration_s: float
+    seed: int
+    metrics: tuple[MetricSpec, ...]
+
+
+@functools.lru_cache(maxsize=8)
+def _parsed(text: str, source: str) -> ModelSpec:
+    return parse_model(text, source)
+
+
+def job_spec(job: Job) -> ModelSpec:
+    """The job's model with its overrides applied (validated)."""
+    return _parsed(job.model_text, job.model_source).with_params(job.values, job.scales)
+
+
+def _result(job: Job, status: str, executor: str, **kw) -> dict[str, Any]:
+    return {"key": job.key, "index": job.index, "seed": job.seed, "status": status,
+            "metrics": kw.get("metrics", {}), "failed": kw.get("failed", []),
+            "error": kw.get("error"), "log": kw.get("log"), "wall_s": kw.get("wall_s", 0.0),
+            "executor": executor}
+
+
+def _scored(job: Job, tr: Trace, executor: str, **kw) -> dict[str, Any]:
+    values, failed = score(tr, list(job.metrics))
+    return _result(job, "failed" if failed else "passed", executor, metrics=values,
+                   failed=failed, **kw)
+
+
+def run_offline_job(job: Job, log_dir: str | None = None, return_log: bool = False,
+                    executor: str = "local") -> dict[str, Any]:
+    """Run one job offline, log it to MCAP, read the log back and score it.
+
+    The log goes to ``log_dir/<key>.mcap``; with ``return_log`` it is written
+    to a temporary file and its bytes come back in ``result["log_bytes"]``
+    (for workers on other machines). Never raises: a failure is a result.
+    """
+    from auvrig.target.offline import run_offline
+
+    t0 = time.perf_counter()
+    tmp = None
+    try:
+        spec = job_spec(job)
+        if return_log or log_dir is None:
+            tmp = tempfile.mkdtemp(prefix="auvrig-run-")
+            path = Path(tmp) / f"{job.key}.mcap"
+        else:
+            path = Path(log_dir) / f"{job.key}.mcap"
+        run_offline(spec, job.duration_s, seed=job.seed, out=path, inline_log=True)
+        tr = Trace.from_log(read_run(path), job.duration_s)
+        out = _scored(job, tr, executor, wall_s=time.perf_counter() - t0,
+                      log=None if tmp else str(path))
+        if return_log:
+            out["log_bytes"] = path.read_bytes()
+        return out
+    except AuvrigError as exc:
+        return _result(job, "error", executor, error=str(exc), wall_s=time.perf_counter() - t0)
+    except Exception as exc:  # a bug in a block must not take the campaign down
+        return _result(job, "error", executor, error=f"{type(exc).__name__}: {exc}",
+                       wall_s=time.perf_counter() - t0)
+    finally:
+        if tmp is not None:
+            for p in Path(tmp).glob("*"):
+                p.unlink()
+            os.rmdir(tmp)
+
+
+class LocalExecutor:
+    """Offline runs in ``workers`` local processes (1: in this process)."""
+
+    name = "local"
+
+    def __init__(self, workers: int = 1):
+        if workers < 1:
+            raise AuvrigError(f"--workers must be at least 1, got {workers}")
+        self.workers = workers
+
+    def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
+        if self.workers == 1:
+            for job in jobs:
+                on_done(run_offline_job(job, str(log_dir)))
+            return
+        import multiprocessing as mp
+
+        # One BLAS thread per worker: OpenBLAS's idle threads spin, and N workers
+        # with N threads each slow every run ~3x on a 2-core machine (as Dask's
+        # nanny does for its workers). Inherited by the fork server at its start.
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+        # forkserver: workers start clean (no threads, no Zenoh session inherited).
+        with ProcessPoolExecutor(self.workers, mp_context=mp.get_context("forkserver")) as pool:
+            pending = [pool.submit(run_offline_job, job, str(log_dir)) for job in jobs]
+            try:
+                for fut in as_completed(pending):
+                    on_done(fut.result())
+            except BrokenProcessPool as exc:
+                raise AuvrigError(f"a campaign worker process died ({exc}); finished runs "
+                                  "are kept, rerun to resume") from None
+            except BaseException:
+                for fut in pending:
+                    fut.cancel()
+                raise
+
+
+class DaskExecutor:
+    """Offline runs on a Dask distributed cluster at ``address`` (``tcp://host:8786``)."""
+
+    name = "dask"
+
+    def __init__(self, address: str):
+        self.address = address
+
+    def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
+        try:
+            from distributed import Client, as_completed
+        except ImportError:
+            raise AuvrigError("--dask needs the 'distributed' package "
+                              "(pip install 'auvrig[dask]')") from None
+        try:
+            client = Client(self.address, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise AuvrigError(f"cannot reach the Dask scheduler at {self.address}: "
+                              f"{exc}") from None
+        try:
+            futures = [client.submit(run_offline_job, job, None, True, "dask", pure=False,
+                                     key=f"auvrig-run-{job.key}-{job.index}") for job in jobs]
+            try:
+                for fut in as_completed(futures):
+                    res = fut.result()
+                    blob = res.pop("log_bytes", None)
+                    if blob is not None:
+                        path = log_dir / f"{res['key']}.mcap"
+                        path.write_bytes(blob)
+                        res["log"] = str(path)
+                    on_done(res)
+            except BaseException:
+                client.cancel(futures)
+                raise
+        finally:
+            client.close()
+
+
+class LiveExecutor:
+    """Runs on live targets over Zenoh: one thread per target, runs spread over them.
+
+    Each run: load the model (a fresh parameter store at nominal values), set
+    the run's values (read-only ones are allowed before start), start with the
+    run's seed, wait until the target has ticked ``duration_s``, stop, pull the
+    log, score its first ``duration_s``.
+    """
+
+    name = "live"
+
+    def __init__(self, targets: list[str], connect: str | list[str] | None,
+                 timeout_s: float = 10.0):
+        if not targets:
+            raise AuvrigError("the live executor needs at least one --target")
+        self.targets = list(dict.fromkeys(targets))
+        self.connect = connect
+        self.timeout_s = timeout_s
+        #: one line per target that could not be used (its runs went to the others)
+        self.notes: list[str] = []
+
+    @staticmethod
+    def values_to_set(job: Job) -> dict[str, Any]:
+        """The run's overrides and factors as absolute values that differ from nominal."""
+        base = _parsed(job.model_text, job.model_source)
+        spec = base.with_params(job.values, job.scales)
+        out = {}
+        for name in spec.param_names():
+            v = spec.param_value(name)
+            if v != base.param_value(name) or name in job.values:
+                out[name] = v.item() if isinstance(v, np.generic) else v
+        return out
+
+    def _one(self, t, job: Job, log_dir: Path) -> dict[str, Any]:
+        from auvrig.target.offline import ticks_for
+
+        t0 = time.perf_counter()
+        spec = _parsed(job.model_text, job.model_source)
+        t.load_text(job.model_text, job.model_source)
+        values = self.values_to_set(job)
+        if values:
+            t.set_params(values)
+        started = t.start(seed=job.seed)
+        n = ticks_for(job.duration_s, spec.rate_hz)
+        deadline = time.monotonic() + job.duration_s * 3 + 30
+        try:
+            while True:
+                st = t.status()
+                if st.get("state") != "running":
+                    raise AuvrigError(f"target '{t.name}' stopped the run early "
+                                      f"(state {st.get('state')!r})")
+                if st.get("ticks", 0) >= n:
+                    break
+                if time.monotonic() > deadline:
+                    raise AuvrigError(f"target '{t.name}' did not reach {n} ticks in time")
+                remaining = (n - st.get("ticks", 0)) / spec.rate_hz
+                time.sleep(min(0.2, max(0.01, remaining)))
+        finally:
+            t.stop()
+        pulled = t.pull(started["run"], log_dir)
+        path = log_dir / f"{job.key}.mcap"
+        pulled.replace(path)
+        tr = Trace.from_log(read_run(path), job.duration_s)
+        res = _scored(job, tr, f"live:{t.name}", log=str(path),
+                      wall_s=time.perf_counter() - t0)
+        res["target_run"] = started["run"]
+        return res
+
+    def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
+        from auvrig.host.client import Target
+
+        todo: queue.Queue[Job] = queue.Queue()
+        for job in jobs:
+            todo.put(job)
+        results: queue.Queue = queue.Queue()
+        stop = threading.Event()
+
+        def worker(name: str):
+            try:
+                with Target(name, self.connect, self.timeout_s) as t:
+                    t.wait_alive(self.timeout_s)
+                    while not stop.is_set():
+                        try:
+                            job = todo.get_nowait()
+                        except queue.Empty:
+                            return
+                        try:
+                            results.put(self._one(t, job, log_dir))
+                        except AuvrigError as exc:
+                            results.put(_result(job, "error", f"live:{name}", error=str(exc)))
+            except AuvrigError as exc:
+                results.put(("target-error", name, str(exc)))
+
+        threads = [threading.Thread(target=worker, args=(n,), daemon=True, name=f"live-{n}")
+                   for n in self.targets]
+        for th in threads:
+            th.start()
+        done = 0
+        dead: list[str] = []
+        try:
+            while done < len(jobs):
+                try:
+                    item = results.get(timeout=0.5)
+                except queue.Empty:
+                    if not any(th.is_alive() for th in threads) and results.empty():
+                        break
+                    continue
+                if isinstance(item, tuple):
+                    dead.append(f"{item[1]}: {item[2]}")
+                    self.notes.append(f"target {item[1]} left the campaign: {item[2]}")
+                    continue
+                done += 1
+                on_done(item)
+        finally:
+            stop.set()
+            for th in threads:
+                th.join(timeout=60)
+        if done < len(jobs):
+            why = "; ".join(dead) or "the targets went away"
+            raise AuvrigError(f"{len(jobs) - done} runs not made: {why}")
+
+
+class BatchExecutor:
+    """Runs stepped together as numpy batches of up to ``max_batch`` vehicles.
+
+    Runs are grouped by everything that cannot be a batch array (non-float
+    values, scenario, duration); within a group the float values and factors
+    become per-member arrays. The members share one noise generator per
+    block (seeded with the group's first seed), so noisy models give other
+    noise than one-by-one runs; noise-free models give the same numbers.
+    Signals are kept in memory; no per-run log is written.
+    """
+
+    name = "batch"
+
+    def __init__(self, max_batch: int = 1000):
+        self.max_batch = max_batch
+
+    def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
+        groups: dict[tuple, list[tuple[Job, dict[str, float]]]] = {}
+        for job in jobs:
+            base = _parsed(job.model_text, job.model_source)
+            fixed, arrays = {}, {}
+            for name, v in LiveExecutor.values_to_set(job).items():
+                if base.param_spec(name).type == "float":
+                    arrays[name] = float(v)
+                else:
+                    fixed[name] = v
+            gkey = (job.model_text, job.duration_s, tuple(sorted(fixed.items())))
+            groups.setdefault(gkey, []).append((job, arrays))
+        for members in groups.values():
+            for i in range(0, len(members), self.max_batch):
+                self._group(members[i:i + self.max_batch], on_done)
+
+    def _group(self, members: list[tuple[Job, dict[str, float]]], on_done: OnDone) -> None:
+        from auvrig.target.offline import ticks_for
+
+        t0 = time.perf_counter()
+        job0 = members[0][0]
+        base = _parsed(job0.model_text, job0.model_source)
+        fixed = {k: v for k, v in LiveExecutor.values_to_set(job0).items()
+                 if base.param_spec(k).type != "float"}
+        names = sorted({k for _, a in members for k in a})
+        try:
+            spec = base.with_params(fixed)
+            n_b = len(members)
+            batch_params = {k: np.array([a.get(k, spec.param_value(k)) for _, a in members])
+                            for k in names}
+            eng = Engine(spec, seed=job0.seed, batch=n_b, batch_params=batch_params)
+            sigs = sorted({s for m in job0.metrics for s in m.signals_needed()})
+            idx = eng.indices(sigs)
+            n = ticks_for(job0.duration_s, spec.rate_hz)
+            rec = np.empty((len(sigs), n, n_b))
+            values = eng.signals
+            for k in range(n):
+                eng.step()
+                for j, i in enumerate(idx):
+                    rec[j, k] = values[i]
+            t_s = np.arange(n) / spec.rate_hz
+        except AuvrigError as exc:
+            for job, _ in members:
+                on_done(_result(job, "error", "batch", error=str(exc)))
+            return
+        wall = (time.perf_counter() - t0) / len(members)
+        nominal = {r["name"]: r["value"] for r in spec.param_table()}
+        for b, (job, arrays) in enumerate(members):
+            params = {**nominal, **arrays}
+            tr = Trace(t_s=t_s, signals={s: rec[j, :, b] for j, s in enumerate(sigs)},
+                       params=params)
+            try:
+                on_done(_scored(job, tr, "batch", wall_s=wall))
+            except AuvrigError as exc:
+                on_done(_result(job, "error", "batch", error=str(exc)))

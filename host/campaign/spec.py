@@ -1,0 +1,500 @@
+"""Campaign files: a model, the runs to make of it, and how each run is scored.
+
+A campaign file is TOML::
+
+    [campaign]
+    name = "paper-fig13"            # names the results folder
+    model = "fin-control"           # a preset, or a model file relative to this file
+    seed = 1                        # base seed of the noise and of the draws
+    replicates = 1                  # runs of each case with seeds seed, seed+1, ...
+    group_by = ["select.select"]    # summary groups (default: the grid's keys)
+
+    [grid]                          # every combination of these values
+    "select.select" = ["smc", "pid", "lqr"]
+    "scale:servo.K_m" = [0.9, 1.0, 1.1]     # scale: a factor on the nominal value
+
+    [montecarlo]                    # `runs` draws, each crossed with the grid
+    runs = 100
+    [montecarlo.draw]
+    "vehicle.X_uu" = { dist = "uniform", low = 0.9, high = 1.1, relative = true }
+    "vehicle.N_r" = { dist = "normal", mean = 0.0, std = 0.1 }
+
+    [[scenario]]                    # default: one scenario of the model's duration
+    name = "step10"
+    duration_s = 5.0
+    set = { "command.final" = 0.1745 }
+
+    [[metric]]                      # see metrics.KINDS
+    name = "sse_deg"
+    kind = "steady_state_error"
+    signal = "fin_rad"
+    reference = "fin_cmd_rad"
+    window_s = 1.0
+    scale = 57.29577951308232
+    units = "deg"
+    max = 0.5                       # pass/fail: max, min (numbers), expect (bools)
+
+    [report]
+    signals = ["fin_cmd_rad", "fin_rad"]    # drawn for the worst runs
+    worst_by = "sse_deg"
+    worst = 3
+
+Everything is checked before anything runs (:func:`parse_campaign`); an error
+is one line naming the file, its line where one can be found, and the fault.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from auvrig.shared.errors import AuvrigError, ParamError
+from auvrig.shared.model import ModelSpec, load_model
+from auvrig.shared.tomlio import parse_toml_text
+
+from .metrics import MetricSpec
+
+MAX_CAMPAIGN_BYTES = 1 << 20
+MAX_RUNS = 1_000_000
+SCALE_PREFIX = "scale:"
+SHIPPED = Path(__file__).with_name("shipped")
+
+
+class CampaignError(AuvrigError):
+    """A campaign file that cannot run; the message is one line."""
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One Monte-Carlo variable: ``uniform(low, high)`` or ``normal(mean, std)``.
+
+    ``relative`` draws a factor on the nominal value instead of the value.
+    """
+
+    name: str
+    dist: str
+    a: float
+    b: float
+    relative: bool
+
+    def sample(self, rng: np.random.Generator) -> float:
+        if self.dist == "uniform":
+            return float(rng.uniform(self.a, self.b))
+        return float(rng.normal(self.a, self.b))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration_s: float
+    values: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class RunCase:
+    """One run of a campaign, before it is executed.
+
+    ``values`` are parameter values (grid, scenario, absolute draws);
+    ``scales`` factors on nominal values (``scale:`` grid keys, relative draws);
+    ``labels`` what the results table shows for the run (grid keys as written).
+    """
+
+    index: int
+    scenario: str
+    duration_s: float
+    seed: int
+    values: dict[str, Any]
+    scales: dict[str, float]
+    labels: dict[str, Any]
+    draw: int | None
+
+    def key(self, model_sha256: str) -> str:
+        """The run's identity: a hash of the model, its overrides, duration and seed."""
+        doc = {"model": model_sha256, "values": self.values, "scales": self.scales,
+               "duration_s": self.duration_s, "seed": self.seed}
+        blob = json.dumps(doc, sort_keys=True, default=_jsonable).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+@dataclass
+class Campaign:
+    name: str
+    description: str
+    source: str
+    model: ModelSpec
+    seed: int
+    replicates: int
+    grid: dict[str, list[Any]]
+    runs_mc: int
+    draws: list[Draw]
+    scenarios: list[Scenario]
+    metrics: list[MetricSpec]
+    group_by: list[str]
+    report_signals: list[str]
+    worst_by: str | None
+    worst_n: int
+    cases: list[RunCase] = field(default_factory=list)
+
+    @property
+    def metrics_sha256(self) -> str:
+        blob = json.dumps([m.as_dict() for m in self.metrics], sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _jsonable(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"not JSON: {v!r}")
+
+
+def load_campaign(name_or_path: str | Path) -> Campaign:
+    """Read a campaign file, or a shipped campaign by name (``paper-fig13``)."""
+    path = Path(name_or_path)
+    if not path.exists() and not path.suffix:
+        shipped = SHIPPED / f"{name_or_path}.toml"
+        if shipped.exists():
+            path = shipped
+        else:
+            names = ", ".join(shipped_campaigns())
+            raise CampaignError(f"no campaign file '{name_or_path}' and no shipped campaign of "
+                                f"that name (shipped: {names})")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise CampaignError(f"cannot read campaign {path}: {exc.strerror}") from None
+    return parse_campaign(raw, str(path), base_dir=path.parent)
+
+
+def shipped_campaigns() -> list[str]:
+    return sorted(p.stem for p in SHIPPED.glob("*.toml"))
+
+
+def parse_campaign(text: str | bytes, source: str = "<campaign>",
+                   base_dir: Path | None = None) -> Campaign:
+    """Validate a campaign completely and expand its runs; CampaignError on any fault."""
+    text, doc = parse_toml_text(text, source, "campaign file", MAX_CAMPAIGN_BYTES,
+                                CampaignError)
+    p = _Parser(text, source, base_dir or Path("."))
+    try:
+        return p.build(doc)
+    except CampaignError:
+        raise
+    except AuvrigError as exc:  # a model or parameter fault found while checking
+        raise CampaignError(f"{source}: {exc}") from None
+
+
+class _Parser:
+    def __init__(self, text: str, source: str, base_dir: Path):
+        self.text, self.source, self.base_dir = text, source, base_dir
+
+    def err(self, where: str, msg: str, needle: str | None = None) -> CampaignError:
+        line = None
+        if needle:
+            for i, ln in enumerate(self.text.splitlines(), 1):
+                if needle in ln:
+                    line = i
+                    break
+        loc = f"{self.source}:{line}" if line else self.source
+        return CampaignError(f"{loc}: {where}: {msg}" if where else f"{loc}: {msg}")
+
+    def table(self, value, where, allowed, needle=None) -> dict:
+        if not isinstance(value, dict):
+            raise self.err(where, "must be a table", needle)
+        unknown = sorted(set(value) - set(allowed))
+        if unknown:
+            raise self.err(where, f"unknown key '{unknown[0]}' (expected "
+                           f"{', '.join(sorted(allowed))})", unknown[0])
+        return value
+
+    def number(self, value, where, needle=None, positive=False, integer=False) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or (
+                integer and not isinstance(value, int)):
+            kind = "an integer" if integer else "a number"
+            raise self.err(where, f"expected {kind}, got {value!r}", needle)
+        if not math.isfinite(value):
+            raise self.err(where, f"must be finite, got {value!r}", needle)
+        if positive and value <= 0:
+            raise self.err(where, f"must be positive, got {value!r}", needle)
+        return value
+
+    def string(self, value, where, needle=None) -> str:
+        if not isinstance(value, str) or not value:
+            raise self.err(where, f"expected a non-empty string, got {value!r}", needle)
+        return value
+
+    # --- the whole file -------------------------------------------------------
+    def build(self, doc: dict) -> Campaign:
+        self.table(doc, "", {"campaign", "grid", "montecarlo", "scenario", "metric", "report"})
+        if "campaign" not in doc:
+            raise self.err("", "missing [campaign] table")
+        c = self.table(doc["campaign"], "[campaign]",
+                       {"name", "description", "model", "seed", "replicates", "group_by"},
+                       "[campaign]")
+        name = self.string(c.get("name"), "[campaign] name", "name")
+        model_ref = self.string(c.get("model"), "[campaign] model", "model")
+        model = self.model(model_ref)
+        seed = int(self.number(c.get("seed", 0), "[campaign] seed", "seed", integer=True))
+        if seed < 0:
+            raise self.err("[campaign] seed", "must be >= 0", "seed")
+        replicates = int(self.number(c.get("replicates", 1), "[campaign] replicates",
+                                     "replicates", positive=True, integer=True))
+        grid = self.grid(doc.get("grid", {}), model)
+        runs_mc, draws = self.montecarlo(doc.get("montecarlo"), model)
+        scenarios = self.scenarios(doc.get("scenario"), model)
+        metrics = self.metrics(doc.get("metric"), model)
+        group_by = c.get("group_by", list(grid) + (["scenario"] if len(scenarios) > 1 else []))
+        if not isinstance(group_by, list) or not all(isinstance(g, str) for g in group_by):
+            raise self.err("[campaign] group_by", "must be a list of names", "group_by")
+        for g in group_by:
+            if g != "scenario" and g not in grid:
+                raise self.err("[campaign] group_by", f"'{g}' is neither a [grid] key nor "
+                               "'scenario'", g)
+        rep = self.table(doc.get("report", {}), "[report]", {"signals", "worst_by", "worst"},
+                         "[report]")
+        signals = rep.get("signals", list(model.log_signals)[:4])
+        if not isinstance(signals, list) or not all(isinstance(s, str) for s in signals):
+            raise self.err("[report] signals", "must be a list of signal names", "signals")
+        for s in signals:
+            if s not in model.log_signals:
+                raise self.err("[report] signals", f"'{s}' is not logged by model "
+                               f"'{model.name}'", s)
+        worst_by = rep.get("worst_by", next((m.name for m in metrics if m.has_criterion), None))
+        if worst_by is not None and worst_by not in {m.name for m in metrics}:
+            raise self.err("[report] worst_by", f"no metric '{worst_by}'", "worst_by")
+        worst_n = int(self.number(rep.get("worst", 3), "[report] worst", "worst", integer=True))
+        camp = Campaign(name=name, description=str(c.get("description", "")),
+                        source=self.source, model=model, seed=seed, replicates=replicates,
+                        grid=grid, runs_mc=runs_mc, draws=draws, scenarios=scenarios,
+                        metrics=metrics, group_by=group_by, report_signals=signals,
+                        worst_by=worst_by, worst_n=max(0, worst_n))
+        camp.cases = self.expand(camp)
+        return camp
+
+    def model(self, ref: str) -> ModelSpec:
+        candidate = self.base_dir / ref
+        target = candidate if (candidate.exists() and candidate.is_file()) else ref
+        try:
+            return load_model(target)
+        except AuvrigError as exc:
+            raise self.err("[campaign] model", str(exc), "model") from None
+
+    def param(self, model: ModelSpec, name: str, where: str, value=None, factor=False):
+        """Check that ``name`` is a parameter of the model (and ``value`` fits its schema)."""
+        try:
+            spec = model.param_spec(name)
+        except ParamError as exc:
+            raise self.err(where, str(exc), name) from None
+        block = name.rpartition(".")[0]
+        if factor:
+            if spec.type != "float":
+                raise self.err(where, f"'{name}' is not a float parameter; it cannot be scaled",
+                               name)
+            return None
+        if value is not None:
+            try:
+                return spec.validate(value, f"block '{block}'")
+            except ParamError as exc:
+                raise self.err(where, str(exc), name) from None
+        return spec
+
+    def grid(self, raw, model: ModelSpec) -> dict[str, list[Any]]:
+        if not isinstance(raw, dict):
+            raise self.err("[grid]", "must be a table of NAME = [values]", "[grid]")
+        grid = {}
+        for key, values in raw.items():
+            where = f"[grid] '{key}'"
+            if not isinstance(values, list) or not values:
+                raise self.err(where, "must be a non-empty list of values", key)
+            if key.startswith(SCALE_PREFIX):
+                pattern = key[len(SCALE_PREFIX):]
+                names = _matching(model, pattern)
+                if not names:
+                    raise self.err(where, f"'{pattern}' matches no float parameter of model "
+                                   f"'{model.name}'", key)
+                for v in values:
+                    self.number(v, where, key, positive=True)
+                    self.check_scaled(model, names, v, where, key)
+                grid[key] = [float(v) for v in values]
+            else:
+                grid[key] = [self.param(model, key, where, v) for v in values]
+        return grid
+
+    def check_scaled(self, model, names, factor, where, needle):
+        for n in names:
+            try:
+                model.param_spec(n).validate(model.param_value(n) * factor, n)
+            except ParamError as exc:
+                raise self.err(where, f"factor {factor:g}: {exc}", needle) from None
+
+    def montecarlo(self, raw, model: ModelSpec) -> tuple[int, list[Draw]]:
+        if raw is None:
+            return 0, []
+        self.table(raw, "[montecarlo]", {"runs", "draw"}, "[montecarlo]")
+        runs = int(self.number(raw.get("runs"), "[montecarlo] runs", "runs", positive=True,
+                               integer=True))
+        if runs > MAX_RUNS:
+            raise self.err("[montecarlo] runs", f"at most {MAX_RUNS}", "runs")
+        draw_raw = raw.get("draw", {})
+        if not isinstance(draw_raw, dict) or not draw_raw:
+            raise self.err("[montecarlo.draw]", "needs at least one NAME = {dist = ...}",
+                           "montecarlo")
+        draws = []
+        for name, d in draw_raw.items():
+            where = f"[montecarlo.draw] '{name}'"
+            self.table(d, where, {"dist", "low", "high", "mean", "std", "relative"}, name)
+            spec = self.param(model, name, where)
+            if spec.type != "float":
+                raise self.err(where, f"'{name}' is not a float parameter", name)
+            dist = d.get("dist")
+            relative = d.get("relative", False)
+            if not isinstance(relative, bool):
+                raise self.err(where, "relative must be true or false", name)
+            if dist == "uniform":
+                if "low" not in d or "high" not in d:
+                    raise self.err(where, "uniform needs low and high", name)
+                a = self.number(d["low"], where, name)
+                b = self.number(d["high"], where, name)
+                if b < a:
+                    raise self.err(where, f"high ({b}) is below low ({a})", name)
+                ends = (a, b)
+            elif dist == "normal":
+                if "mean" not in d or "std" not in d:
+                    raise self.err(where, "normal needs mean and std", name)
+                a = self.number(d["mean"], where, name)
+                b = self.number(d["std"], where, name)
+                if b < 0:
+                    raise self.err(where, f"std must be >= 0, got {b}", name)
+                ends = (a - 4 * b, a + 4 * b)
+            else:
+                raise self.err(where, f"dist must be 'uniform' or 'normal', got {dist!r}", name)
+            if dist == "uniform":  # a normal draw is checked as it is drawn
+                nominal = model.param_value(name)
+                for e in ends:
+                    v = nominal * e if relative else e
+                    try:
+                        spec.validate(v, name)
+                    except ParamError as exc:
+                        raise self.err(where, f"the draw's range leaves the bounds: {exc}",
+                                       name) from None
+            draws.append(Draw(name, dist, float(a), float(b), relative))
+        return runs, draws
+
+    def scenarios(self, raw, model: ModelSpec) -> list[Scenario]:
+        if raw is None:
+            return [Scenario("default", model.duration_s, {})]
+        if not isinstance(raw, list) or not raw:
+            raise self.err("[[scenario]]", "must be an array of tables", "scenario")
+        out, seen = [], set()
+        for i, s in enumerate(raw):
+            where = f"scenario {i + 1}"
+            self.table(s, where, {"name", "duration_s", "set"}, "[[scenario]]")
+            name = self.string(s.get("name", f"s{i + 1}"), f"{where} name", "name")
+            if name in seen:
+                raise self.err(where, f"two scenarios named '{name}'", name)
+            seen.add(name)
+            dur = self.number(s.get("duration_s", model.duration_s), f"{where} duration_s",
+                              "duration_s", positive=True)
+            sets = s.get("set", {})
+            if not isinstance(sets, dict):
+                raise self.err(f"{where} set", "must be a table of NAME = value", "set")
+            values = {k: self.param(model, k, f"{where} set", v) for k, v in sets.items()}
+            out.append(Scenario(name, float(dur), values))
+        return out
+
+    def metrics(self, raw, model: ModelSpec) -> list[MetricSpec]:
+        if raw is None:
+            raise self.err("", "a campaign needs at least one [[metric]]")
+        if not isinstance(raw, list):
+            raise self.err("[[metric]]", "must be an array of tables", "metric")
+        out, seen = [], set()
+        for i, m in enumerate(raw):
+            where = f"metric {i + 1}"
+            if not isinstance(m, dict):
+                raise self.err(where, "must be a table", "[[metric]]")
+            name = self.string(m.get("name"), f"{where} name", "name")
+            where = f"metric '{name}'"
+            if name in seen:
+                raise self.err(where, "two metrics of that name", name)
+            seen.add(name)
+            try:
+                spec = MetricSpec.from_dict(m)
+            except AuvrigError as exc:
+                needle = str(m.get("kind")) if "kind" in str(exc) else name
+                raise self.err(where, str(exc), needle) from None
+            for sig in spec.signals_needed():
+                if sig not in model.log_signals:
+                    raise self.err(where, f"signal '{sig}' is not logged by model "
+                                   f"'{model.name}' (logged: {', '.join(model.log_signals)})",
+                                   sig)
+            out.append(spec)
+        return out
+
+    def expand(self, camp: Campaign) -> list[RunCase]:
+        keys = list(camp.grid)
+        combos = list(itertools.product(*(camp.grid[k] for k in keys))) or [()]
+        draws = range(camp.runs_mc) if camp.runs_mc else [None]
+        total = len(combos) * len(draws) * len(camp.scenarios) * camp.replicates
+        if total > MAX_RUNS:
+            raise self.err("", f"the campaign expands to {total} runs (at most {MAX_RUNS})")
+        cases = []
+        for scen in camp.scenarios:
+            for combo in combos:
+                for d in draws:
+                    values = dict(scen.values)
+                    scales: dict[str, float] = {}
+                    labels: dict[str, Any] = {"scenario": scen.name}
+                    for k, v in zip(keys, combo, strict=True):
+                        labels[k] = v
+                        if k.startswith(SCALE_PREFIX):
+                            scales[k[len(SCALE_PREFIX):]] = v
+                        else:
+                            values[k] = v
+                    if d is not None:
+                        # Each draw has its own stream: adding runs never changes earlier ones.
+                        rng = np.random.default_rng([camp.seed, 7919, d])
+                        for dr in camp.draws:
+                            x = dr.sample(rng)
+                            if dr.relative:
+                                x *= _nominal(camp.model, dr.name, scales)
+                            values[dr.name] = self.checked_draw(camp.model, dr, x)
+                            labels[dr.name] = values[dr.name]
+                        labels["draw"] = d
+                    for r in range(camp.replicates):
+                        seed = camp.seed + r + (d or 0) * camp.replicates
+                        cases.append(RunCase(index=len(cases), scenario=scen.name,
+                                             duration_s=scen.duration_s, seed=seed,
+                                             values=values, scales=scales, labels=labels,
+                                             draw=d))
+        return cases
+
+    def checked_draw(self, model, dr: Draw, x: float) -> float:
+        try:
+            return model.param_spec(dr.name).validate(x, dr.name)
+        except ParamError as exc:
+            raise self.err(f"[montecarlo.draw] '{dr.name}'", f"a draw left the bounds "
+                           f"({exc}); narrow the distribution", dr.name) from None
+
+
+def _matching(model: ModelSpec, pattern: str) -> list[str]:
+    from fnmatch import fnmatchcase
+
+    return [r["name"] for r in model.param_table()
+            if r["type"] == "float" and fnmatchcase(r["name"], pattern)]
+
+
+def _nominal(model: ModelSpec, name: str, scales: dict[str, float]) -> float:
+    """The value a relative draw multiplies: the nominal, with any grid factor on it."""
+    from fnmatch import fnmatchcase
+
+    v = float(model.param_value(name))
+    for pattern, f in scales.items():
+        if fnmatchcase(name, pattern):
+            v *= f
+    return v

@@ -1,0 +1,349 @@
+"""Campaigns: one small grid gives the same metrics on every executor (local
+processes, a Dask LocalCluster, a live target daemon on loopback, the numpy
+batch path); failing criteria fail the command; reruns resume; bad files get
+one line."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from auvrig.host.campaign import CampaignError, load_campaign, parse_campaign
+from auvrig.host.campaign.execute import (
+    BatchExecutor,
+    DaskExecutor,
+    LiveExecutor,
+    LocalExecutor,
+)
+from auvrig.host.campaign.metrics import MetricSpec, Trace
+from auvrig.host.campaign.runner import run_campaign
+from conftest import run_cli
+
+SMALL = """
+[campaign]
+name = "small"
+model = "fin-control"
+seed = 3
+group_by = ["select.select"]
+
+[grid]
+"select.select" = ["smc", "pid"]
+"scale:servo.K_m" = [0.9, 1.1]
+
+[[scenario]]
+name = "step"
+duration_s = 1.5
+
+[[metric]]
+name = "sse_deg"
+kind = "steady_state_error"
+signal = "fin_rad"
+reference = "fin_cmd_rad"
+window_s = 0.5
+scale = 57.29577951308232
+max = {sse_max}
+
+[[metric]]
+name = "overshoot_pct"
+kind = "overshoot"
+signal = "fin_rad"
+reference = "fin_cmd_rad"
+
+[[metric]]
+name = "effort_v"
+kind = "control_effort"
+signal = "fin_cmd_v"
+"""
+
+
+def _write(tmp_path, text, name="small.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _metrics(outcome):
+    return {r["key"]: r["metrics"] for r in outcome.rows}
+
+
+def _close(a, b, tol):
+    assert a.keys() == b.keys()
+    for k in a:
+        for name, v in a[k].items():
+            w = b[k][name]
+            assert (v is None) == (w is None), (k, name)
+            if v is not None:
+                assert abs(v - w) <= tol[name], (k, name, v, w)
+
+
+@pytest.fixture(scope="module")
+def local_reference(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ref")
+    camp = load_campaign(_write(tmp, SMALL.format(sse_max=5.0)))
+    return camp, run_campaign(camp, LocalExecutor(1), tmp / "out", progress=False)
+
+
+EXACT = {"sse_deg": 1e-9, "overshoot_pct": 1e-7, "effort_v": 1e-9}
+
+
+def test_small_grid_runs_locally_and_every_run_is_scored(local_reference):
+    camp, out = local_reference
+    assert len(out.rows) == 4 and out.n_failed == 0
+    for r in out.rows:
+        assert set(r["metrics"]) == {"sse_deg", "overshoot_pct", "effort_v"}
+        assert r["log"] and r["status"] == "passed"
+    groups = {s["group"]["select.select"]: s for s in out.summary}
+    assert set(groups) == {"smc", "pid"} and all(g["runs"] == 2 for g in groups.values())
+    # The files a user opens.
+    d = out.out_dir
+    assert (d / "report.html").read_text().count("<tr>") >= 3
+    assert (d / "distributions.png").stat().st_size > 5000
+    assert len(json.loads((d / "results.json").read_text())["runs"]) == 4
+    assert (d / "results.csv").read_text().count("\n") == 5
+
+
+def test_two_local_workers_give_the_same_metrics(local_reference, tmp_path):
+    camp, ref = local_reference
+    out = run_campaign(camp, LocalExecutor(2), tmp_path / "out", progress=False)
+    _close(_metrics(ref), _metrics(out), EXACT)
+
+
+def test_batch_path_gives_the_same_metrics(local_reference, tmp_path):
+    camp, ref = local_reference
+    out = run_campaign(camp, BatchExecutor(), tmp_path / "out", progress=False)
+    assert {r["executor"] for r in out.rows} == {"batch"}
+    _close(_metrics(ref), _metrics(out), EXACT)
+
+
+def test_dask_local_cluster_gives_the_same_metrics(local_reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    camp, ref = local_reference
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  scheduler_port=0) as cluster:
+        out = run_campaign(camp, DaskExecutor(cluster.scheduler_address), tmp_path / "out",
+                           progress=False)
+    assert {r["executor"] for r in out.rows} == {"dask"}
+    _close(_metrics(ref), _metrics(out), EXACT)
+    for r in out.rows:  # logs came back from the workers
+        assert (tmp_path / "out" / "logs" / f"{r['key']}.mcap").stat().st_size > 1000
+
+
+def test_live_targets_give_the_same_metrics(local_reference, daemon, tmp_path):
+    camp, ref = local_reference
+    a = daemon(name="auvA")
+    b = daemon("--connect", a.endpoint, name="auvB")  # the host reaches B through A
+    out = run_campaign(camp, LiveExecutor(["auvA", "auvB"], a.endpoint), tmp_path / "out",
+                       progress=False)
+    used = {r["executor"] for r in out.rows}
+    assert used == {"live:auvA", "live:auvB"}, out.rows  # spread over both
+    # The targets run the same engine tick for tick; only where the real-time
+    # run's last tick falls can differ, which the scored window excludes.
+    _close(_metrics(ref), _metrics(out), {"sse_deg": 1e-6, "overshoot_pct": 1e-5,
+                                          "effort_v": 1e-6})
+    n = 0
+    for d in (a, b):
+        with d.client() as t:
+            n += len(t.logs())
+    assert n == 4  # one target run per campaign run
+
+
+def test_failing_criterion_fails_the_run_and_the_command(tmp_path):
+    path = _write(tmp_path, SMALL.format(sse_max=0.01))  # far tighter than any controller
+    out = tmp_path / "out"
+    r = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
+    assert r.returncode == 3, r.stderr
+    doc = json.loads(r.stdout[r.stdout.index("{"):])
+    assert doc["passed"] == 0 and doc["finished"] == 4
+    rows = json.loads((out / "results.json").read_text())["runs"]
+    assert all(row["status"] == "failed" and row["failed"] == ["sse_deg"] for row in rows)
+
+
+def test_rerun_resumes_and_skips_finished_runs(tmp_path):
+    path = _write(tmp_path, SMALL.format(sse_max=5.0))
+    out = tmp_path / "out"
+    r1 = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
+    assert r1.returncode == 0, r1.stderr
+    # An interrupted campaign: drop two finished runs from the record.
+    record = out / "runs.jsonl"
+    lines = record.read_text().splitlines()
+    record.write_text("\n".join(lines[:2]) + "\n" + lines[2][:17])  # and a torn last line
+    r2 = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
+    doc = json.loads(r2.stdout[r2.stdout.index("{"):])
+    assert r2.returncode == 0 and doc["ran"] == 2 and doc["skipped"] == 2
+    r3 = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
+    doc = json.loads(r3.stdout[r3.stdout.index("{"):])
+    assert doc["ran"] == 0 and doc["skipped"] == 4
+    # Changing only a criterion rescores from the logs instead of running again.
+    _write(tmp_path, SMALL.format(sse_max=0.01))
+    r4 = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
+    doc = json.loads(r4.stdout[r4.stdout.index("{"):])
+    assert r4.returncode == 3 and doc["ran"] == 0 and doc["rescored"] == 4
+
+
+def test_run_keys_hash_model_overrides_and_seed(tmp_path):
+    a = load_campaign(_write(tmp_path, SMALL.format(sse_max=1.0)))
+    b = load_campaign(_write(tmp_path, SMALL.format(sse_max=2.0), "b.toml"))
+    sha = a.model.sha256
+    assert [c.key(sha) for c in a.cases] == [c.key(sha) for c in b.cases]  # criteria only
+    assert len({c.key(sha) for c in a.cases}) == 4
+    c = load_campaign(_write(tmp_path, SMALL.replace("seed = 3", "seed = 4").format(
+        sse_max=1.0), "c.toml"))
+    assert not {x.key(sha) for x in a.cases} & {x.key(sha) for x in c.cases}
+
+
+MC = """
+[campaign]
+name = "mc"
+model = "paper"
+seed = {seed}
+[montecarlo]
+runs = {runs}
+[montecarlo.draw]
+"vehicle.X_uu" = {{ dist = "uniform", low = 0.9, high = 1.1, relative = true }}
+"vehicle.N_r" = {{ dist = "normal", mean = 0.2, std = 0.01 }}
+[[metric]]
+name = "u"
+kind = "final"
+signal = "u_mps"
+"""
+
+
+def test_monte_carlo_draws_are_seeded_bounded_and_stable():
+    a = parse_campaign(MC.format(seed=1, runs=200))
+    x_uu = np.array([c.values["vehicle.X_uu"] for c in a.cases])
+    nominal = a.model.param_value("vehicle.X_uu")
+    assert x_uu.min() >= 0.9 * nominal and x_uu.max() <= 1.1 * nominal
+    assert abs(x_uu.mean() / nominal - 1.0) < 0.02  # uniform on [0.9, 1.1]
+    n_r = np.array([c.values["vehicle.N_r"] for c in a.cases])
+    assert abs(n_r.mean() - 0.2) < 0.003 and abs(n_r.std() - 0.01) < 0.002
+    again = parse_campaign(MC.format(seed=1, runs=250))
+    assert [c.values for c in again.cases[:200]] == [c.values for c in a.cases]
+    other = parse_campaign(MC.format(seed=2, runs=200))
+    assert [c.values for c in other.cases] != [c.values for c in a.cases]
+    assert len({c.seed for c in a.cases}) == 200  # a noise seed per draw
+
+
+BAD = [
+    ("", "missing [campaign]"),
+    ("[campaign]\nname='x'\n", "[campaign] model"),
+    ("[campaign]\nname='x'\nmodel='no-such-model'\n", "[campaign] model"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n", "at least one [[metric]]"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\nspeed=1\n", "unknown key 'speed'"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[grid]\n'servo.K_m'=[-1.0]\n"
+     "[[metric]]\nname='a'\nkind='final'\nsignal='fin_rad'\n", "servo.K_m"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[grid]\n'servo.nope'=[1.0]\n"
+     "[[metric]]\nname='a'\nkind='final'\nsignal='fin_rad'\n", "no parameter 'nope'"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[grid]\n'scale:select.select'=[1.0]\n"
+     "[[metric]]\nname='a'\nkind='final'\nsignal='fin_rad'\n", "matches no float"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[[metric]]\nname='a'\nkind='wobble'\n"
+     "signal='fin_rad'\n", "kind must be one of"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[[metric]]\nname='a'\nkind='final'\n"
+     "signal='nowhere'\n", "not logged"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[[metric]]\nname='a'\nkind='overshoot'\n"
+     "signal='fin_rad'\n", "needs reference"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[[metric]]\nname='a'\nkind='final'\n"
+     "signal='fin_rad'\nmax=1\nmin=2\n", "min (2.0) is above max"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[montecarlo]\nruns=5\n[montecarlo.draw]\n"
+     "'servo.K_m'={dist='uniform',low=-5.0,high=1.0}\n[[metric]]\nname='a'\nkind='final'\n"
+     "signal='fin_rad'\n", "leaves the bounds"),
+    ("[campaign]\nname='x'\nmodel='fin-control'\n[montecarlo]\nruns=0\n", "must be positive"),
+    ("[campaign\n", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize(("text", "fragment"), BAD)
+def test_bad_campaign_files_get_one_line(text, fragment):
+    with pytest.raises(CampaignError) as err:
+        parse_campaign(text, "bad.toml")
+    msg = str(err.value)
+    assert "\n" not in msg and fragment in msg and msg.startswith("bad.toml")
+
+
+def test_bad_campaign_file_on_the_command_line(tmp_path):
+    path = _write(tmp_path, BAD[6][0], "bad.toml")
+    r = run_cli("campaign", "run", str(path), "--out", str(tmp_path / "o"))
+    assert r.returncode == 1
+    assert r.stderr.count("\n") == 1 and "no parameter 'nope'" in r.stderr
+    assert not (tmp_path / "o").exists()  # nothing ran, nothing written
+
+
+_valid = SMALL.format(sse_max=1.0)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_fuzzed_campaign_files_are_accepted_or_refused_in_one_line(data):
+    text = _valid
+    for _ in range(data.draw(st.integers(1, 4))):
+        i = data.draw(st.integers(0, len(text)))
+        op = data.draw(st.sampled_from(["cut", "insert", "delete"]))
+        if op == "cut":
+            text = text[:i]
+        elif op == "insert":
+            text = text[:i] + data.draw(st.text(max_size=8)) + text[i:]
+        else:
+            text = text[:i] + text[i + data.draw(st.integers(1, 10)):]
+    try:
+        camp = parse_campaign(text, "fuzz.toml")
+    except CampaignError as exc:
+        assert "\n" not in str(exc)
+    else:
+        assert camp.cases and camp.metrics
+
+
+# --- metrics against what the maths says ----------------------------------------------
+def _trace(t, y, ref):
+    return Trace(t_s=t, signals={"y": y, "r": ref}, params={})
+
+
+def test_first_order_step_metrics_match_the_closed_form():
+    tau, dt = 0.2, 1e-4
+    t = np.arange(0, 3, dt)
+    ref = np.where(t >= 0.5, 2.0, 0.0)
+    y = np.where(t >= 0.5, 2.0 * (1 - np.exp(-(t - 0.5) / tau)), 0.0)
+    tr = _trace(t, y, ref)
+
+    def m(kind, **kw):
+        return MetricSpec.from_dict({"name": kind, "kind": kind, "signal": "y",
+                                     "reference": "r", **kw}).evaluate(tr)
+
+    assert m("overshoot") == 0.0
+    assert m("rise_time") == pytest.approx(tau * math.log(9), abs=2 * dt)
+    assert m("settling_time", band=0.02) == pytest.approx(tau * math.log(50), abs=2 * dt)
+    e = m("steady_state_error", window_s=0.5)
+    assert e == pytest.approx(np.mean(2 * np.exp(-(t[t >= t[-1] - 0.5] - 0.5) / tau)), rel=1e-6)
+
+
+def test_second_order_overshoot_matches_the_closed_form():
+    zeta, wn, dt = 0.3, 10.0, 1e-4
+    t = np.arange(0, 4, dt)
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta ** 2)
+                                      * np.sin(wd * t))
+    ref = np.ones_like(t)
+    ref[0] = 0.0
+    tr = _trace(t, y, ref)
+    spec = MetricSpec.from_dict({"name": "o", "kind": "overshoot", "signal": "y",
+                                 "reference": "r"})
+    expected = 100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2))
+    assert spec.evaluate(tr) == pytest.approx(expected, rel=1e-4)
+    never = MetricSpec.from_dict({"name": "s", "kind": "settling_time", "signal": "y",
+                                  "reference": "r", "band": 0.02})
+    sinus = _trace(t, 1 + 0.5 * np.sin(20 * t), ref)
+    assert never.evaluate(sinus) is None and not MetricSpec.from_dict(
+        {"name": "s", "kind": "settling_time", "signal": "y", "reference": "r",
+         "max": 1.0}).passes(None)
+
+
+def test_shipped_campaigns_validate():
+    for name in ("paper-fig13", "paper-pool-robustness"):
+        r = run_cli("campaign", "check", name, "--json", "-")
+        assert r.returncode == 0, r.stderr
+        doc = json.loads(r.stdout[r.stdout.index("{"):])
+        assert doc["runs"] >= 40
