@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	# MAVProxy, the ground station the MAVLink tests drive, without its GUI
+	# dependencies (wxPython, OpenCV, VTK): headless it needs only what is above.
+	$(BIN)/python -m pip install --quiet --no-deps 'mavproxy==1.8.75'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -804,11 +804,20 @@ def target():
 @click.option("--log-dir", help="Where run logs go (default ./auvrig-logs).")
 @click.option("--autostart", metavar="MODEL", help="Load and start MODEL at boot.")
 @click.option("--config", "config_file", metavar="FILE", help="Target config (TOML).")
-def target_serve(name, listen, connect, log_dir, autostart, config_file):
+@click.option("--mavlink", "mavlink_url", metavar="URL",
+              help="Also serve MAVLink: udpout:HOST:PORT (send to a ground station) or "
+                   "udpin:HOST:PORT (listen for one).")
+def target_serve(name, listen, connect, log_dir, autostart, config_file, mavlink_url):
     """Serve models in real time over Zenoh until SIGINT/SIGTERM."""
     from auvrig.target.daemon import Daemon, DaemonConfig
 
     cfg = DaemonConfig.from_file(config_file) if config_file else DaemonConfig()
+    if mavlink_url:
+        cfg.mavlink = {**cfg.mavlink, "url": mavlink_url}
+    if cfg.mavlink:
+        from auvrig.target.mavlink import MavlinkConfig
+
+        MavlinkConfig.from_dict(cfg.mavlink)  # a bad setting: one line now
     for attr, value in (("name", name), ("log_dir", log_dir), ("autostart", autostart)):
         if value:
             setattr(cfg, attr, value)

@@ -71,6 +71,8 @@ class DaemonConfig:
     # root; refused, the run goes on under the normal scheduler and logs a warning.
     realtime_priority: int = 50
     zenoh: dict[str, Any] = field(default_factory=dict)
+    # [mavlink] table (see auvrig.target.mavlink); no "url": no MAVLink endpoint.
+    mavlink: dict[str, Any] = field(default_factory=dict)
     # [[driver]] and [[channel]] tables (see auvrig.target.io); none: the whole
     # model runs on the target, vehicle included (pure simulation).
     drivers: list[dict[str, Any]] = field(default_factory=list)
@@ -85,19 +87,22 @@ class DaemonConfig:
         if not Path(path).exists() and shipped.is_file():
             path = str(shipped)
         doc = read_toml(path, "config")
-        unknown = sorted(set(doc) - {"target", "zenoh", "driver", "channel"})
+        unknown = sorted(set(doc) - {"target", "zenoh", "mavlink", "driver", "channel"})
         if unknown:
             raise AuvrigError(f"{path}: unknown table '{unknown[0]}'")
         table = doc.get("target", {})
         zenoh_extra = doc.get("zenoh", {})
         if not isinstance(table, dict) or not isinstance(zenoh_extra, dict):
             raise AuvrigError(f"{path}: [target] and [zenoh] must be tables")
-        known = set(cls.__dataclass_fields__) - {"zenoh", "drivers", "channels"}
+        known = set(cls.__dataclass_fields__) - {"zenoh", "mavlink", "drivers", "channels"}
         unknown = sorted(set(table) - known)
         if unknown:
             raise AuvrigError(f"{path}: [target] has unknown key '{unknown[0]}'")
         cfg = cls(**table)
         cfg.zenoh = zenoh_extra
+        cfg.mavlink = doc.get("mavlink", {})
+        if not isinstance(cfg.mavlink, dict):
+            raise AuvrigError(f"{path}: [mavlink] must be a table")
         cfg.drivers = doc.get("driver", [])
         cfg.channels = doc.get("channel", [])
         if not isinstance(cfg.drivers, list) or not isinstance(cfg.channels, list):
@@ -266,6 +271,9 @@ class Daemon:
         self.run: Run | None = None
         self.last_run: Run | None = None
         self.telemetry_queue: deque = deque(maxlen=200)
+        #: the last telemetry sample published (``tick, t_s, signals``), for the MAVLink side
+        self.latest_telemetry: dict[str, Any] | None = None
+        self.mavlink = None
         self.event_queue: deque = deque(maxlen=10_000)
         self._lock = threading.RLock()
         self._closing = threading.Event()
@@ -306,6 +314,11 @@ class Daemon:
         self.queryables.append(s.declare_queryable(T.key(cfg.name, "q/logs/read"),
                                                    self._serve_read))
         self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
+        if cfg.mavlink.get("url"):
+            from .mavlink import MavlinkEndpoint
+
+            self.mavlink = MavlinkEndpoint(self, cfg.mavlink)
+            self.mavlink.start()
 
     def serve_forever(self) -> None:
         """Open, then run until SIGINT or SIGTERM; stop the run and close cleanly."""
@@ -325,6 +338,8 @@ class Daemon:
 
     def close(self) -> None:
         self._closing.set()
+        if self.mavlink is not None:
+            self.mavlink.close()
         with self._lock:
             if self.run is not None:
                 self.run.stop()
@@ -387,6 +402,7 @@ class Daemon:
                     tick, t_ns, names, values = self.telemetry_queue.popleft()
                     msg = {"tick": tick, "t_s": t_ns * 1e-9, "signals": dict(zip(names, values,
                                                                                   strict=True))}
+                    self.latest_telemetry = msg
                     self.pub_telemetry.put(codec.encode(msg))
                 while self.event_queue:
                     self.pub_events.put(codec.encode(self.event_queue.popleft()))
@@ -488,14 +504,22 @@ class Daemon:
         return {"params": self._need_model().table()}
 
     def q_params_set(self, req):
+        return self.set_params(req.get("values"), "host")
+
+    def set_params(self, values: Any, source: str) -> dict[str, Any]:
+        """Validate a set whole, apply it at the next tick boundary (or store it
+        for the next start when nothing runs); ``{"tick", "values"}``.
+
+        Called from request threads (Zenoh, MAVLink); ParamError rejects it whole.
+        """
         store = self._need_model()
         with self._lock:
             run = self.run if self.run is not None and not self.run.ended.is_set() else None
             if run is None:  # not running: the values (read-only ones too) hold from next start
-                values = store.validate(req.get("values"), running=False)
+                values = store.validate(values, running=False)
                 store.commit(values)
                 return {"tick": None, "values": values}
-        values = store.validate(req.get("values"))
+        values = store.validate(values)
         applied = threading.Event()
         at: list[int] = []
 
@@ -504,7 +528,7 @@ class Daemon:
             at.append(tick)
             applied.set()
 
-        run.loop.submit_params(values, "host", done)
+        run.loop.submit_params(values, source, done)
         if not applied.wait(5.0):
             raise AuvrigError("the loop did not reach a tick boundary within 5 s")
         return {"tick": at[0], "values": values}
@@ -517,17 +541,43 @@ class Daemon:
                             for n, u in spec.signal_units.items()]}
 
     def q_logs_list(self, req):
+        runs = self.runs()
+        for r in runs:  # a running log's size changes: report it as it is now
+            log = self.log_dir / f"{r.get('run')}.mcap"
+            if r.get("stop") is None and log.exists():
+                r["size"] = log.stat().st_size
+        return {"runs": runs}
+
+    def runs(self) -> list[dict[str, Any]]:
+        """The manifests in the log directory, oldest first."""
         runs = []
         for m in sorted(self.log_dir.glob("*.json")):
             try:
                 runs.append(json.loads(m.read_text()))
             except (OSError, json.JSONDecodeError):
                 continue
-        for r in runs:  # a running log's size changes: report it as it is now
-            log = self.log_dir / f"{r.get('run')}.mcap"
-            if r.get("stop") is None and log.exists():
-                r["size"] = log.stat().st_size
-        return {"runs": runs}
+        return sorted(runs, key=lambda r: str(r.get("start")))
+
+    def closed_runs(self) -> list[dict[str, Any]]:
+        """Runs whose log is complete (stopped, SHA-256 known), oldest first."""
+        return [r for r in self.runs() if r.get("stop") is not None and r.get("sha256")]
+
+    def log_path(self, run_id: str) -> Path:
+        return self._log_file(run_id)[0]
+
+    def erase_logs(self) -> int:
+        """Delete every closed run's log and manifest (never the running one); how many."""
+        n = 0
+        for r in self.closed_runs():
+            try:
+                path, _ = self._log_file(r.get("run"))
+            except AuvrigError:
+                continue
+            with contextlib.suppress(OSError):
+                path.unlink()
+                path.with_suffix(".json").unlink()
+                n += 1
+        return n
 
     def _log_file(self, run_id) -> tuple[Path, dict]:
         if not isinstance(run_id, str) or not RUN_ID.fullmatch(run_id):

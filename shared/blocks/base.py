@@ -87,6 +87,12 @@ class Block:
         """Raise ParamError when parameters are individually valid but inconsistent."""
 
     @classmethod
+    def choices(cls, name: str, p: dict[str, Any]) -> tuple[str, ...]:
+        """The values a ``str`` parameter may take given the others (``p``); empty
+        for free text. Default: the schema's ``choices``."""
+        return tuple(cls.param_spec(name).choices)
+
+    @classmethod
     def param_spec(cls, name: str) -> ParamSpec:
         for spec in cls.params:
             if spec.name == name:

@@ -127,6 +127,10 @@ class Selector(Block):
     def ports(cls, p):
         return tuple(Port(n) for n in cls._names(p)), cls.outputs
 
+    @classmethod
+    def choices(cls, name, p):
+        return tuple(cls._names(p)) if name == "select" else super().choices(name, p)
+
     def configure(self):
         self.index = self._names(self.p).index(self.p["select"])
 

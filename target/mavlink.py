@@ -1,0 +1,440 @@
+"""The target's MAVLink endpoint: ground-station tools see, tune and download logs.
+
+Served by one thread beside the Zenoh services, never by the control loop: it
+reads the daemon's latest telemetry sample, its parameter store (through the
+same validated, tick-boundary :meth:`Daemon.set_params` as Zenoh) and its run
+logs. MAVLink 2 (v1 frames are understood), dialect ``common``.
+
+Configured by the target config's ``[mavlink]`` table or ``--mavlink URL``::
+
+    [mavlink]
+    url = "udpin:0.0.0.0:14550"   # or "udpout:GCS_HOST:14550"
+    system_id = 1
+    component_id = 1
+
+``udpout:HOST:PORT`` sends to a ground station listening there (MAVProxy
+``--master udpin:...``, QGroundControl's default 14550); ``udpin:HOST:PORT``
+listens and answers whoever spoke last.
+
+What is sent (rate in Hz), from the model's logged signals where it has them:
+
+=================== ==== ==========================================================
+HEARTBEAT           1    MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_GENERIC; armed while a
+                         model runs; state ACTIVE / STANDBY / CRITICAL (halted)
+SYS_STATUS          1    load = loop TET p99 / tick period (per mille)
+ATTITUDE            10   yaw = heading_deg (else psi_rad), yawspeed = r_radps
+LOCAL_POSITION_NED  5    x_m, y_m; vx, vy from u_mps, v_mps and the heading
+DISTANCE_SENSOR     5    range_m (cm), forward-facing
+SERVO_OUTPUT_RAW    5    servo1 = thruster_v, servo2 = fin_cmd_rad (PwmMap)
+=================== ==== ==========================================================
+
+Parameters: PARAM_REQUEST_LIST, PARAM_REQUEST_READ (by index, or by id with
+index -1), PARAM_SET answered with PARAM_VALUE (index and count always set);
+ids and value encoding as :mod:`auvrig.shared.mavmap` documents. A refused
+set answers with the unchanged value and a STATUSTEXT saying why.
+
+Logs: the closed runs, oldest first, are log ids 1..N. LOG_REQUEST_LIST,
+LOG_ENTRY, LOG_REQUEST_DATA at any offset and count (LOG_DATA of 90 bytes;
+a request reaching the end of the file ends with a short or empty packet),
+LOG_REQUEST_END, LOG_ERASE (closed runs only).
+
+MAVLink FTP is not supported: every FILE_TRANSFER_PROTOCOL request gets a NAK
+(ERR_UnknownCommand) at once, and AUTOPILOT_VERSION leaves the FTP capability
+out, so clients fall back to the parameter and log protocols above.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from auvrig.shared.errors import AuvrigError
+from auvrig.shared.mavmap import PwmMap, from_wire, model_choices, param_ids, to_wire, wire_able
+
+LOG_CHUNK = 90
+FTP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 7
+# Bytes of LOG_DATA sent per pass of the loop, and the pause between passes:
+# a burst a local socket buffer holds; lost packets are re-requested by clients.
+LOG_BURST_PACKETS = 24
+RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
+            "distance": 5.0, "servo": 5.0}
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    url: str
+    system_id: int = 1
+    component_id: int = 1
+    thruster_full_v: float = 10.0
+    fin_full_deg: float = 35.0
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MavlinkConfig:
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise AuvrigError(f"[mavlink] has unknown key '{unknown[0]}' "
+                              f"(known: {', '.join(sorted(known))})")
+        cfg = cls(**d)
+        parse_url(cfg.url)
+        for k in ("system_id", "component_id"):
+            v = getattr(cfg, k)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
+                raise AuvrigError(f"[mavlink] {k} must be 1..255, got {v!r}")
+        try:
+            PwmMap(thruster_full_v=cfg.thruster_full_v, fin_full_deg=cfg.fin_full_deg)
+        except (TypeError, ValueError) as exc:
+            raise AuvrigError(f"[mavlink] {exc}") from None
+        return cfg
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` -> (mode, host, port)."""
+    mode, _, rest = str(url).partition(":")
+    host, _, port = rest.rpartition(":")
+    if mode not in ("udpin", "udpout") or not host or not port.isdigit() \
+            or not 0 < int(port) < 65536:
+        raise AuvrigError(f"--mavlink {url!r}: expected udpin:HOST:PORT or udpout:HOST:PORT")
+    return mode, host, int(port)
+
+
+class _UdpLink:
+    """A UDP socket as the file object pymavlink's MAVLink class writes to."""
+
+    def __init__(self, url: str):
+        self.mode, host, port = parse_url(url)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        if self.mode == "udpin":
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                self.sock.bind((host, port))
+            except OSError as exc:
+                raise AuvrigError(f"--mavlink {url}: cannot listen: {exc.strerror}") from None
+            self.peer: tuple[str, int] | None = None
+        else:
+            self.peer = (host, port)
+        self.sock.setblocking(False)
+
+    def write(self, buf: bytes) -> None:
+        if self.peer is None:
+            return  # udpin: nobody has spoken yet
+        try:
+            self.sock.sendto(buf, self.peer)
+        except (BlockingIOError, ConnectionRefusedError):
+            pass  # a full buffer or no listener: MAVLink is lossy by design
+        except OSError:
+            pass
+
+    def read(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+            except OSError:
+                return out
+            if self.mode == "udpin":
+                self.peer = addr
+            out.append(data)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class MavlinkEndpoint:
+    """MAVLink beside Zenoh, for one daemon (see the module doc)."""
+
+    def __init__(self, daemon, settings: dict[str, Any]):
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        self.cfg = MavlinkConfig.from_dict(settings)
+        self.daemon = daemon
+        self.m = mavlink2
+        self.link = _UdpLink(self.cfg.url)
+        self.mav = mavlink2.MAVLink(self.link, srcSystem=self.cfg.system_id,
+                                    srcComponent=self.cfg.component_id)
+        self.mav.robust_parsing = True
+        self.pwm = PwmMap(thruster_full_v=self.cfg.thruster_full_v,
+                          fin_full_deg=self.cfg.fin_full_deg)
+        self.t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._next: dict[str, float] = {}
+        self._download = None  # (log id, file, next offset, end offset)
+        self._thread = threading.Thread(target=self._main, name="mavlink", daemon=True)
+        self.stats = {"rx": 0, "tx_log_bytes": 0}
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self._end_download()
+        self.link.close()
+
+    # --- the thread -----------------------------------------------------------------
+    def _main(self) -> None:
+        while not self._stop.is_set():
+            try:
+                for data in self.link.read():
+                    for msg in self.mav.parse_buffer(data) or []:
+                        self.stats["rx"] += 1
+                        self._handle(msg)
+                self._streams()
+                busy = self._pump_log()
+            except Exception as exc:  # a bad packet or a vanished log: keep serving
+                self._status_text(f"auvrig mavlink: {type(exc).__name__}: {exc}", 4)
+                busy = False
+            self._stop.wait(0.001 if busy else 0.005)
+
+    def _due(self, what: str, now: float) -> bool:
+        if now >= self._next.get(what, 0.0):
+            self._next[what] = now + 1.0 / RATES_HZ[what]
+            return True
+        return False
+
+    def _boot_ms(self) -> int:
+        return int((time.monotonic() - self.t0) * 1000) & 0xFFFFFFFF
+
+    def _streams(self) -> None:
+        now = time.monotonic()
+        m, mav = self.m, self.mav
+        status = None
+        if self._due("heartbeat", now):
+            status = self.daemon.status()
+            running = status["state"] == "running"
+            state = {"running": m.MAV_STATE_ACTIVE, "halted": m.MAV_STATE_CRITICAL,
+                     "faulted": m.MAV_STATE_CRITICAL}.get(status["state"], m.MAV_STATE_STANDBY)
+            base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                m.MAV_MODE_FLAG_SAFETY_ARMED if running else 0)
+            mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_GENERIC, base, 0, state)
+        if self._due("sys_status", now):
+            status = status or self.daemon.status()
+            rate = status.get("rate_hz") or 0.0
+            load = int(min(1000, status["tet_us"]["p99"] * rate / 1000.0)) if rate else 0
+            mav.sys_status_send(0, 0, 0, load, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+        tel = self.daemon.latest_telemetry
+        sig = tel["signals"] if tel else {}
+        psi = _heading_rad(sig)
+        if psi is not None and self._due("attitude", now):
+            mav.attitude_send(self._boot_ms(), 0.0, 0.0, _wrap_pi(psi), 0.0, 0.0,
+                              float(sig.get("r_radps", 0.0)))
+        if "x_m" in sig and "y_m" in sig and self._due("position", now):
+            u, v = float(sig.get("u_mps", 0.0)), float(sig.get("v_mps", 0.0))
+            c, s = (math.cos(psi), math.sin(psi)) if psi is not None else (1.0, 0.0)
+            mav.local_position_ned_send(self._boot_ms(), float(sig["x_m"]), float(sig["y_m"]),
+                                        0.0, u * c - v * s, u * s + v * c, 0.0)
+        if "range_m" in sig and self._due("distance", now):
+            cm = int(round(float(sig["range_m"]) * 100))
+            mav.distance_sensor_send(self._boot_ms(), 10, 10000, max(0, min(cm, 65535)),
+                                     m.MAV_DISTANCE_SENSOR_ULTRASOUND, 0,
+                                     m.MAV_SENSOR_ROTATION_NONE, 255)
+        if ("thruster_v" in sig or "fin_cmd_rad" in sig) and self._due("servo", now):
+            s1 = self.pwm.volts_to_pwm(float(sig.get("thruster_v", 0.0)))
+            s2 = self.pwm.deg_to_pwm(math.degrees(float(sig.get("fin_cmd_rad", 0.0))))
+            mav.servo_output_raw_send(int(time.monotonic() * 1e6) & 0xFFFFFFFF, 0, s1, s2,
+                                      0, 0, 0, 0, 0, 0)
+
+    def _status_text(self, text: str, severity: int) -> None:
+        """STATUSTEXT; a text over 50 bytes goes in MAVLink 2 chunks (one id, chunk_seq)."""
+        raw = text.encode("ascii", "replace")[:500]
+        if len(raw) <= 50:
+            self.mav.statustext_send(severity, raw)
+            return
+        self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+        for seq, i in enumerate(range(0, len(raw), 50)):
+            self.mav.statustext_send(severity, raw[i:i + 50], self._text_id, seq)
+
+    # --- requests ---------------------------------------------------------------------
+    def _for_us(self, msg) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.cfg.system_id) and tc in (0, self.cfg.component_id)
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        handler = {
+            "PARAM_REQUEST_LIST": self._param_list, "PARAM_REQUEST_READ": self._param_read,
+            "PARAM_SET": self._param_set, "LOG_REQUEST_LIST": self._log_list,
+            "LOG_REQUEST_DATA": self._log_data, "LOG_REQUEST_END": self._log_end,
+            "LOG_ERASE": self._log_erase, "FILE_TRANSFER_PROTOCOL": self._ftp,
+            "COMMAND_LONG": self._command,
+        }.get(kind)
+        if handler is not None and self._for_us(msg):
+            handler(msg)
+
+    # parameters
+    def _param_table(self) -> tuple[list[dict], dict[str, str]]:
+        """The parameters with a MAVLink form, in store order (index = position),
+        each row with its ``choices``; and their ids."""
+        store = self.daemon.store
+        if store is None:
+            return [], {}
+        values = store.values_now()
+        rows = []
+        for r in store.table():
+            choices = model_choices(store.spec, r["name"], values)
+            if wire_able(store.spec.param_spec(r["name"]), choices):
+                rows.append({**r, "choices": choices})
+        return rows, param_ids([r["name"] for r in rows])
+
+    def _send_param(self, rows, ids, i: int) -> None:
+        r = rows[i]
+        spec = self.daemon.store.spec.param_spec(r["name"])
+        self.mav.param_value_send(ids[r["name"]].encode(),
+                                  to_wire(spec, r["value"], r["choices"]),
+                                  self.m.MAV_PARAM_TYPE_REAL32, len(rows), i)
+
+    def _param_list(self, msg) -> None:
+        rows, ids = self._param_table()
+        for i in range(len(rows)):
+            self._send_param(rows, ids, i)
+
+    def _find(self, rows, ids, msg) -> int | None:
+        if getattr(msg, "param_index", -1) >= 0:
+            return msg.param_index if msg.param_index < len(rows) else None
+        pid = _param_id(msg.param_id)
+        by_id = {ids[r["name"]]: i for i, r in enumerate(rows)}
+        return by_id.get(pid)
+
+    def _param_read(self, msg) -> None:
+        rows, ids = self._param_table()
+        i = self._find(rows, ids, msg)
+        if i is not None:
+            self._send_param(rows, ids, i)
+
+    def _param_set(self, msg) -> None:
+        rows, ids = self._param_table()
+        msg.param_index = -1
+        i = self._find(rows, ids, msg)
+        if i is None:
+            self._status_text(f"no parameter {_param_id(msg.param_id)}", 4)
+            return
+        name = rows[i]["name"]
+        spec = self.daemon.store.spec.param_spec(name)
+        try:
+            value = from_wire(spec, float(msg.param_value), rows[i]["choices"])
+            self.daemon.set_params({name: value}, "mavlink")
+        except (ValueError, AuvrigError) as exc:
+            self._status_text(f"{ids[name]} refused: {exc}", 4)
+        rows, ids = self._param_table()  # the value in force now, changed or not
+        self._send_param(rows, ids, i)
+
+    # logs
+    def _log_list(self, msg) -> None:
+        runs = self.daemon.closed_runs()
+        if not runs:
+            self.mav.log_entry_send(0, 0, 0, 0, 0)
+            return
+        last = min(msg.end, len(runs))
+        for log_id in range(max(1, msg.start), last + 1):
+            r = runs[log_id - 1]
+            self.mav.log_entry_send(log_id, len(runs), len(runs), _epoch(r.get("start")),
+                                    int(r.get("size", 0)))
+
+    def _log_data(self, msg) -> None:
+        runs = self.daemon.closed_runs()
+        self._end_download()
+        if not 1 <= msg.id <= len(runs):
+            self.mav.log_data_send(msg.id, msg.ofs, 0, [0] * LOG_CHUNK)
+            return
+        path = self.daemon.log_path(runs[msg.id - 1]["run"])
+        size = path.stat().st_size
+        fh = open(path, "rb")  # noqa: SIM115 (closed when the download ends)
+        end = min(size, msg.ofs + msg.count) if msg.count != 0xFFFFFFFF else size
+        self._download = [msg.id, fh, min(msg.ofs, size), end, size]
+
+    def _pump_log(self) -> bool:
+        d = self._download
+        if d is None:
+            return False
+        log_id, fh, ofs, end, size = d
+        for _ in range(LOG_BURST_PACKETS):
+            if ofs >= end:
+                if ofs >= size and size % LOG_CHUNK == 0:
+                    # At the end on a whole chunk: an empty packet says "that was all".
+                    self.mav.log_data_send(log_id, size, 0, [0] * LOG_CHUNK)
+                self._end_download()
+                return False
+            fh.seek(ofs)
+            data = fh.read(min(LOG_CHUNK, end - ofs))
+            self.mav.log_data_send(log_id, ofs, len(data), list(data.ljust(LOG_CHUNK, b"\0")))
+            self.stats["tx_log_bytes"] += len(data)
+            ofs += len(data)
+            d[2] = ofs
+        return True
+
+    def _end_download(self) -> None:
+        if self._download is not None:
+            self._download[1].close()
+            self._download = None
+
+    def _log_end(self, msg) -> None:
+        self._end_download()
+
+    def _log_erase(self, msg) -> None:
+        self._end_download()
+        n = self.daemon.erase_logs()
+        self._status_text(f"erased {n} logs", 6)
+
+    # the rest
+    def _ftp(self, msg) -> None:
+        p = bytes(msg.payload)
+        seq = int.from_bytes(p[0:2], "little")
+        session, opcode = p[2], p[3]
+        header = ((seq + 1) & 0xFFFF).to_bytes(2, "little") + bytes(
+            [session, FTP_NAK, 1, opcode, 0, 0]) + (0).to_bytes(4, "little")
+        payload = header + bytes([FTP_ERR_UNKNOWN_COMMAND])
+        self.mav.file_transfer_protocol_send(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                             list(payload.ljust(251, b"\0")))
+
+    def _command(self, msg) -> None:
+        m = self.m
+        wanted = int(msg.param1) if msg.command == m.MAV_CMD_REQUEST_MESSAGE else None
+        if msg.command == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or \
+                wanted == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            caps = m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            from auvrig.shared import __version__
+
+            major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
+            self.mav.autopilot_version_send(caps, (major << 24) | (minor << 16) | (patch << 8),
+                                            0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                            int.from_bytes(os.urandom(4), "little"))
+            self.mav.command_ack_send(msg.command, m.MAV_RESULT_ACCEPTED)
+        else:
+            self.mav.command_ack_send(msg.command, m.MAV_RESULT_UNSUPPORTED)
+
+
+def _param_id(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\0", 1)[0].strip().upper()
+
+
+def _heading_rad(sig: dict) -> float | None:
+    if "heading_deg" in sig:
+        return math.radians(float(sig["heading_deg"]))
+    if "psi_rad" in sig:
+        return float(sig["psi_rad"])
+    return None
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _epoch(iso: str | None) -> int:
+    from datetime import datetime
+
+    try:
+        return int(datetime.fromisoformat(str(iso)).timestamp())
+    except ValueError:
+        return 0

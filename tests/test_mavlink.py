@@ -1,0 +1,322 @@
+"""MAVLink: MAVProxy, the real ground-station client, fetches, sets and is refused
+parameters and downloads a log from the target; a raw pymavlink client checks
+the protocol details (read by index and id, data at any offset, erase, FTP NAK,
+the telemetry streams)."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import shutil
+import socket
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from auvrig.shared.errors import ParamError
+from auvrig.shared.mavmap import PwmMap, from_wire, model_choices, param_ids, wire_able
+from auvrig.shared.model import load_model
+from auvrig.shared.runlog import read_run
+
+pexpect = pytest.importorskip("pexpect")
+MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _sha(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _wire_names(model: str) -> list[str]:
+    spec = load_model(model)
+    return [n for n in spec.param_names()
+            if wire_able(spec.param_spec(n), model_choices(spec, n))]
+
+
+@pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
+def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
+    port = _free_udp_port()
+    d = daemon("--autostart", "fin-control", "--mavlink", f"udpout:127.0.0.1:{port}")
+    ids = param_ids(_wire_names("fin-control"))
+    mp = pexpect.spawn(str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--nowait",
+                                       "--cmd=set param_ftp 0"],
+                       encoding="utf-8", timeout=30, cwd=str(tmp_path))
+    transcript = tmp_path / "mavproxy.txt"
+    mp.logfile_read = open(transcript, "w")  # noqa: SIM115 (closed with the child)
+    try:
+        # Every parameter the model has a MAVLink form for, with the right count.
+        mp.expect(r"Received (\d+) parameters")
+        assert int(mp.match.group(1)) == len(_wire_names("fin-control"))
+        # A set is echoed, and the target's Zenoh side sees it at a tick boundary.
+        mp.sendline(f"param set {ids['smc.K']} 1.5")
+        with d.client() as t:
+            deadline = time.monotonic() + 10
+            while t.get("smc.K") != 1.5:
+                assert time.monotonic() < deadline, "the set never reached the target"
+                time.sleep(0.1)
+        mp.sendline(f"param show {ids['smc.K']}")
+        mp.expect(rf"{ids['smc.K']}\s+1\.5")
+        # A choice travels as its index: 1 is the second option.
+        mp.sendline(f"param set {ids['select.select']} 1")
+        with d.client() as t:
+            deadline = time.monotonic() + 10
+            while t.get("select.select") != "pid":
+                assert time.monotonic() < deadline, "the choice never reached the target"
+                time.sleep(0.1)
+        # Out of bounds: refused, MAVProxy is told the unchanged value.
+        mp.sendline(f"param set {ids['servo.K_m']} -5")
+        mp.expect(rf"Failed to set {ids['servo.K_m']} to -5 \(invalid returned value 2\.0")
+        with d.client() as t:
+            assert t.get("servo.K_m") == 2.0
+            t.stop()
+            run = t.logs()[-1]
+        # The closed run is log 1; its bytes arrive intact.
+        mp.sendline("log list")
+        mp.expect(r"Log 1\s+numLogs 1 lastLog 1 size (\d+)")
+        assert int(mp.match.group(1)) == run["size"]
+        out = tmp_path / "log1.mcap"
+        mp.sendline(f"log download 1 {out}")
+        mp.expect(r"Finished downloading", timeout=60)
+        target_file = d.log_dir / f"{run['run']}.mcap"
+        assert _sha(out) == _sha(target_file) == run["sha256"]
+        # The change is in the log, at the tick it took effect, from MAVLink.
+        hist = [p for p in read_run(out).params if p["name"] == "smc.K"]
+        assert hist[-1]["value"] == 1.5 and hist[-1]["source"] == "mavlink"
+        assert isinstance(hist[-1]["tick"], int) and hist[-1]["tick"] > 0
+        mp.sendeof()
+        mp.expect(pexpect.EOF, timeout=20)
+    finally:
+        mp.close(force=True)
+        mp.logfile_read.close()
+    assert mp.exitstatus == 1  # MAVProxy's exit status, whatever happened
+
+
+# --- a raw client for protocol details --------------------------------------------------
+class RawGcs:
+    """A ground station on a UDP socket speaking MAVLink 2 with pymavlink's codec."""
+
+    def __init__(self, port: int):
+        from pymavlink.dialects.v20 import common
+
+        self.m = common
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.2)
+        self.peer = None
+
+        class _Out:
+            def write(_, buf):  # noqa: N805
+                if self.peer:
+                    self.sock.sendto(buf, self.peer)
+
+        self.mav = common.MAVLink(_Out(), srcSystem=255, srcComponent=190)
+        self.mav.robust_parsing = True
+
+    def recv(self, kind: str, timeout_s: float = 5.0, where=lambda m: True):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            self.peer = addr
+            for msg in self.mav.parse_buffer(data) or []:
+                if msg.get_type() == kind and where(msg):
+                    return msg
+        raise AssertionError(f"no {kind} within {timeout_s} s")
+
+    def gather(self, timeout_s: float) -> list:
+        """Every message that arrives within ``timeout_s``."""
+        out = []
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            self.peer = addr
+            out.extend(self.mav.parse_buffer(data) or [])
+        return out
+
+    def collect(self, kind: str, n: int, timeout_s: float = 10.0, where=lambda m: True):
+        out = []
+        deadline = time.monotonic() + timeout_s
+        while len(out) < n and time.monotonic() < deadline:
+            try:
+                out.append(self.recv(kind, deadline - time.monotonic(), where))
+            except AssertionError:
+                break
+        return out
+
+    def close(self):
+        self.sock.close()
+
+
+@pytest.fixture
+def gcs(daemon):
+    port = _free_udp_port()
+    d = daemon("--autostart", "paper-pool", "--mavlink", f"udpout:127.0.0.1:{port}")
+    g = RawGcs(port)
+    g.recv("HEARTBEAT")
+    yield d, g
+    g.close()
+
+
+def test_heartbeat_and_telemetry_streams(gcs):
+    d, g = gcs
+    hb = g.recv("HEARTBEAT")
+    assert hb.type == g.m.MAV_TYPE_SUBMARINE
+    assert hb.autopilot not in (g.m.MAV_AUTOPILOT_PX4,)
+    assert hb.base_mode & g.m.MAV_MODE_FLAG_SAFETY_ARMED  # a model is running
+    att = g.recv("ATTITUDE")
+    assert -math.pi <= att.yaw <= math.pi and math.isfinite(att.yawspeed)
+    pos = g.recv("LOCAL_POSITION_NED")
+    assert 0 < pos.x < 25 and 0 < pos.y < 50  # in the pool
+    dist = g.recv("DISTANCE_SENSOR")
+    assert dist.min_distance <= dist.current_distance <= dist.max_distance
+    servo = g.recv("SERVO_OUTPUT_RAW")
+    assert 1100 <= servo.servo1_raw <= 1900 and 1100 <= servo.servo2_raw <= 1900
+    g.recv("SYS_STATUS")
+    # Rates as documented: ATTITUDE ~10 Hz.
+    t0 = time.monotonic()
+    n = len(g.collect("ATTITUDE", 20, timeout_s=2.5))
+    rate = n / (time.monotonic() - t0)
+    assert 6 <= rate <= 14, rate
+
+
+def test_param_read_by_index_and_by_id_and_bad_sets(gcs):
+    d, g = gcs
+    spec = load_model("paper-pool")
+    names = _wire_names("paper-pool")
+    ids = param_ids(names)
+    g.mav.param_request_read_send(1, 1, b"", 3)
+    v = g.recv("PARAM_VALUE", where=lambda m: m.param_index == 3)
+    assert v.param_id == ids[names[3]] and v.param_count == len(names)
+    name = "fin_ctrl.K"
+    g.mav.param_request_read_send(1, 1, ids[name].encode(), -1)
+    v = g.recv("PARAM_VALUE", where=lambda m: m.param_id == ids[name])
+    assert v.param_index == names.index(name)
+    before = v.param_value
+    # Read-only while running: refused, answered with the unchanged value and a reason.
+    ro = "vehicle.x0_m"
+    g.mav.param_set_send(1, 1, ids[ro].encode(), 3.0, g.m.MAV_PARAM_TYPE_REAL32)
+    got = g.gather(1.5)
+    echo = [m for m in got if m.get_type() == "PARAM_VALUE" and m.param_id == ids[ro]]
+    assert echo and echo[0].param_value == pytest.approx(14.2)
+    text = "".join(m.text for m in got if m.get_type() == "STATUSTEXT")
+    assert "read-only" in text and ids[ro] in text
+    # A bool takes 0 or 1 only; NaN is refused.
+    flag = next(n for n in names if spec.param_spec(n).type == "bool"
+                and spec.param_spec(n).tunable)
+    g.mav.param_set_send(1, 1, ids[flag].encode(), 0.5, g.m.MAV_PARAM_TYPE_REAL32)
+    text = "".join(m.text for m in g.gather(1.0) if m.get_type() == "STATUSTEXT")
+    assert "0 or 1" in text or "whole numbers" in text
+    g.mav.param_set_send(1, 1, ids[name].encode(), float("nan"), g.m.MAV_PARAM_TYPE_REAL32)
+    v = g.recv("PARAM_VALUE", where=lambda m: m.param_id == ids[name])
+    assert v.param_value == before
+    with d.client() as t:
+        assert t.get(name) == before
+
+
+def test_log_data_at_any_offset_erase_and_ftp_nak(gcs):
+    d, g = gcs
+    with d.client() as t:
+        time.sleep(1.0)
+        t.stop()
+        run = t.logs()[-1]
+    blob = (d.log_dir / f"{run['run']}.mcap").read_bytes()
+    g.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+    e = g.recv("LOG_ENTRY", where=lambda m: m.id == 1)
+    assert e.num_logs == 1 and e.size == len(blob) == run["size"]
+    # An arbitrary window: 1000 bytes from offset 1234.
+    g.mav.log_request_data_send(1, 1, 1, 1234, 1000)
+    pkts = g.collect("LOG_DATA", 12, where=lambda m: m.id == 1)
+    got = b"".join(bytes(p.data[:p.count]) for p in sorted(pkts, key=lambda p: p.ofs))
+    assert got == blob[1234:2234]
+    assert all(p.count == 90 for p in pkts[:-1]) and pkts[-1].count == 1000 - 11 * 90
+    # The tail: a request past the end ends with a short (or empty) packet.
+    g.mav.log_request_data_send(1, 1, 1, len(blob) - 10, 0xFFFFFFFF)
+    last = g.recv("LOG_DATA")
+    assert bytes(last.data[:last.count]) == blob[-10:]
+    g.mav.log_request_end_send(1, 1)
+    # FTP: a NAK at once, so a client falls back.
+    req = bytes([1, 0, 0, 4, 0, 0, 0, 0]) + bytes(4) + b"@PARAM/param.pck\0"
+    g.mav.file_transfer_protocol_send(0, 1, 1, list(req.ljust(251, b"\0")))
+    nak = g.recv("FILE_TRANSFER_PROTOCOL")
+    p = bytes(nak.payload)
+    assert p[3] == 129 and p[5] == 4 and p[12] == 7  # NAK of OpenFileRO, UnknownCommand
+    assert int.from_bytes(p[0:2], "little") == 2
+    # Erase: the closed run goes; the list is empty.
+    g.mav.log_erase_send(1, 1)
+    g.recv("STATUSTEXT", where=lambda m: "erased 1" in m.text)
+    g.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+    e = g.recv("LOG_ENTRY")
+    assert e.num_logs == 0
+    assert not (d.log_dir / f"{run['run']}.mcap").exists()
+
+
+def test_value_encoding_round_trips():
+    spec = load_model("fin-control")
+    sel = spec.param_spec("select.select")
+    choices = model_choices(spec, "select.select")
+    assert choices == ("smc", "pid", "lqr")
+    assert from_wire(sel, 1.0, choices) == "pid"
+    with pytest.raises(ValueError):
+        from_wire(sel, 7.0, choices)
+    with pytest.raises(ValueError):
+        from_wire(sel, 1.0)  # free text has no MAVLink form
+    with pytest.raises(ValueError):
+        from_wire(spec.param_spec("disturbance.enabled"), 0.5)
+    pwm = PwmMap()
+    assert pwm.volts_to_pwm(10.0) == 1900 and pwm.deg_to_pwm(-35.0) == 1100
+    assert pwm.pwm_to_volts(1700) == pytest.approx(5.0)
+    ids = param_ids([f"block{i}.a_rather_long_parameter_name" for i in range(300)])
+    assert len(set(ids.values())) == 300 and all(len(v) <= 16 for v in ids.values())
+
+
+def test_mavproxy_is_installed_for_the_suite():
+    # make test installs it (pip install --no-deps mavproxy); a missing one skips the
+    # main test above, which this makes visible.
+    assert MAVPROXY.exists() and shutil.which(str(MAVPROXY))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(allow_nan=True, allow_infinity=True, width=32))
+def test_any_wire_value_is_taken_or_refused_cleanly(value):
+    spec = load_model("fin-control")
+    for name in ("smc.K", "disturbance.enabled", "select.select"):
+        ps = spec.param_spec(name)
+        try:
+            v = from_wire(ps, value, model_choices(spec, name))
+            ps.validate(v, name)  # the bounds: what the store checks next
+        except (ValueError, ParamError) as exc:
+            assert "\n" not in str(exc)
+
+
+def test_garbage_on_the_mavlink_port_changes_nothing(gcs):
+    d, g = gcs
+    import random
+
+    rnd = random.Random(5)
+    with d.client() as t:
+        before = t.get("fin_ctrl.K")
+    for _ in range(300):  # random datagrams, and MAVLink-looking ones cut short
+        blob = bytes(rnd.randrange(256) for _ in range(rnd.randrange(1, 300)))
+        if rnd.random() < 0.5:
+            blob = b"\xfd" + blob
+        g.sock.sendto(blob, g.peer)
+    g.recv("HEARTBEAT", timeout_s=3)  # still serving
+    g.mav.param_request_read_send(1, 1, b"FIN_CTRL_K", -1)
+    v = g.recv("PARAM_VALUE", where=lambda m: m.param_id == "FIN_CTRL_K")
+    assert v.param_value == pytest.approx(before)
+    with d.client() as t:
+        assert t.get("fin_ctrl.K") == before and t.status()["state"] == "running"
