@@ -22,11 +22,12 @@ ratios to ``local_1`` measured in the same invocation.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _report import emit
 
 from auvrig.host.campaign import parse_campaign
 from auvrig.host.campaign.execute import BatchExecutor, DaskExecutor, LocalExecutor
@@ -102,14 +103,7 @@ def main(argv=None) -> int:
     for k in ("local_2", "dask_2", "batch"):
         if f"{k}_runs_per_s" in fig:
             fig[f"speedup_{k}"] = fig[f"{k}_runs_per_s"] / fig["local_1_runs_per_s"]
-    for k, v in fig.items():
-        print(f"{k:28s} {v:12.4g}")
-    if a.json:
-        text = json.dumps(fig, indent=2)
-        if a.json == "-":
-            print(text)
-        else:
-            Path(a.json).write_text(text + "\n")
+    emit(fig, a.json)
     return 0
 
 

@@ -612,6 +612,51 @@ def sysid_compare(model_ref, measured, sets, plot, json_out):
     emit_json(json_out, r)
 
 
+@sysid.command("import-log")
+@click.argument("log_file", metavar="FILE")
+@click.option("--out", "out", metavar="RUN.csv",
+              help="Measured-run CSV to write (default: FILE's name with -measured.csv).")
+@click.option("--thruster-channel", type=int, default=1, show_default=True,
+              help="Servo output of the thruster.")
+@click.option("--fin-channel", type=int, default=2, show_default=True,
+              help="Servo output of the fin.")
+@click.option("--center-us", type=float, default=1500.0, show_default=True,
+              help="PWM of 0 V and 0 deg.")
+@click.option("--half-range-us", type=float, default=400.0, show_default=True,
+              help="PWM from the centre to full scale.")
+@click.option("--thruster-full-v", type=float, default=10.0, show_default=True,
+              help="Thruster voltage at full-scale PWM.")
+@click.option("--fin-full-deg", type=float, default=35.0, show_default=True,
+              help="Fin angle at full-scale PWM.")
+@json_option
+def sysid_import_log(log_file, out, thruster_channel, fin_channel, center_us, half_range_us,
+                     thruster_full_v, fin_full_deg, json_out):
+    """Turn an ArduSub DataFlash .bin or telemetry .tlog into a measured-run CSV
+    (MODEL.md's format) for `sysid compare`."""
+    from auvrig.shared.mavmap import PwmMap
+
+    from .sysid.importlog import LogMapping, import_log, write_measured_csv
+
+    try:
+        pwm = PwmMap(center_us, half_range_us, thruster_full_v, fin_full_deg)
+    except ValueError as exc:
+        raise AuvrigError(str(exc).replace("_", "-")) from None
+    mapping = LogMapping(thruster_channel, fin_channel, pwm)
+    cols = import_log(log_file, mapping)
+    out = Path(out) if out else Path(log_file).with_name(Path(log_file).stem + "-measured.csv")
+    write_measured_csv(cols, out)
+    t = cols["t_s"]
+    click.echo(f"wrote {out}: {t.size} samples over {t[-1]:.2f} s, columns "
+               f"{', '.join(cols)}", err=json_out == "-")
+    emit_json(json_out, {"measured": str(out), "samples": int(t.size),
+                         "duration_s": float(t[-1]), "columns": list(cols),
+                         "mapping": {"thruster_channel": thruster_channel,
+                                     "fin_channel": fin_channel, "center_us": center_us,
+                                     "half_range_us": half_range_us,
+                                     "thruster_full_v": thruster_full_v,
+                                     "fin_full_deg": fin_full_deg}})
+
+
 @sysid.command("added-mass")
 @click.option("--length", "length_m", type=float, required=True, help="Hull length (m).")
 @click.option("--diameter", "diameter_m", type=float, required=True, help="Hull diameter (m).")

@@ -50,6 +50,7 @@ import os
 import socket
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -73,6 +74,9 @@ class MavlinkConfig:
     component_id: int = 1
     thruster_full_v: float = 10.0
     fin_full_deg: float = 35.0
+    # LOG_DATA pacing (kB/s of log bytes): faster than a client reads, packets
+    # are lost and re-requested after its timeout (MAVProxy: 0.7 s), which is slower.
+    log_kbyte_per_s: float = 150.0
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MavlinkConfig:
@@ -87,6 +91,10 @@ class MavlinkConfig:
             v = getattr(cfg, k)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
                 raise AuvrigError(f"[mavlink] {k} must be 1..255, got {v!r}")
+        if isinstance(cfg.log_kbyte_per_s, bool) or not isinstance(
+                cfg.log_kbyte_per_s, int | float) or not 1 <= cfg.log_kbyte_per_s <= 100_000:
+            raise AuvrigError(f"[mavlink] log_kbyte_per_s must be 1..100000, "
+                              f"got {cfg.log_kbyte_per_s!r}")
         try:
             PwmMap(thruster_full_v=cfg.thruster_full_v, fin_full_deg=cfg.fin_full_deg)
         except (TypeError, ValueError) as exc:
@@ -341,40 +349,56 @@ class MavlinkEndpoint:
                                     int(r.get("size", 0)))
 
     def _log_data(self, msg) -> None:
+        """Queue a range (clients ask for several missing ranges at once); a request
+        for another log replaces what is queued."""
         runs = self.daemon.closed_runs()
-        self._end_download()
         if not 1 <= msg.id <= len(runs):
             self.mav.log_data_send(msg.id, msg.ofs, 0, [0] * LOG_CHUNK)
             return
-        path = self.daemon.log_path(runs[msg.id - 1]["run"])
-        size = path.stat().st_size
-        fh = open(path, "rb")  # noqa: SIM115 (closed when the download ends)
-        end = min(size, msg.ofs + msg.count) if msg.count != 0xFFFFFFFF else size
-        self._download = [msg.id, fh, min(msg.ofs, size), end, size]
+        d = self._download
+        if d is None or d["id"] != msg.id:
+            self._end_download()
+            path = self.daemon.log_path(runs[msg.id - 1]["run"])
+            d = self._download = {"id": msg.id, "fh": open(path, "rb"),  # noqa: SIM115
+                                  "size": path.stat().st_size, "ranges": deque()}
+        size = d["size"]
+        end = size if msg.count == 0xFFFFFFFF else min(size, msg.ofs + msg.count)
+        d["ranges"].append([min(msg.ofs, size), end, False])
 
     def _pump_log(self) -> bool:
         d = self._download
         if d is None:
             return False
-        log_id, fh, ofs, end, size = d
-        for _ in range(LOG_BURST_PACKETS):
+        ranges, fh, size, log_id = d["ranges"], d["fh"], d["size"], d["id"]
+        # A token bucket of packets at log_kbyte_per_s, at most a short burst deep.
+        now = time.monotonic()
+        per_s = self.cfg.log_kbyte_per_s * 1000.0 / LOG_CHUNK
+        d["tokens"] = min(LOG_BURST_PACKETS, d.get("tokens", 1.0)
+                          + (now - d.get("t", now)) * per_s)
+        d["t"] = now
+        while d["tokens"] >= 1.0:
+            d["tokens"] -= 1.0
+            if not ranges:
+                return False  # the file stays open for the client's re-requests
+            ofs, end, sent = ranges[0]
             if ofs >= end:
-                if ofs >= size and size % LOG_CHUNK == 0:
-                    # At the end on a whole chunk: an empty packet says "that was all".
+                ranges.popleft()
+                if ofs >= size and (size % LOG_CHUNK == 0 or not sent):
+                    # Past the end, or at it on a whole chunk: an empty packet says
+                    # "that was all" (a client may ask from beyond the last byte).
                     self.mav.log_data_send(log_id, size, 0, [0] * LOG_CHUNK)
-                self._end_download()
-                return False
+                continue
             fh.seek(ofs)
             data = fh.read(min(LOG_CHUNK, end - ofs))
             self.mav.log_data_send(log_id, ofs, len(data), list(data.ljust(LOG_CHUNK, b"\0")))
             self.stats["tx_log_bytes"] += len(data)
-            ofs += len(data)
-            d[2] = ofs
+            ranges[0][0] = ofs + len(data)
+            ranges[0][2] = True
         return True
 
     def _end_download(self) -> None:
         if self._download is not None:
-            self._download[1].close()
+            self._download["fh"].close()
             self._download = None
 
     def _log_end(self, msg) -> None:
