@@ -581,8 +581,11 @@ def sysid_thruster(table, speed_file, cpr, json_out):
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="Override a model parameter for the comparison.")
 @click.option("--plot", metavar="FIG.png", help="Overlay of measured and simulated.")
+@click.option("--inputs", "inputs", type=click.Choice(["hold", "linear"]), default="hold",
+              show_default=True, help="Replay the measured inputs held from sample to "
+              "sample, or interpolated (as `sysid discover` does).")
 @json_option
-def sysid_compare(model_ref, measured, sets, plot, json_out):
+def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
     """Replay a measured run's inputs through MODEL; report the gap channel by channel."""
     from auvrig.shared.model import load_model
 
@@ -592,7 +595,7 @@ def sysid_compare(model_ref, measured, sets, plot, json_out):
     spec = load_model(model_ref)
     spec = spec.with_params(parse_assignments(spec, sets))
     run = load_measured(measured)
-    r = compare(spec, run)
+    r = compare(spec, run, inputs=inputs)
     sim = r.pop("_sim")
     if json_out != "-":
         for name, c in r["channels"].items():
@@ -609,6 +612,76 @@ def sysid_compare(model_ref, measured, sets, plot, json_out):
         from .report import compare_figure
 
         r["figure"] = str(compare_figure(run, sim, plot))
+    emit_json(json_out, r)
+
+
+@sysid.command("discover")
+@click.option("--model", "model_ref", required=True, metavar="MODEL",
+              help="The model to improve (a file or a preset, e.g. paper).")
+@click.option("--measured", "measured", required=True, metavar="RUN",
+              help="Measured run: MODEL.md's CSV or one of the project's MCAP logs.")
+@click.option("--effects", "effects", metavar="A,B,...",
+              help="Only these candidates (default: the whole library).")
+@click.option("--write-model", "write_model", metavar="NEW.toml",
+              help="Write the model with the effects added and their fitted values.")
+@click.option("--report", "report_dir", metavar="DIR",
+              help="Write figures: measured, before and after; residuals before and after.")
+@json_option
+def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_out):
+    """Find the physical effect MODEL is missing to explain RUN (or say none)."""
+    from auvrig.shared.model import load_model
+
+    from .sysid.discover import EFFECTS, Settings, discover
+    from .sysid.measured import load_measured
+
+    spec = load_model(model_ref)
+    run = load_measured(measured)
+    st = Settings()
+    if effects:
+        st.effects = tuple(e.strip() for e in effects.split(",") if e.strip())
+        bad = [e for e in st.effects if e not in EFFECTS]
+        if bad:
+            raise AuvrigError(f"--effects: unknown effect '{bad[0]}' "
+                              f"(known: {', '.join(EFFECTS)})")
+    quiet = json_out == "-"
+    r = discover(spec, run, st, progress=None if quiet else
+                 (lambda msg: click.echo(msg, err=True)))
+    r.pop("_model")
+    before, after = r.pop("_before"), r.pop("_after")
+    if write_model:
+        names = ", ".join(e["name"] for e in r["effects"]) or "none"
+        text = spec.text_with(r["model_values"], f"{spec.name} with effects found by auvrig "
+                              f"sysid discover on {run.source}: {names}")
+        try:
+            Path(write_model).write_text(text)
+        except OSError as exc:
+            raise AuvrigError(f"cannot write {write_model}: {exc.strerror}") from None
+        r["model_file"] = str(write_model)
+    if report_dir:
+        from .report import compare_figure, residuals_figure
+
+        d = Path(report_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        sims = {"before": before["_sim"], "after": after["_sim"]}
+        r["figures"] = [str(compare_figure(run, sims, d / "overlay.png")),
+                        str(residuals_figure(run, sims, d / "residuals.png"))]
+    if not quiet:
+        if r["effects"]:
+            for e in r["effects"]:
+                vals = ", ".join(f"{p['name']} = {p['value']:.4g}"
+                                 + (f" [{p['interval'][0]:.3g}, {p['interval'][1]:.3g}]"
+                                    if p["interval"] else " (unidentifiable)")
+                                 for p in e["detail"])
+                alias = f"; cannot be told from {', '.join(e['aliases'])}" if e["aliases"] \
+                    else ""
+                click.echo(f"effect {e['name']}: {vals}{alias}")
+        else:
+            click.echo(f"no effect found: {r['verdict']}")
+        b, a = r["gap_before"], r["gap_after"]
+        click.echo(f"gap before: heading {b['heading_rms_deg']:.2f} deg, position "
+                   f"{b['position_rms_m']:.3f} m, score {b['score']:.3f}; after: heading "
+                   f"{a['heading_rms_deg']:.2f} deg, position {a['position_rms_m']:.3f} m, "
+                   f"score {a['score']:.3f} ({100 * r['gap_shrink']:.0f} % smaller)")
     emit_json(json_out, r)
 
 

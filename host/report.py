@@ -129,28 +129,54 @@ def damping_figure(speed, force, result, path) -> Path:
 
 
 def compare_figure(run, sim, path) -> Path:
-    """Measured against simulated: track, heading, and each further measured channel."""
+    """Measured against simulated: track, heading, and each further measured channel.
+
+    ``sim`` is one simulation (a dict of signals) or ``{label: simulation}``.
+    """
+    sims = {"simulated": sim} if "x_m" in sim else dict(sim)
     t = run.t_s - run.t_s[0]
     names = [n for n in ("heading_deg", "u_mps", "r_dps") if n in run.outputs]
     fig, axes = plt.subplots(1 + len(names), 1, figsize=(9, 3 + 2.2 * len(names)),
                              constrained_layout=True, squeeze=False)
     a = axes[0, 0]
     a.plot(run.outputs["y_m"], run.outputs["x_m"], label="measured")
-    a.plot(sim["y_m"], sim["x_m"], "--", label="simulated")
+    for label, s in sims.items():
+        a.plot(s["y_m"], s["x_m"], "--", label=label)
     a.set_xlabel("y east (m)")
     a.set_ylabel("x north (m)")
     a.set_aspect("equal", adjustable="datalim")
     a.legend(fontsize=8)
     for a, name in zip(axes[1:, 0], names, strict=True):
-        meas, s = run.outputs[name], sim[name]
-        if name == "heading_deg":  # unwrapped, starting within +-180 deg
-            shift = 360.0 * np.round(_unwrap_deg(meas)[0] / 360.0)
-            meas, s = _unwrap_deg(meas) - shift, _unwrap_deg(s) - shift
-        a.plot(t, meas, label="measured")
-        a.plot(t, s, "--", label="simulated")
+        meas = run.outputs[name]
+        shift = 360.0 * np.round(_unwrap_deg(meas)[0] / 360.0) if name == "heading_deg" else 0
+        a.plot(t, _unwrap_deg(meas) - shift if name == "heading_deg" else meas,
+               label="measured")
+        for label, s in sims.items():
+            y = s[name]
+            a.plot(t, _unwrap_deg(y) - shift if name == "heading_deg" else y, "--", label=label)
         a.set_ylabel(name)
         a.legend(fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def residuals_figure(run, sims: dict, path) -> Path:
+    """Heading and position residuals (measured - simulated) of each simulation."""
+    t = run.t_s - run.t_s[0]
+    out = run.outputs
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True, constrained_layout=True)
+    for label, s in sims.items():
+        eh = (out["heading_deg"] - s["heading_deg"] + 180.0) % 360.0 - 180.0
+        ep = np.hypot(out["x_m"] - s["x_m"], out["y_m"] - s["y_m"])
+        axes[0].plot(t, eh, lw=0.8, label=label)
+        axes[1].plot(t, ep, lw=0.8, label=label)
+    axes[0].set_ylabel("heading residual (deg)")
+    axes[1].set_ylabel("position error (m)")
+    axes[1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=8)
     path = Path(path)
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -2,9 +2,9 @@
 
 The model must have blocks writing ``thruster_v`` (V) and ``fin_deg`` (deg),
 like the ``paper`` preset; they are replaced by the measured series (zero-order
-hold). The vehicle starts where and as the measured run starts: at rest, at
-its first position and heading. Per channel: RMS error, fit (NRMSE, percent),
-the largest error and when; the windows where the disagreement concentrates,
+hold, or linear interpolation: :func:`replay_inputs`). The vehicle starts where
+and as the measured run starts: at rest, at its first position and heading.
+Per channel: RMS error, fit (NRMSE, percent), the largest error and when; the windows where the disagreement concentrates,
 with the regime each falls in (accelerating, cruising, turning, stopped); and
 residual diagnostics: whiteness (Ljung-Box) and cross-correlation with each
 input.
@@ -36,7 +36,8 @@ def _plant(spec: ModelSpec):
     return plants[0]
 
 
-def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0) -> dict[str, np.ndarray]:
+def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold"
+             ) -> dict[str, np.ndarray]:
     """The model's response to the run's inputs, sampled at the run's times."""
     plant = _plant(spec)
     writers = {sig for b in spec.blocks for sig in b.outputs.values()}
@@ -45,15 +46,19 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0) -> dict[str, np.n
             raise AuvrigError(f"model '{spec.name}' has no signal '{sig}' to drive with the "
                               "measured input (the paper preset has both)")
     out = run.outputs
+    bias = compass_bias_deg(spec)
     spec = spec.with_params({f"{plant.name}.x0_m": float(out["x_m"][0]),
                              f"{plant.name}.y0_m": float(out["y_m"][0]),
-                             f"{plant.name}.psi0_deg": float(out["heading_deg"][0]) % 360.0})
+                             f"{plant.name}.psi0_deg": (float(out["heading_deg"][0]) - bias)
+                             % 360.0})
     t0 = run.t_s[0]
-    engine = Engine(spec, seed=seed, drive={"thruster_v": (run.t_s - t0, run.thruster_v),
-                                            "fin_deg": (run.t_s - t0, run.fin_deg)})
+    n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1
+    t_tick = np.arange(n) / spec.rate_hz
+    volts, fin = replay_inputs(run, t_tick, inputs)
+    engine = Engine(spec, seed=seed, drive={"thruster_v": (t_tick, volts),
+                                            "fin_deg": (t_tick, fin)})
     names = [plant.outputs[p] for p in ("x_m", "y_m", "psi_rad", "u_mps", "r_radps")]
     idx = engine.indices(names)
-    n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1
     rows = np.empty((n, len(idx)))
     for k in range(n):
         engine.step()
@@ -62,10 +67,38 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0) -> dict[str, np.n
     t_sim = np.arange(n) / spec.rate_hz
     at = run.t_s - t0
     sim = {"x_m": np.interp(at, t_sim, rows[:, 0]), "y_m": np.interp(at, t_sim, rows[:, 1]),
-           "heading_deg": np.degrees(np.interp(at, t_sim, rows[:, 2])) % 360.0,
+           "heading_deg": (np.degrees(np.interp(at, t_sim, rows[:, 2])) + bias) % 360.0,
            "u_mps": np.interp(at, t_sim, rows[:, 3]),
            "r_dps": np.degrees(np.interp(at, t_sim, rows[:, 4]))}
     return sim
+
+
+INPUT_MODES = ("hold", "linear")
+
+
+def replay_inputs(run: MeasuredRun, t_tick: np.ndarray, how: str = "hold"
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The measured inputs (V, deg) at the model's ticks.
+
+    ``hold``: each sample holds until the next (right when commands change on
+    the logged samples). ``linear``: interpolated, so a command that stepped
+    between two samples is applied half-way on average (right when the logger
+    samples a faster controller; a hold would apply every step late by half a
+    sample, a bias a fitted delay or heading would pick up).
+    """
+    t = run.t_s - run.t_s[0]
+    if how == "linear":
+        return np.interp(t_tick, t, run.thruster_v), np.interp(t_tick, t, run.fin_deg)
+    if how != "hold":
+        raise AuvrigError(f"inputs must be one of {', '.join(INPUT_MODES)}, got {how!r}")
+    i = np.clip(np.searchsorted(t, t_tick + 1e-9, side="right") - 1, 0, None)
+    return run.thruster_v[i], run.fin_deg[i]
+
+
+def compass_bias_deg(spec: ModelSpec) -> float:
+    """The model's compass bias (deg): the heading it reads is the true one plus this."""
+    compasses = [b for b in spec.blocks if b.type == "compass"]
+    return float(compasses[0].params["bias_deg"]) if compasses else 0.0
 
 
 def _residual(name, measured, simulated):
@@ -121,8 +154,10 @@ def xcorr(e: np.ndarray, x: np.ndarray, max_lag: int, dt: float) -> dict[str, fl
     return {"max_abs": abs(best) / norm, "lag_s": lag_best * dt}
 
 
-def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0) -> dict[str, Any]:
-    sim = simulate(spec, run, seed)
+def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold"
+            ) -> dict[str, Any]:
+    """The gap report of the module doc; ``inputs`` as :func:`replay_inputs`."""
+    sim = simulate(spec, run, seed, inputs)
     t = run.t_s - run.t_s[0]
     dt = float(np.median(np.diff(t)))
     channels, residuals = {}, {}
@@ -162,7 +197,8 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0) -> dict[str, Any]:
     windows.sort(key=lambda w: -w["share"])
     score = float(np.sqrt(np.mean(combined)))
     return {"model": spec.name, "measured": run.source, "samples": int(t.size),
-            "duration_s": float(t[-1]), "channels": channels, "residuals": residuals,
+            "duration_s": float(t[-1]), "inputs": inputs, "channels": channels,
+            "residuals": residuals,
             "position_rms_m": float(np.sqrt(np.mean(pos_e ** 2))),
             "heading_rms_deg": float(np.sqrt(np.mean(head_e ** 2))),
             "score": score, "windows": windows[:5],

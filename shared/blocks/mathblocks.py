@@ -34,20 +34,24 @@ class Gain(Block):
 
 
 class Convert(Block):
-    """Unit conversion by a named factor (``deg_to_rad``, ``rad_to_deg``, ...)."""
+    """Unit conversion by a named factor (``deg_to_rad``, ``rad_to_deg``, ...):
+    ``y = k (u + offset)``, ``offset`` in the input's units (a sensor's zero error,
+    e.g. the fin's: the true angle is the measured one plus ``offset``)."""
 
     type_name = "convert"
     summary = "unit conversion: " + ", ".join(_CONVERSIONS)
     inputs = (Port("u"),)
     outputs = (Port("y"),)
     params = (P("conversion", "deg_to_rad", "", "which conversion", tunable=False,
-                choices=tuple(_CONVERSIONS)),)
+                choices=tuple(_CONVERSIONS)),
+              P("offset", 0.0, "", "added to the input before converting (input units)",
+                min=-1e6, max=1e6))
 
     def configure(self):
         self.k = _CONVERSIONS[self.p["conversion"]]
 
     def output(self, t_s, u):
-        return (self.k * u[0],)
+        return (self.k * (u[0] + self.p["offset"]),)
 
 
 class Sum(Block):
@@ -185,8 +189,9 @@ class EncoderSpeed(Block):
 class TimeSeries(Block):
     """Replays a recorded signal (zero-order hold on the samples); not a model-file block.
 
-    Built by the engine when a run is driven by measured inputs. ``t_s`` and
-    ``values`` are 1-D arrays; before the first sample it holds the first value.
+    Built by the engine when a run is driven by measured inputs. ``t_s`` is 1-D;
+    ``values`` 1-D, or ``(len(t_s), batch)`` for one series per batch member.
+    Before the first sample it holds the first value.
     """
 
     type_name = "_timeseries"
@@ -200,8 +205,10 @@ class TimeSeries(Block):
         super().__init__(name, {}, ctx)
 
     def output(self, t_s, u):
-        i = int(np.searchsorted(self.t, t_s + 1e-9, side="right")) - 1
-        return (self.full(float(self.v[max(i, 0)])),)
+        i = max(int(np.searchsorted(self.t, t_s + 1e-9, side="right")) - 1, 0)
+        if self.v.ndim == 2:
+            return (self.v[i],)
+        return (self.full(float(self.v[i])),)
 
 
 class Switch(Block):

@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import math
 import re
+import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -102,6 +103,23 @@ class ModelSpec:
 
     def param_names(self) -> list[str]:
         return [f"{b.name}.{s.name}" for b in self.blocks for s in b.cls.params]
+
+    def text_with(self, values: dict[str, Any], note: str = "") -> str:
+        """This model's file with ``block.param`` values set (comments are not kept;
+        ``note`` becomes a comment at the top). The text is validated before return."""
+        import tomli_w
+
+        self.with_params(values)  # every value checked against its schema first
+        doc = tomllib.loads(self.source_text)
+        for full, value in values.items():
+            block, pname = split_param_name(full)
+            entry = next(b for b in doc.get("block", []) if b.get("name") == block)
+            entry.setdefault("params", {})[pname] = value.item() if hasattr(value, "item") \
+                else value
+        head = "".join(f"# {line}\n" for line in note.splitlines())
+        text = head + tomli_w.dumps(doc)
+        parse_model(text, f"<{self.name} with values>")
+        return text
 
     def param_spec(self, full_name: str) -> ParamSpec:
         """The schema of ``block.param`` (ParamError if there is no such parameter)."""

@@ -1,0 +1,122 @@
+"""sysid discover: measured runs with one hidden effect (each of the library), none,
+and two; the right effect named, its parameters within 20 %, the gap shrunk by
+70 %; the command line, --write-model reproducing gap_after, the report, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from auvrig.host.sysid.compare import compare
+from auvrig.host.sysid.discover import EFFECTS, Settings, discover
+from auvrig.host.sysid.measured import load_measured
+from auvrig.host.sysid.synthetic import HIDDEN, hidden_run, write_csv
+from auvrig.shared.model import load_model
+from conftest import run_cli
+
+# Shorter than the benchmark's 90 s to keep the suite within its time; the seed
+# gives each case its own input sequence. The cases run two at a time (this
+# machine has two cores), each discover in its own process.
+SECONDS = 40.0
+CASES = {**{name: (h[0], h[1], h[2], 11 + i) for i, (name, h) in enumerate(HIDDEN.items())},
+         "none": ({}, 0.0, 0.0, 5),
+         # A thrust limit and a compass bias: one shapes the speed, the other the heading.
+         "two": (HIDDEN["thrust_saturation"][0], 0.0, 5.0, 21)}
+
+
+def _discover_case(name: str) -> dict:
+    overrides, fin_off, bias, seed = CASES[name]
+    run = hidden_run(overrides, SECONDS, seed=seed, fin_offset_deg=fin_off, bias_deg=bias)
+    r = discover(load_model("paper"), run)
+    for k in ("_model", "_before", "_after"):
+        r.pop(k)
+    return r
+
+
+@pytest.fixture(scope="module")
+def found():
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("forkserver")) as pool:
+        return dict(zip(CASES, pool.map(_discover_case, CASES), strict=True))
+
+
+def _check_params(got_params: dict, expected: dict) -> None:
+    for name, want in expected.items():
+        got = got_params[name]
+        if name == "direction_deg":
+            err = abs((got - want + 180) % 360 - 180)
+            assert err <= 0.2 * want, (name, got, want)
+        else:
+            assert abs(got - want) <= 0.2 * abs(want), (name, got, want)
+
+
+@pytest.mark.parametrize("effect", list(HIDDEN))
+def test_a_hidden_effect_is_named_recovered_and_closes_the_gap(found, effect):
+    r = found[effect]
+    names = [e["name"] for e in r["effects"]]
+    assert names and names[0] == effect, (names, r["candidates"][:3])
+    _check_params(r["effects"][0]["params"], HIDDEN[effect][3])
+    assert r["gap_shrink"] >= 0.7, r["gap_shrink"]
+    for p in r["effects"][0]["detail"]:
+        if p["identifiable"]:
+            lo, hi = p["interval"]
+            assert lo <= p["value"] <= hi
+
+
+def test_no_hidden_effect_gives_none(found):
+    r = found["none"]
+    assert r["verdict"] == "none" and r["effects"] == []
+    assert r["gap_after"] == r["gap_before"]
+    assert {c["name"] for c in r["candidates"]} >= set(EFFECTS)
+
+
+def test_two_hidden_effects_give_both(found):
+    r = found["two"]
+    names = {e["name"] for e in r["effects"]}
+    assert names == {"thrust_saturation", "heading_bias"}, r["effects"]
+    by = {e["name"]: e["params"] for e in r["effects"]}
+    _check_params(by["thrust_saturation"], HIDDEN["thrust_saturation"][3])
+    _check_params(by["heading_bias"], HIDDEN["heading_bias"][3])
+    assert r["gap_shrink"] >= 0.7
+
+
+def test_cli_writes_a_model_that_compare_scores_as_gap_after(tmp_path):
+    csv = write_csv(hidden_run(HIDDEN["thrust_lag"][0], SECONDS, seed=31), tmp_path / "m.csv")
+    out, model = tmp_path / "d.json", tmp_path / "new.toml"
+    r = run_cli("sysid", "discover", "--model", "paper", "--measured", str(csv),
+                "--json", str(out), "--write-model", str(model), "--report",
+                str(tmp_path / "rep"), "--effects", "thrust_lag,thrust_delay,current",
+                timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "effect thrust_lag" in r.stdout
+    doc = json.loads(out.read_text())
+    assert {"effects", "gap_before", "gap_after", "candidates"} <= set(doc)
+    for g in ("gap_before", "gap_after"):
+        assert {"heading_rms_deg", "position_rms_m", "score"} <= set(doc[g])
+    assert len(doc["candidates"]) >= 3 and all("score" in c for c in doc["candidates"])
+    # The written model, compared on the same run, reproduces gap_after.
+    again = compare(load_model(model), load_measured(csv), inputs=doc["inputs"])
+    assert again["score"] == pytest.approx(doc["gap_after"]["score"], rel=1e-9)
+    r = run_cli("sysid", "compare", "--model", str(model), "--measured", str(csv),
+                "--inputs", "linear", "--json", "-")
+    assert json.loads(r.stdout)["score"] == pytest.approx(doc["gap_after"]["score"], rel=1e-9)
+    for fig in ("overlay.png", "residuals.png"):
+        assert (tmp_path / "rep" / fig).stat().st_size > 10_000
+
+
+def test_bad_input_is_one_line(tmp_path):
+    csv = write_csv(hidden_run({}, 10.0, seed=2), tmp_path / "m.csv")
+    r = run_cli("sysid", "discover", "--model", "paper", "--measured", str(csv),
+                "--effects", "wobble")
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "wobble" in r.stderr
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(csv.read_text().splitlines()[:8]) + "\n")
+    r = run_cli("sysid", "discover", "--model", "paper", "--measured", str(short))
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "too short" in r.stderr
+    r = run_cli("sysid", "discover", "--model", "fin-control", "--measured", str(csv))
+    assert r.returncode == 1 and r.stderr.count("\n") == 1
+    with pytest.raises(Exception, match="sim_rate_hz"):
+        discover(load_model("paper"), load_measured(csv), Settings(sim_rate_hz=1e4))
