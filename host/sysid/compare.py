@@ -5,9 +5,9 @@ like the ``paper`` preset; they are replaced by the measured series (zero-order
 hold, or linear interpolation: :func:`replay_inputs`). The vehicle starts where
 and as the measured run starts: at rest, at its first position and heading.
 Per channel: RMS error, fit (NRMSE, percent), the largest error and when; the
-windows where the disagreement concentrates, with the regime each falls in (accelerating, cruising, turning, stopped); and
-residual diagnostics: whiteness (Ljung-Box) and cross-correlation with each
-input.
+windows where the disagreement concentrates, with the regime each falls in
+(accelerating, cruising, turning, stopped); and residual diagnostics:
+whiteness (Ljung-Box) and cross-correlation with each input.
 """
 
 from __future__ import annotations
