@@ -347,3 +347,34 @@ def test_shipped_campaigns_validate():
         assert r.returncode == 0, r.stderr
         doc = json.loads(r.stdout[r.stdout.index("{"):])
         assert doc["runs"] >= 40
+
+
+def test_interrupt_then_rerun_resumes(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time as _time
+    from pathlib import Path
+
+    text = SMALL.format(sse_max=5.0).replace('"scale:servo.K_m" = [0.9, 1.1]',
+                                              '"scale:servo.K_m" = [0.9, 0.95, 1.0, 1.05, 1.1]')
+    text = text.replace("duration_s = 1.5", "duration_s = 20.0")  # ~0.3 s a run
+    path = _write(tmp_path, text)
+    out = tmp_path / "out"
+    exe = Path(sys.executable).with_name("auvrig")
+    proc = subprocess.Popen([str(exe), "campaign", "run", str(path), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    record = out / "runs.jsonl"
+    deadline = _time.monotonic() + 60
+    while not (record.exists() and record.read_text().count("\n") >= 2):
+        assert _time.monotonic() < deadline and proc.poll() is None
+        _time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "rerun" in err or "run the same command again" in err
+    done = record.read_text().count("\n")
+    assert 2 <= done < 10
+    r = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
+    doc = json.loads(r.stdout[r.stdout.index("{"):])
+    assert r.returncode == 0 and doc["skipped"] == done and doc["ran"] == 10 - done
