@@ -603,7 +603,7 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
             click.echo(f"{name:12s} rms {c['rms']:8.3f} {c['units']:5s} fit {fit:>8s}  "
                        f"max {c['max_abs']:.3f} at {c['t_at_max_s']:.1f} s  "
                        f"white p={r['residuals'][name]['p_white']:.2g}")
-        click.echo(f"position rms {r['position_rms_m']:.3f} m, heading rms "
+        click.echo(f"position rms {_metres(r['position_rms_m'])}, heading rms "
                    f"{r['heading_rms_deg']:.2f} deg, score {r['score']:.3f}")
         for w in r["windows"][:3]:
             click.echo(f"  {100 * w['share']:4.0f} % of the gap in {w['t0_s']:.1f}-"
@@ -679,10 +679,14 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
             click.echo(f"no effect found: {r['verdict']}")
         b, a = r["gap_before"], r["gap_after"]
         click.echo(f"gap before: heading {b['heading_rms_deg']:.2f} deg, position "
-                   f"{b['position_rms_m']:.3f} m, score {b['score']:.3f}; after: heading "
-                   f"{a['heading_rms_deg']:.2f} deg, position {a['position_rms_m']:.3f} m, "
+                   f"{_metres(b['position_rms_m'])}, score {b['score']:.3f}; after: heading "
+                   f"{a['heading_rms_deg']:.2f} deg, position {_metres(a['position_rms_m'])}, "
                    f"score {a['score']:.3f} ({100 * r['gap_shrink']:.0f} % smaller)")
     emit_json(json_out, r)
+
+
+def _metres(v: float | None) -> str:
+    return "not measured" if v is None else f"{v:.3f} m"
 
 
 @sysid.command("import-log")

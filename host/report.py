@@ -139,7 +139,10 @@ def compare_figure(run, sim, path) -> Path:
     fig, axes = plt.subplots(1 + len(names), 1, figsize=(9, 3 + 2.2 * len(names)),
                              constrained_layout=True, squeeze=False)
     a = axes[0, 0]
-    a.plot(run.outputs["y_m"], run.outputs["x_m"], label="measured")
+    if run.has_position:
+        a.plot(run.outputs["y_m"], run.outputs["x_m"], label="measured")
+    else:
+        a.set_title("track (no positions measured: simulated only)", fontsize=9)
     for label, s in sims.items():
         a.plot(s["y_m"], s["x_m"], "--", label=label)
     a.set_xlabel("y east (m)")
@@ -170,9 +173,13 @@ def residuals_figure(run, sims: dict, path) -> Path:
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True, constrained_layout=True)
     for label, s in sims.items():
         eh = (out["heading_deg"] - s["heading_deg"] + 180.0) % 360.0 - 180.0
-        ep = np.hypot(out["x_m"] - s["x_m"], out["y_m"] - s["y_m"])
         axes[0].plot(t, eh, lw=0.8, label=label)
-        axes[1].plot(t, ep, lw=0.8, label=label)
+        if run.has_position:
+            ep = np.hypot(out["x_m"] - s["x_m"], out["y_m"] - s["y_m"])
+            axes[1].plot(t, ep, lw=0.8, label=label)
+    if not run.has_position:
+        axes[1].text(0.5, 0.5, "no positions measured", ha="center", va="center",
+                     transform=axes[1].transAxes)
     axes[0].set_ylabel("heading residual (deg)")
     axes[1].set_ylabel("position error (m)")
     axes[1].set_xlabel("t (s)")

@@ -95,3 +95,24 @@ def test_bad_measured_runs_are_one_line_errors(tmp_path):
         assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, label
     with pytest.raises(AuvrigError, match="auv3dof"):
         compare(load_model("paper-tank"), load_measured(make_measured(tmp_path, seconds=10)))
+
+
+def test_a_run_without_positions_is_compared_on_its_heading(tmp_path):
+    full = make_measured(tmp_path, {"vehicle.N_rr": 1.5})
+    rows = [",".join(line.split(",")[:4]) for line in full.read_text().splitlines()]
+    csv = tmp_path / "heading-only.csv"
+    csv.write_text("\n".join(rows) + "\n")
+    run = load_measured(csv)
+    assert not run.has_position
+    r = run_cli("sysid", "compare", "--model", "paper", "--measured", str(csv),
+                "--plot", str(tmp_path / "h.png"), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    assert data["position_rms_m"] is None and set(data["channels"]) == {"heading_deg"}
+    # The heading gap is the same whether positions were logged or not; the score
+    # is then the heading's share alone.
+    both = compare(load_model("paper"), load_measured(full))
+    assert data["heading_rms_deg"] == pytest.approx(both["heading_rms_deg"], rel=1e-9)
+    assert data["score"] == pytest.approx(data["heading_rms_deg"] / 10.0, rel=1e-6)
+    assert set(data["regime_share"]) == {"accelerating", "cruising", "turning", "stopped"}
+    assert (tmp_path / "h.png").stat().st_size > 5000

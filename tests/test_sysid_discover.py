@@ -19,15 +19,20 @@ from conftest import run_cli
 # gives each case its own input sequence. The cases run two at a time (this
 # machine has two cores), each discover in its own process.
 SECONDS = 40.0
-CASES = {**{name: (h[0], h[1], h[2], 11 + i) for i, (name, h) in enumerate(HIDDEN.items())},
-         "none": ({}, 0.0, 0.0, 5),
+CASES = {**{name: (h[0], h[1], h[2], 11 + i, True) for i, (name, h) in
+            enumerate(HIDDEN.items())},
+         "none": ({}, 0.0, 0.0, 5, True),
          # A thrust limit and a compass bias: one shapes the speed, the other the heading.
-         "two": (HIDDEN["thrust_saturation"][0], 0.0, 5.0, 21)}
+         "two": (HIDDEN["thrust_saturation"][0], 0.0, 5.0, 21, True),
+         # No positions logged: the compass alone.
+         "fin_offset_heading_only": ({}, 2.0, 0.0, 12, False),
+         "heading_bias_heading_only": ({}, 0.0, 5.0, 13, False)}
 
 
 def _discover_case(name: str) -> dict:
-    overrides, fin_off, bias, seed = CASES[name]
-    run = hidden_run(overrides, SECONDS, seed=seed, fin_offset_deg=fin_off, bias_deg=bias)
+    overrides, fin_off, bias, seed, positions = CASES[name]
+    run = hidden_run(overrides, SECONDS, seed=seed, fin_offset_deg=fin_off, bias_deg=bias,
+                     positions=positions)
     r = discover(load_model("paper"), run)
     for k in ("_model", "_before", "_after"):
         r.pop(k)
@@ -83,6 +88,33 @@ def test_two_hidden_effects_give_both(found):
     assert r["gap_shrink"] >= 0.7
 
 
+def test_on_heading_alone_a_fin_offset_and_a_thrust_yaw_moment_are_aliases(found):
+    # Without positions the sway force a fin offset adds is not seen, and its yaw
+    # moment, (L/2) tau_x (sin(phi + d) - sin(phi)), differs from tau_x * arm by the
+    # few percent cos(phi) varies over the run's fin angles.
+    r = found["fin_offset_heading_only"]
+    assert r["gap_after"]["position_rms_m"] is None
+    (e,) = r["effects"]
+    pair = {"fin_offset", "thrust_yaw_moment"}
+    assert e["name"] in pair and pair - {e["name"]} <= set(e["aliases"]), e
+    if e["name"] == "fin_offset":
+        _check_params(e["params"], {"offset_deg": 2.0})
+    else:  # the arm a 2 deg offset gives at L/2 = 0.3 m
+        _check_params(e["params"], {"arm_m": 0.3 * 0.0349})
+    assert r["gap_shrink"] >= 0.7
+    # With positions the two are told apart (the thrust_yaw_moment case above).
+    assert "fin_offset" not in found["thrust_yaw_moment"]["effects"][0]["aliases"]
+
+
+def test_a_compass_bias_without_positions_is_unidentifiable_not_invented(found):
+    # The bias hides in the initial heading, a nuisance parameter: no fit can see it.
+    r = found["heading_bias_heading_only"]
+    assert r["verdict"] == "none" and r["effects"] == []
+    (bias,) = [c for c in r["candidates"] if c["name"] == "heading_bias"]
+    (p,) = bias["params"]
+    assert p["name"] == "bias_deg" and p["identifiable"] is False and p["interval"] is None
+
+
 def test_cli_writes_a_model_that_compare_scores_as_gap_after(tmp_path):
     csv = write_csv(hidden_run(HIDDEN["thrust_lag"][0], SECONDS, seed=31), tmp_path / "m.csv")
     out, model = tmp_path / "d.json", tmp_path / "new.toml"
@@ -118,5 +150,10 @@ def test_bad_input_is_one_line(tmp_path):
     assert r.returncode == 1 and r.stderr.count("\n") == 1 and "too short" in r.stderr
     r = run_cli("sysid", "discover", "--model", "fin-control", "--measured", str(csv))
     assert r.returncode == 1 and r.stderr.count("\n") == 1
+    half = tmp_path / "half.csv"  # an x without its y
+    rows = [",".join(line.split(",")[:5]) for line in csv.read_text().splitlines()]
+    half.write_text("\n".join(rows) + "\n")
+    r = run_cli("sysid", "discover", "--model", "paper", "--measured", str(half))
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "y_m" in r.stderr
     with pytest.raises(Exception, match="sim_rate_hz"):
         discover(load_model("paper"), load_measured(csv), Settings(sim_rate_hz=1e4))

@@ -3,11 +3,16 @@
 The model must have blocks writing ``thruster_v`` (V) and ``fin_deg`` (deg),
 like the ``paper`` preset; they are replaced by the measured series (zero-order
 hold, or linear interpolation: :func:`replay_inputs`). The vehicle starts where
-and as the measured run starts: at rest, at its first position and heading.
+and as the measured run starts: at rest, at its first position (the model's
+own start where the run has no positions) and heading.
 Per channel: RMS error, fit (NRMSE, percent), the largest error and when; the
 windows where the disagreement concentrates, with the regime each falls in
 (accelerating, cruising, turning, stopped); and residual diagnostics:
 whiteness (Ljung-Box) and cross-correlation with each input.
+
+The combined ``score`` is the RMS of ``position error (m)`` and ``heading
+error / 10 deg`` per sample; a run without positions is scored on its
+heading alone (``position_rms_m`` is then ``None``).
 """
 
 from __future__ import annotations
@@ -47,10 +52,11 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
                               "measured input (the paper preset has both)")
     out = run.outputs
     bias = compass_bias_deg(spec)
-    spec = spec.with_params({f"{plant.name}.x0_m": float(out["x_m"][0]),
-                             f"{plant.name}.y0_m": float(out["y_m"][0]),
-                             f"{plant.name}.psi0_deg": (float(out["heading_deg"][0]) - bias)
-                             % 360.0})
+    start = {f"{plant.name}.psi0_deg": (float(out["heading_deg"][0]) - bias) % 360.0}
+    if run.has_position:
+        start |= {f"{plant.name}.x0_m": float(out["x_m"][0]),
+                  f"{plant.name}.y0_m": float(out["y_m"][0])}
+    spec = spec.with_params(start)
     t0 = run.t_s[0]
     n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1
     t_tick = np.arange(n) / spec.rate_hz
@@ -117,13 +123,23 @@ def regimes(run: MeasuredRun) -> np.ndarray:
         d[:half], d[-half:] = d[half], d[-half - 1]
         return d
 
-    speed = np.hypot(rate(out["x_m"]), rate(out["y_m"]))
-    accel = rate(speed)
     yaw = rate(np.degrees(np.unwrap(np.radians(out["heading_deg"]))))
     labels = np.full(t.size, "cruising", dtype=object)
-    labels[np.abs(accel) > 0.02] = "accelerating"
+    if run.has_position or "u_mps" in out:
+        speed = (np.hypot(rate(out["x_m"]), rate(out["y_m"])) if run.has_position
+                 else np.abs(out["u_mps"]))
+        labels[np.abs(rate(speed)) > 0.02] = "accelerating"
+        stopped = speed < 0.05
+    else:
+        # No speed measured: accelerating for a few surge time constants (~5 s)
+        # after the thruster command moved; stopped on a quiet zero command.
+        moved = np.abs(rate(run.thruster_v)) > 0.05
+        window = max(1, int(round(5.0 / float(np.median(np.diff(t))))))
+        recent = np.convolve(moved.astype(float), np.ones(window))[:t.size] > 0
+        labels[recent] = "accelerating"
+        stopped = ~recent
     labels[np.abs(yaw) > 3.0] = "turning"
-    labels[(np.abs(run.thruster_v) < 0.02) & (speed < 0.05)] = "stopped"
+    labels[(np.abs(run.thruster_v) < 0.02) & stopped] = "stopped"
     return labels
 
 
@@ -176,8 +192,9 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
         residuals[name] = {"ljung_box_q": q, "p_white": p, "lags": lags,
                            "xcorr": {inp: xcorr(e, x, lags, dt) for inp, x in
                                      (("thruster_v", run.thruster_v), ("fin_deg", run.fin_deg))}}
-    pos_e = np.hypot(_residual("x_m", run.outputs["x_m"], sim["x_m"]),
-                     _residual("y_m", run.outputs["y_m"], sim["y_m"]))
+    pos_e = (np.hypot(_residual("x_m", run.outputs["x_m"], sim["x_m"]),
+                      _residual("y_m", run.outputs["y_m"], sim["y_m"]))
+             if run.has_position else np.zeros(t.size))
     head_e = _residual("heading_deg", run.outputs["heading_deg"], sim["heading_deg"])
     # Combined per-sample disagreement: position in metres plus heading in tens of degrees.
     combined = pos_e ** 2 + (head_e / 10.0) ** 2
@@ -199,7 +216,8 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
     return {"model": spec.name, "measured": run.source, "samples": int(t.size),
             "duration_s": float(t[-1]), "inputs": inputs, "channels": channels,
             "residuals": residuals,
-            "position_rms_m": float(np.sqrt(np.mean(pos_e ** 2))),
+            "position_rms_m": (float(np.sqrt(np.mean(pos_e ** 2))) if run.has_position
+                               else None),
             "heading_rms_deg": float(np.sqrt(np.mean(head_e ** 2))),
             "score": score, "windows": windows[:5],
             "regime_share": {k: float(np.mean(labels == k)) for k in

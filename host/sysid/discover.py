@@ -15,15 +15,19 @@ simulated and experiment are small") as a procedure:
    parsimony margin *and* explains at least ``min_holdout_share`` of the
    above-noise error on the held-out rest of the run. Otherwise ``none`` (an
    "unexplained residual" if the gap is above the noise).
-4. Candidates whose fit is as good as the chosen one's (within ``alias_share``
-   of its improvement) are its ``aliases``: this run cannot tell them apart. A
-   parameter whose interval would span most of its bounds, or which the
-   Jacobian does not determine, is flagged unidentifiable (no interval).
+4. Candidates whose fit is as good as the chosen one's (worse by no more than
+   the BIC margin, on the fitted part and on the held-out part, with samples
+   counted as the residual's colour allows) are its ``aliases``: this run
+   cannot tell them apart. A parameter whose interval would span most of its
+   bounds, or which the Jacobian does not determine, is flagged unidentifiable
+   (no interval), in the chosen effects and in every candidate's ``params``.
 5. If a large gap remains, a second effect is sought the same way on top of
    the first (both fitted together).
 
 Residuals are heading (deg) and position (m), each divided by its noise
-level (estimated from the measured run), sampled at the run's times. The
+level (estimated from the measured run), sampled at the run's times; a run
+without positions is fitted on its heading alone, with only the initial
+heading as a nuisance parameter. The
 simulated vehicle sees thrust from the model's own thruster block (its dead
 band, delay, lag and saturation applied per candidate) and the fin angle
 ``measured + offset``; the compass reads ``true heading + bias``.
@@ -95,6 +99,9 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            (EffectParam("bias_deg", "compass.bias_deg", -30.0, 30.0, 0.0, "deg", least=0.2),)),
     Effect("fin_offset", "the true fin angle is the measured one plus an offset",
            (EffectParam("offset_deg", "fin.offset", -10.0, 10.0, 0.0, "deg", least=0.1),)),
+    Effect("thrust_yaw_moment", "a yaw moment growing with thrust (thrust line off the "
+           "centre line); on a heading-only run it looks like a fin offset",
+           (EffectParam("arm_m", "vehicle.yaw_arm_m", -0.05, 0.05, 0.0, "m", least=0.001),)),
     Effect("munk_moment", "the Munk moment of MODEL.md, scaled",
            (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.05),)),
 )}
@@ -115,7 +122,6 @@ class Settings:
     min_holdout_share: float = 0.3  # ... and explain this share of held-out excess error
     second_effect_share: float = 0.1  # look for a second effect if this much of the gap
                                       # score remains
-    alias_share: float = 0.1
     # ... and, simulated at the model's own rate by `compare`, shrink the whole
     # run's gap score by at least this share (the final word on every acceptance).
     min_gap_shrink: float = 0.2
@@ -160,6 +166,8 @@ class Replay:
             if len(writers[sig].outputs) != 1:
                 raise AuvrigError(f"model '{spec.name}': signal '{sig}' must come from a "
                                   "one-output block")
+        #: no water current in the model: its initial conditions act rigidly
+        self.still_water = float(self.plant.params["current_mps"]) == 0.0
         self.compass_bias = next((float(b.params["bias_deg"]) for b in spec.blocks
                                   if b.type == "compass"), 0.0)
         self.t = run.t_s - run.t_s[0]
@@ -169,7 +177,10 @@ class Replay:
         self._thrust_cache: dict[tuple, np.ndarray] = {}
         out = run.outputs
         self.psi0 = float(out["heading_deg"][0])
-        self.x0, self.y0 = float(out["x_m"][0]), float(out["y_m"][0])
+        # Without positions the model's own start stands (and is not fitted).
+        self.x0, self.y0 = ((float(out["x_m"][0]), float(out["y_m"][0])) if run.has_position
+                            else (float(self.plant.params["x0_m"]),
+                                  float(self.plant.params["y0_m"])))
 
     def thrust(self, p: dict[str, float]) -> np.ndarray:
         """The thruster block's thrust (N) per tick for the replayed voltage (cached)."""
@@ -204,26 +215,36 @@ class Replay:
         veh = self.plant.name
         bias = np.array([m.get("compass.bias_deg", self.compass_bias) for m in members])
         vp: dict[str, np.ndarray] = {}
-        for name in ("X_u", "Y_v", "N_r", "munk_moment"):
-            vp[f"{veh}.{name}"] = np.array([m.get(f"vehicle.{name}",
-                                                  self.plant.params[name]) for m in members])
+
+        def per_member(name: str, values) -> None:
+            # The model's own value for every member stays a scalar: the plant
+            # then leaves a term that is off out of its equations.
+            arr = np.asarray(values, dtype=float)
+            if not np.all(arr == self.plant.params[name]):
+                vp[f"{veh}.{name}"] = arr
+
+        for name in ("X_u", "Y_v", "N_r", "munk_moment", "yaw_arm_m"):
+            per_member(name, [m.get(f"vehicle.{name}", self.plant.params[name])
+                              for m in members])
         cn = np.array([m.get("vehicle.current_n", 0.0) for m in members])
         ce = np.array([m.get("vehicle.current_e", 0.0) for m in members])
         base_n = self.plant.params["current_mps"] * math.cos(
             math.radians(self.plant.params["current_dir_deg"]))
         base_e = self.plant.params["current_mps"] * math.sin(
             math.radians(self.plant.params["current_dir_deg"]))
-        cn, ce = cn + base_n, ce + base_e
-        vp[f"{veh}.current_mps"] = np.hypot(cn, ce)
-        vp[f"{veh}.current_dir_deg"] = np.degrees(np.arctan2(ce, cn))
+        cn, ce = cn + base_n, ce + base_e   # over the model's own current, if any
+        if not (np.all(cn == base_n) and np.all(ce == base_e)):
+            vp[f"{veh}.current_mps"] = np.hypot(cn, ce)
+            vp[f"{veh}.current_dir_deg"] = np.degrees(np.arctan2(ce, cn))
         vp[f"{veh}.psi0_deg"] = (np.array([self.psi0 + m.get("vehicle.psi0_deg", 0.0)
                                            for m in members]) - bias) % 360.0
         vp[f"{veh}.x0_m"] = np.array([self.x0 + m.get("vehicle.x0_m", 0.0) for m in members])
         vp[f"{veh}.y0_m"] = np.array([self.y0 + m.get("vehicle.y0_m", 0.0) for m in members])
+        wanted = [self.plant.outputs[k] for k in ("psi_rad", "x_m", "y_m")]
         eng = Engine(self.spec, batch=b, batch_params=vp,
                      drive={self.thrust_sig: (self.t_tick, thrust),
-                            self.fin_sig: (self.t_tick, fin)})
-        idx = eng.indices([self.plant.outputs[k] for k in ("psi_rad", "x_m", "y_m")])
+                            self.fin_sig: (self.t_tick, fin)}, keep=wanted)
+        idx = eng.indices(wanted)
         rec = np.full((3, self.n, b), np.nan)
         sig = eng.signals
         for k in range(n):
@@ -239,13 +260,16 @@ class Replay:
 
 
 # ---------------------------------------------------------------------------------------
-def noise_levels(run: MeasuredRun) -> tuple[float, float]:
-    """Heading (deg) and position (m) noise from the measured signals' second
-    differences (a smooth trajectory has almost none), floored."""
+def noise_levels(run: MeasuredRun) -> tuple[float, float | None]:
+    """Heading (deg) and position (m; ``None`` if not measured) noise from the
+    measured signals' second differences (a smooth trajectory has almost none),
+    floored."""
     def level(x):
         d2 = np.diff(x, 2)
         return float(np.median(np.abs(d2 - np.median(d2))) * 1.4826 / math.sqrt(6))
     h = np.degrees(np.unwrap(np.radians(run.outputs["heading_deg"])))
+    if not run.has_position:
+        return max(level(h), 0.05), None
     return max(level(h), 0.05), max(level(run.outputs["x_m"]), level(run.outputs["y_m"]), 0.005)
 
 
@@ -277,8 +301,9 @@ class Candidate:
         return np.array([(p.step or 1e-3 * (p.hi - p.lo)) / (p.hi - p.lo) for p in self.params])
 
 
-def _candidate(effects: tuple[str, ...], fixed: dict[str, float] | None = None) -> Candidate:
-    params = tuple(p for e in effects for p in EFFECTS[e].params) + NUISANCE
+def _candidate(effects: tuple[str, ...], nuisance: tuple[EffectParam, ...] = NUISANCE
+               ) -> Candidate:
+    params = tuple(p for e in effects for p in EFFECTS[e].params) + nuisance
     theta = np.array([(p.start - p.lo) / (p.hi - p.lo) for p in params])
     return Candidate(effects, params, theta)
 
@@ -291,13 +316,16 @@ class Fitter:
         self.replay, self.run, self.sigma, self.mask = replay, run, sigma, fit_mask
         out = run.outputs
         self.h_meas = out["heading_deg"]
-        self.x_meas, self.y_meas = out["x_m"], out["y_m"]
+        self.x_meas, self.y_meas = out.get("x_m"), out.get("y_m")
         self.sims = 0
 
     def residuals(self, head, x, y, mask=None) -> np.ndarray:
-        """Normalised residuals (members, 3 * samples) over ``mask`` (default: the fit part)."""
+        """Normalised residuals (members, 3 * samples; heading only, 1 * samples, for a
+        run without positions) over ``mask`` (default: the fit part)."""
         m = self.mask if mask is None else mask
         eh = ((self.h_meas[m] - head[:, m] + 180.0) % 360.0 - 180.0) / self.sigma[0]
+        if self.x_meas is None:
+            return eh
         ex = (self.x_meas[m] - x[:, m]) / self.sigma[1]
         ey = (self.y_meas[m] - y[:, m]) / self.sigma[1]
         return np.concatenate([eh, ex, ey], axis=1)
@@ -341,7 +369,6 @@ class Fitter:
 
     @staticmethod
     def _start_points(c: Candidate, stage: str) -> list[np.ndarray]:
-        n_eff = len(c.params) - len(NUISANCE)
         mine = [i for i, p in enumerate(c.params) if p in EFFECTS[c.effects[-1]].params] \
             if c.effects else []
         if not mine:
@@ -377,28 +404,78 @@ class Fitter:
                     p = c.params[i]
                     th[i] = np.clip((p.start * f - p.lo) / (p.hi - p.lo), 0.0, 1.0)
                 pts.append(th)
-        del n_eff
         return pts
 
-    def profile(self, cands: list[Candidate], iterations: int, points: int = 11) -> None:
+    def profile(self, cands: list[Candidate], iterations: int, points: int = 11,
+                whole_range: bool = True) -> None:
         """For candidates with a staircase parameter: fit the smooth ones at each of
-        ``points`` values of it (a profile, all in the same batches), keep the best,
-        then a fine grid around it and a last fit. What other parameters were fitted
-        to with a wrong value of it (a delay mimicked by a current) is undone."""
-        subs: list[tuple[Candidate, Candidate]] = []
-        for c in cands:
-            i = next(j for j, p in enumerate(c.params) if not p.smooth)
-            for g in np.linspace(0.0, 1.0, points):
-                th = c.theta.copy()
-                th[i] = g
-                subs.append((c, Candidate(c.effects, c.params, th)))
-        self.fit([s for _, s in subs], iterations)
-        for c in cands:
-            best = min((s for owner, s in subs if owner is c), key=lambda s: s.cost)
-            c.theta, c.cost, c.jac, c.resid = best.theta, best.cost, best.jac, best.resid
-            c.done, c.lam = False, 1e-2
+        ``points`` values of it (a profile, all in the same batches), then again at
+        points a fifth as far apart around the best, then a fine grid around that
+        and a last fit. What other parameters were fitted to with a wrong value of
+        it (a delay mimicked by a current) is undone. Without ``whole_range`` (a
+        delay already fitted in an earlier round) only the closer profile."""
+        spacing = 1.0 / (points - 1)
+        # The value the start grids found is a profile point too: on a long run the
+        # cost is so sharp in a delay (10x for 0.05 s on 90 s) that the profile's
+        # own points may all lie outside its basin.
+        grids = {id(c): np.append(np.linspace(0.0, 1.0, points),
+                                  c.theta[self._stair(c)]) for c in cands}
+        if not whole_range:
+            grids = {id(c): c.theta[self._stair(c)] + np.linspace(-spacing, spacing, 11)
+                     for c in cands}
+        for level in range(0 if whole_range else 1, 2):
+            subs: list[tuple[Candidate, Candidate]] = []
+            for c in cands:
+                i = self._stair(c)
+                for g in np.unique(np.clip(grids[id(c)], 0.0, 1.0)):
+                    th = c.theta.copy()
+                    th[i] = g
+                    subs.append((c, Candidate(c.effects, c.params, th)))
+            self.fit([s for _, s in subs], iterations)
+            for c in cands:
+                best = min((s for owner, s in subs if owner is c), key=lambda s: s.cost)
+                c.theta, c.cost, c.jac, c.resid = best.theta, best.cost, best.jac, best.resid
+                c.done, c.lam = False, 1e-2
+                if level == 0:
+                    grids[id(c)] = c.theta[self._stair(c)] + np.linspace(-spacing, spacing,
+                                                                         11)
         self.starts(cands, ("fine",))
         self.fit(cands, iterations)
+
+    @staticmethod
+    def _stair(c: Candidate) -> int:
+        return next(j for j, p in enumerate(c.params) if not p.smooth)
+
+    def rigid(self, c: Candidate) -> bool:
+        """Whether ``c``'s initial conditions move its track rigidly (no current)."""
+        return self.replay.still_water and "current" not in c.effects
+
+    def ic_columns(self, c: Candidate, head, x, y) -> dict[int, np.ndarray]:
+        """Exact d(model)/d(theta) of the initial-condition parameters from one
+        simulated track (its heading, x, y over the run's samples): in still water
+        the dynamics have no preferred place or direction, so a shifted start
+        shifts the whole track, and a turned start turns it about the start point
+        (x north, y east, heading clockwise: d x / d psi0 = -(y - y_start), d y / d
+        psi0 = x - x_start). Saves one simulation per parameter and iteration."""
+        m = self.mask
+        sh, sp = self.sigma
+        zero = np.zeros(int(m.sum()))
+        cols = {}
+        for j, p in enumerate(c.params):
+            span = p.hi - p.lo
+            if p.target == "vehicle.psi0_deg":
+                parts = [np.full(zero.size, span / sh)]
+                if sp is not None:
+                    k = math.radians(span) / sp
+                    parts += [-(y[m] - y[0]) * k, (x[m] - x[0]) * k]
+            elif p.target == "vehicle.x0_m":
+                parts = [zero, np.full(zero.size, span / sp), zero]
+            elif p.target == "vehicle.y0_m":
+                parts = [zero, zero, np.full(zero.size, span / sp)]
+            else:
+                continue
+            cols[j] = np.concatenate(parts)
+        return cols
 
     def fit(self, cands: list[Candidate], iterations: int) -> None:
         for _ in range(iterations):
@@ -410,8 +487,9 @@ class Fitter:
                 base = c.trial if c.trial is not None else c.theta
                 sets.append(c.values(base))
                 owners.append((c, "base", -1))
+                rigid = self.rigid(c)
                 for j, h in enumerate(c.steps()):
-                    if not c.params[j].smooth:
+                    if not c.params[j].smooth or (rigid and c.params[j] in NUISANCE):
                         continue
                     th = base.copy()
                     th[j] = th[j] + h if th[j] + h <= 1.0 else th[j] - h
@@ -421,9 +499,11 @@ class Fitter:
             r = self.residuals(head, x, y)
             by_c: dict[int, dict] = {}
             for k, (c, kind, j) in enumerate(owners):
-                by_c.setdefault(id(c), {"c": c, "base": None, "cols": {}})
+                by_c.setdefault(id(c), {"c": c, "base": None, "cols": {}, "exact": {}})
                 if kind == "base":
                     by_c[id(c)]["base"] = r[k]
+                    if self.rigid(c):
+                        by_c[id(c)]["exact"] = self.ic_columns(c, head[k], x[k], y[k])
                 else:
                     by_c[id(c)]["cols"][j] = r[k]
             for d in by_c.values():
@@ -448,7 +528,9 @@ class Fitter:
                 steps = c.steps()
                 jac = np.zeros((r0.size, len(steps)))
                 for j, h in enumerate(steps):
-                    if j in d["cols"]:
+                    if j in d["exact"]:
+                        jac[:, j] = d["exact"][j]
+                    elif j in d["cols"]:
                         sign = 1.0 if base[j] + h <= 1.0 else -1.0
                         jac[:, j] = -(d["cols"][j] - r0) / (sign * h)  # d(model)/d(theta)
                 c.jac, c.resid = jac, r0
@@ -589,23 +671,25 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     if hold.sum() < 10 or fit_mask.sum() < 20:
         raise AuvrigError(f"{run.source}: too few samples to fit and hold out part of the run")
     fitter = Fitter(replay, run, sigma, fit_mask)
-    n_res = 3 * int(fit_mask.sum())
+    # Initial conditions the run does not give exactly: the heading always, the
+    # position where positions were measured (else nothing determines it).
+    nuisance = NUISANCE if run.has_position else NUISANCE[:1]
+    n_res = (3 if run.has_position else 1) * int(fit_mask.sum())
 
     def ratio_of(c: Candidate) -> float:
         r = c.resid if c.resid is not None else np.zeros(2)
         rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if r.size > 3 and r.std() > 0 else 0.0
         return max(1e-3, (1 - rho) / (1 + rho)) if rho > 0 else 1.0
 
+    def acceptable(c: Candidate) -> bool:
+        """BIC margin, held-out share and physical size (the gates before compare)."""
+        return (c.result["delta_bic"] < -st.bic_margin and c.result["significant"]
+                and c.result["holdout_share"] >= st.min_holdout_share)
+
     def gates(c: Candidate, round_: int, current_hold: float, current_score: float) -> bool:
         """BIC margin, held-out share, physical size; then compare's gap."""
-        excess = max(current_hold - 1.0, 1e-9)   # above-noise error held out (variance)
-        share = (current_hold - c.hold) / excess if current_hold > 1.0 else 0.0
-        vals = c.values(c.theta)
-        c.result["holdout_share"] = share
-        c.result["significant"] = any(abs(vals[p.target] - p.neutral) > p.least
-                                      for p in EFFECTS[c.effects[-1]].params)
-        ok = (c.result["delta_bic"] < -st.bic_margin and share >= st.min_holdout_share
-              and c.result["significant"])
+        share = c.result["holdout_share"]
+        ok = acceptable(c)
         if ok:  # the final gate: the whole run, at the model's rate, through compare
             c.result["_effects"] = _effect_output(c, n_res, ratio_of(c))
             trial_spec = spec.with_params(model_values(spec, c.result["_effects"], replay))
@@ -620,7 +704,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                      + f" -> {'accept' if ok else 'reject'}")
         return ok
 
-    base = _candidate(())
+    base = _candidate((), nuisance)
     accepted: list[str] = []
     current = base
     before = compare(spec, run, inputs=INPUTS)
@@ -630,7 +714,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     verdict = "none"
     for round_ in range(2):
         tried = [e for e in st.effects if e not in accepted]
-        cands = [_candidate(tuple(accepted) + (e,)) for e in tried]
+        cands = [_candidate(tuple(accepted) + (e,), nuisance) for e in tried]
         # Start from what is already fitted: the accepted effects and the nuisance ICs.
         for c in cands:
             for i, p in enumerate(c.params):
@@ -648,7 +732,10 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         # as measured; grid it again around its value with the fitted ones, refit.
         stairs = [c for c in cands if not all(p.smooth for p in c.params)]
         if stairs:
-            fitter.profile(stairs, max(4, st.iterations // 2))
+            # A delay accepted in an earlier round is only refined around its value.
+            fitter.profile(stairs, max(4, st.iterations // 2),
+                           whole_range=not any(not p.smooth for e in accepted
+                                               for p in EFFECTS[e].params))
         fitter.hold_out(cands + [control])
         current_hold = control.hold
         bic_cur = _bic(current.cost, n_res, len(current.params))
@@ -658,6 +745,12 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                         "fit_cost": c.cost,
                         "improvement": (current.cost - c.cost) / current.cost}
             c.result["delta_bic"] = c.result["bic"] - bic_cur
+            vals = c.values(c.theta)
+            c.result["significant"] = any(abs(vals[p.target] - p.neutral) > p.least
+                                          for p in EFFECTS[c.effects[-1]].params)
+            excess = max(current_hold - 1.0, 1e-9)   # above-noise error held out (variance)
+            c.result["holdout_share"] = ((current_hold - c.hold) / excess
+                                         if current_hold > 1.0 else 0.0)
         ranked = sorted(cands, key=lambda c: c.result["bic"])
         if progress:
             progress(f"  control {control.name} cost {control.cost:.1f} hold {control.hold:.2f}; "
@@ -667,21 +760,34 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         best = next((c for c in ranked[:3]
                      if gates(c, round_, current_hold, current_score)), None)
         for c in cands:
+            mine = {q.target for q in EFFECTS[c.effects[-1]].params}
             candidates_out.append({k: v for k, v in c.result.items()
                                    if k not in ("fit_cost", "_effects")}
-                                  | {"round": round_ + 1, "score": c.result["bic"]})
+                                  | {"round": round_ + 1, "score": c.result["bic"],
+                                     "params": [p for p in _describe(c, n_res, ratio_of(c))
+                                                if p["target"] in mine]})
         ok = best is not None
         if not ok:
             break
         best_hold = best.hold
         trial_effects = best.result["_effects"]
         current_score = best.result["gap_score"]
-        gain = current.cost - best.cost
-        # Indistinguishable: as good on the fitted part and on the held-out part.
-        hold_gain = max(current_hold - best_hold, 1e-12)
-        aliases = [c.effects[-1] for c in ranked if c is not best
-                   if abs((current.cost - c.cost) - gain) <= st.alias_share * gain
-                   and abs(c.hold - best_hold) <= st.alias_share * hold_gain]
+        # Indistinguishable: an acceptable explanation by itself that the run does
+        # not reject in favour of the chosen one, i.e. not worse by more than the
+        # BIC margin on both the fitted and the held-out part (samples counted as
+        # the residual's colour allows: a coloured residual has fewer independent
+        # ones). Two effects that differ by a few percent of a term fit each part
+        # about equally, and the parts then disagree on which is better.
+        n_eff = n_res * ratio_of(best)
+        n_eff_hold = n_eff * hold.sum() / fit_mask.sum()
+
+        def as_good(c: Candidate, best=best, n_eff=n_eff, n_eff_hold=n_eff_hold) -> bool:
+            worse_fit = n_eff * math.log(max(c.cost, 1e-12) / max(best.cost, 1e-12))
+            worse_hold = n_eff_hold * math.log(max(c.hold, 1e-12) / max(best.hold, 1e-12))
+            return acceptable(c) and not (worse_fit > st.bic_margin
+                                          and worse_hold > st.bic_margin)
+
+        aliases = [c.effects[-1] for c in ranked if c is not best and as_good(c)]
         eff = trial_effects
         eff_new = eff[-1]
         eff_new["aliases"] = aliases
@@ -705,11 +811,11 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
 
     # What is left, against the sensor noise: "unexplained residual" rather than a name.
     res_h = after["heading_rms_deg"] / sigma[0]
-    res_p = after["position_rms_m"] / sigma[1]
+    res_p = (after["position_rms_m"] / sigma[1] if run.has_position else None)
     residual = {"heading_rms_deg": after["heading_rms_deg"],
                 "position_rms_m": after["position_rms_m"],
                 "times_noise": {"heading": res_h, "position": res_p},
-                "unexplained": bool(max(res_h, res_p) > 3.0)}
+                "unexplained": bool(max(res_h, res_p or 0.0) > 3.0)}
     return {"model": spec.name, "measured": run.source, "samples": int(t.size),
             "duration_s": float(t[-1]), "inputs": INPUTS, "verdict": verdict,
             "residual": residual,

@@ -2,8 +2,11 @@
 
 A :class:`MeasuredRun` holds time (s), the inputs that drove the vehicle
 (``thruster_v`` in V, ``fin_deg`` in deg) and what was measured
-(``heading_deg`` 0-360, ``x_m``, ``y_m``; optionally ``u_mps``, ``r_dps``,
-``range_m``). The vehicle starts at rest at ``t_s = 0`` (MODEL.md).
+(``heading_deg`` 0-360; ``x_m`` and ``y_m`` where the run has a position fix,
+both or neither; optionally ``u_mps``, ``r_dps``, ``range_m``). The vehicle
+starts at rest at ``t_s = 0`` (MODEL.md). A run without positions (a vehicle
+under water with no acoustic fix, most ArduSub logs) is compared and
+identified on its heading alone.
 """
 
 from __future__ import annotations
@@ -15,8 +18,8 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError
 
-REQUIRED = ("t_s", "thruster_v", "fin_deg", "heading_deg", "x_m", "y_m")
-OPTIONAL = ("u_mps", "r_dps", "range_m")
+REQUIRED = ("t_s", "thruster_v", "fin_deg", "heading_deg")
+OPTIONAL = ("x_m", "y_m", "u_mps", "r_dps", "range_m")
 MIN_SAMPLES = 20
 MIN_SECONDS = 2.0
 
@@ -33,6 +36,11 @@ class MeasuredRun:
     def duration_s(self) -> float:
         return float(self.t_s[-1] - self.t_s[0])
 
+    @property
+    def has_position(self) -> bool:
+        """Whether positions (``x_m``, ``y_m``) were measured."""
+        return "x_m" in self.outputs and "y_m" in self.outputs
+
 
 def load_measured(path: str | Path) -> MeasuredRun:
     """Read a measured run; one-line errors for missing columns, bad time, NaN, short runs."""
@@ -45,7 +53,10 @@ def load_measured(path: str | Path) -> MeasuredRun:
     if np.any(np.diff(t) <= 0):
         i = int(np.argmax(np.diff(t) <= 0)) + 1
         raise AuvrigError(f"{path}: time does not increase at row {i + 1} (t_s = {t[i]:g})")
-    outputs = {k: cols[k] for k in ("heading_deg", "x_m", "y_m", *OPTIONAL) if k in cols}
+    if ("x_m" in cols) != ("y_m" in cols):
+        have, lack = ("x_m", "y_m") if "x_m" in cols else ("y_m", "x_m")
+        raise AuvrigError(f"{path}: column '{have}' without '{lack}' (positions come in pairs)")
+    outputs = {k: cols[k] for k in ("heading_deg", *OPTIONAL) if k in cols}
     return MeasuredRun(t, cols["thruster_v"], cols["fin_deg"], outputs, str(path))
 
 
@@ -61,13 +72,14 @@ def _from_mcap(path: Path) -> dict[str, np.ndarray]:
     log = read_run(path)
     s = log.signals
     fin = s.get("fin_meas_rad", s.get("fin_rad"))
-    need = {"thruster_v": s.get("thruster_v"), "fin": fin, "heading_deg": s.get("heading_deg"),
-            "x_m": s.get("x_m"), "y_m": s.get("y_m")}
+    need = {"thruster_v": s.get("thruster_v"), "fin": fin, "heading_deg": s.get("heading_deg")}
     missing = [k for k, v in need.items() if v is None]
     if missing:
         raise AuvrigError(f"{path}: the log has no '{missing[0]}' signal for a measured run")
     cols = {"t_s": log.t_s, "thruster_v": need["thruster_v"], "fin_deg": np.degrees(fin),
-            "heading_deg": need["heading_deg"], "x_m": need["x_m"], "y_m": need["y_m"]}
+            "heading_deg": need["heading_deg"]}
+    if "x_m" in s and "y_m" in s:
+        cols["x_m"], cols["y_m"] = s["x_m"], s["y_m"]
     if "u_mps" in s:
         cols["u_mps"] = s["u_mps"]
     if "r_radps" in s:

@@ -30,12 +30,15 @@ HIDDEN = {
     "thrust_saturation": ({"thruster.max_thrust_n": 2.5}, 0.0, 0.0, {"max_thrust_n": 2.5}),
     "heading_bias": ({}, 0.0, 5.0, {"bias_deg": 5.0}),
     "fin_offset": ({}, 2.0, 0.0, {"offset_deg": 2.0}),
+    "thrust_yaw_moment": ({"vehicle.yaw_arm_m": 0.01}, 0.0, 0.0, {"arm_m": 0.01}),
     "munk_moment": ({"vehicle.munk_moment": 1.0}, 0.0, 0.0, {"scale": 1.0}),
 }
 
 
 def hidden_run(overrides=None, seconds=90.0, seed=3, fin_offset_deg=0.0, bias_deg=0.0,
-               rate_hz=20.0) -> MeasuredRun:
+               rate_hz=20.0, positions: bool = True) -> MeasuredRun:
+    """A measured run of the paper vehicle with the given hidden effect; without
+    ``positions`` only the inputs and the compass are logged."""
     spec = load_model("paper").with_params(overrides or {})
     rng = np.random.default_rng(seed)
     t = np.arange(0, seconds, spec.dt_s)
@@ -56,13 +59,15 @@ def hidden_run(overrides=None, seconds=90.0, seed=3, fin_offset_deg=0.0, bias_de
                          e.value("x_m") + rng.normal(0, 0.02),
                          e.value("y_m") + rng.normal(0, 0.02)))
     a = np.array(rows)
-    return MeasuredRun(a[:, 0], a[:, 1], a[:, 2],
-                       {"heading_deg": a[:, 3], "x_m": a[:, 4], "y_m": a[:, 5]}, "hidden")
+    outputs = {"heading_deg": a[:, 3]}
+    if positions:
+        outputs |= {"x_m": a[:, 4], "y_m": a[:, 5]}
+    return MeasuredRun(a[:, 0], a[:, 1], a[:, 2], outputs, "hidden")
 
 
 def write_csv(run: MeasuredRun, path: Path) -> Path:
-    cols = [run.t_s, run.thruster_v, run.fin_deg, run.outputs["heading_deg"],
-            run.outputs["x_m"], run.outputs["y_m"]]
+    names = ["t_s", "thruster_v", "fin_deg", *run.outputs]
+    cols = [run.t_s, run.thruster_v, run.fin_deg, *run.outputs.values()]
     np.savetxt(path, np.column_stack(cols), delimiter=",", comments="", fmt="%.6f",
-               header="t_s,thruster_v,fin_deg,heading_deg,x_m,y_m")
+               header=",".join(names))
     return path

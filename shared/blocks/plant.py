@@ -3,7 +3,9 @@
 State ``[u, v, r, x, y, psi]``: body velocities relative to the water (m/s,
 m/s, rad/s) and the pose over ground (m, m, rad; x north, y east, psi from
 north, clockwise positive). Inputs: surge thrust ``tau_x`` (N) and fin angle
-``phi`` (rad). Forces: ``tau_y = tau_x sin(phi)``, ``tau_n = (L/2) tau_x sin(phi)``.
+``phi`` (rad). Forces: ``tau_y = tau_x sin(phi)``, ``tau_n = (L/2) tau_x sin(phi)
++ l_t tau_x``, where ``l_t`` (``yaw_arm_m``, default 0 as in MODEL.md) is the
+arm of a yaw moment that grows with thrust: a thrust line off the centre line.
 
     (m + a11) udot  = tau_x + (m + a22) v r - X_uu |u| u - X_u u
     (m + a22) vdot  = tau_y - (m + a11) u r - Y_vv |v| v - Y_v v
@@ -27,6 +29,8 @@ tick, inputs held. The same code runs on floats or numpy arrays (batches).
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from .base import Block, P, Port
 
@@ -69,6 +73,8 @@ class Auv3Dof(Block):
         P("N_r", 0.0, "N m s", "linear yaw damping magnitude", min=0.0, max=1e5),
         P("L", 0.60, "m", "length; the fin acts at L/2", min=0.0, min_open=True,
           max=100.0),
+        P("yaw_arm_m", 0.0, "m", "arm of a thrust-proportional yaw moment (thrust line off "
+          "the centre line; positive turns to positive r)", min=-1.0, max=1.0),
         P("munk_moment", 0.0, "", "scale of the Munk moment (0 off, 1 full)", min=0.0, max=2.0),
         P("current_mps", 0.0, "m/s", "water current speed over ground", min=0.0, max=5.0),
         P("current_dir_deg", 0.0, "deg", "direction the current flows toward (earth frame)",
@@ -95,7 +101,7 @@ class Auv3Dof(Block):
         self.rk4 = _make_rk4(self.h, self.n_sub,
             m11=self.m11, m22=self.m22, m66=self.m66, X_uu=p["X_uu"], Y_vv=p["Y_vv"],
             N_rr=p["N_rr"], X_u=p["X_u"], Y_v=p["Y_v"], N_r=p["N_r"],
-            munk=p["munk_moment"] * (a11 - a22), half_L=0.5 * p["L"],
+            munk=p["munk_moment"] * (a11 - a22), half_L=0.5 * p["L"], arm=p["yaw_arm_m"],
             cx=p["current_mps"] * ops.cos(beta), cy=p["current_mps"] * ops.sin(beta),
             sin=ops.sin, cos=ops.cos)
 
@@ -118,40 +124,64 @@ class Auv3Dof(Block):
         return 0.5 * (self.m11 * u * u + self.m22 * v * v + self.m66 * r * r)
 
 
-def _make_rk4(h, n_sub, m11, m22, m66, X_uu, Y_vv, N_rr, X_u, Y_v, N_r, munk, half_L, cx,
-              cy, sin, cos):
+def _make_rk4(h, n_sub, m11, m22, m66, X_uu, Y_vv, N_rr, X_u, Y_v, N_r, munk, half_L, arm,
+              cx, cy, sin, cos):
     """One tick of classical RK4 on MODEL.md's equations, constants bound.
 
     Returns ``rk4(state, tau_x, sin_phi) -> state`` advancing ``(u, v, r, x, y,
     psi)`` by ``n_sub`` steps of ``h`` seconds with the inputs held; works on
-    floats or numpy arrays alike. The right-hand side ``f`` is written once;
-    ``psidot = r`` is used directly.
+    floats or numpy arrays (one value per vehicle) alike. The right-hand side
+    is written once, with the inverse masses folded into its coefficients and
+    the forces scaled once per tick; a term whose coefficient is zero for every
+    vehicle (linear damping, Munk moment, current: off in MODEL.md) is left out
+    of it, not computed as zero. ``psidot = r`` is used directly.
     """
     i11, i22, i66 = 1.0 / m11, 1.0 / m22, 1.0 / m66
     hh, h6 = 0.5 * h, h / 6.0
+    cu, cv = m22 * i11, m11 * i22          # Coriolis coefficients
+    du_, dv_, dr_ = X_uu * i11, Y_vv * i22, N_rr * i66
 
-    def f(u, v, r, psi, tau_x, tau_y):
-        c, s = cos(psi), sin(psi)
-        return ((tau_x + m22 * v * r - (X_uu * abs(u) + X_u) * u) * i11,
-                (tau_y - m11 * u * r - (Y_vv * abs(v) + Y_v) * v) * i22,
-                (half_L * tau_y + munk * u * v - (N_rr * abs(r) + N_r) * r) * i66,
-                u * c - v * s + cx,
-                u * s + v * c + cy)
+    def on(c):
+        return bool(np.any(c != 0.0))
+
+    if on(X_u) or on(Y_v) or on(N_r) or on(munk):
+        lu, lv, lr, mk = X_u * i11, Y_v * i22, N_r * i66, munk * i66
+
+        def dyn(u, v, r, fu, fv, fr):
+            return (fu + cu * v * r - (du_ * abs(u) + lu) * u,
+                    fv - cv * u * r - (dv_ * abs(v) + lv) * v,
+                    fr + mk * u * v - (dr_ * abs(r) + lr) * r)
+    else:
+        def dyn(u, v, r, fu, fv, fr):
+            return (fu + cu * v * r - du_ * abs(u) * u,
+                    fv - cv * u * r - dv_ * abs(v) * v,
+                    fr - dr_ * abs(r) * r)
+
+    if on(cx) or on(cy):
+        def kin(u, v, psi):
+            c, s = cos(psi), sin(psi)
+            return u * c - v * s + cx, u * s + v * c + cy
+    else:
+        def kin(u, v, psi):
+            c, s = cos(psi), sin(psi)
+            return u * c - v * s, u * s + v * c
 
     def rk4(state, tau_x, sin_phi):
         u, v, r, x, y, psi = state
         tau_y = tau_x * sin_phi
+        fu, fv, fr = tau_x * i11, tau_y * i22, (half_L * tau_y + arm * tau_x) * i66
         for _ in range(n_sub):
-            du1, dv1, dr1, dx1, dy1 = f(u, v, r, psi, tau_x, tau_y)
-            r2 = r + hh * dr1
-            du2, dv2, dr2, dx2, dy2 = f(u + hh * du1, v + hh * dv1, r2, psi + hh * r, tau_x,
-                                        tau_y)
-            r3 = r + hh * dr2
-            du3, dv3, dr3, dx3, dy3 = f(u + hh * du2, v + hh * dv2, r3, psi + hh * r2, tau_x,
-                                        tau_y)
-            r4 = r + h * dr3
-            du4, dv4, dr4, dx4, dy4 = f(u + h * du3, v + h * dv3, r4, psi + h * r3, tau_x,
-                                        tau_y)
+            du1, dv1, dr1 = dyn(u, v, r, fu, fv, fr)
+            dx1, dy1 = kin(u, v, psi)
+            u2, v2, r2, p2 = u + hh * du1, v + hh * dv1, r + hh * dr1, psi + hh * r
+            du2, dv2, dr2 = dyn(u2, v2, r2, fu, fv, fr)
+            dx2, dy2 = kin(u2, v2, p2)
+            u3, v3, r3, p3 = u + hh * du2, v + hh * dv2, r + hh * dr2, psi + hh * r2
+            du3, dv3, dr3 = dyn(u3, v3, r3, fu, fv, fr)
+            dx3, dy3 = kin(u3, v3, p3)
+            u4, v4, r4, p4 = u + h * du3, v + h * dv3, r + h * dr3, psi + h * r3
+            du4, dv4, dr4 = dyn(u4, v4, r4, fu, fv, fr)
+            dx4, dy4 = kin(u4, v4, p4)
             x = x + h6 * (dx1 + 2.0 * (dx2 + dx3) + dx4)
             y = y + h6 * (dy1 + 2.0 * (dy2 + dy3) + dy4)
             psi = psi + h6 * (r + 2.0 * (r2 + r3) + r4)

@@ -69,11 +69,17 @@ class Engine:
     then, once the commands are in :attr:`signals`, :meth:`act` computes the
     rest and advances the state. Run in lockstep, the two sides give the same
     signals as the whole model.
+
+    ``keep`` (signal names) builds and steps only the blocks those signals
+    depend on (through driven signals, nothing): a replay that reads the plant
+    alone need not run the model's sensors and sources. The other signals stay
+    0 and their blocks are absent from :attr:`blocks`.
     """
 
     def __init__(self, spec: ModelSpec, seed: int = 0, batch: int | None = None,
                  batch_params: dict[str, np.ndarray] | None = None,
-                 drive: dict[str, tuple[Any, Any]] | None = None, side: str | None = None):
+                 drive: dict[str, tuple[Any, Any]] | None = None, side: str | None = None,
+                 keep: list[str] | None = None):
         if side not in (None, "controller", "vehicle"):
             raise ModelError(f"side must be 'controller' or 'vehicle', got {side!r}")
         self.side = side
@@ -84,6 +90,8 @@ class Engine:
         ops = SCALAR if batch is None else ArrayOps(batch)
         self.tick = 0
         order = [b for b in execution_order(spec) if side is None or b.side == side]
+        if keep is not None:
+            order = self._needed(order, keep, drive or {})
         names = [sig for b in spec.blocks for sig in b.outputs.values()]
         self.index = {name: i for i, name in enumerate(names)}
         self.signals: list[Any] = [0.0] * len(names)
@@ -149,6 +157,24 @@ class Engine:
         """Vehicle side: with the commands in place, finish the tick and advance the state."""
         self._act(self.tick / self.spec.rate_hz, self.signals)
         self.tick += 1
+
+    @staticmethod
+    def _needed(order, keep, drive) -> list:
+        """The blocks of ``order`` that the signals ``keep`` depend on, in order."""
+        writer = {sig: b for b in order for sig in b.outputs.values()}
+        need: set[str] = set()
+        try:
+            stack = [writer[sig] for sig in keep]
+        except KeyError as exc:
+            raise ModelError(f"cannot keep '{exc.args[0]}': no block writes it") from None
+        while stack:
+            b = stack.pop()
+            if b.name in need:
+                continue
+            need.add(b.name)
+            if not any(sig in drive for sig in b.outputs.values()):
+                stack.extend(writer[sig] for sig in b.inputs.values() if sig in writer)
+        return [b for b in order if b.name in need]
 
     @staticmethod
     def _batch_overrides(spec, batch, batch_params):
