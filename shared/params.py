@@ -25,7 +25,10 @@ class ParamSpec:
     ``min``/``max`` are inclusive unless ``min_open``/``max_open`` say the bound
     itself is excluded (a mass must be > 0). ``choices`` restricts a ``str``.
     ``tunable`` parameters may change while a model runs (applied between
-    ticks); the others are fixed once the model is built.
+    ticks); the others are fixed once the model is built. ``per_vehicle``
+    parameters may take one value per vehicle of a batch (an array); the others
+    shape the block itself (a delay line's length, an update schedule, a
+    controller's design) and take one value for the whole batch.
     """
 
     name: str
@@ -39,6 +42,7 @@ class ParamSpec:
     min_open: bool = False
     max_open: bool = False
     choices: tuple[str, ...] = field(default=())
+    per_vehicle: bool = True
 
     def __post_init__(self):
         if self.type not in PARAM_TYPES:
@@ -109,6 +113,7 @@ class ParamSpec:
             "max": self.max,
             "units": self.units,
             "tunable": self.tunable,
+            "per_vehicle": self.per_vehicle,
             "doc": self.doc,
             **({"choices": list(self.choices)} if self.choices else {}),
         }

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auvrig.shared.errors import ParamError
+from auvrig.shared.errors import ModelError, ParamError
 from auvrig.shared.model import Engine, load_model
 from conftest import history
 
@@ -54,3 +54,45 @@ def test_batch_params_are_validated():
         Engine(spec, batch=3, batch_params={"vehicle.X_uu": np.ones(2)})
     with pytest.raises(ParamError, match="out of bounds"):
         Engine(spec, batch=2, batch_params={"vehicle.X_uu": np.array([1.0, -1.0])})
+
+
+def test_every_float_parameter_of_the_presets_batches_or_says_why_not():
+    # A Monte-Carlo batch may draw any float parameter per vehicle; one that shapes
+    # the block itself (a delay line, an update schedule, a design) says so in one
+    # line, and takes a common value for the whole batch.
+    seen = set()
+    for preset in ("paper", "paper-pool", "fin-control", "paper-tank"):
+        spec = load_model(preset)
+        for b in spec.blocks:
+            for ps in b.cls.params:
+                if ps.type != "float" or (b.type, ps.name) in seen:
+                    continue
+                seen.add((b.type, ps.name))
+                full = f"{b.name}.{ps.name}"
+                v = float(spec.param_value(full))
+                lo = ps.min if ps.min is not None else v - 1.0
+                hi = ps.max if ps.max is not None else v + 1.0
+                vals = np.clip(np.array([v, v * 1.1 + 0.01, v * 0.9 + 0.02]),
+                               lo + (1e-6 if ps.min_open else 0.0), hi)
+                if ps.per_vehicle:
+                    Engine(spec, batch=3, batch_params={full: vals}).run(30)
+                else:
+                    with pytest.raises(ParamError, match="cannot differ") as err:
+                        Engine(spec, batch=3, batch_params={full: vals})
+                    assert "\n" not in str(err.value)
+                    Engine(spec, batch=3, batch_params={full: np.full(3, vals[1])}).run(30)
+    assert len(seen) > 40
+
+
+def test_keep_steps_only_what_the_kept_signals_need():
+    spec = load_model("paper").with_params({"fin_deg.value": 5.0})
+    whole = Engine(spec, batch=2)
+    part = Engine(spec, batch=2, keep=["x_m", "psi_rad"])
+    assert "compass" in whole.blocks and "compass" not in part.blocks
+    for _ in range(200):
+        whole.step()
+        part.step()
+    for sig in ("x_m", "psi_rad"):
+        np.testing.assert_array_equal(whole.value(sig), part.value(sig))
+    with pytest.raises(ModelError, match="no block writes"):
+        Engine(spec, keep=["nonsense"])

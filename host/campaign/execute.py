@@ -320,7 +320,8 @@ class BatchExecutor:
     """Runs stepped together as numpy batches of up to ``max_batch`` vehicles.
 
     Runs are grouped by everything that cannot be a batch array (non-float
-    values, scenario, duration); within a group the float values and factors
+    values, parameters that are not ``per_vehicle``, scenario, duration);
+    within a group the float values and factors
     become per-member arrays. The members share one noise generator per
     block (seeded with the group's first seed), so noisy models give other
     noise than one-by-one runs; noise-free models give the same numbers.
@@ -338,7 +339,8 @@ class BatchExecutor:
             base = _parsed(job.model_text, job.model_source)
             fixed, arrays = {}, {}
             for name, v in LiveExecutor.values_to_set(job).items():
-                if base.param_spec(name).type == "float":
+                pspec = base.param_spec(name)
+                if pspec.type == "float" and pspec.per_vehicle:
                     arrays[name] = float(v)
                 else:
                     fixed[name] = v
@@ -355,7 +357,7 @@ class BatchExecutor:
         job0 = members[0][0]
         base = _parsed(job0.model_text, job0.model_source)
         fixed = {k: v for k, v in LiveExecutor.values_to_set(job0).items()
-                 if base.param_spec(k).type != "float"}
+                 if base.param_spec(k).type != "float" or not base.param_spec(k).per_vehicle}
         names = sorted({k for _, a in members for k in a})
         try:
             spec = base.with_params(fixed)

@@ -33,9 +33,10 @@ class Thruster(Block):
         P("deadband_v", 0.0, "V", "half-width of the dead band around 0 V", min=0.0, max=100.0),
         P("max_thrust_n", 1000.0, "N", "thrust saturation magnitude", min=0.0, min_open=True,
           max=1e6),
-        P("delay_s", 0.0, "s", "pure delay of the voltage", tunable=False, min=0.0, max=60.0),
+        P("delay_s", 0.0, "s", "pure delay of the voltage", tunable=False, min=0.0, max=60.0,
+          per_vehicle=False),
         P("time_constant_s", 0.0, "s", "first-order lag of the thrust", tunable=False,
-          min=0.0, max=60.0),
+          min=0.0, max=60.0, per_vehicle=False),
     )
 
     @classmethod
@@ -60,7 +61,7 @@ class Thruster(Block):
         ops, p = self.ops, self.p
         v = ops.clip(v, p["v_min"], p["v_max"])
         db = p["deadband_v"]
-        v = ops.sign(v) * ops.maximum(abs(v) - db, 0.0) if db > 0.0 else v
+        v = ops.sign(v) * ops.maximum(abs(v) - db, 0.0) if ops.any(db > 0.0) else v
         return ops.clip(p["f_T"] * v, -p["max_thrust_n"], p["max_thrust_n"])
 
     def output(self, t_s, u):
@@ -97,8 +98,8 @@ class Propeller(Block):
     params = (
         P("gain_rps_per_v", 0.028, "rev/s/V", "steady-state speed per volt (paper: 0.028)",
           min=0.0, max=1000.0),
-        P("delay_s", 1.0, "s", "dead time", tunable=False, min=0.0, max=60.0),
-        P("time_constant_s", 0.01, "s", "time constant", min=0.0, max=60.0),
+        P("delay_s", 1.0, "s", "dead time", tunable=False, min=0.0, max=60.0, per_vehicle=False),
+        P("time_constant_s", 0.01, "s", "time constant", min=0.0, max=60.0, per_vehicle=False),
     )
 
     def configure(self):

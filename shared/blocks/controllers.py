@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import scipy.linalg
@@ -157,10 +158,14 @@ class LqrFin(_FinController):
     kind = "controller"
     summary = "LQR fin-angle controller, gain from scipy.linalg.solve_continuous_are"
     params = (
-        P("q_angle", 100.0, "1/rad^2", "weight on the angle error", min=0.0, max=1e9),
-        P("q_rate", 0.01, "s^2/rad^2", "weight on the rate", min=0.0, max=1e9),
-        P("r", 1.0, "1/V^2", "weight on the voltage", min=0.0, min_open=True, max=1e9),
-        *_SERVO_DESIGN,
+        P("q_angle", 100.0, "1/rad^2", "weight on the angle error", min=0.0, max=1e9,
+          per_vehicle=False),
+        P("q_rate", 0.01, "s^2/rad^2", "weight on the rate", min=0.0, max=1e9, per_vehicle=False),
+        P("r", 1.0, "1/V^2", "weight on the voltage", min=0.0, min_open=True, max=1e9,
+          per_vehicle=False),
+        # One Riccati solution per design: the design is one for a whole batch.
+        *(replace(p, per_vehicle=False) if p.name in ("K_m", "tau_m_s") else p
+          for p in _SERVO_DESIGN),
     )
 
     @classmethod

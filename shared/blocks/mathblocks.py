@@ -171,7 +171,7 @@ class EncoderSpeed(Block):
     outputs = (Port("speed_rps", "rev/s", "estimated speed"),)
     params = (P("cpr", 24, "counts/rev", "counts per revolution", min=1, max=1_000_000),
               P("window_s", 0.5, "s", "differencing window", tunable=False, min=0.0,
-                min_open=True, max=60.0))
+                min_open=True, max=60.0, per_vehicle=False))
 
     def reset(self):
         self.n = max(1, int(round(self.p["window_s"] / self.dt)))

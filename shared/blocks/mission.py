@@ -51,7 +51,8 @@ class ObstacleAvoidance(Block):
     states = (Port("phase"), Port("start_heading_deg"), Port("phase_start_s", "s"))
     params = (
         P("detect_range_m", 2.0, "m", "range that triggers the turn", min=0.0, max=1000.0),
-        P("turn_fin_deg", 10.0, "deg", "fin angle during the turn", min=-45.0, max=45.0),
+        P("turn_fin_deg", 10.0, "deg", "fin angle during the turn", min=-45.0, max=45.0,
+          per_vehicle=False),
         P("turn_angle_deg", 90.0, "deg", "heading change of the turn", min=1.0, max=180.0),
         P("cruise_fin_deg", 0.0, "deg", "fin angle while cruising", min=-45.0, max=45.0),
         P("cruise_speed_rps", 0.27, "rev/s", "propeller speed while cruising", min=-100.0,
@@ -59,7 +60,7 @@ class ObstacleAvoidance(Block):
         P("turn_speed_rps", 0.27, "rev/s", "propeller speed from the braking on",
           min=-100.0, max=100.0),
         P("brake_max_s", 0.0, "s", "longest braking (0: no braking phase)", min=0.0,
-          max=60.0),
+          max=60.0, per_vehicle=False),
         P("brake_release_mps", 0.05, "m/s", "braking ends when the range closes slower",
           min=0.0, max=10.0),
         P("hold_kp", 0.5, "deg/deg", "heading-hold fin degrees per degree of error", min=0.0,

@@ -59,7 +59,7 @@ class _Sampled(Block):
 
 def _rate_param(default):
     return P("rate_hz", default, "Hz", "update rate of the device", min=0.0, min_open=True,
-             max=100000.0)
+             max=100000.0, per_vehicle=False)
 
 
 class Compass(_Sampled):
@@ -74,8 +74,9 @@ class Compass(_Sampled):
     outputs = (Port("heading_deg", "deg", "measured heading, 0-360"),)
     params = (
         _rate_param(20.0),
-        P("resolution_deg", 0.1, "deg", "output resolution", min=0.0, max=45.0),
-        P("noise_deg", 0.2, "deg", "standard deviation of the noise", min=0.0, max=45.0),
+        P("resolution_deg", 0.1, "deg", "output resolution", min=0.0, max=45.0, per_vehicle=False),
+        P("noise_deg", 0.2, "deg", "standard deviation of the noise", min=0.0, max=45.0,
+          per_vehicle=False),
         P("bias_deg", 0.0, "deg", "constant reading error", min=-180.0, max=180.0),
     )
 
@@ -121,8 +122,9 @@ class Altimeter(_Sampled):
         P("min_range_m", 0.1, "m", "shortest range reported", min=0.0, max=1000.0),
         P("max_range_m", 30.0, "m", "longest range reported", min=0.0, min_open=True,
           max=1000.0),
-        P("resolution_m", 0.01, "m", "output resolution", min=0.0, max=10.0),
-        P("noise_m", 0.01, "m", "standard deviation of the noise", min=0.0, max=10.0),
+        P("resolution_m", 0.01, "m", "output resolution", min=0.0, max=10.0, per_vehicle=False),
+        P("noise_m", 0.01, "m", "standard deviation of the noise", min=0.0, max=10.0,
+          per_vehicle=False),
     )
 
     @classmethod
@@ -204,8 +206,10 @@ class Sensor(_Sampled):
         _rate_param(1000.0),
         P("scale", 1.0, "", "scale factor", min=-1e6, max=1e6),
         P("bias", 0.0, "", "additive bias", min=-1e6, max=1e6),
-        P("noise", 0.0, "", "standard deviation of the noise", min=0.0, max=1e6),
-        P("resolution", 0.0, "", "quantisation step (0: none)", min=0.0, max=1e6),
+        P("noise", 0.0, "", "standard deviation of the noise", min=0.0, max=1e6,
+          per_vehicle=False),
+        P("resolution", 0.0, "", "quantisation step (0: none)", min=0.0, max=1e6,
+          per_vehicle=False),
     )
 
     def measure(self, u):

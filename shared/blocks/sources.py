@@ -15,7 +15,7 @@ _TWO_PI = 2.0 * math.pi
 
 
 def _t0():
-    return P("t0_s", 0.0, "s", "start time", min=0.0, max=1e7)
+    return P("t0_s", 0.0, "s", "start time", min=0.0, max=1e7, per_vehicle=False)
 
 
 class Constant(Block):
@@ -72,8 +72,9 @@ class Sine(Block):
     summary = "sine wave"
     outputs = (Port("y", "", "sine signal"),)
     params = (_t0(), P("amplitude", 1.0, "", "amplitude", min=-1e9, max=1e9),
-              P("frequency_hz", 1.0, "Hz", "frequency", min=0.0, max=1e6),
-              P("phase_deg", 0.0, "deg", "phase at t0_s", min=-360.0, max=360.0),
+              P("frequency_hz", 1.0, "Hz", "frequency", min=0.0, max=1e6, per_vehicle=False),
+              P("phase_deg", 0.0, "deg", "phase at t0_s", min=-360.0, max=360.0,
+                per_vehicle=False),
               P("offset", 0.0, "", "offset", min=-1e9, max=1e9))
 
     def output(self, t_s, u):
@@ -176,9 +177,10 @@ class Disturbance(Block):
     outputs = (Port("y", "", "signal plus disturbance"),)
     params = (P("enabled", True, "", "switch the disturbance on or off"),
               P("amplitude", 1.0, "", "amplitude", min=0.0, max=1e9),
-              P("frequency_hz", 2.0, "Hz", "frequency", min=0.0, max=1e6),
-              P("phase_deg", 0.0, "deg", "phase at t = 0", min=-360.0, max=360.0),
-              P("t0_s", 0.0, "s", "start time", min=0.0, max=1e7))
+              P("frequency_hz", 2.0, "Hz", "frequency", min=0.0, max=1e6, per_vehicle=False),
+              P("phase_deg", 0.0, "deg", "phase at t = 0", min=-360.0, max=360.0,
+                per_vehicle=False),
+              P("t0_s", 0.0, "s", "start time", min=0.0, max=1e7, per_vehicle=False))
 
     def output(self, t_s, u):
         p = self.p

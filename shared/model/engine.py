@@ -190,6 +190,14 @@ class Engine:
             if arr.shape != (batch,):
                 raise ParamError(f"batch values of '{full}' have shape {arr.shape}, "
                                  f"expected ({batch},)")
+            if not pspec.per_vehicle:
+                if np.any(arr != arr[0]):
+                    raise ParamError(f"parameter '{full}' cannot differ between the vehicles "
+                                     "of a batch (it shapes the block itself); run one batch "
+                                     "per value")
+                out.setdefault(block, {})[pname] = pspec.validate(float(arr[0]),
+                                                                  f"block '{block}'")
+                continue
             out.setdefault(block, {})[pname] = pspec.validate(arr, f"block '{block}'")
         return out
 
