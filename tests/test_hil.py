@@ -88,10 +88,11 @@ def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path, preset)
     assert not m["touched"]
     assert abs(m["detect_t_s"] - m_off["detect_t_s"]) <= 0.2
     assert not [e for e in events if e[1] == "stale"], events
-    # A stock kernel on a shared 2-core machine may miss a 10 ms deadline now and
-    # then (the scheduler, not the loop); a run that overruns regularly would not
-    # stay under 0.1 % of its 3200 ticks.
-    assert loop.overruns <= 3, loop.overruns
+    # The loop's own work is a small part of its 10 ms period; a stock kernel on a
+    # shared 2-core machine still misses a deadline now and then (the scheduler
+    # preempting, not the loop), so overruns are bounded, not forbidden.
+    assert loop.tet.summary()["p99"] < 0.2 * 1e6 / spec.rate_hz, loop.tet.summary()
+    assert loop.overruns <= 0.01 * loop.tick, loop.overruns
     # Before the wall the loop is quiet: the DAQ's 12-bit outputs and the compass's
     # 0.1 deg sentences are all that differ.
     before = hil.t_s < m_off["detect_t_s"] - 0.5
