@@ -6,7 +6,11 @@
 - ``pull_mb_per_s``: ``Target.pull`` of a 200 MB run log (incompressible
   bytes, SHA-256 checked) over loopback (goal >= 50 MB/s).
 - ``telemetry``: samples per second the host receives with telemetry at 100 Hz
-  from a 1 kHz model for 10 s, and the overruns meanwhile (goal: 100/s, 0).
+  from a 1 kHz model for 10 s, and the overruns meanwhile (goal: 100/s, 0);
+  ``telemetry_baseline`` the same daemon and model for the same time with no
+  host watching, run alternately with it (``--repeat``), so overruns the
+  machine causes (a virtual machine descheduling the process for milliseconds)
+  are told from overruns telemetry causes. Medians.
 
     python benchmarks/host_latency.py [--sets 1000] [--pull-mb 200] [--json FILE|-]
 """
@@ -68,7 +72,7 @@ def pull(d, mb):
     return {"mb": mb, "seconds": dt, "mb_per_s": mb / dt}
 
 
-def telemetry(seconds=10.0):
+def telemetry(seconds=10.0, watch=True):
     cfg = "[target]\ntelemetry_hz = 100.0\n"
     with BenchDaemon(config=cfg) as d:
         t = d.client
@@ -76,31 +80,48 @@ def telemetry(seconds=10.0):
         t.start()
         time.sleep(0.5)
         got = []
-        t.watch([], got.append, duration_s=seconds)
+        if watch:
+            t.watch([], got.append, duration_s=seconds)
+        else:
+            time.sleep(seconds)
         st = t.status()
         t.stop()
     return {"seconds": seconds, "samples": len(got), "per_s": len(got) / seconds,
-            "overruns": st["overruns"], "tet_p99_us": st["tet_us"]["p99"]}
+            "overruns": st["overruns"], "tet_p99_us": st["tet_us"]["p99"],
+            "wake_max_us": st["wake_latency_us"]["max"]}
+
+
+def median_of(rows):
+    return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sets", type=int, default=1000)
     ap.add_argument("--pull-mb", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", dest="json_out")
     args = ap.parse_args(argv)
     with BenchDaemon() as d:
         ps = param_sets(d, args.sets)
         pl = pull(d, args.pull_mb)
-    tel = telemetry()
+    watched, idle = [], []
+    for _ in range(args.repeat):  # alternating, so load drifts hit both alike
+        watched.append(telemetry(watch=True))
+        idle.append(telemetry(watch=False))
+    tel, base = median_of(watched), median_of(idle)
     print(f"param set, host to applied tick : p50 {ps['p50_ms']:.2f} ms, p99 {ps['p99_ms']:.2f}"
           f" ms, max {ps['max_ms']:.1f} ms over {ps['n']} sets (goal p99 < 5 ms)")
     print(f"log pull of {pl['mb']} MB           : {pl['mb_per_s']:.0f} MB/s "
           f"({pl['seconds']:.2f} s; goal >= 50 MB/s)")
     print(f"telemetry at 100 Hz, 1 kHz model : {tel['per_s']:.1f} samples/s received, "
-          f"{tel['overruns']} overruns (goal 100/s, 0)")
+          f"{tel['overruns']:.0f} overruns (goal 100/s, 0); no host watching: "
+          f"{base['overruns']:.0f} overruns; wake-up max {tel['wake_max_us']:.0f} / "
+          f"{base['wake_max_us']:.0f} us (medians of {args.repeat})")
     if args.json_out:
-        text = json.dumps({"param_set_ms": ps, "pull": pl, "telemetry": tel}, indent=2)
+        text = json.dumps({"param_set_ms": ps, "pull": pl, "telemetry": tel,
+                           "telemetry_baseline": base, "telemetry_runs": watched,
+                           "telemetry_baseline_runs": idle}, indent=2)
         print(text) if args.json_out == "-" else Path(args.json_out).write_text(text)
     return 0
 
