@@ -140,11 +140,11 @@ def compare_figure(run, sim, path) -> Path:
                              constrained_layout=True, squeeze=False)
     a = axes[0, 0]
     if run.has_position:
-        a.plot(run.outputs["y_m"], run.outputs["x_m"], label="measured")
+        a.plot(run.outputs["y_m"], run.outputs["x_m"], color="C0", label="measured")
     else:
         a.set_title("track (no positions measured: simulated only)", fontsize=9)
-    for label, s in sims.items():
-        a.plot(s["y_m"], s["x_m"], "--", label=label)
+    for i, (label, s) in enumerate(sims.items()):  # the same colour in every panel
+        a.plot(s["y_m"], s["x_m"], "--", color=f"C{i + 1}", label=label)
     a.set_xlabel("y east (m)")
     a.set_ylabel("x north (m)")
     a.set_aspect("equal", adjustable="datalim")
@@ -153,10 +153,11 @@ def compare_figure(run, sim, path) -> Path:
         meas = run.outputs[name]
         shift = 360.0 * np.round(_unwrap_deg(meas)[0] / 360.0) if name == "heading_deg" else 0
         a.plot(t, _unwrap_deg(meas) - shift if name == "heading_deg" else meas,
-               label="measured")
-        for label, s in sims.items():
+               color="C0", label="measured")
+        for i, (label, s) in enumerate(sims.items()):
             y = s[name]
-            a.plot(t, _unwrap_deg(y) - shift if name == "heading_deg" else y, "--", label=label)
+            a.plot(t, _unwrap_deg(y) - shift if name == "heading_deg" else y, "--",
+                   color=f"C{i + 1}", label=label)
         a.set_ylabel(name)
         a.legend(fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
