@@ -120,6 +120,24 @@ def test_batch_path_gives_the_same_metrics(local_reference, tmp_path):
     _close(_metrics(ref), _metrics(out), EXACT)
 
 
+def test_batch_path_runs_one_batch_per_value_of_a_design_parameter(tmp_path):
+    # The LQR's weights shape its gain (one Riccati solution per design): they are
+    # not per-vehicle, so the batch path groups by them and batches the rest.
+    text = SMALL.format(sse_max=5.0).replace(
+        '"select.select" = ["smc", "pid"]',
+        '"select.select" = ["lqr"]\n"lqr.q_angle" = [50.0, 400.0]')
+    camp = parse_campaign(text, "lqr-sweep.toml")
+    ref = run_campaign(camp, LocalExecutor(1), tmp_path / "local", progress=False)
+    out = run_campaign(camp, BatchExecutor(), tmp_path / "batch", progress=False)
+    assert len(out.rows) == 4 and out.n_failed == 0
+    assert {r["executor"] for r in out.rows} == {"batch"}
+    _close(_metrics(ref), _metrics(out), EXACT)
+    by_q = {}
+    for r in out.rows:
+        by_q.setdefault(r["overrides"]["lqr.q_angle"], []).append(r["metrics"]["sse_deg"])
+    assert len(by_q) == 2
+
+
 def test_dask_local_cluster_gives_the_same_metrics(local_reference, tmp_path):
     distributed = pytest.importorskip("distributed")
     camp, ref = local_reference
