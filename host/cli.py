@@ -233,8 +233,10 @@ def blocks(type_name, json_out):
                 click.echo(f"  {p['name']:18s} {p['units']:8s} {p['doc']}")
         click.echo("params:")
         for s in cls.params:
+            notes = ("" if s.tunable else " (read-only)") + \
+                ("" if s.per_vehicle or s.type != "float" else " (one per batch)")
             click.echo(f"  {s.name:18s} {s.default!s:>10} {s.units:10s} "
-                       f"{s.describe_bounds():18s} {s.doc}")
+                       f"{s.describe_bounds():18s} {s.doc}{notes}")
     emit_json(json_out, data)
 
 
