@@ -15,10 +15,10 @@ simulated and experiment are small") as a procedure:
    parsimony margin *and* explains at least ``min_holdout_share`` of the
    above-noise error on the held-out rest of the run. Otherwise ``none`` (an
    "unexplained residual" if the gap is above the noise).
-4. Candidates whose fit is as good as the chosen one's (worse by no more than
-   the BIC margin, on the fitted part and on the held-out part, with samples
-   counted as the residual's colour allows) are its ``aliases``: this run
-   cannot tell them apart. A parameter whose interval would span most of its
+4. Candidates that pass the same gates by themselves and are not worse than the
+   chosen one by more than the BIC margin on both the fitted and the held-out
+   part (samples counted as the residual's colour allows) are its ``aliases``:
+   this run cannot tell them apart. A parameter whose interval would span most of its
    bounds, or which the Jacobian does not determine, is flagged unidentifiable
    (no interval), in the chosen effects and in every candidate's ``params``.
 5. If a large gap remains, a second effect is sought the same way on top of
@@ -415,14 +415,15 @@ class Fitter:
         it (a delay mimicked by a current) is undone. Without ``whole_range`` (a
         delay already fitted in an earlier round) only the closer profile."""
         spacing = 1.0 / (points - 1)
+
+        def closer(c: Candidate) -> np.ndarray:
+            return c.theta[self._stair(c)] + np.linspace(-spacing, spacing, 11)
+
         # The value the start grids found is a profile point too: on a long run the
         # cost is so sharp in a delay (10x for 0.05 s on 90 s) that the profile's
         # own points may all lie outside its basin.
-        grids = {id(c): np.append(np.linspace(0.0, 1.0, points),
-                                  c.theta[self._stair(c)]) for c in cands}
-        if not whole_range:
-            grids = {id(c): c.theta[self._stair(c)] + np.linspace(-spacing, spacing, 11)
-                     for c in cands}
+        grids = {id(c): (np.append(np.linspace(0.0, 1.0, points), c.theta[self._stair(c)])
+                         if whole_range else closer(c)) for c in cands}
         for level in range(0 if whole_range else 1, 2):
             subs: list[tuple[Candidate, Candidate]] = []
             for c in cands:
@@ -437,8 +438,7 @@ class Fitter:
                 c.theta, c.cost, c.jac, c.resid = best.theta, best.cost, best.jac, best.resid
                 c.done, c.lam = False, 1e-2
                 if level == 0:
-                    grids[id(c)] = c.theta[self._stair(c)] + np.linspace(-spacing, spacing,
-                                                                         11)
+                    grids[id(c)] = closer(c)
         self.starts(cands, ("fine",))
         self.fit(cands, iterations)
 
