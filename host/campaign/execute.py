@@ -321,10 +321,10 @@ class BatchExecutor:
 
     Runs are grouped by everything that cannot be a batch array (non-float
     values, parameters that are not ``per_vehicle``, scenario, duration);
-    within a group the float values and factors
-    become per-member arrays. The members share one noise generator per
-    block (seeded with the group's first seed), so noisy models give other
-    noise than one-by-one runs; noise-free models give the same numbers.
+    within a group the float values and factors become per-member arrays. The
+    members share one noise generator per block (seeded with the group's first
+    seed), so noisy models give other noise than one-by-one runs; noise-free
+    models give the same numbers.
     Signals are kept in memory; no per-run log is written.
     """
 
@@ -339,8 +339,7 @@ class BatchExecutor:
             base = _parsed(job.model_text, job.model_source)
             fixed, arrays = {}, {}
             for name, v in LiveExecutor.values_to_set(job).items():
-                pspec = base.param_spec(name)
-                if pspec.type == "float" and pspec.per_vehicle:
+                if self._per_vehicle(base, name):
                     arrays[name] = float(v)
                 else:
                     fixed[name] = v
@@ -350,6 +349,12 @@ class BatchExecutor:
             for i in range(0, len(members), self.max_batch):
                 self._group(members[i:i + self.max_batch], on_done)
 
+    @staticmethod
+    def _per_vehicle(spec, name: str) -> bool:
+        """Whether ``name`` can take one value per vehicle of a batch."""
+        pspec = spec.param_spec(name)
+        return pspec.type == "float" and pspec.per_vehicle
+
     def _group(self, members: list[tuple[Job, dict[str, float]]], on_done: OnDone) -> None:
         from auvrig.target.offline import ticks_for
 
@@ -357,7 +362,7 @@ class BatchExecutor:
         job0 = members[0][0]
         base = _parsed(job0.model_text, job0.model_source)
         fixed = {k: v for k, v in LiveExecutor.values_to_set(job0).items()
-                 if base.param_spec(k).type != "float" or not base.param_spec(k).per_vehicle}
+                 if not self._per_vehicle(base, k)}
         names = sorted({k for _, a in members for k in a})
         try:
             spec = base.with_params(fixed)
