@@ -15,7 +15,7 @@ import math
 from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
 
-from .base import Driver, Reading
+from .base import Driver, DriverError, PortReader, Reading
 
 
 class AnalogAltimeter(Driver):
@@ -44,11 +44,44 @@ class AnalogAltimeter(Driver):
         if c["release_m"] < c["detect_m"]:
             raise ParamError("driver 'analog-altimeter': release_m must be >= detect_m")
 
-    def __init__(self, name, config=None):
-        super().__init__(name, config)
+    def __init__(self, name, config=None, **kw):
+        super().__init__(name, config, **kw)
         self.obstacle = False
         self.count = 0
         self.dropouts = 0
+        self._source: PortReader | None = None
+        self._tick: int | None = None
+        self._last = Reading(float("nan"), float("inf"), False, 0)
+
+    # --- ports -----------------------------------------------------------------------
+    def bind(self, drivers):
+        """Find the analog input it is wired to (``source``, e.g. ``daq.ai0``)."""
+        src, _, port = self.config["source"].partition(".")
+        daq = drivers.get(src)
+        if daq is None:
+            raise DriverError(f"altimeter '{self.name}': no driver '{src}' for its input "
+                              f"(source {self.config['source']!r})")
+        self._source = daq.reader(port)
+
+    def reader(self, port: str) -> PortReader:
+        """``range`` (or no port): metres; ``detect``: the obstacle line, 0 or 1. Both
+        share one conversion per tick."""
+        if port in ("", "range"):
+            return self._sample
+        if port == "detect":
+            def detect(tick: int) -> Reading:  # the TTL-like line, with hysteresis
+                r = self._sample(tick)
+                return Reading(1.0 if self.obstacle else 0.0, r.age_s, True, r.count)
+            return detect
+        raise DriverError(f"altimeter '{self.name}': ports are range (the default), detect")
+
+    def _sample(self, tick: int) -> Reading:
+        if tick != self._tick:
+            if self._source is None:
+                raise DriverError(f"altimeter '{self.name}' was read before it was bound")
+            raw = self._source(tick)
+            self._tick, self._last = tick, self.convert(raw.value, raw.age_s)
+        return self._last
 
     def convert(self, volts: float, age_s: float = 0.0) -> Reading:
         """Turn one analog sample into a range reading and update the obstacle line."""
@@ -65,9 +98,6 @@ class AnalogAltimeter(Driver):
         elif rng > c["release_m"]:
             self.obstacle = False
         return Reading(rng, age_s, True, self.count)
-
-    def config_source(self) -> str:
-        return self.config["source"]
 
     def volts_for(self, range_m: float) -> float:
         """The device's output voltage for a range (the simulated side uses this)."""

@@ -1,37 +1,55 @@
-"""Driver role interfaces and their lifecycle: what the target's loop calls, and when.
+"""The driver interface: what the target's driver layer calls on a back-end, and when.
 
-A driver is one device back-end bound to one role. The target calls:
+A driver is one device back-end. The target (``auvrig.target.io``) knows
+nothing of any back-end's type: it binds each ``[[channel]]`` of its config to
+a driver's *port* and calls:
 
-1. ``__init__(name, config)`` once: the config is validated against the
-   class's ``config_schema`` (the same :class:`ParamSpec` rules as block
-   parameters), nothing is opened yet;
-2. :meth:`Driver.open` once, before a run: acquire the device (a serial port,
+1. ``cls(name, config, vehicle=..., seed=...)`` once per run: the config is
+   validated against the class's ``config_schema`` (the same
+   :class:`ParamSpec` rules as block parameters), nothing is opened yet.
+   ``vehicle`` is the virtual vehicle when the class says
+   :attr:`Driver.needs_vehicle` (a simulated device), else None; ``seed`` is
+   the run's seed, for a simulated device's noise;
+2. :meth:`Driver.bind` once, with every driver of the target by name: a
+   driver that reads through another (an altimeter on a DAQ's analog input)
+   takes that driver's reader here;
+3. :meth:`Driver.reader` / :meth:`Driver.writer` once per channel: a
+   function for one port (``ai0``, ``ctr1``, ``ao0``, ``detect``...), or
+   :class:`DriverError` naming the ports there are;
+4. :meth:`Driver.open` once, before a run: acquire the device (a serial port,
    a DAQ card, a pseudo-terminal); raises :class:`DriverError` in one line;
-3. :meth:`Driver.start` once, just before the first tick: begin acquisition
+5. :meth:`Driver.start` once, just before the first tick: begin acquisition
    (reader threads, device streaming);
-4. every tick, from the loop thread, never blocking: ``read(t_ns)`` for
-   inputs (before the model steps) and ``write(t_ns, ...)`` for outputs
-   (after it);
-5. :meth:`Driver.stop` once after the last tick (outputs to safe values),
+6. every tick, from the loop thread, never blocking: each input port's reader
+   ``read(tick) -> Reading`` before the model steps, each output port's
+   writer ``write(value)`` after it (device units: volts, counts, degrees);
+7. :meth:`Driver.stop` once after the last tick (outputs to safe values),
    then :meth:`Driver.close` to release the device.
 
 Back-ends register under the entry-point group ``auvrig.drivers`` by type
 name (``sim-pc104``, ``serial-compass`` ...), so swapping simulated for real
-hardware changes the target's config only. A back-end's ``roles`` say which
-of the role interfaces at the end of this module it offers: ``analog_out``,
-``analog_in``, ``counter`` (a DAQ card offers all three), ``compass``,
-``rangefinder``.
+hardware changes the target's config only, and a new back-end is a new module
+and an entry point. ``role`` (one of :data:`ROLES`) says what kind of device
+it is, for listings and docs.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol
+from typing import Any, ClassVar
 
 from auvrig.shared.errors import AuvrigError, ParamError
 from auvrig.shared.params import ParamSpec
 
-ROLES = ("analog_out", "analog_in", "counter", "compass", "rangefinder")
+#: what a back-end can be: a data-acquisition card (analog out, analog in, counters),
+#: a heading source, a range source
+ROLES = ("daq", "compass", "rangefinder")
+
+#: a port's reader: called with the tick number, returns the value in device units
+PortReader = Callable[[int], "Reading"]
+#: a port's writer: called with the value in device units
+PortWriter = Callable[[float], None]
 
 
 class DriverError(AuvrigError):
@@ -56,21 +74,30 @@ class Reading:
 
 
 class Driver:
-    """Base of every driver back-end."""
+    """Base of every driver back-end (see the module doc for the call order)."""
 
     type_name: ClassVar[str] = ""
     role: ClassVar[str] = ""
     summary: ClassVar[str] = ""
     config_schema: ClassVar[tuple[ParamSpec, ...]] = ()
+    #: a simulated device: the target builds the virtual vehicle and passes it in
+    needs_vehicle: ClassVar[bool] = False
 
-    def __init__(self, name: str, config: dict[str, Any] | None = None):
+    def __init__(self, name: str, config: dict[str, Any] | None = None, *,
+                 vehicle=None, seed: int = 0):
         self.name = name
         self.config = self.validate_config(config or {})
+        if self.needs_vehicle and vehicle is None:
+            raise ParamError(f"driver '{name}' ({self.type_name}) needs the virtual vehicle")
+        self.vehicle = vehicle
+        self.seed = seed
         self.opened = False
 
     @classmethod
     def validate_config(cls, config: dict[str, Any]) -> dict[str, Any]:
         """The full config (defaults filled in), or ParamError naming the first bad key."""
+        if not isinstance(config, dict):
+            raise ParamError(f"driver '{cls.type_name}': config must be a table")
         known = {s.name: s for s in cls.config_schema}
         unknown = sorted(set(config) - set(known))
         if unknown:
@@ -87,6 +114,33 @@ class Driver:
     def check_config(cls, config: dict[str, Any]) -> None:
         """Raise ParamError when keys are individually valid but inconsistent."""
 
+    # --- ports ---------------------------------------------------------------------
+    def bind(self, drivers: Mapping[str, Driver]) -> None:
+        """Called once with every driver of the target by name, before any reader or
+        writer is asked for (default: nothing to find)."""
+
+    def reader(self, port: str) -> PortReader:
+        """The reader of input ``port`` (called every tick before the model steps)."""
+        raise DriverError(f"driver '{self.name}' ({self.type_name}) has no input port "
+                          f"{port!r}")
+
+    def writer(self, port: str) -> PortWriter:
+        """The writer of output ``port`` (called every tick after the model steps)."""
+        raise DriverError(f"driver '{self.name}' ({self.type_name}) cannot be written "
+                          f"(port {port!r})")
+
+    def port_number(self, port: str, prefix: str, count: int) -> int:
+        """``"ai2"`` -> 2 for ``prefix`` ``"ai"``, checked against the ``count`` configured."""
+        digits = port[len(prefix):]
+        if not port.startswith(prefix) or not digits.isdigit():
+            raise DriverError(f"driver '{self.name}': port {port!r} should be {prefix}<n>")
+        n = int(digits)
+        if n >= count:
+            raise DriverError(f"driver '{self.name}': port {port!r} is not configured "
+                              f"({count} {prefix} channel{'s' if count != 1 else ''})")
+        return n
+
+    # --- lifecycle -------------------------------------------------------------------
     def open(self) -> None:
         self.opened = True
 
@@ -106,39 +160,3 @@ class Driver:
     def __exit__(self, *exc):
         self.stop()
         self.close()
-
-
-# --- the roles' methods (what the driver layer calls on a back-end of that role) -----
-class AnalogOutput(Protocol):
-    """``analog_out``: converters that drive amplifiers. Called after the model steps."""
-
-    def write_ao(self, channel: int, volts: float) -> float:
-        """Set output ``channel`` (V); returns the voltage really put out (quantised)."""
-
-
-class AnalogInput(Protocol):
-    """``analog_in``: sampled voltages. Called before the model steps."""
-
-    def read_ai(self, channel: int) -> float:
-        """Sample input ``channel``; volts as the converter reads them."""
-
-
-class QuadratureCounter(Protocol):
-    """``counter``: encoder counts. Called before the model steps."""
-
-    def read_counter(self, channel: int) -> int:
-        """The counter register of ``channel`` (counts, signed)."""
-
-
-class Compass(Protocol):
-    """``compass``: the latest heading. Called before the model steps; never blocks."""
-
-    def read(self, t_ns: int | None = None) -> Reading:
-        """Heading in degrees 0-360, with its age."""
-
-
-class Rangefinder(Protocol):
-    """``rangefinder``: a range from a raw sample (an analog input's voltage)."""
-
-    def convert(self, volts: float, age_s: float = 0.0) -> Reading:
-        """Range in metres, flagged invalid for dropouts and out-of-range values."""

@@ -44,8 +44,8 @@ class SerialCompass(Driver):
             raise ParamError(f"driver '{cls.type_name}': baud {config['baud']} is not one of "
                              f"{', '.join(map(str, BAUDS))}")
 
-    def __init__(self, name, config=None, clock_ns=time.monotonic_ns):
-        super().__init__(name, config)
+    def __init__(self, name, config=None, *, clock_ns=time.monotonic_ns, **kw):
+        super().__init__(name, config, **kw)
         self._clock = clock_ns
         self.parser = HeadingParser(self.config["require_checksum"])
         cal = self.config["calibration"]
@@ -91,6 +91,12 @@ class SerialCompass(Driver):
                 self._count += 1
                 # One tuple assignment: the loop thread sees old or new, never half.
                 self._latest = (self.calibration.correct(r.heading_deg), now, self._count)
+
+    def reader(self, port: str):
+        """``heading`` (or no port): the latest heading, deg 0-360, with its age."""
+        if port not in ("", "heading"):
+            raise DriverError(f"compass '{self.name}': ports are heading (the default)")
+        return lambda tick: self.read()
 
     def read(self, t_ns: int | None = None) -> Reading:
         """The latest heading (deg, 0-360) and its age; called from the loop, never blocks."""

@@ -9,9 +9,9 @@ from auvrig.shared.errors import ParamError
 from auvrig.shared.plugins import load_registry
 
 from .altimeter import AnalogAltimeter
-from .base import Driver
+from .base import ROLES, Driver
 from .compass import SerialCompass
-from .sim_devices import SimCompass
+from .sim_compass import SimCompass
 from .sim_pc104 import SimPc104
 
 BUILTINS: tuple[type[Driver], ...] = (SerialCompass, AnalogAltimeter, SimCompass, SimPc104)
@@ -24,7 +24,12 @@ _BROKEN: dict[str, str] = {}
 @lru_cache(maxsize=1)
 def drivers() -> dict[str, type[Driver]]:
     """Every driver back-end by type name: built-ins, then entry-point plugins."""
-    return load_registry(entry_points(group=ENTRY_POINT_GROUP), Driver, BUILTINS, _BROKEN)
+    reg = load_registry(entry_points(group=ENTRY_POINT_GROUP), Driver, BUILTINS, _BROKEN)
+    for name, cls in list(reg.items()):
+        if cls.role not in ROLES:  # a back-end says what kind of device it is
+            _BROKEN[name] = f"role {cls.role!r} is not one of {', '.join(ROLES)}"
+            del reg[name]
+    return reg
 
 
 def driver_type(name: str) -> type[Driver]:

@@ -10,8 +10,8 @@ in the config::
     ai = [{ signal = "range_m", volts_per_unit = 0.2, noise_v = 0.001 }]
     counters = [{ signal = "prop_counts" }, { signal = "fin_meas_rad", counts_per_unit = 572.96 }]
 
-A real card's back-end has the same channel methods (``write_ao``,
-``read_ai``, ``read_counter``) and no vehicle.
+A real card's back-end has the same ports (``ao<n>``, ``ai<n>``, ``ctr<n>``) and
+no vehicle. The analog inputs' noise is seeded by the run's seed.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 
 from auvrig.shared.errors import ParamError
 
-from .base import Driver
+from .base import Driver, Reading
 from .daq import ADC16, RANGES, Converter, QuadratureCounter
 
 
@@ -51,47 +51,62 @@ def _channels(value, keys: dict[str, Any], what: str) -> list[dict[str, Any]]:
 class SimPc104(Driver):
     type_name = "sim-pc104"
     role = "daq"
-    roles = ("analog_out", "analog_in", "counter")
     summary = "simulated PC104 DAQ: 12-bit AO, 16-bit AI, counters; the virtual vehicle behind"
+    needs_vehicle = True
 
-    def __init__(self, name: str, config: dict[str, Any] | None = None, vehicle=None,
-                 seed: int = 0):
-        self.name = name
-        cfg = dict(config or {})
-        unknown = sorted(set(cfg) - {"ao", "ai", "counters"})
+    @classmethod
+    def validate_config(cls, config: dict[str, Any]) -> dict[str, Any]:
+        """Channel tables: ``ao`` (span), ``ai`` (volts_per_unit, offset_v, noise_v),
+        ``counters`` (counts_per_unit), each naming the vehicle ``signal`` it is wired to."""
+        if not isinstance(config, dict):
+            raise ParamError("driver 'sim-pc104': config must be a table")
+        unknown = sorted(set(config) - {"ao", "ai", "counters"})
         if unknown:
             raise ParamError(f"driver 'sim-pc104': unknown config key '{unknown[0]}'")
-        self.ao = _channels(cfg.get("ao", []), {"span": "+-10"}, "ao")
-        for ch in self.ao:
+        ao = _channels(config.get("ao", []), {"span": "+-10"}, "ao")
+        for ch in ao:
             if ch["span"] not in RANGES:
                 raise ParamError(f"driver 'sim-pc104': span {ch['span']!r} is not one of "
                                  f"{', '.join(RANGES)}")
-            ch["dac"] = Converter(12, ch["span"])
-        self.ai = _channels(cfg.get("ai", []), {"volts_per_unit": 1.0, "offset_v": 0.0,
-                                                "noise_v": 0.0}, "ai")
-        self.counters = _channels(cfg.get("counters", []), {"counts_per_unit": 1.0},
-                                  "counters")
-        self.config = cfg
-        self.vehicle = vehicle
-        self.rng = np.random.default_rng(seed)
+        ai = _channels(config.get("ai", []), {"volts_per_unit": 1.0, "offset_v": 0.0,
+                                              "noise_v": 0.0}, "ai")
+        counters = _channels(config.get("counters", []), {"counts_per_unit": 1.0}, "counters")
+        return {"ao": ao, "ai": ai, "counters": counters}
+
+    def __init__(self, name: str, config: dict[str, Any] | None = None, **kw):
+        super().__init__(name, config, **kw)
+        self.ao = self.config["ao"]
+        self.ai = self.config["ai"]
+        self.counters = self.config["counters"]
+        self._dacs = [Converter(12, ch["span"]) for ch in self.ao]
+        # The run's seed: the same run gives the same noise; another seed, other noise.
+        self.rng = np.random.default_rng(int(self.seed))
         self._counter = QuadratureCounter(cpr=1, bits=32)
-        self.opened = False
 
     def open(self) -> None:
-        if self.vehicle is None:
-            raise ParamError(f"driver '{self.name}' (sim-pc104) needs the virtual vehicle")
         for ch in self.ao:
             self.vehicle.set(ch["signal"], 0.0)  # raises if the signal is no vehicle input
         for ch in (*self.ai, *self.counters):
             self.vehicle.get(ch["signal"])
         self.opened = True
 
+    # --- ports: ``ao<n>`` out (V), ``ai<n>`` in (V), ``ctr<n>`` in (counts) ---------------
+    def reader(self, port: str):
+        if port.startswith("ctr"):
+            n = self.port_number(port, "ctr", len(self.counters))
+            return lambda tick: Reading(float(self.read_counter(n)), 0.0)
+        n = self.port_number(port, "ai", len(self.ai))
+        return lambda tick: Reading(self.read_ai(n), 0.0)
+
+    def writer(self, port: str):
+        n = self.port_number(port, "ao", len(self.ao))
+        return lambda volts: self.write_ao(n, volts)
+
     # --- the card's channels (same methods as a real card's back-end) -------------
     def write_ao(self, channel: int, volts: float) -> float:
         """Set an analog output; returns the voltage the DAC really puts out."""
-        ch = self.ao[channel]
-        out = ch["dac"].quantise(volts)
-        self.vehicle.set(ch["signal"], out)
+        out = self._dacs[channel].quantise(volts)
+        self.vehicle.set(self.ao[channel]["signal"], out)
         return out
 
     def read_ai(self, channel: int) -> float:

@@ -19,7 +19,6 @@ import click
 
 from auvrig.shared import __version__
 from auvrig.shared.errors import AuvrigError
-from auvrig.shared.params import parse_text_value
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -51,7 +50,8 @@ json_option = click.option("--json", "json_out", metavar="FILE",
 
 
 def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict[str, Any]:
-    """``NAME=VALUE`` strings to typed values, using the model's parameter schema."""
+    """``NAME=VALUE`` strings to checked values, by the model's parameter table;
+    ``--scale`` items to factors (NAME may be a glob)."""
     out: dict[str, Any] = {}
     for item in items:
         name, sep, text = item.partition("=")
@@ -64,11 +64,7 @@ def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict
             except ValueError:
                 raise AuvrigError(f"--scale {item!r}: factor must be a number") from None
             continue
-        block, _, pname = name.rpartition(".")
-        pspec = spec.block(block).cls.param_spec(pname) if block else None
-        if pspec is None:
-            raise AuvrigError(f"{what} {item!r}: name must look like block.param")
-        out[name] = parse_text_value(pspec, text)
+        out[name] = spec.parameters.parse_text(name, text)
     return out
 
 
@@ -133,7 +129,7 @@ def sim(model, duration, sets, scales, seed, out, plot, json_out):
 def _figure(log_path, fig_path):
     from auvrig.shared.runlog import read_run
 
-    from .report import is_pool_run, pool_figure, signals_figure
+    from .figures import is_pool_run, pool_figure, signals_figure
 
     log = read_run(log_path)
     return pool_figure(log, fig_path) if is_pool_run(log) else signals_figure(log, fig_path)
@@ -147,8 +143,8 @@ def report(run, fig, json_out):
     """Draw a figure of a run log (pool runs: track, heading, fin, range)."""
     from auvrig.shared.runlog import read_run
 
-    from .metrics import pool_metrics
-    from .report import is_pool_run
+    from .figures import is_pool_run
+    from .pool import pool_metrics
 
     fig = fig or str(Path(run).with_suffix(".png"))
     path = _figure(run, fig)
@@ -372,24 +368,16 @@ def param_set(ctx, pairs, json_out):
     """Set one or many parameters atomically at the next tick boundary."""
     if len(pairs) % 2:
         raise AuvrigError("param set takes NAME VALUE pairs")
+    from auvrig.shared.model import ParamTable
+
     with _target(ctx) as t:
-        schema = {r["name"]: r for r in t.params()}
-        values = {}
-        for name, text in zip(pairs[::2], pairs[1::2], strict=True):
-            if name not in schema:
-                raise AuvrigError(f"target '{t.name}' has no parameter '{name}'")
-            values[name] = _typed(schema[name], text)
+        table = ParamTable.from_rows(t.params(), f"target '{t.name}'")
+        values = {name: table.parse_text(name, text)
+                  for name, text in zip(pairs[::2], pairs[1::2], strict=True)}
         tick = t.set_params(values)
     when = f"at tick {tick}" if tick is not None else "(not running: from the next start)"
     click.echo(f"set {', '.join(values)} {when}", err=json_out == "-")
     emit_json(json_out, {"tick": tick, "values": values})
-
-
-def _typed(row, text):
-    from auvrig.shared.params import ParamSpec
-
-    spec = ParamSpec(name=row["name"], type=row["type"], default=row["default"])
-    return parse_text_value(spec, text)
 
 
 @param.command("dump")
@@ -409,11 +397,14 @@ def param_dump(ctx, file):
 def param_load(ctx, file, json_out):
     """Apply the values of FILE that differ from the running ones (one atomic set)."""
     with _target(ctx) as t:
-        changes = t.diff(file)
-        tick = t.load_params(file)
-    click.echo(f"applied {len(changes)} changes" + (f" at tick {tick}" if tick else ""),
-               err=json_out == "-")
-    emit_json(json_out, {"tick": tick, "changes": changes})
+        done = t.load_params(file)
+    msg = f"applied {len(done.applied)} changes" + (f" at tick {done.tick}" if done.tick else "")
+    if done.skipped_read_only:
+        msg += (f"; skipped {len(done.skipped_read_only)} read-only: "
+                + ", ".join(done.skipped_read_only))
+    click.echo(msg, err=json_out == "-")
+    emit_json(json_out, {"tick": done.tick, "applied": done.applied,
+                         "skipped_read_only": done.skipped_read_only})
 
 
 @param.command("diff")
@@ -532,7 +523,7 @@ def sysid_damping(table, axis, plot, json_out):
                    f"[{lq[quad + '_ci95'][0]:.4f}, {lq[quad + '_ci95'][1]:.4f}]")
         click.echo(f"the data support: {r['supported']} (F test p = {r['f_test_p']:.3g})")
     if plot:
-        from .report import damping_figure
+        from .figures import damping_figure
 
         r["figure"] = str(damping_figure(cols["speed"], cols["force"], r, plot))
     emit_json(json_out, r)
@@ -611,7 +602,7 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
             click.echo(f"  {100 * w['share']:4.0f} % of the gap in {w['t0_s']:.1f}-"
                        f"{w['t1_s']:.1f} s ({w['regime']})")
     if plot:
-        from .report import compare_figure
+        from .figures import compare_figure
 
         r["figure"] = str(compare_figure(run, sim, plot))
     emit_json(json_out, r)
@@ -660,7 +651,7 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
             raise AuvrigError(f"cannot write {write_model}: {exc.strerror}") from None
         r["model_file"] = str(write_model)
     if report_dir:
-        from .report import compare_figure, residuals_figure
+        from .figures import compare_figure, residuals_figure
 
         d = Path(report_dir)
         d.mkdir(parents=True, exist_ok=True)

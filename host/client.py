@@ -19,6 +19,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,16 @@ CHUNK_BYTES = 4 << 20
 
 class Unreachable(AuvrigError):
     """No target answered within the timeout."""
+
+
+@dataclass(frozen=True)
+class ParamLoad:
+    """What ``param load`` did: the values set (at ``tick``; None when nothing
+    runs or nothing changed) and the read-only ones it left as they were."""
+
+    tick: int | None
+    applied: dict[str, Any]
+    skipped_read_only: list[str]
 
 
 class Target:
@@ -180,17 +191,20 @@ class Target:
                 out.append({"name": name, "file": value, "running": running[name]})
         return out
 
-    def load_params(self, path: str | Path) -> int | None:
+    def load_params(self, path: str | Path) -> ParamLoad:
         """Apply a dump's values that differ from the running ones, in one atomic set.
 
-        Read-only parameters are skipped (a dump holds them too); names the
-        target does not know are sent, so the target refuses the set whole.
+        Read-only parameters are skipped (a dump holds them too) and reported as
+        such; names the target does not know are sent, so the target refuses the
+        set whole.
         """
         rows = self.params()
         read_only = {row["name"] for row in rows if not row["tunable"]}
-        changed = {d["name"]: d["file"] for d in self.diff(path, rows)
-                   if d["name"] not in read_only}
-        return self.set_params(changed) if changed else None
+        diffs = self.diff(path, rows)
+        applied = {d["name"]: d["file"] for d in diffs if d["name"] not in read_only}
+        skipped = [d["name"] for d in diffs if d["name"] in read_only]
+        tick = self.set_params(applied) if applied else None
+        return ParamLoad(tick=tick, applied=applied, skipped_read_only=skipped)
 
     # --- live signals --------------------------------------------------------------
     def watch(self, signals: list[str], callback: Callable[[dict[str, Any]], None],

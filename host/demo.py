@@ -29,8 +29,8 @@ from typing import Any
 from auvrig.shared.model import load_model
 from auvrig.shared.runlog import read_run
 
-from .metrics import pool_metrics
-from .report import pool_figure, signals_figure
+from .figures import pool_figure, signals_figure
+from .pool import pool_metrics
 
 TUNED = ("fin_ctrl.K", 1.5)
 

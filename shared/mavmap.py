@@ -50,7 +50,7 @@ def param_ids(names: list[str]) -> dict[str, str]:
 
 def to_wire(spec, value: Any, choices: tuple[str, ...] = ()) -> float:
     """A parameter value as the REAL32 MAVLink carries (see the module doc);
-    ``choices``: what a str parameter may be (``Block.choices``)."""
+    ``choices``: what a str parameter may be (``ParamTable.choices``)."""
     if spec.type == "str":
         return float(list(choices).index(value)) if value in choices else -1.0
     return float(value)
@@ -84,17 +84,6 @@ def from_wire(spec, value: float, choices: tuple[str, ...] = ()) -> Any:
 def wire_able(spec, choices: tuple[str, ...] = ()) -> bool:
     """Whether a parameter has a MAVLink form (free-text strings do not)."""
     return spec.type != "str" or bool(choices)
-
-
-def model_choices(model, name: str, values: dict[str, Any] | None = None) -> tuple[str, ...]:
-    """``Block.choices`` of ``block.param`` in ``model``, given current ``values``."""
-    block, _, pname = name.rpartition(".")
-    b = model.block(block)
-    p = dict(b.params)
-    for k, v in (values or {}).items():
-        if k.startswith(block + ".") and k.rpartition(".")[0] == block:
-            p[k.rpartition(".")[2]] = v
-    return b.cls.choices(pname, p)
 
 
 @dataclass(frozen=True)

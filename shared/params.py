@@ -104,6 +104,20 @@ class ParamSpec:
             rel = "below" if self.max_open else "at most"
             raise ParamError(f"{label}: {value:g}{unit} out of bounds, must be {rel} {self.max:g}")
 
+    @classmethod
+    def from_dict(cls, name: str, d: dict[str, Any]) -> ParamSpec:
+        """The inverse of :meth:`as_dict` (a row a target sent); unknown keys are ignored."""
+        try:
+            return cls(name=name, type=str(d.get("type", "float")), default=d.get("default"),
+                       min=d.get("min"), max=d.get("max"), units=str(d.get("units", "")),
+                       tunable=bool(d.get("tunable", True)), doc=str(d.get("doc", "")),
+                       min_open=bool(d.get("min_open", False)),
+                       max_open=bool(d.get("max_open", False)),
+                       choices=tuple(d.get("choices", ())),
+                       per_vehicle=bool(d.get("per_vehicle", True)))
+        except (TypeError, ValueError) as exc:
+            raise ParamError(f"parameter '{name}': bad schema: {exc}") from None
+
     def as_dict(self) -> dict[str, Any]:
         """A JSON-ready description (for ``param list`` and the docs)."""
         return {
@@ -115,6 +129,8 @@ class ParamSpec:
             "tunable": self.tunable,
             "per_vehicle": self.per_vehicle,
             "doc": self.doc,
+            **({"min_open": True} if self.min_open else {}),
+            **({"max_open": True} if self.max_open else {}),
             **({"choices": list(self.choices)} if self.choices else {}),
         }
 

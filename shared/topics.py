@@ -54,14 +54,3 @@ def key(target: str, topic: str) -> str:
     return f"{PREFIX}/{target}/{topic}"
 
 
-def all_targets(topic: str) -> str:
-    """A key expression matching ``topic`` of every target."""
-    if topic not in TOPICS:
-        raise KeyError(f"no topic '{topic}'")
-    return f"{PREFIX}/*/{topic}"
-
-
-def target_of(key_expr: str) -> str:
-    """The target name in a full key."""
-    parts = str(key_expr).split("/")
-    return parts[1] if len(parts) > 2 and parts[0] == PREFIX else ""

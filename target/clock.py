@@ -32,9 +32,15 @@ class MonotonicClock:
     ``spin_us`` before the deadline, then spins, which trades a little CPU for
     a wake-up latency well below the OS sleep granularity. ``t0`` is fixed on
     the first call. ``time_ns`` and ``sleep`` are injectable for tests.
+    ``wake`` (a ``threading.Event``) cuts a wait short: a stop request is
+    seen within :attr:`WAKE_CHECK_S`, however long the period.
     """
 
-    def __init__(self, rate_hz: float, spin_us: float = 200.0, time_ns=None, sleep=None):
+    #: a sleep is split into slices this long, so a set ``wake`` is seen soon
+    WAKE_CHECK_S = 0.02
+
+    def __init__(self, rate_hz: float, spin_us: float = 200.0, time_ns=None, sleep=None,
+                 wake=None):
         import time as _time
 
         self.rate_hz = rate_hz
@@ -42,6 +48,7 @@ class MonotonicClock:
         self.spin_ns = int(spin_us * 1000)
         self._now = time_ns or _time.monotonic_ns
         self._sleep = sleep or _time.sleep
+        self._wake = wake
         self.t0_ns: int | None = None
 
     def tick_time_ns(self, tick: int) -> int:
@@ -52,14 +59,19 @@ class MonotonicClock:
             self.t0_ns = self._now()
         return self.t0_ns + self.tick_time_ns(tick)
 
-    def wait_for(self, tick: int) -> float:
-        """Block until ``tick`` is due; return how late the wake-up was (us)."""
+    def wait_for(self, tick: int) -> float | None:
+        """Block until ``tick`` is due; return how late the wake-up was (us), or None
+        when ``wake`` was set before the tick came due (the tick is not run)."""
         deadline = self.deadline_ns(tick)
         now = self._now()
         early = deadline - now - self.spin_ns
-        if early > 0:
-            self._sleep(early / 1e9)
+        wake = self._wake
+        while early > 0:
+            self._sleep(min(early / 1e9, self.WAKE_CHECK_S) if wake is not None else early / 1e9)
+            if wake is not None and wake.is_set():
+                return None
             now = self._now()
+            early = deadline - now - self.spin_ns
         while now < deadline:
             now = self._now()
         return (now - deadline) / 1000.0

@@ -174,7 +174,9 @@ class Run:
             queue.append((tick, t_ns, tel_sigs, gather(signals)))
 
         every = max(1, round(spec.rate_hz / cfg.telemetry_hz))
-        self.loop = Loop(self.engine, MonotonicClock(spec.rate_hz, cfg.spin_us), self.log,
+        self.stop_flag = threading.Event()
+        clock = MonotonicClock(spec.rate_hz, cfg.spin_us, wake=self.stop_flag)
+        self.loop = Loop(self.engine, clock, self.log,
                          log_signals=log_signals,
                          policy=OverrunPolicy(cfg.max_overruns, cfg.grace_ticks,
                                               cfg.overrun_action),
@@ -182,7 +184,6 @@ class Run:
                          telemetry_every=every, io=self.io)
         if self.io is not None:
             self.io.on_event = lambda k, t, kind, d: self.loop.event(k, t, kind, **d)
-        self.stop_flag = threading.Event()
         self.thread = threading.Thread(target=self._main, name=f"loop-{spec.name}",
                                        daemon=True)
         self.ended = threading.Event()
@@ -216,6 +217,7 @@ class Run:
             loop.event(loop.tick, 0, "fault", error=self.stop_reason,
                        trace=traceback.format_exc(limit=3))
         finally:
+            loop.drop_pending()  # sets that never took effect are refused, not waited for
             if self.io is not None:
                 with contextlib.suppress(Exception):
                     self.io.stop()  # outputs to their safe values
@@ -253,13 +255,21 @@ class Run:
         except OSError:
             pass  # a full disk: the run goes on; the manifest is rewritten at the end
 
-    def stop(self, timeout_s: float = 30.0) -> None:
+    def request_stop(self) -> None:
+        """Ask the loop to end; it wakes from its sleep and finishes within a tick."""
         self.stop_flag.set()
-        self.thread.join(timeout_s)
+
+    def stop(self, timeout_s: float = 30.0) -> bool:
+        """Request the stop and wait for the run to end (log closed); whether it did."""
+        self.request_stop()
+        return self.ended.wait(timeout_s)
 
 
 class Daemon:
     """A target: one Zenoh session, one model at a time, runs logged to ``log_dir``."""
+
+    #: how long ``q/stop`` waits for the run to end before it answers "still stopping"
+    STOP_WAIT_S = 10.0
 
     def __init__(self, cfg: DaemonConfig):
         cfg.check()
@@ -275,7 +285,10 @@ class Daemon:
         self.latest_telemetry: dict[str, Any] | None = None
         self.mavlink = None
         self.event_queue: deque = deque(maxlen=10_000)
+        # Guards spec/store/run/last_run. Held only for bookkeeping, never while a run
+        # is built or joined, so status, telemetry and sets never wait behind a stop.
         self._lock = threading.RLock()
+        self._starting = False
         self._closing = threading.Event()
         self.session = None
 
@@ -308,7 +321,7 @@ class Daemon:
             spec = load_model(cfg.autostart)
             with self._lock:
                 self._load(spec)
-                self._start()
+            self._start()
         self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(fn))
                            for topic, fn in handlers.items()]
         self.queryables.append(s.declare_queryable(T.key(cfg.name, "q/logs/read"),
@@ -341,9 +354,9 @@ class Daemon:
         if self.mavlink is not None:
             self.mavlink.close()
         with self._lock:
-            if self.run is not None:
-                self.run.stop()
-                self.run = None
+            run, self.run = self.run, None
+        if run is not None:
+            run.stop()
         if self.session is not None:
             self.publisher.join(2.0)
             self.session.close()
@@ -424,6 +437,10 @@ class Daemon:
             shown = run or self.last_run
             if run is not None:
                 state = "running"
+            elif self._starting:
+                state = "starting"
+            elif self.last_run is not None and not self.last_run.ended.is_set():
+                state = "stopping"
             elif self.last_run is not None and self.last_run.stop_reason != "stopped":
                 state = "halted" if self.last_run.stop_reason == "halted" else "faulted"
             else:
@@ -463,6 +480,7 @@ class Daemon:
     def _load(self, spec: ModelSpec) -> None:
         if self.run is not None and not self.run.ended.is_set():
             raise AuvrigError(f"model '{self.run.spec.name}' is running; stop it first")
+        self._refuse_while_changing()
         self.spec = spec
         self.store = ParamStore(spec)
         self.run = None
@@ -473,26 +491,50 @@ class Daemon:
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)
                                  or not 0 <= seed < 2**63):
             raise AuvrigError(f"seed must be a non-negative integer, got {seed!r}")
-        with self._lock:
-            run = self._start(seed)
+        run = self._start(seed)
         return {"run": run.run_id, "log_file": str(run.log_path), "seed": run.seed}
 
+    def _refuse_while_changing(self) -> None:
+        """Under the lock: refuse while a run is being built or is still winding down."""
+        if self._starting:
+            raise AuvrigError("a run is starting; try again in a moment")
+        if self.last_run is not None and not self.last_run.ended.is_set():
+            raise AuvrigError(f"run {self.last_run.run_id} is still stopping; try again "
+                              "in a moment")
+
     def _start(self, seed: int | None = None) -> Run:
-        if self.spec is None:
-            raise AuvrigError("no model loaded")
-        if self.run is not None and not self.run.ended.is_set():
-            raise AuvrigError(f"model '{self.spec.name}' is already running")
-        self.run = Run(self, self.spec, self.store, seed)
-        self.run.start()
-        return self.run
+        """Build and start a run. The lock is held to check and to install it, not while
+        the run is built (its log writer process takes a while to come up)."""
+        with self._lock:
+            if self.spec is None:
+                raise AuvrigError("no model loaded")
+            if self.run is not None and not self.run.ended.is_set():
+                raise AuvrigError(f"model '{self.spec.name}' is already running")
+            self._refuse_while_changing()
+            self._starting = True
+            spec, store = self.spec, self.store
+        try:
+            run = Run(self, spec, store, seed)
+            run.start()
+        finally:
+            with self._lock:
+                self._starting = False
+        with self._lock:
+            self.run, self.last_run = run, None
+        return run
 
     def q_stop(self, req):
         with self._lock:
             run = self.run
             if run is None:
                 raise AuvrigError("nothing is running")
-            run.stop()
+            run.request_stop()
             self.last_run, self.run = run, None
+        # Waited for outside the lock: status and telemetry go on meanwhile.
+        if not run.ended.wait(self.STOP_WAIT_S):
+            raise AuvrigError(f"run {run.run_id} is still stopping after {self.STOP_WAIT_S:g} "
+                              "s (a driver or block does not return); status shows when it "
+                              "has stopped, and no new run starts before")
         return {"run": run.run_id, "ticks": run.loop.tick, "overruns": run.loop.overruns}
 
     def _need_model(self) -> ParamStore:
@@ -501,7 +543,7 @@ class Daemon:
         return self.store
 
     def q_params_list(self, req):
-        return {"params": self._need_model().table()}
+        return {"params": self._need_model().table_rows()}
 
     def q_params_set(self, req):
         return self.set_params(req.get("values"), "host")
@@ -512,25 +554,28 @@ class Daemon:
 
         Called from request threads (Zenoh, MAVLink); ParamError rejects it whole.
         """
-        store = self._need_model()
         with self._lock:
+            store = self._need_model()
+            if self._starting:
+                raise AuvrigError("a run is starting; try again in a moment")
             run = self.run if self.run is not None and not self.run.ended.is_set() else None
             if run is None:  # not running: the values (read-only ones too) hold from next start
-                values = store.validate(values, running=False)
-                store.commit(values)
-                return {"tick": None, "values": values}
-        values = store.validate(values)
-        applied = threading.Event()
-        at: list[int] = []
+                return {"tick": None, "values": store.set_idle(values)}
+            applied = threading.Event()
+            at: list[int | None] = []
 
-        def done(tick):
-            store.commit(values)
-            at.append(tick)
-            applied.set()
+            def on_applied(tick: int | None) -> None:
+                at.append(tick)
+                applied.set()
 
-        run.loop.submit_params(values, source, done)
+            # Validated against the values as they will be, and queued, under one lock.
+            values = store.submit(values,
+                                  lambda v, done: run.loop.submit_params(v, source, done),
+                                  on_applied)
         if not applied.wait(5.0):
             raise AuvrigError("the loop did not reach a tick boundary within 5 s")
+        if at[0] is None:
+            raise AuvrigError("the run stopped before the set took effect; nothing changed")
         return {"tick": at[0], "values": values}
 
     def q_signals(self, req):

@@ -34,8 +34,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from auvrig.drivers.altimeter import AnalogAltimeter
-from auvrig.drivers.base import Driver, Reading
+from auvrig.drivers.base import Driver, DriverError
 from auvrig.drivers.registry import driver_type
 from auvrig.drivers.vehicle import VirtualVehicle
 from auvrig.shared.errors import ParamError
@@ -74,6 +73,8 @@ class Channel:
             v = getattr(ch, key)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ParamError(f"channel '{ch.signal}': {key} must be a finite number")
+        if ch.scale == 0:  # a write divides by it: the device value would be infinite
+            raise ParamError(f"channel '{ch.signal}': scale must not be 0")
         if ch.timeout_s <= 0:
             raise ParamError(f"channel '{ch.signal}': timeout_s must be above 0")
         if not isinstance(ch.safe_feedback, str):
@@ -88,7 +89,12 @@ class Channel:
 
 
 class DriverIO:
-    """Built per run from the target config; owns the drivers and the virtual vehicle."""
+    """Built per run from the target config; owns the drivers and the virtual vehicle.
+
+    Knows no back-end by type: each channel's driver gives the reader or writer
+    of its port (:meth:`Driver.reader`, :meth:`Driver.writer`), and a simulated
+    back-end says it needs the virtual vehicle (:attr:`Driver.needs_vehicle`).
+    """
 
     def __init__(self, spec: ModelSpec, engine: Engine, drivers_cfg: list[dict],
                  channels_cfg: list[dict], seed: int = 0, on_event=None):
@@ -96,16 +102,27 @@ class DriverIO:
         self.on_event = on_event or (lambda *a: None)
         self.channels = [Channel.from_table(c) for c in channels_cfg]
         names = {c.signal for c in self.channels}
-        needs_vehicle = any(d.get("type", "").startswith("sim-") for d in drivers_cfg)
-        self.vehicle = VirtualVehicle(spec, seed) if needs_vehicle else None
-        self.drivers: dict[str, Driver] = {}
+        classes: dict[str, tuple[type[Driver], dict]] = {}
         for d in drivers_cfg:
+            if not isinstance(d, dict):
+                raise ParamError("a [[driver]] must be a table")
+            unknown = sorted(set(d) - {"name", "type", "config"})
+            if unknown:
+                raise ParamError(f"driver {d.get('name')!r}: unknown key '{unknown[0]}'")
             name, typ = d.get("name"), d.get("type")
             if not isinstance(name, str) or not isinstance(typ, str):
                 raise ParamError("a [[driver]] needs a 'name' and a 'type'")
-            cls = driver_type(typ)
-            kw = {"vehicle": self.vehicle} if typ.startswith("sim-") else {}
-            self.drivers[name] = cls(name, d.get("config", {}), **kw)
+            if name in classes:
+                raise ParamError(f"driver name '{name}' is used twice")
+            classes[name] = (driver_type(typ), d.get("config", {}))
+        needs_vehicle = any(cls.needs_vehicle for cls, _ in classes.values())
+        self.vehicle = VirtualVehicle(spec, seed) if needs_vehicle else None
+        self.drivers: dict[str, Driver] = {
+            name: cls(name, config, vehicle=self.vehicle if cls.needs_vehicle else None,
+                      seed=seed)
+            for name, (cls, config) in classes.items()}
+        for drv in self.drivers.values():
+            drv.bind(self.drivers)
         inputs, outputs = set(engine.boundary_in), set(engine.boundary_out)
         # health blocks' outputs are set from their channel's freshness, not read
         health = {sig: b.params["signal"] for b in spec.blocks if b.type == "health"
@@ -122,10 +139,10 @@ class DriverIO:
         if missing:
             raise ParamError(f"model signal '{missing[0]}' crosses to the vehicle but no "
                              "[[channel]] binds it")
-        self.inputs = [(c, engine.index[c.signal], self._reader(c)) for c in self.channels
-                       if c.signal in inputs]
-        self.outputs = [(c, engine.index[c.signal], self._writer(c)) for c in self.channels
-                        if c.signal in outputs]
+        self.inputs = [(c, engine.index[c.signal], self._port(c, "reader"))
+                       for c in self.channels if c.signal in inputs]
+        self.outputs = [(c, engine.index[c.signal], self._port(c, "writer"))
+                        for c in self.channels if c.signal in outputs]
         for c, _, _ in self.outputs:
             if c.safe_feedback and c.safe_feedback not in inputs:
                 raise ParamError(f"channel '{c.signal}': safe_feedback '{c.safe_feedback}' "
@@ -144,57 +161,17 @@ class DriverIO:
                               and s not in engine.boundary_in])
         self.failsafe = False
         self.stale: set[str] = set()
-        self._tick_cache: dict[str, Reading] = {}
 
     @staticmethod
     def _vehicle_written(spec) -> set[str]:
         return {sig for b in spec.blocks if b.side == "vehicle" for sig in b.outputs.values()}
 
-    def _port(self, c: Channel, prefix: str) -> int:
-        if not c.port.startswith(prefix) or not c.port[len(prefix):].isdigit():
-            raise ParamError(f"channel '{c.signal}': port {c.port!r} should be {prefix}<n>")
-        return int(c.port[len(prefix):])
-
-    def _reader(self, c: Channel):
-        drv = self.drivers[c.driver]
-        if drv.role == "compass":
-            return drv.read
-        if isinstance(drv, AnalogAltimeter):
-            src, _, port = drv.config_source().partition(".")
-            daq = self.drivers.get(src)
-            if daq is None:
-                raise ParamError(f"altimeter '{drv.name}': no driver '{src}' for its input")
-            ai = self._port(Channel(c.signal, src, port), "ai")
-
-            def sample():  # one conversion per tick, shared by its range and detect ports
-                if drv.name not in self._tick_cache:
-                    self._tick_cache[drv.name] = drv.convert(daq.read_ai(ai))
-                return self._tick_cache[drv.name]
-
-            def detect():  # the TTL-like obstacle line, with hysteresis
-                r = sample()
-                return Reading(1.0 if drv.obstacle else 0.0, r.age_s, True, r.count)
-
-            if c.port == "detect":
-                return detect
-            if c.port not in ("", "range"):
-                raise ParamError(f"channel '{c.signal}': altimeter ports are range, detect")
-            return sample
-        if drv.role == "daq":
-            if c.port.startswith("ctr"):
-                n = self._port(c, "ctr")
-                return lambda: Reading(float(drv.read_counter(n)), 0.0)
-            n = self._port(c, "ai")
-            return lambda: Reading(drv.read_ai(n), 0.0)
-        raise ParamError(f"channel '{c.signal}': driver '{c.driver}' ({drv.type_name}) "
-                         "cannot be read")
-
-    def _writer(self, c: Channel):
-        drv = self.drivers[c.driver]
-        if drv.role != "daq":
-            raise ParamError(f"channel '{c.signal}': driver '{c.driver}' cannot be written")
-        n = self._port(c, "ao")
-        return lambda v: drv.write_ao(n, v)
+    def _port(self, c: Channel, kind: str):
+        """The driver's reader or writer for the channel's port; errors name the channel."""
+        try:
+            return getattr(self.drivers[c.driver], kind)(c.port)
+        except DriverError as exc:
+            raise ParamError(f"channel '{c.signal}': {exc}") from None
 
     # --- lifecycle -------------------------------------------------------------
     def open(self) -> None:
@@ -210,7 +187,7 @@ class DriverIO:
             d.start()
         deadline = time.monotonic() + first_reading_s
         while time.monotonic() < deadline:
-            if all(read().valid for _, _, read in self.inputs):
+            if all(read(-1).valid for _, _, read in self.inputs):  # -1: before tick 0
                 return
             time.sleep(0.005)
 
@@ -225,12 +202,11 @@ class DriverIO:
     # --- every tick ------------------------------------------------------------------
     def read(self, tick: int, t_ns: int) -> None:
         sig = self.engine.signals
-        self._tick_cache.clear()
         if self.vehicle is not None:
             self.vehicle.sense()
         stale_now = set()
         for c, idx, read in self.inputs:
-            r = read()
+            r = read(tick)
             if r.stale(c.timeout_s):
                 stale_now.add(c.signal)
             else:

@@ -21,6 +21,7 @@ lock under the GIL. The clock is injected, so tests step time.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -34,8 +35,9 @@ from auvrig.shared.model import Engine
 from .stats import RollingStats
 
 
-class DriverIO(Protocol):
-    """The driver side of a tick (the driver back-ends bind model channels to it)."""
+class TickIO(Protocol):
+    """The driver side of a tick (:class:`auvrig.target.io.DriverIO` is the one the target
+    uses): ``read`` before the model steps, ``write`` after it."""
 
     def read(self, tick: int, t_ns: int) -> None: ...
     def write(self, tick: int, t_ns: int) -> None: ...
@@ -80,7 +82,7 @@ class Loop:
                  policy: OverrunPolicy | None = None,
                  on_event: Callable[[int, int, str, dict], None] | None = None,
                  telemetry: Callable[[int, int], None] | None = None, telemetry_every: int = 0,
-                 io: DriverIO | None = None):
+                 io: TickIO | None = None):
         self.engine = engine
         self.io = io
         self.clock = clock
@@ -98,6 +100,9 @@ class Loop:
         self.telemetry_every = telemetry_every
         self.period_us = 1e6 / spec.rate_hz
         self._pending: deque = deque()
+        # Taken by submitters and by drop_pending only, never by the loop per tick.
+        self._submit_lock = threading.Lock()
+        self._closed = False
         self.tick = 0
         self.tet = RollingStats()
         self.wake = RollingStats()
@@ -110,9 +115,25 @@ class Loop:
                       done: Callable[[int], None] | None = None) -> None:
         """Queue already-validated changes for the next tick boundary.
 
-        ``done(tick)`` is called from the loop thread once they took effect.
+        ``done(tick)`` is called from the loop thread once they took effect, and
+        ``done(None)`` if the loop ended first (:meth:`drop_pending`).
         """
-        self._pending.append((dict(values), source, done))
+        with self._submit_lock:
+            if self._closed:
+                if done is not None:
+                    done(None)
+                return
+            self._pending.append((dict(values), source, done))
+
+    def drop_pending(self) -> None:
+        """After the last tick: refuse what is still queued (``done(None)``) and any later
+        submission, so no caller waits for a tick that will not come."""
+        with self._submit_lock:
+            self._closed = True
+            while self._pending:
+                _values, _source, done = self._pending.popleft()
+                if done is not None:
+                    done(None)
 
     # --- the loop thread ---------------------------------------------------
     def start(self) -> None:
@@ -139,10 +160,6 @@ class Loop:
             if self.on_event is not None:
                 self.on_event(self.tick, 0, "log_stopped", {"reason": str(exc)})
 
-    def run_tick(self) -> None:
-        """Run one tick (waiting for it on the clock first)."""
-        self.run(1)
-
     def run(self, n_ticks: int | None = None, stop=None) -> None:
         """Run ``n_ticks`` ticks (or until ``stop.is_set()``), in the order above.
 
@@ -161,6 +178,8 @@ class Loop:
         k = self.tick
         while (end is None or k < end) and not (stop is not None and stop.is_set()):
             late_us = wait_for(k)
+            if late_us is None:  # woken by a stop request before the tick came due
+                break
             t_ns = tick_time_ns(k)
             t0 = now_ns()
             while pending:

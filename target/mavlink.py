@@ -55,7 +55,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from auvrig.shared.errors import AuvrigError
-from auvrig.shared.mavmap import PwmMap, from_wire, model_choices, param_ids, to_wire, wire_able
+from auvrig.shared.mavmap import PwmMap, from_wire, param_ids, to_wire, wire_able
 
 LOG_CHUNK = 90
 FTP_NAK = 129
@@ -288,15 +288,15 @@ class MavlinkEndpoint:
             return [], {}
         values = store.values_now()
         rows = []
-        for r in store.table():
-            choices = model_choices(store.spec, r["name"], values)
-            if wire_able(store.spec.param_spec(r["name"]), choices):
+        for r in store.table.rows(values):
+            choices = store.table.choices(r["name"], values)
+            if wire_able(store.table.spec(r["name"]), choices):
                 rows.append({**r, "choices": choices})
         return rows, param_ids([r["name"] for r in rows])
 
     def _send_param(self, rows, ids, i: int) -> None:
         r = rows[i]
-        spec = self.daemon.store.spec.param_spec(r["name"])
+        spec = self.daemon.store.table.spec(r["name"])
         self.mav.param_value_send(ids[r["name"]].encode(),
                                   to_wire(spec, r["value"], r["choices"]),
                                   self.m.MAV_PARAM_TYPE_REAL32, len(rows), i)
@@ -327,7 +327,7 @@ class MavlinkEndpoint:
             self._status_text(f"no parameter {_param_id(msg.param_id)}", 4)
             return
         name = rows[i]["name"]
-        spec = self.daemon.store.spec.param_spec(name)
+        spec = self.daemon.store.table.spec(name)
         try:
             value = from_wire(spec, float(msg.param_value), rows[i]["choices"])
             self.daemon.set_params({name: value}, "mavlink")

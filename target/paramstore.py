@@ -1,77 +1,86 @@
-"""The target's parameter store: the running values, checked against each block's schema.
+"""The target's parameter store: the values in force, and the sets on their way to the loop.
 
-A set of one or many values is validated whole (name, type, bounds, tunable,
-the block's own consistency rules) against the values in force, then handed
-to the loop, which applies it atomically at the next tick boundary.
+Sets arrive from several threads at once (Zenoh's query callbacks, the
+MAVLink endpoint). Each is validated by the model's
+:class:`~auvrig.shared.model.ParamTable` and, under the same lock, queued for
+the loop, against the values as they will be once every set queued before it
+has applied (:attr:`ParamStore.pending`). So two sets that are each valid but
+together break a block's rule (``out_min = 5`` from one, ``out_max = 3`` from
+the other) cannot both pass: the second sees the first.
 """
 
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import ModelSpec
-from auvrig.shared.model.spec import split_param_name
-
-MAX_VALUES_PER_SET = 1000
 
 
 class ParamStore:
-    """Current parameter values of a loaded model; thread-safe."""
+    """Current parameter values of a loaded model; thread-safe.
+
+    :attr:`values` are what the engine runs with (committed by the loop at a
+    tick boundary); :attr:`pending` are those with every queued set applied.
+    """
 
     def __init__(self, spec: ModelSpec):
         self.spec = spec
+        self.table = spec.parameters
         self._lock = threading.Lock()
-        self.values: dict[str, Any] = {r["name"]: r["value"] for r in spec.param_table()}
+        self.values: dict[str, Any] = dict(self.table.defaults)
+        self.pending: dict[str, Any] = dict(self.values)
 
-    def validate(self, changes: dict[str, Any], running: bool = True) -> dict[str, Any]:
-        """Return the changes coerced to their types, or raise ParamError for the first fault.
+    def set_idle(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """With nothing running: validate and hold the values (read-only ones too) for
+        the next start. Returns the values coerced; ParamError rejects the set whole."""
+        with self._lock:
+            checked = self._check(changes, running=False)
+            self.values.update(checked)
+            self.pending.update(checked)
+        return checked
 
-        ``running`` says whether a run is in progress: read-only parameters may
-        be set only while none is (they take effect at the next start).
+    def submit(self, changes: dict[str, Any],
+               enqueue: Callable[[dict[str, Any], Callable[[int | None], None]], None],
+               on_applied: Callable[[int | None], None]) -> dict[str, Any]:
+        """While running: validate against the pending values and queue, atomically.
+
+        ``enqueue(values, done)`` hands the set to the loop, which calls
+        ``done(tick)`` once it took effect (``done(None)``: the run ended first).
+        ``on_applied(tick)`` is called after the store has committed it.
         """
+        with self._lock:
+            checked = self._check(changes, running=True)
+            self.pending.update(checked)
+
+            def done(tick: int | None) -> None:
+                with self._lock:
+                    if tick is None:  # dropped with its run: what is pending goes too
+                        self.pending = dict(self.values)
+                    else:
+                        self.values.update(checked)
+                on_applied(tick)
+
+            enqueue(checked, done)
+        return checked
+
+    def _check(self, changes: Any, running: bool) -> dict[str, Any]:
         if not isinstance(changes, dict) or not changes:
             raise ParamError("a parameter set needs at least one NAME VALUE pair")
-        if len(changes) > MAX_VALUES_PER_SET:
-            raise ParamError(f"a parameter set may hold at most {MAX_VALUES_PER_SET} values")
-        out: dict[str, Any] = {}
-        by_block: dict[str, dict[str, Any]] = {}
-        for full, value in changes.items():
-            if not isinstance(full, str):
-                raise ParamError(f"parameter name {full!r} must be a string")
-            block, pname = split_param_name(full)
-            spec = self.spec.block(block).cls.param_spec(pname)
-            if running and not spec.tunable:
-                raise ParamError(f"parameter '{full}' is read-only while the model runs")
-            out[full] = spec.validate(value, f"block '{block}'")
-            by_block.setdefault(block, {})[pname] = out[full]
-        with self._lock:
-            current = dict(self.values)
-        for block, vals in by_block.items():
-            b = self.spec.block(block)
-            merged = {s.name: current[f"{block}.{s.name}"] for s in b.cls.params}
-            merged.update(vals)
-            try:
-                b.cls.check_params(merged)
-            except ParamError as exc:
-                raise ParamError(f"block '{block}': {exc}") from None
-        return out
+        return self.table.check(changes, base=self.pending, running=running)
 
-    def commit(self, changes: dict[str, Any]) -> None:
-        """Record changes the loop has applied."""
+    def reset_pending(self) -> None:
+        """A run ended: sets it never applied are gone."""
         with self._lock:
-            self.values.update(changes)
+            self.pending = dict(self.values)
 
     def values_now(self) -> dict[str, Any]:
         """A copy of the values in force (a new run starts from these)."""
         with self._lock:
             return dict(self.values)
 
-    def table(self) -> list[dict[str, Any]]:
-        with self._lock:
-            current = dict(self.values)
-        rows = self.spec.param_table()
-        for r in rows:
-            r["value"] = current[r["name"]]
-        return rows
+    def table_rows(self) -> list[dict[str, Any]]:
+        """Every parameter with its value in force and its schema."""
+        return self.table.rows(self.values_now())

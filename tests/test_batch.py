@@ -96,3 +96,58 @@ def test_keep_steps_only_what_the_kept_signals_need():
         np.testing.assert_array_equal(whole.value(sig), part.value(sig))
     with pytest.raises(ModelError, match="no block writes"):
         Engine(spec, keep=["nonsense"])
+
+
+def _lone_block_model(type_name: str) -> str:
+    """A model of one block of ``type_name`` with defaults, each input fed by a constant."""
+    from auvrig.shared.blocks import block_type
+
+    cls = block_type(type_name)
+    ins, _ = cls.ports(cls.defaults())
+    lines = ["[model]", 'name = "lone"', "rate_hz = 50.0"]
+    for p in ins:
+        lines += ["[[block]]", f'name = "c_{p.name}"', 'type = "constant"',
+                  'side = "controller"', f'outputs = {{ y = "in_{p.name}" }}']
+    wiring = ", ".join(f'{p.name} = "in_{p.name}"' for p in ins)
+    lines += ["[[block]]", 'name = "b"', f'type = "{type_name}"', 'side = "controller"',
+              f"inputs = {{ {wiring} }}"]
+    return "\n".join(lines) + "\n"
+
+
+def test_every_float_parameter_of_every_block_type_batches_or_says_why_not():
+    # Not only the presets' blocks: any block a model may hold. A per-vehicle float
+    # parameter steps with one value per vehicle; the others refuse in one line.
+    from auvrig.shared.blocks import registry
+    from auvrig.shared.model import parse_model
+
+    checked = 0
+    for type_name, cls in sorted(registry().items()):
+        spec = parse_model(_lone_block_model(type_name), f"{type_name}.toml")
+        for ps in cls.params:
+            if ps.type != "float":
+                continue
+            full = f"b.{ps.name}"
+            v = float(spec.param_value(full))
+            lo = ps.min if ps.min is not None else v - 1.0
+            hi = ps.max if ps.max is not None else v + 1.0
+            vals = np.clip(np.array([v, v * 1.1 + 0.01, v * 0.9 + 0.02]),
+                           lo + (1e-6 if ps.min_open else 0.0),
+                           hi - (1e-6 if ps.max_open else 0.0))
+            try:
+                if ps.per_vehicle:
+                    e = Engine(spec, batch=3, batch_params={full: vals})
+                    e.run(30)
+                    for s in e.index:
+                        assert np.shape(e.value(s)) == (3,), (type_name, ps.name, s)
+                else:
+                    with pytest.raises(ParamError, match="cannot differ") as err:
+                        Engine(spec, batch=3, batch_params={full: vals})
+                    assert "\n" not in str(err.value)
+                    Engine(spec, batch=3, batch_params={full: np.full(3, vals[1])}).run(30)
+            except ParamError as exc:  # a block rule refusing a perturbed vehicle: one line
+                assert "vehicle" in str(exc) and "\n" not in str(exc), (type_name, ps.name, exc)
+            except Exception as exc:
+                raise AssertionError(f"{type_name}.{ps.name}: {type(exc).__name__}: {exc}") \
+                    from None
+            checked += 1
+    assert checked > 80

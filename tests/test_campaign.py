@@ -396,3 +396,26 @@ def test_interrupt_then_rerun_resumes(tmp_path):
     r = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
     doc = json.loads(r.stdout[r.stdout.index("{"):])
     assert r.returncode == 0 and doc["skipped"] == done and doc["ran"] == 10 - done
+
+
+def test_a_batch_that_raises_fails_its_runs_not_the_campaign(tmp_path, monkeypatch):
+    # A bug in a block (a TypeError, not one of the project's errors) in one batch:
+    # that batch's runs are errors with the cause in words; the other batch runs on.
+    from auvrig.host.campaign import execute
+
+    real = execute.Engine
+
+    def engine(spec, **kw):
+        if spec.block("select").params["select"] == "pid":
+            raise TypeError("only 0-dimensional arrays can be converted to Python scalars")
+        return real(spec, **kw)
+
+    monkeypatch.setattr(execute, "Engine", engine)
+    camp = parse_campaign(SMALL.format(sse_max=5.0), "small.toml")
+    out = run_campaign(camp, BatchExecutor(), tmp_path / "out", progress=False)
+    by_sel = {}
+    for r in out.rows:
+        by_sel.setdefault(r["overrides"]["select.select"], []).append(r)
+    assert all(r["status"] == "error" and r["error"].startswith("TypeError: ")
+               for r in by_sel["pid"])
+    assert all(r["status"] == "passed" for r in by_sel["smc"])

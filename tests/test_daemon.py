@@ -386,3 +386,81 @@ def test_tls_target_serves_hosts_that_trust_its_ca(tmp_path):
             t.status()  # no CA: the TLS handshake fails, nothing gets through
     finally:
         d.stop()
+
+
+SLOW_MODEL = """
+[model]
+name = "slow"
+rate_hz = 0.001
+[[block]]
+name = "k"
+type = "constant"
+params = { value = 1.0 }
+"""
+
+
+def _threads(pid: int) -> int:
+    return len(list(Path(f"/proc/{pid}/task").iterdir()))
+
+
+def test_a_stop_wakes_a_slow_loop_and_status_answers_meanwhile(daemon):
+    """A 0.001 Hz model (one tick per 1000 s) stops within a second; status answers
+    within 100 ms while the stop is in progress; no loop thread or open log is left."""
+    import threading
+
+    d = daemon()
+    with d.client() as t:
+        t.load_text(SLOW_MODEL, "slow.toml")
+        before = _threads(d.proc.pid)
+        run = t.start()["run"]
+        wait_until(lambda: t.status()["ticks"] >= 1)  # tick 0 ran; tick 1 is 1000 s away
+        latencies, done = [], threading.Event()
+
+        def poll():
+            with d.client() as t2:
+                while not done.is_set():
+                    t0 = time.monotonic()
+                    t2.status()
+                    latencies.append(time.monotonic() - t0)
+
+        poller = threading.Thread(target=poll)
+        poller.start()
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        stopped = t.stop()
+        stop_s = time.monotonic() - t0
+        time.sleep(0.3)
+        done.set()
+        poller.join(10)
+        assert stopped["run"] == run and stop_s < 1.0, stop_s
+        assert latencies and max(latencies) < 0.1, max(latencies)
+        st = t.status()
+        assert st["state"] == "loaded" and st["stop_reason"] == "stopped"
+        entry = {r["run"]: r for r in t.logs()}[run]
+        assert entry["stop"] is not None and entry["sha256"] == _sha(d.log_dir / f"{run}.mcap")
+        wait_until(lambda: _threads(d.proc.pid) <= before, timeout_s=5)
+        # The next run starts at once, alone.
+        run2 = t.start()["run"]
+        assert run2 != run and t.status()["state"] == "running"
+        t.stop()
+
+
+def test_param_load_reports_what_it_applied_and_what_it_skipped(daemon, tmp_path):
+    d = daemon("--autostart", "fin-control")
+    base = ["--connect", d.endpoint]
+    dump = tmp_path / "p.toml"
+    assert run_cli(*base, "param", "dump", str(dump)).returncode == 0
+    text = dump.read_text()
+    for name, value in (("smc.K", 1.75), ("servo.angle0_deg", 3.0)):
+        text = "\n".join(f'"{name}" = {value}' if line.startswith(f'"{name}" =') else line
+                         for line in text.splitlines())
+    dump.write_text(text + "\n")
+    r = run_cli(*base, "param", "load", str(dump), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["applied"] == {"smc.K": 1.75} and out["tick"] > 0
+    assert out["skipped_read_only"] == ["servo.angle0_deg"]
+    r = run_cli(*base, "param", "load", str(dump))
+    assert "applied 0 changes; skipped 1 read-only: servo.angle0_deg" in r.stderr + r.stdout
+    with d.client() as t:
+        assert t.get("servo.angle0_deg") == 0.0 and t.get("smc.K") == 1.75

@@ -9,7 +9,9 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from auvrig.host.metrics import pool_metrics
+from auvrig.drivers.base import Driver, Reading
+from auvrig.host.pool import pool_metrics
+from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import Engine, load_model, parse_model
 from auvrig.shared.runlog import read_run
@@ -140,7 +142,10 @@ def test_bad_channel_bindings_are_refused():
     bad = [dict(c) for c in cfg["channel"]] + [{"signal": "x_m", "driver": "daq"}]
     with pytest.raises(ParamError, match="not a signal crossing"):
         DriverIO(spec, ctrl, cfg["driver"], bad)
-    time.sleep(0)
+    bad = [dict(c) for c in cfg["channel"]]
+    bad[0]["scale"] = 0  # accepted before, then a division by zero at the first write
+    with pytest.raises(ParamError, match="scale must not be 0"):
+        DriverIO(spec, ctrl, cfg["driver"], bad)
 
 
 def test_the_daemon_runs_the_pool_test_against_simulated_drivers(daemon, tmp_path):
@@ -190,3 +195,55 @@ def test_the_altimeter_detect_line_reaches_the_model_through_the_drivers():
         finally:
             io.stop()
             io.close()
+
+
+class DirectCompass(Driver):
+    """A back-end a third party might write: a heading straight from the virtual vehicle
+    (no serial line), in a file of its own. The target is not edited for it."""
+
+    type_name = "direct-compass"
+    role = "compass"
+    summary = "test back-end: the vehicle's heading, no serial line"
+    needs_vehicle = True
+    config_schema = (P("signal", "heading_deg", "", "vehicle signal"),)
+
+    def reader(self, port):
+        signal = self.config["signal"]
+        return lambda tick: Reading(float(self.vehicle.get(signal)), 0.0, True, tick)
+
+
+def test_a_new_back_end_is_a_class_and_a_registry_entry_only(monkeypatch):
+    from auvrig.drivers import registry
+    from auvrig.target.clock import LogicalClock
+
+    monkeypatch.setitem(registry.drivers(), DirectCompass.type_name, DirectCompass)
+    cfg = sim_pool_config()
+    drivers = [d if d["name"] != "compass" else
+               {"name": "compass", "type": "direct-compass", "config": {}}
+               for d in cfg["driver"]]
+    spec = load_model("paper-pool")
+    ctrl = Engine(spec, side="controller")
+    io = DriverIO(spec, ctrl, drivers, cfg["channel"])
+    io.open()
+    io.start()
+    loop = Loop(ctrl, LogicalClock(spec.rate_hz), None, io=io)
+    loop.run(300)
+    io.stop()
+    io.close()
+    truth = io.vehicle.get("heading_deg")
+    assert ctrl.value("heading_deg") == pytest.approx(truth, abs=2.0)
+    assert not io.failsafe and io.stale == set()
+
+
+def test_the_simulated_card_takes_the_runs_seed():
+    # The analog input's noise: the same seed repeats it, another seed does not.
+    cfg = sim_pool_config()
+    spec = load_model("paper-pool")
+
+    def ranges(seed):
+        io = DriverIO(spec, Engine(spec, side="controller"), cfg["driver"], cfg["channel"],
+                      seed=seed)
+        daq = io.drivers["daq"]
+        return [daq.read_ai(0) for _ in range(50)]
+
+    assert ranges(1) == ranges(1) and ranges(1) != ranges(2)

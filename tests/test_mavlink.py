@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from auvrig.shared.errors import ParamError
-from auvrig.shared.mavmap import PwmMap, from_wire, model_choices, param_ids, wire_able
+from auvrig.shared.mavmap import PwmMap, from_wire, param_ids, wire_able
 from auvrig.shared.model import load_model
 from auvrig.shared.runlog import read_run
 
@@ -39,7 +39,7 @@ def _sha(path) -> str:
 def _wire_names(model: str) -> list[str]:
     spec = load_model(model)
     return [n for n in spec.param_names()
-            if wire_able(spec.param_spec(n), model_choices(spec, n))]
+            if wire_able(spec.param_spec(n), spec.parameters.choices(n))]
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
@@ -267,7 +267,7 @@ def test_log_data_at_any_offset_erase_and_ftp_nak(gcs):
 def test_value_encoding_round_trips():
     spec = load_model("fin-control")
     sel = spec.param_spec("select.select")
-    choices = model_choices(spec, "select.select")
+    choices = spec.parameters.choices("select.select")
     assert choices == ("smc", "pid", "lqr")
     assert from_wire(sel, 1.0, choices) == "pid"
     with pytest.raises(ValueError):
@@ -296,7 +296,7 @@ def test_any_wire_value_is_taken_or_refused_cleanly(value):
     for name in ("smc.K", "disturbance.enabled", "select.select"):
         ps = spec.param_spec(name)
         try:
-            v = from_wire(ps, value, model_choices(spec, name))
+            v = from_wire(ps, value, spec.parameters.choices(name))
             ps.validate(v, name)  # the bounds: what the store checks next
         except (ValueError, ParamError) as exc:
             assert "\n" not in str(exc)
@@ -320,3 +320,46 @@ def test_garbage_on_the_mavlink_port_changes_nothing(gcs):
     assert v.param_value == pytest.approx(before)
     with d.client() as t:
         assert t.get("fin_ctrl.K") == before and t.status()["state"] == "running"
+
+
+def test_simultaneous_zenoh_and_mavlink_sets_keep_a_block_rule(gcs):
+    """Each set alone is valid; together they break out_min <= out_max. Validated and
+    queued under one lock against the values as they will be, one of the two is
+    refused with a reason every round, and the rule holds after every round."""
+    import threading
+
+    d, g = gcs
+    pid_id = param_ids(_wire_names("paper-pool"))["prop_pid.out_max"]
+    rounds, refused = 60, {"zenoh": 0, "mavlink": 0}
+    with d.client() as t:
+        for _ in range(rounds):
+            t.set_params({"prop_pid.out_min": -10.0, "prop_pid.out_max": 10.0})
+            g.gather(0.0)
+            go = threading.Barrier(2)
+            zenoh_reply: list = []
+
+            def zenoh_set(go, reply):
+                go.wait()
+                try:
+                    reply.append(("ok", t.set_params({"prop_pid.out_min": 5.0})))
+                except Exception as exc:  # noqa: BLE001 (the refusal is what we look at)
+                    reply.append(("refused", str(exc)))
+
+            th = threading.Thread(target=zenoh_set, args=(go, zenoh_reply))
+            th.start()
+            go.wait()
+            g.mav.param_set_send(1, 1, pid_id.encode(), 3.0, g.m.MAV_PARAM_TYPE_REAL32)
+            echo = g.recv("PARAM_VALUE", 10.0,
+                          where=lambda m: m.param_id.rstrip("\x00") == pid_id)
+            th.join(10.0)
+            lo, hi = t.get("prop_pid.out_min"), t.get("prop_pid.out_max")
+            assert lo <= hi, (lo, hi)
+            mav_ok = echo.param_value == pytest.approx(3.0)
+            zen_ok = zenoh_reply[0][0] == "ok"
+            assert mav_ok != zen_ok, (zenoh_reply, echo.param_value)
+            if not zen_ok:
+                assert "above" in zenoh_reply[0][1]  # the block's rule, in words
+                refused["zenoh"] += 1
+            else:
+                refused["mavlink"] += 1
+    assert sum(refused.values()) == rounds

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import tomllib
 
 import pytest
@@ -266,7 +265,14 @@ def test_fuzzed_splices_are_refused_cleanly(cut, junk):
 
 def test_nan_in_numbers_is_never_accepted():
     for v in ("nan", "inf", "-inf"):
-        with pytest.raises(ModelError):
+        with pytest.raises(ModelError) as err:
             parse_model(_mutate("params = { value = 1.0 }", f"params = {{ value = {v} }}"),
                         "x.toml")
-    assert math.isnan(float("nan"))
+        msg = str(err.value)
+        assert "\n" not in msg and "finite" in msg and "'value'" in msg, msg
+    # The model's own numbers too, with the line they stand on.
+    for key, text in (("rate_hz", _mutate("rate_hz = 100.0", "rate_hz = nan")),
+                      ("duration_s", _mutate("rate_hz = 100.0",
+                                             "rate_hz = 100.0\nduration_s = inf"))):
+        with pytest.raises(ModelError, match=rf"x.toml:\d+: \[model\] {key}: .*finite"):
+            parse_model(text, "x.toml")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auvrig.host.metrics import pool_metrics
+from auvrig.host.pool import pool_metrics
 from auvrig.shared.model import load_model
 from auvrig.shared.runlog import read_run
 from auvrig.target.offline import run_offline

@@ -10,7 +10,7 @@ import pytest
 from auvrig.drivers.base import DriverError
 from auvrig.drivers.calibration import CompassCalibration, fit_calibration
 from auvrig.drivers.compass import SerialCompass
-from auvrig.drivers.sim_compass import SimulatedCompassDevice, format_heading
+from auvrig.drivers.sim_compass_device import SimulatedCompassDevice, format_heading
 from auvrig.shared.errors import ParamError
 
 RATE_DPS = 30.0  # the virtual vehicle turns at 30 deg/s

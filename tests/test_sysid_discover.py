@@ -157,3 +157,18 @@ def test_bad_input_is_one_line(tmp_path):
     assert r.returncode == 1 and r.stderr.count("\n") == 1 and "y_m" in r.stderr
     with pytest.raises(Exception, match="sim_rate_hz"):
         discover(load_model("paper"), load_measured(csv), Settings(sim_rate_hz=1e4))
+
+
+def test_a_second_round_keeps_the_first_rounds_aliases():
+    from auvrig.host.sysid.discover import merge_round
+
+    first = merge_round([], [{"name": "fin_offset", "params": {"offset_deg": 2.0}}],
+                        ["thrust_yaw_moment"])
+    assert first[0]["aliases"] == ["thrust_yaw_moment"]
+    # Round 2 refits the first effect (new dicts, new values) and accepts a second.
+    refit = [{"name": "fin_offset", "params": {"offset_deg": 2.1}},
+             {"name": "thrust_saturation", "params": {"limit_n": 4.0}}]
+    both = merge_round(first, refit, [])
+    assert [e["name"] for e in both] == ["fin_offset", "thrust_saturation"]
+    assert both[0]["params"]["offset_deg"] == 2.1
+    assert both[0]["aliases"] == ["thrust_yaw_moment"] and both[1]["aliases"] == []

@@ -75,6 +75,12 @@ def _result(job: Job, status: str, executor: str, **kw) -> dict[str, Any]:
             "executor": executor}
 
 
+def error_text(exc: BaseException) -> str:
+    """A run's error in one line: the project's own errors as they are, anything else (a
+    bug in a block) with its type, so it reads as what it is."""
+    return str(exc) if isinstance(exc, AuvrigError) else f"{type(exc).__name__}: {exc}"
+
+
 def _scored(job: Job, tr: Trace, executor: str, **kw) -> dict[str, Any]:
     values, failed = score(tr, list(job.metrics))
     return _result(job, "failed" if failed else "passed", executor, metrics=values,
@@ -107,10 +113,8 @@ def run_offline_job(job: Job, log_dir: str | None = None, return_log: bool = Fal
         if return_log:
             out["log_bytes"] = path.read_bytes()
         return out
-    except AuvrigError as exc:
-        return _result(job, "error", executor, error=str(exc), wall_s=time.perf_counter() - t0)
     except Exception as exc:  # a bug in a block must not take the campaign down
-        return _result(job, "error", executor, error=f"{type(exc).__name__}: {exc}",
+        return _result(job, "error", executor, error=error_text(exc),
                        wall_s=time.perf_counter() - t0)
     finally:
         if tmp is not None:
@@ -380,9 +384,9 @@ class BatchExecutor:
                 for j, i in enumerate(idx):
                     rec[j, k] = values[i]
             t_s = np.arange(n) / spec.rate_hz
-        except AuvrigError as exc:
+        except Exception as exc:  # one failing batch fails its runs, not the campaign
             for job, _ in members:
-                on_done(_result(job, "error", "batch", error=str(exc)))
+                on_done(_result(job, "error", "batch", error=error_text(exc)))
             return
         wall = (time.perf_counter() - t0) / len(members)
         nominal = {r["name"]: r["value"] for r in spec.param_table()}
@@ -391,6 +395,7 @@ class BatchExecutor:
             tr = Trace(t_s=t_s, signals={s: rec[j, :, b] for j, s in enumerate(sigs)},
                        params=params)
             try:
-                on_done(_scored(job, tr, "batch", wall_s=wall))
-            except AuvrigError as exc:
-                on_done(_result(job, "error", "batch", error=str(exc)))
+                scored = _scored(job, tr, "batch", wall_s=wall)
+            except Exception as exc:
+                scored = _result(job, "error", "batch", error=error_text(exc))
+            on_done(scored)

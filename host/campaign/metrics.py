@@ -147,7 +147,7 @@ def final_value(tr: Trace, m: MetricSpec) -> float:
 
 
 def _wall_distance(tr: Trace) -> np.ndarray:
-    from auvrig.host.metrics import pool_geometry_from_params
+    from auvrig.host.pool import pool_geometry_from_params
 
     geo = pool_geometry_from_params(tr.params)
     x, y = tr.signal("x_m"), tr.signal("y_m")
@@ -174,7 +174,7 @@ def heading_change_deg(tr: Trace, m: MetricSpec) -> float:
 
 
 def _pool(tr: Trace, field_name: str):
-    from auvrig.host.metrics import pool_metrics
+    from auvrig.host.pool import pool_metrics
 
     return pool_metrics(tr).get(field_name)
 

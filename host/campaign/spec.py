@@ -288,21 +288,16 @@ class _Parser:
     def param(self, model: ModelSpec, name: str, where: str, value=None, factor=False):
         """Check that ``name`` is a parameter of the model (and ``value`` fits its schema)."""
         try:
-            spec = model.param_spec(name)
+            spec = model.parameters.spec(name)
+            if factor:
+                if spec.type != "float":
+                    raise ParamError(f"'{name}' is not a float parameter; it cannot be scaled")
+                return None
+            # One value alone: its schema. Block rules are checked per run, on all its values.
+            return spec if value is None else spec.validate(value,
+                                                            f"block '{name.rpartition('.')[0]}'")
         except ParamError as exc:
             raise self.err(where, str(exc), name) from None
-        block = name.rpartition(".")[0]
-        if factor:
-            if spec.type != "float":
-                raise self.err(where, f"'{name}' is not a float parameter; it cannot be scaled",
-                               name)
-            return None
-        if value is not None:
-            try:
-                return spec.validate(value, f"block '{block}'")
-            except ParamError as exc:
-                raise self.err(where, str(exc), name) from None
-        return spec
 
     def grid(self, raw, model: ModelSpec) -> dict[str, list[Any]]:
         if not isinstance(raw, dict):

@@ -652,6 +652,18 @@ def model_values(spec: ModelSpec, effects: list[dict[str, Any]],
     return vals
 
 
+def merge_round(chosen: list[dict[str, Any]], refitted: list[dict[str, Any]],
+                aliases: list[str]) -> list[dict[str, Any]]:
+    """The effects after a round: ``refitted`` (the earlier effects with their new
+    values, then the one just accepted), each earlier one keeping the aliases it
+    was given in its own round, the new one with ``aliases``."""
+    out = [dict(e) for e in refitted]
+    for old, new in zip(chosen, out[:-1], strict=False):
+        new["aliases"] = list(old.get("aliases", []))
+    out[-1]["aliases"] = list(aliases)
+    return out
+
+
 def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None,
              progress=None) -> dict[str, Any]:
     """Run the procedure of the module doc; the JSON-ready result (plus ``_model``)."""
@@ -686,7 +698,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         return (c.result["delta_bic"] < -st.bic_margin and c.result["significant"]
                 and c.result["holdout_share"] >= st.min_holdout_share)
 
-    def gates(c: Candidate, round_: int, current_hold: float, current_score: float) -> bool:
+    def gates(c: Candidate, round_: int, current_score: float) -> bool:
         """BIC margin, held-out share, physical size; then compare's gap."""
         share = c.result["holdout_share"]
         ok = acceptable(c)
@@ -758,7 +770,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         # The best by BIC that passes every gate (the first three are examined: one
         # that fits the fitted part best can still fail the held-out part).
         best = next((c for c in ranked[:3]
-                     if gates(c, round_, current_hold, current_score)), None)
+                     if gates(c, round_, current_score)), None)
         for c in cands:
             mine = {q.target for q in EFFECTS[c.effects[-1]].params}
             candidates_out.append({k: v for k, v in c.result.items()
@@ -788,13 +800,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                                           and worse_hold > st.bic_margin)
 
         aliases = [c.effects[-1] for c in ranked if c is not best and as_good(c)]
-        eff = trial_effects
-        eff_new = eff[-1]
-        eff_new["aliases"] = aliases
-        # Refitted earlier effects take their new values.
-        chosen_effects = eff[:-1] + [eff_new] if chosen_effects else [eff_new]
-        for i, e in enumerate(chosen_effects[:-1]):
-            e["aliases"] = chosen_effects[i].get("aliases", [])
+        chosen_effects = merge_round(chosen_effects, trial_effects, aliases)
         accepted.append(best.effects[-1])
         current, current_hold = best, best_hold
         verdict = "effects"

@@ -67,7 +67,7 @@ class Thruster(Block):
     def output(self, t_s, u):
         if self._lag_mode:
             if self.a == 0.0:
-                return (self._static(self.delay.buf[0]) if self.delay.n else self.lagged,)
+                return (self._static(self.delay.head()) if self.delay.n else self.lagged,)
             return (self.lagged,)
         return (self._static(u[0]),)
 
@@ -215,8 +215,9 @@ class DcMotor(Block):
     states = (Port("speed_radps", "rad/s"), Port("current_a", "A"))
     params = (
         P("R_m", 2.0, "ohm", "armature resistance", min=0.0, min_open=True, max=1e4),
+        # Zero or not picks the equation (3 or 4): one value per batch.
         P("L_m", 0.0, "H", "armature inductance (0: eq. 3, current follows at once)",
-          min=0.0, max=10.0),
+          min=0.0, max=10.0, per_vehicle=False),
         P("K_m", 0.05, "N m/A", "torque constant", min=0.0, min_open=True, max=100.0),
         P("K_e", 0.05, "V s/rad", "back-emf constant", min=0.0, min_open=True, max=100.0),
         P("J_m", 2e-4, "kg m^2", "rotor and propeller inertia", min=0.0, min_open=True,

@@ -24,9 +24,9 @@ class DelayLine:
         self.buf.append(x)
         return self.buf.popleft()
 
-    def peek(self, x):
-        """The value ``push(x)`` would return, without advancing."""
-        return x if self.n == 0 else self.buf[0]
+    def head(self):
+        """The value the next ``push`` returns: the input of ``n - 1`` ticks ago (n > 0)."""
+        return self.buf[0]
 
 
 def lag_coefficient(time_constant_s: float, dt_s: float) -> float:
@@ -52,12 +52,6 @@ class FilteredDerivative:
         if self.prev is None:
             return self.y * 0.0 + x * 0.0
         return self.a * self.y + (1.0 - self.a) * (x - self.prev) / self.dt
-
-    def commit(self, x):
-        """Advance with this tick's input ``x``; returns the estimate."""
-        self.y = self.peek(x)
-        self.prev = x
-        return self.y
 
     def advance(self, x, y):
         """Advance with ``x`` whose estimate ``y = peek(x)`` the caller already has."""

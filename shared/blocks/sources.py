@@ -58,10 +58,17 @@ class Ramp(Block):
               P("y_min", -1e9, "", "lower limit", min=-1e9, max=1e9),
               P("y_max", 1e9, "", "upper limit", min=-1e9, max=1e9))
 
+    @classmethod
+    def check_params(cls, p):
+        if p["y_min"] > p["y_max"]:
+            raise ParamError(f"parameter 'y_min' ({p['y_min']:g}) is above 'y_max' "
+                             f"({p['y_max']:g})")
+
     def output(self, t_s, u):
         p = self.p
+        # t0_s is one value per batch; the levels may be one per vehicle (ops.clip).
         y = p["initial"] + p["slope_per_s"] * max(0.0, t_s - p["t0_s"])
-        return (self.full(min(max(y, p["y_min"]), p["y_max"])),)
+        return (self.full(self.ops.clip(y, p["y_min"], p["y_max"])),)
 
 
 class Sine(Block):
@@ -96,9 +103,12 @@ class Chirp(Block):
     summary = "linear frequency sweep"
     outputs = (Port("y", "", "chirp signal"),)
     params = (_t0(), P("amplitude", 1.0, "", "amplitude", min=-1e9, max=1e9),
-              P("f0_hz", 0.05, "Hz", "start frequency", min=0.0, max=1e6),
-              P("f1_hz", 1.0, "Hz", "end frequency", min=0.0, max=1e6),
-              P("duration_s", 60.0, "s", "sweep duration", min=0.0, min_open=True, max=1e7),
+              # The sweep's schedule is one per batch (as a sine's frequency); its
+              # amplitude and offset may differ between vehicles.
+              P("f0_hz", 0.05, "Hz", "start frequency", min=0.0, max=1e6, per_vehicle=False),
+              P("f1_hz", 1.0, "Hz", "end frequency", min=0.0, max=1e6, per_vehicle=False),
+              P("duration_s", 60.0, "s", "sweep duration", min=0.0, min_open=True, max=1e7,
+                per_vehicle=False),
               P("offset", 0.0, "", "offset", min=-1e9, max=1e9))
 
     def output(self, t_s, u):
@@ -130,7 +140,7 @@ class Prbs(Block):
     params = (_t0(), P("amplitude", 1.0, "", "half the peak-to-peak swing", min=-1e9, max=1e9),
               P("offset", 0.0, "", "mean level", min=-1e9, max=1e9),
               P("bit_period_s", 1.0, "s", "duration of one bit", min=0.0, min_open=True,
-                max=1e6),
+                max=1e6, per_vehicle=False),
               P("order", 9, "bits", f"LFSR length, one of {sorted(_LFSR_TAPS)}", tunable=False,
                 min=5, max=23),
               P("seed", 1, "", "initial register (non-zero)", tunable=False, min=1,

@@ -17,7 +17,8 @@ from ..blocks.base import BlockContext
 from ..blocks.mathblocks import TimeSeries
 from ..blocks.ops import SCALAR, ArrayOps
 from ..errors import ModelError, ParamError
-from .spec import ModelSpec, execution_order, split_param_name
+from .paramtable import ParamTable
+from .spec import ModelSpec, execution_order
 
 
 def _compile_step(plan, updates=None) -> Any:
@@ -177,15 +178,18 @@ class Engine:
         return [b for b in order if b.name in need]
 
     @staticmethod
-    def _batch_overrides(spec, batch, batch_params):
-        out: dict[str, dict[str, Any]] = {}
+    def _batch_overrides(spec, batch, batch_params) -> dict[str, dict[str, Any]]:
+        """Per-vehicle values by block: arrays of shape ``(batch,)``, each element checked
+        against its schema and the block's rules; one value for a parameter that
+        shapes the block (``per_vehicle`` False)."""
         if not batch_params:
-            return out
+            return {}
         if batch is None:
             raise ParamError("batch_params need a batch size")
+        table = spec.parameters
+        checked: dict[str, Any] = {}
         for full, values in batch_params.items():
-            block, pname = split_param_name(full)
-            pspec = spec.block(block).cls.param_spec(pname)
+            pspec = table.spec(full)
             arr = np.asarray(values, dtype=float)
             if arr.shape != (batch,):
                 raise ParamError(f"batch values of '{full}' have shape {arr.shape}, "
@@ -195,11 +199,10 @@ class Engine:
                     raise ParamError(f"parameter '{full}' cannot differ between the vehicles "
                                      "of a batch (it shapes the block itself); run one batch "
                                      "per value")
-                out.setdefault(block, {})[pname] = pspec.validate(float(arr[0]),
-                                                                  f"block '{block}'")
-                continue
-            out.setdefault(block, {})[pname] = pspec.validate(arr, f"block '{block}'")
-        return out
+                checked[full] = float(arr[0])
+            else:
+                checked[full] = arr
+        return ParamTable.by_block(table.check(checked))
 
     @property
     def t_s(self) -> float:
@@ -231,9 +234,5 @@ class Engine:
 
     def apply_params(self, values: dict[str, Any]) -> None:
         """Apply already-validated changes ``{block.param: value}``; between ticks only."""
-        by_block: dict[str, dict[str, Any]] = {}
-        for full, value in values.items():
-            block, pname = split_param_name(full)
-            by_block.setdefault(block, {})[pname] = value
-        for block, changes in by_block.items():
+        for block, changes in ParamTable.by_block(values).items():
             self.blocks[block].set_params(changes)

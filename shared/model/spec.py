@@ -34,6 +34,7 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,7 @@ from ..blocks.base import VEHICLE_KINDS, Block
 from ..errors import AuvrigError, ModelError, ParamError
 from ..params import ParamSpec
 from ..tomlio import parse_toml_text
+from .paramtable import ParamTable
 
 MAX_MODEL_BYTES = 1 << 20
 MAX_RATE_HZ = 10_000.0
@@ -101,21 +103,26 @@ class ModelSpec:
                 return b
         raise ParamError(f"model '{self.name}' has no block '{name}'")
 
+    @cached_property
+    def parameters(self) -> ParamTable:
+        """This model's parameter table: names, schemas, values; checks change sets."""
+        return ParamTable.of_model(self)
+
     def param_names(self) -> list[str]:
-        return [f"{b.name}.{s.name}" for b in self.blocks for s in b.cls.params]
+        return self.parameters.names()
 
     def text_with(self, values: dict[str, Any], note: str = "") -> str:
         """This model's file with ``block.param`` values set (comments are not kept;
         ``note`` becomes a comment at the top). The text is validated before return."""
         import tomli_w
 
-        self.with_params(values)  # every value checked against its schema first
+        values = self.parameters.check(values)  # every value checked against its schema first
         doc = tomllib.loads(self.source_text)
-        for full, value in values.items():
-            block, pname = split_param_name(full)
+        for block, changes in ParamTable.by_block(values).items():
             entry = next(b for b in doc.get("block", []) if b.get("name") == block)
-            entry.setdefault("params", {})[pname] = value.item() if hasattr(value, "item") \
-                else value
+            for pname, value in changes.items():
+                entry.setdefault("params", {})[pname] = value.item() if hasattr(value, "item") \
+                    else value
         head = "".join(f"# {line}\n" for line in note.splitlines())
         text = head + tomli_w.dumps(doc)
         parse_model(text, f"<{self.name} with values>")
@@ -123,22 +130,15 @@ class ModelSpec:
 
     def param_spec(self, full_name: str) -> ParamSpec:
         """The schema of ``block.param`` (ParamError if there is no such parameter)."""
-        block, pname = split_param_name(full_name)
-        return self.block(block).cls.param_spec(pname)
+        return self.parameters.spec(full_name)
 
     def param_value(self, full_name: str) -> Any:
-        block, pname = split_param_name(full_name)
-        self.param_spec(full_name)
-        return self.block(block).params[pname]
+        self.parameters.spec(full_name)
+        return self.parameters.defaults[full_name]
 
     def param_table(self) -> list[dict[str, Any]]:
         """Every parameter with its value and schema (``name``, ``value``, ``min`` ...)."""
-        rows = []
-        for b in self.blocks:
-            for s in b.cls.params:
-                rows.append({"name": f"{b.name}.{s.name}", "value": b.params[s.name],
-                             **s.as_dict()})
-        return rows
+        return self.parameters.rows()
 
     def with_params(self, values: dict[str, Any], scales: dict[str, float] | None = None
                     ) -> ModelSpec:
@@ -148,33 +148,15 @@ class ModelSpec:
         glob (``vehicle.*dot``) to a factor on a float parameter. Either all
         changes are accepted or ParamError names the first bad one.
         """
-        changes: dict[str, dict[str, Any]] = {}
-        for full, value in values.items():
-            block, pname = split_param_name(full)
-            spec = self.block(block).cls.param_spec(pname)
-            changes.setdefault(block, {})[pname] = spec.validate(value, f"block '{block}'")
+        changes = ParamTable.by_block(self.parameters.check(values))
         for pattern, factor in (scales or {}).items():
             _check_factor(pattern, factor)
-        blocks = []
-        for b in self.blocks:
-            if b.name in changes:
-                b = replace(b, params={**b.params, **changes[b.name]})
-                try:
-                    b.cls.check_params(b.params)
-                except ParamError as exc:
-                    raise ParamError(f"block '{b.name}': {exc}") from None
-            blocks.append(b)
+        blocks = [replace(b, params={**b.params, **changes[b.name]}) if b.name in changes
+                  else b for b in self.blocks]
         blocks = _apply_scale(blocks, scales or {})
         # Ports may depend on parameters (a selector's options): check the wiring again.
         _check_wiring(blocks, self.source_name, self.source_text)
         return replace(self, blocks=tuple(blocks), scale={**self.scale, **(scales or {})})
-
-
-def split_param_name(full: str) -> tuple[str, str]:
-    block, sep, pname = full.rpartition(".")
-    if not sep or not block or not pname:
-        raise ParamError(f"parameter name '{full}' must look like 'block.param'")
-    return block, pname
 
 
 # ---------------------------------------------------------------------------

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 from auvrig.shared.runlog import RunLog  # noqa: E402
 
-from .metrics import pool_geometry  # noqa: E402
+from .pool import pool_geometry  # noqa: E402
 
 
 def pool_figure(log: RunLog, path: str | Path, title: str | None = None) -> Path:

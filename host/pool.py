@@ -1,4 +1,4 @@
-"""Figures of merit computed from a run log (pool test now; campaigns add more)."""
+"""The paper's pool test: the pool's geometry and the figures of merit of a run log."""
 
 from __future__ import annotations
 
