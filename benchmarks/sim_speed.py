@@ -6,7 +6,7 @@ Figures (medians of --repeat runs, measured side by side in one process):
   --duration 70`` at the model's rate (100 Hz), log written (goal >= 300);
   ``pool_rtf_nolog`` the same without a log, to show what logging costs;
 - ``batch_vehicle_steps_per_s``: vehicle-steps per second of 1000 vehicles of
-  MODEL.md (+-10 % on the hydrodynamic coefficients) stepped together with
+  docs/model.md (+-10 % on the hydrodynamic coefficients) stepped together with
   numpy, RK4 (goal >= 2e6); ``batch_model_steps_per_s`` the same for the
   whole ``paper`` model (thruster, sources and compass too).
 

@@ -570,7 +570,7 @@ def sysid_thruster(table, speed_file, cpr, json_out):
 @click.option("--model", "model_ref", required=True, metavar="MODEL",
               help="Model file or preset with thruster_v and fin_deg inputs (e.g. paper).")
 @click.option("--measured", "measured", required=True, metavar="RUN",
-              help="Measured run: the CSV of MODEL.md or a run log (.mcap).")
+              help="Measured run: the CSV of docs/model.md or a run log (.mcap).")
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="Override a model parameter for the comparison.")
 @click.option("--plot", metavar="FIG.png", help="Overlay of measured and simulated.")
@@ -612,7 +612,7 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
 @click.option("--model", "model_ref", required=True, metavar="MODEL",
               help="The model to improve (a file or a preset, e.g. paper).")
 @click.option("--measured", "measured", required=True, metavar="RUN",
-              help="Measured run: MODEL.md's CSV or one of the project's MCAP logs.")
+              help="Measured run: docs/model.md's CSV or one of the project's MCAP logs.")
 @click.option("--effects", "effects", metavar="A,B,...",
               help="Only these candidates (default: the whole library).")
 @click.option("--write-model", "write_model", metavar="NEW.toml",
@@ -702,7 +702,7 @@ def _metres(v: float | None) -> str:
 def sysid_import_log(log_file, out, thruster_channel, fin_channel, center_us, half_range_us,
                      thruster_full_v, fin_full_deg, json_out):
     """Turn an ArduSub DataFlash .bin or telemetry .tlog into a measured-run CSV
-    (MODEL.md's format) for `sysid compare`."""
+    (docs/model.md's format) for `sysid compare`."""
     from auvrig.shared.mavmap import PwmMap
 
     from .sysid.importlog import LogMapping, import_log, write_measured_csv

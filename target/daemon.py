@@ -451,7 +451,10 @@ class Daemon:
                                "ticks": 0, "overruns": 0,
                                "wake_latency_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
                                "tet_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
-                               "log_file": None, "run": None, "version": __version__}
+                               "log_file": None, "run": None, "version": __version__,
+                               # loop threads alive: 1 while running, 0 once a stop is done
+                               "loop_threads": sum(t.name.startswith("loop-")
+                                                   for t in threading.enumerate())}
         if shown is not None:
             out.update(shown.loop.timing())
             out["log_file"] = str(shown.log_path)

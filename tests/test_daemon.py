@@ -399,8 +399,21 @@ params = { value = 1.0 }
 """
 
 
-def _threads(pid: int) -> int:
-    return len(list(Path(f"/proc/{pid}/task").iterdir()))
+def _open_by_any_process(path: Path) -> bool:
+    """Whether any process on the machine holds ``path`` open (the log writer, say)."""
+    target = str(path.resolve())
+    for fd_dir in Path("/proc").glob("[0-9]*/fd"):
+        try:
+            fds = list(fd_dir.iterdir())
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                if str(fd.readlink()) == target:
+                    return True
+            except OSError:
+                continue
+    return False
 
 
 def test_a_stop_wakes_a_slow_loop_and_status_answers_meanwhile(daemon):
@@ -411,7 +424,6 @@ def test_a_stop_wakes_a_slow_loop_and_status_answers_meanwhile(daemon):
     d = daemon()
     with d.client() as t:
         t.load_text(SLOW_MODEL, "slow.toml")
-        before = _threads(d.proc.pid)
         run = t.start()["run"]
         wait_until(lambda: t.status()["ticks"] >= 1)  # tick 0 ran; tick 1 is 1000 s away
         latencies, done = [], threading.Event()
@@ -438,10 +450,13 @@ def test_a_stop_wakes_a_slow_loop_and_status_answers_meanwhile(daemon):
         assert st["state"] == "loaded" and st["stop_reason"] == "stopped"
         entry = {r["run"]: r for r in t.logs()}[run]
         assert entry["stop"] is not None and entry["sha256"] == _sha(d.log_dir / f"{run}.mcap")
-        wait_until(lambda: _threads(d.proc.pid) <= before, timeout_s=5)
+        assert st["loop_threads"] == 0
+        assert not _open_by_any_process(d.log_dir / f"{run}.mcap")
         # The next run starts at once, alone.
         run2 = t.start()["run"]
-        assert run2 != run and t.status()["state"] == "running"
+        st = t.status()
+        assert run2 != run and st["state"] == "running" and st["loop_threads"] == 1
+        assert _open_by_any_process(d.log_dir / f"{run2}.mcap")  # the check sees an open log
         t.stop()
 
 

@@ -1,4 +1,4 @@
-"""The reference plant against what physics says (MODEL.md), not against its own output."""
+"""The reference plant against what physics says (docs/model.md), not against its own output."""
 
 from __future__ import annotations
 
@@ -80,7 +80,7 @@ def test_coriolis_terms_do_no_work_with_munk_on():
 
 
 def test_without_munk_the_coriolis_terms_do_work():
-    # MODEL.md: leaving out the Munk moment makes the Coriolis terms non-neutral.
+    # docs/model.md: leaving out the Munk moment makes the Coriolis terms non-neutral.
     energy = _energy_history(munk=0.0, damping=False)
     assert np.abs(energy - energy[0]).max() > 1e-3 * energy[0]
 

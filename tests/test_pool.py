@@ -51,7 +51,7 @@ def test_fin_follows_the_mission_and_turns_positive(pool_log):
 
 
 def test_without_braking_the_papers_logic_alone_skids_into_the_wall(tmp_path):
-    # MODEL.md's vehicle barely resists sway, so a turn begun at 2 m is too late:
+    # docs/model.md's vehicle barely resists sway, so a turn begun at 2 m is too late:
     # this is the documented reason the preset brakes first.
     path = tmp_path / "nobrake.mcap"
     run_offline(load_model("paper-pool"), duration_s=40.0, out=path,

@@ -102,7 +102,7 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
     Effect("thrust_yaw_moment", "a yaw moment growing with thrust (thrust line off the "
            "centre line); on a heading-only run it looks like a fin offset",
            (EffectParam("arm_m", "vehicle.yaw_arm_m", -0.05, 0.05, 0.0, "m", least=0.001),)),
-    Effect("munk_moment", "the Munk moment of MODEL.md, scaled",
+    Effect("munk_moment", "the Munk moment of docs/model.md, scaled",
            (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.05),)),
 )}
 # Measured inputs are interpolated linearly for the replay and for the gaps reported
@@ -131,7 +131,7 @@ class Settings:
     iterations: int = 12
     # The replay's tick rate while fitting (None: the model's). Lower is faster,
     # but a vehicle whose heading is very sensitive to the fin near zero (pure
-    # quadratic yaw damping, as MODEL.md's) then fits effects that `compare`,
+    # quadratic yaw damping, as docs/model.md's) then fits effects that `compare`,
     # at the model's rate, does not confirm.
     sim_rate_hz: float | None = None
     effects: tuple[str, ...] = tuple(EFFECTS)

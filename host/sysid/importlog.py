@@ -154,7 +154,7 @@ def read_series(path: str | Path, mapping: LogMapping) -> dict[str, tuple]:
 
 
 def import_log(path: str | Path, mapping: LogMapping | None = None) -> dict[str, np.ndarray]:
-    """A log as the columns of MODEL.md's measured-run CSV (``t_s`` first)."""
+    """A log as the columns of docs/model.md's measured-run CSV (``t_s`` first)."""
     mapping = mapping or LogMapping()
     series = read_series(path, mapping)
     need = {"yaw_rad": "heading (ATTITUDE / ATT)",

@@ -1,10 +1,10 @@
-"""Measured runs: the CSV of MODEL.md or the project's own MCAP logs, in one form.
+"""Measured runs: the CSV of docs/model.md or the project's own MCAP logs, in one form.
 
 A :class:`MeasuredRun` holds time (s), the inputs that drove the vehicle
 (``thruster_v`` in V, ``fin_deg`` in deg) and what was measured
 (``heading_deg`` 0-360; ``x_m`` and ``y_m`` where the run has a position fix,
 both or neither; optionally ``u_mps``, ``r_dps``, ``range_m``). The vehicle
-starts at rest at ``t_s = 0`` (MODEL.md). A run without positions (a vehicle
+starts at rest at ``t_s = 0`` (docs/model.md). A run without positions (a vehicle
 under water with no acoustic fix, most ArduSub logs) is compared and
 identified on its heading alone.
 """

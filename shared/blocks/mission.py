@@ -31,7 +31,7 @@ class ObstacleAvoidance(Block):
 
     With the defaults this is the paper's logic exactly: no braking, fin to
     +10 deg at 2 m until the heading has turned 90 deg. The braking phase
-    exists because the reference vehicle of MODEL.md skids (its sway damping is
+    exists because the reference vehicle of docs/model.md skids (its sway damping is
     barely above its surge damping), so without it the momentum carries it far
     past a wall seen at 2 m. ``speed_cmd_rps`` is the propeller speed the
     mission asks for: ``cruise_speed_rps`` while cruising, ``turn_speed_rps``

@@ -1,10 +1,10 @@
-"""The reference vehicle: 3-DOF horizontal-plane AUV of MODEL.md.
+"""The reference vehicle: 3-DOF horizontal-plane AUV of docs/model.md.
 
 State ``[u, v, r, x, y, psi]``: body velocities relative to the water (m/s,
 m/s, rad/s) and the pose over ground (m, m, rad; x north, y east, psi from
 north, clockwise positive). Inputs: surge thrust ``tau_x`` (N) and fin angle
 ``phi`` (rad). Forces: ``tau_y = tau_x sin(phi)``, ``tau_n = (L/2) tau_x sin(phi)
-+ l_t tau_x``, where ``l_t`` (``yaw_arm_m``, default 0 as in MODEL.md) is the
++ l_t tau_x``, where ``l_t`` (``yaw_arm_m``, default 0 as in docs/model.md) is the
 arm of a yaw moment that grows with thrust: a thrust line off the centre line.
 
     (m + a11) udot  = tau_x + (m + a22) v r - X_uu |u| u - X_u u
@@ -15,7 +15,7 @@ arm of a yaw moment that grows with thrust: a thrust line off the centre line.
     psidot = r
 
 with ``a11 = -X_udot``, ``a22 = -Y_vdot``, ``a66 = -N_rdot`` (Fossen 2011,
-sign convention of MODEL.md). The water current (speed ``V_c``, flowing toward
+sign convention of docs/model.md). The water current (speed ``V_c``, flowing toward
 ``beta_c``) is constant and irrotational, so writing the dynamics in the
 relative velocity is exact (Fossen 2011, Property 8.1). The Munk moment
 ``(a11 - a22) u v`` is the added-mass part of the yaw Coriolis term; with
@@ -40,7 +40,7 @@ _DEG = math.pi / 180.0
 class Auv3Dof(Block):
     type_name = "auv3dof"
     kind = "plant"
-    summary = "3-DOF horizontal-plane AUV (MODEL.md), RK4, optional linear damping, Munk, current"
+    summary = "3-DOF horizontal-plane AUV (docs/model.md), RK4, linear damping, Munk, current"
     feedthrough = False
     inputs = (
         Port("thrust_n", "N", "surge thrust tau_x"),
@@ -126,14 +126,14 @@ class Auv3Dof(Block):
 
 def _make_rk4(h, n_sub, m11, m22, m66, X_uu, Y_vv, N_rr, X_u, Y_v, N_r, munk, half_L, arm,
               cx, cy, sin, cos):
-    """One tick of classical RK4 on MODEL.md's equations, constants bound.
+    """One tick of classical RK4 on docs/model.md's equations, constants bound.
 
     Returns ``rk4(state, tau_x, sin_phi) -> state`` advancing ``(u, v, r, x, y,
     psi)`` by ``n_sub`` steps of ``h`` seconds with the inputs held; works on
     floats or numpy arrays (one value per vehicle) alike. The right-hand side
     is written once, with the inverse masses folded into its coefficients and
     the forces scaled once per tick; a term whose coefficient is zero for every
-    vehicle (linear damping, Munk moment, current: off in MODEL.md) is left out
+    vehicle (linear damping, Munk moment, current: off in docs/model.md) is left out
     of it, not computed as zero. ``psidot = r`` is used directly.
     """
     i11, i22, i66 = 1.0 / m11, 1.0 / m22, 1.0 / m66
