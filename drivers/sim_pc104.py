@@ -16,34 +16,38 @@ no vehicle. The analog inputs' noise is seeded by the run's seed.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
+from auvrig.shared.tomlio import TomlChecker
 
 from .base import Driver, Reading
 from .daq import ADC16, RANGES, Converter, QuadratureCounter
 
+#: the channel tables of the card's config, each wired to a vehicle ``signal``
+_SIGNAL = P("signal", "", "", "the vehicle signal the channel is wired to")
+AO_SCHEMA = (_SIGNAL, P("span", "+-10", "", "output range (V)", choices=tuple(RANGES)))
+AI_SCHEMA = (_SIGNAL,
+             P("volts_per_unit", 1.0, "V", "volts per unit of the signal", min=-1e6, max=1e6),
+             P("offset_v", 0.0, "V", "volts at a signal of 0", min=-100.0, max=100.0),
+             P("noise_v", 0.0, "V", "standard deviation of the input noise", min=0.0, max=10.0))
+COUNTER_SCHEMA = (_SIGNAL, P("counts_per_unit", 1.0, "", "counts per unit of the signal",
+                             min=-1e9, max=1e9))
+_CHECK = TomlChecker("driver 'sim-pc104'", "", ParamError)
 
-def _channels(value, keys: dict[str, Any], what: str) -> list[dict[str, Any]]:
+
+def _channels(value, schema, what: str) -> list[dict[str, Any]]:
+    """A list of channel tables, each checked against ``schema`` and naming a signal."""
     if not isinstance(value, list):
-        raise ParamError(f"driver 'sim-pc104': {what} must be a list of channel tables")
+        raise _CHECK.err(what, "must be a list of channel tables")
     out = []
     for i, ch in enumerate(value):
-        if not isinstance(ch, dict) or not isinstance(ch.get("signal"), str):
-            raise ParamError(f"driver 'sim-pc104': {what}[{i}] needs a 'signal'")
-        unknown = sorted(set(ch) - set(keys) - {"signal"})
-        if unknown:
-            raise ParamError(f"driver 'sim-pc104': {what}[{i}] has unknown key '{unknown[0]}'")
-        full = {"signal": ch["signal"], **keys, **{k: ch[k] for k in keys if k in ch}}
-        for k, default in keys.items():
-            v = full[k]
-            if isinstance(default, float):
-                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                    raise ParamError(f"driver 'sim-pc104': {what}[{i}].{k} must be a number")
-                full[k] = float(v)
+        full = _CHECK.params(ch, f"{what}[{i}]", schema)
+        if not full["signal"]:
+            raise _CHECK.err(f"{what}[{i}]", "needs a 'signal'")
         out.append(full)
     return out
 
@@ -58,19 +62,10 @@ class SimPc104(Driver):
     def validate_config(cls, config: dict[str, Any]) -> dict[str, Any]:
         """Channel tables: ``ao`` (span), ``ai`` (volts_per_unit, offset_v, noise_v),
         ``counters`` (counts_per_unit), each naming the vehicle ``signal`` it is wired to."""
-        if not isinstance(config, dict):
-            raise ParamError("driver 'sim-pc104': config must be a table")
-        unknown = sorted(set(config) - {"ao", "ai", "counters"})
-        if unknown:
-            raise ParamError(f"driver 'sim-pc104': unknown config key '{unknown[0]}'")
-        ao = _channels(config.get("ao", []), {"span": "+-10"}, "ao")
-        for ch in ao:
-            if ch["span"] not in RANGES:
-                raise ParamError(f"driver 'sim-pc104': span {ch['span']!r} is not one of "
-                                 f"{', '.join(RANGES)}")
-        ai = _channels(config.get("ai", []), {"volts_per_unit": 1.0, "offset_v": 0.0,
-                                              "noise_v": 0.0}, "ai")
-        counters = _channels(config.get("counters", []), {"counts_per_unit": 1.0}, "counters")
+        _CHECK.table(config, "config", {"ao", "ai", "counters"})
+        ao = _channels(config.get("ao", []), AO_SCHEMA, "ao")
+        ai = _channels(config.get("ai", []), AI_SCHEMA, "ai")
+        counters = _channels(config.get("counters", []), COUNTER_SCHEMA, "counters")
         return {"ao": ao, "ai": ai, "counters": counters}
 
     def __init__(self, name: str, config: dict[str, Any] | None = None, **kw):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -42,3 +43,98 @@ def parse_toml_text(text: str | bytes, source: str, what: str, max_bytes: int,
         raise error(f"{source}: not valid TOML: {exc}") from None
     except RecursionError:
         raise error(f"{source}: {what} is nested too deeply") from None
+
+
+class TomlChecker:
+    """Checks the tables of one TOML document: known keys, types, bounds.
+
+    Every fault is ``error`` with one line: the source, the line the offending
+    key stands on (found by ``needle``, the text to look for, only when there is
+    a fault), where in the document, and what is wrong. Used by every reader of
+    the project's TOML files (models, campaigns, target configs, driver and
+    channel tables), so they all answer alike.
+    """
+
+    def __init__(self, source: str, text: str = "", error: type[AuvrigError] = AuvrigError):
+        self.source, self.text, self.error = source, text, error
+
+    def line_of(self, needle: str) -> int | None:
+        """The first line holding ``needle`` (1-based), or None."""
+        pos = self.text.find(needle) if needle and self.text else -1
+        return None if pos < 0 else self.text.count("\n", 0, pos) + 1
+
+    def err(self, where: str, msg: str, needle: str | None = None) -> AuvrigError:
+        line = self.line_of(needle) if needle else None
+        loc = f"{self.source}:{line}" if line else self.source
+        body = f"{where}: {msg}" if where else msg
+        return self.error(f"{loc}: {body}" if loc else body)
+
+    def table(self, value: Any, where: str, allowed=None, needle: str | None = None) -> dict:
+        """``value`` if it is a table whose keys are all in ``allowed`` (None: any)."""
+        if not isinstance(value, dict):
+            raise self.err(where, "must be a table", needle)
+        if allowed is None:  # any keys (a table passed on as it is, such as [zenoh])
+            return value
+        unknown = sorted(set(value) - set(allowed))
+        if unknown:
+            raise self.err(where, f"unknown key '{unknown[0]}' (expected "
+                           f"{', '.join(sorted(allowed))})", unknown[0])
+        return value
+
+    def tables(self, value: Any, where: str, needle: str | None = None) -> list[dict]:
+        """``value`` if it is an array of tables."""
+        if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
+            raise self.err(where, "must be an array of tables", needle)
+        return value
+
+    def number(self, value: Any, where: str, needle: str | None = None, *,
+               positive: bool = False, integer: bool = False, lo: float | None = None,
+               hi: float | None = None):
+        """``value`` if it is a finite number (a whole one with ``integer``) in bounds."""
+        if isinstance(value, bool) or not isinstance(value, int | float) or (
+                integer and not isinstance(value, int)):
+            kind = "an integer" if integer else "a number"
+            raise self.err(where, f"expected {kind}, got {value!r}", needle)
+        if not math.isfinite(value):
+            raise self.err(where, f"must be finite, got {value!r}", needle)
+        if positive and value <= 0:
+            raise self.err(where, f"must be positive, got {value:g}", needle)
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            span = f"{'-inf' if lo is None else f'{lo:g}'} to {'inf' if hi is None else f'{hi:g}'}"
+            raise self.err(where, f"{value:g} is out of range ({span})", needle)
+        return value
+
+    def string(self, value: Any, where: str, needle: str | None = None,
+               choices: tuple[str, ...] = ()) -> str:
+        """``value`` if it is a non-empty string (one of ``choices``, when given)."""
+        if not isinstance(value, str) or not value:
+            raise self.err(where, f"expected a non-empty string, got {value!r}", needle)
+        if choices and value not in choices:
+            raise self.err(where, f"{value!r} is not one of {', '.join(choices)}", needle)
+        return value
+
+    def strings(self, value: Any, where: str, needle: str | None = None) -> list[str]:
+        """``value`` if it is a list of strings."""
+        if not isinstance(value, list) or not all(isinstance(s, str) for s in value):
+            raise self.err(where, "must be a list of strings", needle)
+        return value
+
+    def params(self, value: Any, where: str, schema, needle: str | None = None
+               ) -> dict[str, Any]:
+        """A table checked against ``schema`` (:class:`~auvrig.shared.params.ParamSpec`
+        s): known keys only, each value by its spec (type, bounds, choices), defaults
+        for the keys left out."""
+        from .errors import ParamError
+
+        known = {s.name: s for s in schema}
+        table = self.table(value, where, known, needle)
+        out = {}
+        for name, spec in known.items():
+            try:
+                out[name] = spec.validate(table.get(name, spec.default))
+            except ParamError as exc:
+                allowed = (f" (allowed {spec.describe_bounds()})" if spec.type in ("float", "int")
+                           and (spec.min is not None or spec.max is not None) else "")
+                raise self.err(where, f"{exc}{allowed}",
+                               name if name in table else needle) from None
+        return out

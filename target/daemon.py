@@ -31,14 +31,15 @@ from typing import Any
 
 from auvrig.shared import __version__, codec
 from auvrig.shared import topics as T
+from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import AuvrigError, LogError
 from auvrig.shared.model import Engine, ModelSpec, load_model, parse_model
 from auvrig.shared.model.spec import MAX_MODEL_BYTES
-from auvrig.shared.tomlio import read_toml
+from auvrig.shared.tomlio import TomlChecker, read_toml
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 from .clock import MonotonicClock
-from .io import DriverIO, Watchdog
+from .io import Channel, DriverIO, Watchdog, check_driver_tables
 from .logproc import LogProcess
 from .loop import Loop, OverrunPolicy
 from .paramstore import ParamStore
@@ -80,43 +81,71 @@ class DaemonConfig:
 
     @classmethod
     def from_file(cls, path: str | Path) -> DaemonConfig:
-        """Read a config file, or a shipped one by name (``sim-pool``)."""
+        """Read a config file, or a shipped one by name (``sim-pool``); every setting is
+        checked, a fault is one line naming the file, its line and the setting."""
         from importlib import resources
 
         shipped = resources.files("auvrig.target.configs").joinpath(f"{path}.toml")
         if not Path(path).exists() and shipped.is_file():
             path = str(shipped)
         doc = read_toml(path, "config")
-        unknown = sorted(set(doc) - {"target", "zenoh", "mavlink", "driver", "channel"})
-        if unknown:
-            raise AuvrigError(f"{path}: unknown table '{unknown[0]}'")
-        table = doc.get("target", {})
-        zenoh_extra = doc.get("zenoh", {})
-        if not isinstance(table, dict) or not isinstance(zenoh_extra, dict):
-            raise AuvrigError(f"{path}: [target] and [zenoh] must be tables")
-        known = set(cls.__dataclass_fields__) - {"zenoh", "mavlink", "drivers", "channels"}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise AuvrigError(f"{path}: [target] has unknown key '{unknown[0]}'")
-        cfg = cls(**table)
-        cfg.zenoh = zenoh_extra
-        cfg.mavlink = doc.get("mavlink", {})
-        if not isinstance(cfg.mavlink, dict):
-            raise AuvrigError(f"{path}: [mavlink] must be a table")
-        cfg.drivers = doc.get("driver", [])
-        cfg.channels = doc.get("channel", [])
-        if not isinstance(cfg.drivers, list) or not isinstance(cfg.channels, list):
-            raise AuvrigError(f"{path}: [[driver]] and [[channel]] must be arrays of tables")
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            text = ""
+        chk = TomlChecker(str(path), text, AuvrigError)
+        chk.table(doc, "config", {"target", "zenoh", "mavlink", "driver", "channel"})
+        table = chk.table(doc.get("target", {}), "[target]", TARGET_KEYS, "[target]")
+        cfg = cls(**chk.params({k: v for k, v in table.items() if k in _SCALARS}, "[target]",
+                               TARGET_SETTINGS, "[target]"))
+        for key in ("listen", "connect"):
+            if key in table:
+                setattr(cfg, key, chk.strings(table[key], f"[target] {key}", key))
+        if "autostart" in table:
+            cfg.autostart = chk.string(table["autostart"], "[target] autostart", "autostart")
+        cfg.zenoh = chk.table(doc.get("zenoh", {}), "[zenoh]", None, "[zenoh]")
+        cfg.mavlink = chk.table(doc.get("mavlink", {}), "[mavlink]", None, "[mavlink]")
+        cfg.drivers = check_driver_tables(chk.tables(doc.get("driver", []), "[[driver]]",
+                                                     "[[driver]]"), chk)
+        cfg.channels = chk.tables(doc.get("channel", []), "[[channel]]", "[[channel]]")
+        for c in cfg.channels:
+            Channel.from_table(c, chk)
         cfg.check()
         return cfg
 
     def check(self) -> None:
-        if not T.TARGET_NAME.fullmatch(self.name):
+        """Every setting against its schema (flags and config alike): one-line AuvrigError."""
+        if not isinstance(self.name, str) or not T.TARGET_NAME.fullmatch(self.name):
             raise AuvrigError(f"target name {self.name!r}: use 1-64 of A-Z a-z 0-9 _ -")
-        if self.overrun_action not in ("warn", "halt"):
-            raise AuvrigError("overrun_action must be 'warn' or 'halt'")
-        if not 0 < self.telemetry_hz <= 1000:
-            raise AuvrigError("telemetry_hz must be in (0, 1000]")
+        chk = TomlChecker("", "", AuvrigError)
+        values = chk.params({k: getattr(self, k) for k in _SCALARS}, "[target]", TARGET_SETTINGS)
+        for k, v in values.items():
+            setattr(self, k, v)
+        for key in ("listen", "connect"):
+            chk.strings(getattr(self, key), f"[target] {key}")
+        if self.autostart is not None:
+            chk.string(self.autostart, "[target] autostart")
+
+
+# The [target] settings that are plain values, with their types, bounds and meaning.
+TARGET_SETTINGS = (
+    P("name", "auv1", "", "target name: 1-64 of A-Z a-z 0-9 _ -"),
+    P("mode", "peer", "", "Zenoh mode", choices=("peer", "client", "router")),
+    P("log_dir", "auvrig-logs", "", "where run logs go"),
+    P("telemetry_hz", 20.0, "Hz", "telemetry rate", min=0.0, min_open=True, max=1000.0),
+    P("spin_us", 200.0, "us", "spin before each deadline", min=0.0, max=100_000.0),
+    P("max_overruns", 10, "", "overruns before a halt", min=0, max=1_000_000_000),
+    P("grace_ticks", 100, "", "start-up ticks whose overruns do not count", min=0,
+      max=1_000_000_000),
+    P("overrun_action", "warn", "", "what overruns lead to", choices=("warn", "halt")),
+    P("seed", 0, "", "default noise seed of a run", min=0, max=2**63 - 1),
+    P("switch_interval_us", 100.0, "us", "the interpreter's thread switch interval",
+      min=1.0, max=1_000_000.0),
+    P("realtime_priority", 50, "", "SCHED_FIFO priority of the loop (0: normal)", min=0,
+      max=99),
+)
+_SCALARS = {s.name for s in TARGET_SETTINGS}
+TARGET_KEYS = _SCALARS | {"listen", "connect", "autostart"}
 
 
 class Run:

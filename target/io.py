@@ -29,7 +29,6 @@ another event.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -37,15 +36,54 @@ from typing import Any
 from auvrig.drivers.base import Driver, DriverError
 from auvrig.drivers.registry import driver_type
 from auvrig.drivers.vehicle import VirtualVehicle
+from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import Engine, ModelSpec
+from auvrig.shared.tomlio import TomlChecker
 
-_CHANNEL_KEYS = {"signal", "driver", "port", "scale", "offset", "timeout_s", "safe",
-                 "safe_feedback", "safe_gain"}
+#: a [[channel]] table: every key, its type, default and bounds
+CHANNEL_SCHEMA = (
+    P("signal", "", "", "the model signal it carries"),
+    P("driver", "", "", "the [[driver]] it goes through"),
+    P("port", "", "", "the driver's port (ao0, ai0, ctr1, detect ...; '' the default)"),
+    P("scale", 1.0, "", "model value = scale * device value + offset (not 0)", min=-1e9,
+      max=1e9),
+    P("offset", 0.0, "", "see scale", min=-1e9, max=1e9),
+    P("timeout_s", 0.5, "s", "an input older than this is stale", min=0.0, min_open=True,
+      max=3600.0),
+    P("safe", 0.0, "", "what the failsafe puts out", min=-1e9, max=1e9),
+    P("safe_feedback", "", "", "in failsafe, close a loop on this sensor signal"),
+    P("safe_gain", 0.0, "", "gain of that loop: safe_gain * (safe - sensor)", min=-1e9,
+      max=1e9),
+)
+#: a [[driver]] table
+DRIVER_KEYS = {"name", "type", "config"}
+
+
+def check_driver_tables(tables: list, chk: TomlChecker | None = None) -> list[dict]:
+    """The [[driver]] tables, each with a name (used once), a known type and a config table."""
+    chk = chk or TomlChecker("", "", ParamError)
+    seen: set[str] = set()
+    for i, d in enumerate(tables):
+        where = f"[[driver]] #{i + 1}"
+        chk.table(d, where, DRIVER_KEYS, "[[driver]]")
+        name = chk.string(d.get("name"), f"{where} name", "name")
+        typ = chk.string(d.get("type"), f"driver '{name}' type", "type")
+        if name in seen:
+            raise chk.err(f"driver '{name}'", "name used twice", f'"{name}"')
+        seen.add(name)
+        try:
+            driver_type(typ)
+        except ParamError as exc:
+            raise chk.err(f"driver '{name}'", str(exc), f'"{typ}"') from None
+        chk.table(d.get("config", {}), f"driver '{name}' config", None, f'"{name}"')
+    return tables
 
 
 @dataclass
 class Channel:
+    """One [[channel]] (see :data:`CHANNEL_SCHEMA`)."""
+
     signal: str
     driver: str
     port: str = ""
@@ -59,27 +97,18 @@ class Channel:
     safe_gain: float = 0.0
 
     @classmethod
-    def from_table(cls, t: dict[str, Any]) -> Channel:
-        if not isinstance(t, dict):
-            raise ParamError("a [[channel]] must be a table")
-        unknown = sorted(set(t) - _CHANNEL_KEYS)
-        if unknown:
-            raise ParamError(f"channel {t.get('signal')!r}: unknown key '{unknown[0]}'")
+    def from_table(cls, t: Any, chk: TomlChecker | None = None) -> Channel:
+        """Check a [[channel]] table (``chk``: the config file's checker, for its line)."""
+        chk = chk or TomlChecker("", "", ParamError)
+        where = f"channel {t.get('signal')!r}" if isinstance(t, dict) else "[[channel]]"
+        needle = f'"{t.get("signal")}"' if isinstance(t, dict) else "[[channel]]"
+        v = chk.params(t, where, CHANNEL_SCHEMA, needle)
         for key in ("signal", "driver"):
-            if not isinstance(t.get(key), str):
-                raise ParamError(f"channel {t.get('signal')!r}: '{key}' must be a string")
-        ch = cls(**t)
-        for key in ("scale", "offset", "timeout_s", "safe", "safe_gain"):
-            v = getattr(ch, key)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ParamError(f"channel '{ch.signal}': {key} must be a finite number")
-        if ch.scale == 0:  # a write divides by it: the device value would be infinite
-            raise ParamError(f"channel '{ch.signal}': scale must not be 0")
-        if ch.timeout_s <= 0:
-            raise ParamError(f"channel '{ch.signal}': timeout_s must be above 0")
-        if not isinstance(ch.safe_feedback, str):
-            raise ParamError(f"channel '{ch.signal}': safe_feedback must name a signal")
-        return ch
+            if not v[key]:
+                raise chk.err(where, f"needs a '{key}'", needle)
+        if v["scale"] == 0:  # a write divides by it: the device value would be infinite
+            raise chk.err(f"channel '{v['signal']}'", "scale must not be 0", needle)
+        return cls(**v)
 
     def safe_value(self, sig, index) -> float:
         """What the failsafe puts out on this channel (model units)."""
@@ -102,19 +131,8 @@ class DriverIO:
         self.on_event = on_event or (lambda *a: None)
         self.channels = [Channel.from_table(c) for c in channels_cfg]
         names = {c.signal for c in self.channels}
-        classes: dict[str, tuple[type[Driver], dict]] = {}
-        for d in drivers_cfg:
-            if not isinstance(d, dict):
-                raise ParamError("a [[driver]] must be a table")
-            unknown = sorted(set(d) - {"name", "type", "config"})
-            if unknown:
-                raise ParamError(f"driver {d.get('name')!r}: unknown key '{unknown[0]}'")
-            name, typ = d.get("name"), d.get("type")
-            if not isinstance(name, str) or not isinstance(typ, str):
-                raise ParamError("a [[driver]] needs a 'name' and a 'type'")
-            if name in classes:
-                raise ParamError(f"driver name '{name}' is used twice")
-            classes[name] = (driver_type(typ), d.get("config", {}))
+        classes = {d["name"]: (driver_type(d["type"]), d.get("config", {}))
+                   for d in check_driver_tables(drivers_cfg)}
         needs_vehicle = any(cls.needs_vehicle for cls, _ in classes.values())
         self.vehicle = VirtualVehicle(spec, seed) if needs_vehicle else None
         self.drivers: dict[str, Driver] = {

@@ -18,13 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def history(engine: Engine, signals: list[str], n_ticks: int) -> dict[str, np.ndarray]:
     """Step ``engine`` ``n_ticks`` times; return each signal's value at every tick."""
-    idx = engine.indices(signals)
-    rows = []
-    for _ in range(n_ticks):
-        engine.step()
-        rows.append([engine.signals[i] for i in idx])
-    arr = np.array(rows, dtype=float)
-    out = {s: arr[:, j] for j, s in enumerate(signals)}
+    rec = engine.record(signals, n_ticks)
+    out = {s: rec[j] for j, s in enumerate(signals)}
     out["t_s"] = np.arange(n_ticks) / engine.spec.rate_hz
     return out
 

@@ -93,3 +93,38 @@ def test_the_docs_and_licence_a_user_needs_are_there():
     arch = (ROOT / "docs" / "architecture.md").read_text()
     for name in topics.TOPICS:  # every key of the one table is documented
         assert f"`{name}`" in arch, name
+
+
+def _module_of(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = [p for p in rel.parts if p != "__init__"]
+    return ".".join(("auvrig", *parts))
+
+
+def test_no_module_imports_itself_round_a_cycle():
+    # Every import counts, also those inside functions: a cycle is a tangle to read.
+    graph: dict[str, set[str]] = {}
+    for layer in LAYERS:
+        for path in (ROOT / layer).rglob("*.py"):
+            mod = _module_of(path)
+            graph[mod] = {n for _, n in _imports(path)} - {mod}
+    known = set(graph)
+    # A module's own package is not an edge (importing a.b runs a's __init__ first).
+    graph = {m: {n for n in deps if n in known and not m.startswith(n + ".")}
+             for m, deps in graph.items()}
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(m, stack):
+        state[m] = 1
+        for n in sorted(graph[m]):
+            if state.get(n) == 1:
+                cycles.append(" -> ".join(stack[stack.index(n):] + [n]))
+            elif n not in state:
+                visit(n, stack + [n])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [m])
+    assert not cycles, "\n".join(cycles)

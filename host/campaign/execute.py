@@ -375,14 +375,8 @@ class BatchExecutor:
                             for k in names}
             eng = Engine(spec, seed=job0.seed, batch=n_b, batch_params=batch_params)
             sigs = sorted({s for m in job0.metrics for s in m.signals_needed()})
-            idx = eng.indices(sigs)
             n = ticks_for(job0.duration_s, spec.rate_hz)
-            rec = np.empty((len(sigs), n, n_b))
-            values = eng.signals
-            for k in range(n):
-                eng.step()
-                for j, i in enumerate(idx):
-                    rec[j, k] = values[i]
+            rec = eng.record(sigs, n)
             t_s = np.arange(n) / spec.rate_hz
         except Exception as exc:  # one failing batch fails its runs, not the campaign
             for job, _ in members:

@@ -1,13 +1,12 @@
 """The campaign's HTML report: summary table, metric distributions per group,
-and the worst runs' time histories (re-run offline with a log where the
-executor kept none, as the batch path does)."""
+and the worst runs' time histories. It only reads results (:mod:`.results`)
+and the runs' logs; the runner makes sure the worst runs have one."""
 
 from __future__ import annotations
 
 import html
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -17,10 +16,7 @@ import numpy as np  # noqa: E402
 
 from auvrig.shared.runlog import read_run  # noqa: E402
 
-from .runner import group_of  # noqa: E402
-
-if TYPE_CHECKING:
-    from .runner import Outcome
+from .results import Outcome, group_of, worst_rows  # noqa: E402
 
 
 def _label(camp, g: tuple) -> str:
@@ -63,40 +59,6 @@ def distributions_figure(o: Outcome, path: Path) -> Path | None:
     return path
 
 
-def worst_rows(o: Outcome) -> list[dict]:
-    camp = o.campaign
-    if camp.worst_by is None or camp.worst_n == 0:
-        return []
-    m = next(x for x in camp.metrics if x.name == camp.worst_by)
-    rows = [r for r in o.rows if r["status"] != "error"]
-    if m.is_flag:
-        bad = [r for r in rows if m.expect is not None and r["metrics"].get(m.name) is not
-               m.expect]
-        return bad[:camp.worst_n]
-    # Worst = furthest past the bound the criterion sets (largest if no min is given).
-    lower_is_better = m.min is None
-    def badness(r):
-        v = r["metrics"].get(m.name)
-        if v is None:
-            return math.inf
-        return v if lower_is_better else -v
-    return sorted(rows, key=badness, reverse=True)[:camp.worst_n]
-
-
-def _log_for(o: Outcome, row: dict) -> Path:
-    if row.get("log") and Path(row["log"]).exists():
-        return Path(row["log"])
-    from .execute import run_offline_job
-    from .runner import jobs_for
-
-    case = o.campaign.cases[row["run"]]
-    job = jobs_for(o.campaign, [case])[0]
-    res = run_offline_job(job, str(o.out_dir / "logs"))
-    if res["status"] == "error":
-        raise RuntimeError(res["error"])
-    return Path(res["log"])
-
-
 def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
     camp = o.campaign
     if not rows or not camp.report_signals:
@@ -105,8 +67,10 @@ def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
     fig, axes = plt.subplots(len(sigs), 1, figsize=(9, 1.9 * len(sigs) + 0.8), sharex=True,
                              squeeze=False, constrained_layout=True)
     for r in rows:
+        if not r.get("log"):
+            continue  # no history of this run (it could not be made again)
         try:
-            log = read_run(_log_for(o, r))
+            log = read_run(r["log"])
         except Exception:  # noqa: BLE001 (a missing history leaves the rest of the report)
             continue
         lab = f"run {r['run']}: {_label(camp, group_of(camp, r))}"

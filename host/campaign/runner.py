@@ -22,7 +22,6 @@ import csv
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,26 +30,11 @@ import numpy as np
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.runlog import read_run
 
-from .execute import Job
+from .execute import Job, run_offline_job
 from .metrics import Trace, score
+from .report import write_report
+from .results import Outcome, row_of, summarise, worst_rows
 from .spec import Campaign, RunCase
-
-
-@dataclass
-class Outcome:
-    campaign: Campaign
-    out_dir: Path
-    rows: list[dict[str, Any]]
-    summary: list[dict[str, Any]]
-    ran: int
-    skipped: int
-    rescored: int
-    interrupted: bool = False
-    files: dict[str, Path] = field(default_factory=dict)
-
-    @property
-    def n_failed(self) -> int:
-        return sum(r["status"] != "passed" for r in self.rows)
 
 
 def jobs_for(camp: Campaign, cases: list[RunCase]) -> list[Job]:
@@ -139,7 +123,7 @@ def run_campaign(camp: Campaign, executor, out_dir: Path | None = None,
         finally:
             if bar is not None:
                 bar.close()
-    rows = [_row(camp, c, by_key[j.key]) for c, j in zip(camp.cases, jobs, strict=True)
+    rows = [row_of(camp, c, by_key[j.key]) for c, j in zip(camp.cases, jobs, strict=True)
             if j.key in by_key]
     outcome = Outcome(camp, out_dir, rows, summarise(camp, rows), ran=len(todo),
                       skipped=skipped, rescored=rescored, interrupted=interrupted)
@@ -177,47 +161,6 @@ def _plain(v):
     raise TypeError(f"not JSON: {v!r}")
 
 
-def _row(camp: Campaign, case: RunCase, res: dict[str, Any]) -> dict[str, Any]:
-    return {"run": case.index, "key": res["key"], "scenario": case.scenario,
-            "overrides": {k: v for k, v in case.labels.items() if k != "scenario"},
-            "seed": case.seed, "status": res["status"], "failed": res.get("failed", []),
-            "metrics": res.get("metrics", {}), "error": res.get("error"),
-            "log": res.get("log"), "executor": res.get("executor"),
-            "wall_s": res.get("wall_s")}
-
-
-def group_of(camp: Campaign, row: dict[str, Any]) -> tuple:
-    return tuple(row["scenario"] if g == "scenario" else row["overrides"].get(g)
-                 for g in camp.group_by)
-
-
-def summarise(camp: Campaign, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per group (``group_by``): runs, passed, failed, errors, each metric's spread."""
-    groups: dict[tuple, list[dict[str, Any]]] = {}
-    for r in rows:
-        groups.setdefault(group_of(camp, r), []).append(r)
-    out = []
-    for g, members in groups.items():
-        entry: dict[str, Any] = {
-            "group": dict(zip(camp.group_by, g, strict=True)), "runs": len(members),
-            "passed": sum(r["status"] == "passed" for r in members),
-            "failed": sum(r["status"] == "failed" for r in members),
-            "errors": sum(r["status"] == "error" for r in members), "metrics": {}}
-        for m in camp.metrics:
-            vals = [r["metrics"].get(m.name) for r in members if r["status"] != "error"]
-            if m.is_flag:
-                entry["metrics"][m.name] = {"true": sum(v is True for v in vals),
-                                            "false": sum(v is False for v in vals)}
-                continue
-            x = np.array([v for v in vals if v is not None], float)
-            entry["metrics"][m.name] = {
-                "n": int(x.size), "missing": len(vals) - int(x.size),
-                **({"mean": float(x.mean()), "std": float(x.std()), "min": float(x.min()),
-                    "median": float(np.median(x)), "max": float(x.max())} if x.size else {})}
-        out.append(entry)
-    return out
-
-
 def _csv_value(v) -> str:
     if v is None:
         return ""
@@ -252,13 +195,24 @@ def write_results(o: Outcome) -> dict[str, Path]:
         "failed": sum(r["status"] == "failed" for r in o.rows),
         "errors": sum(r["status"] == "error" for r in o.rows),
         "group_by": camp.group_by, "groups": o.summary})
-    from .report import write_report
-
     try:
+        _log_worst_runs(o)
         files["report"] = write_report(o)
     except AuvrigError as exc:  # the numbers stand without the figures
         files["report_error"] = Path(str(exc))
     return files
+
+
+def _log_worst_runs(o: Outcome) -> None:
+    """The report draws the worst runs' time histories: runs made without a log (the
+    batch path keeps none) are made again offline, with one, into ``logs/``."""
+    for row in worst_rows(o):
+        if row.get("log") and Path(row["log"]).exists():
+            continue
+        job = jobs_for(o.campaign, [o.campaign.cases[row["run"]]])[0]
+        res = run_offline_job(job, str(o.out_dir / "logs"))
+        if res["status"] != "error":
+            row["log"] = res["log"]
 
 
 def _dump(path: Path, doc) -> Path:

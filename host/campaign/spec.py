@@ -48,7 +48,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,7 +56,7 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError, ParamError
 from auvrig.shared.model import ModelSpec, load_model
-from auvrig.shared.tomlio import parse_toml_text
+from auvrig.shared.tomlio import TomlChecker, parse_toml_text
 
 from .metrics import MetricSpec
 
@@ -190,44 +189,12 @@ def parse_campaign(text: str | bytes, source: str = "<campaign>",
         raise CampaignError(f"{source}: {exc}") from None
 
 
-class _Parser:
+class _Parser(TomlChecker):
+    """Builds a :class:`Campaign` from a parsed document; faults name file and line."""
+
     def __init__(self, text: str, source: str, base_dir: Path):
-        self.text, self.source, self.base_dir = text, source, base_dir
-
-    def err(self, where: str, msg: str, needle: str | None = None) -> CampaignError:
-        line = None
-        if needle:
-            for i, ln in enumerate(self.text.splitlines(), 1):
-                if needle in ln:
-                    line = i
-                    break
-        loc = f"{self.source}:{line}" if line else self.source
-        return CampaignError(f"{loc}: {where}: {msg}" if where else f"{loc}: {msg}")
-
-    def table(self, value, where, allowed, needle=None) -> dict:
-        if not isinstance(value, dict):
-            raise self.err(where, "must be a table", needle)
-        unknown = sorted(set(value) - set(allowed))
-        if unknown:
-            raise self.err(where, f"unknown key '{unknown[0]}' (expected "
-                           f"{', '.join(sorted(allowed))})", unknown[0])
-        return value
-
-    def number(self, value, where, needle=None, positive=False, integer=False) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or (
-                integer and not isinstance(value, int)):
-            kind = "an integer" if integer else "a number"
-            raise self.err(where, f"expected {kind}, got {value!r}", needle)
-        if not math.isfinite(value):
-            raise self.err(where, f"must be finite, got {value!r}", needle)
-        if positive and value <= 0:
-            raise self.err(where, f"must be positive, got {value!r}", needle)
-        return value
-
-    def string(self, value, where, needle=None) -> str:
-        if not isinstance(value, str) or not value:
-            raise self.err(where, f"expected a non-empty string, got {value!r}", needle)
-        return value
+        super().__init__(source, text, CampaignError)
+        self.base_dir = base_dir
 
     # --- the whole file -------------------------------------------------------
     def build(self, doc: dict) -> Campaign:

@@ -64,12 +64,7 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
     engine = Engine(spec, seed=seed, drive={"thruster_v": (t_tick, volts),
                                             "fin_deg": (t_tick, fin)})
     names = [plant.outputs[p] for p in ("x_m", "y_m", "psi_rad", "u_mps", "r_radps")]
-    idx = engine.indices(names)
-    rows = np.empty((n, len(idx)))
-    for k in range(n):
-        engine.step()
-        sig = engine.signals
-        rows[k] = [sig[i] for i in idx]
+    rows = engine.record(names, n).T
     t_sim = np.arange(n) / spec.rate_hz
     at = run.t_s - t0
     sim = {"x_m": np.interp(at, t_sim, rows[:, 0]), "y_m": np.interp(at, t_sim, rows[:, 1]),

@@ -244,12 +244,8 @@ class Replay:
         eng = Engine(self.spec, batch=b, batch_params=vp,
                      drive={self.thrust_sig: (self.t_tick, thrust),
                             self.fin_sig: (self.t_tick, fin)}, keep=wanted)
-        idx = eng.indices(wanted)
-        rec = np.full((3, self.n, b), np.nan)
-        sig = eng.signals
-        for k in range(n):
-            eng.step()
-            rec[0, k], rec[1, k], rec[2, k] = sig[idx[0]], sig[idx[1]], sig[idx[2]]
+        rec = np.full((3, self.n, b), np.nan)  # ticks past n (a shorter replay) stay NaN
+        rec[:, :n] = eng.record(wanted, n)
         # Sample at the run's times (linear between ticks).
         pos = self.t * self.spec.rate_hz
         i0 = np.clip(np.floor(pos).astype(int), 0, self.n - 2)

@@ -222,6 +222,23 @@ class Engine:
         for _ in range(n_ticks):
             self.step()
 
+    def record(self, signals: list[str], n_ticks: int) -> np.ndarray:
+        """Step ``n_ticks`` ticks; each signal's value after every tick.
+
+        Shape ``(len(signals), n_ticks)``, or ``(len(signals), n_ticks, batch)``
+        for a batch engine; row ``k`` is the tick at ``t_s = k / rate``. The one
+        stepping-and-recording loop of the project (replays, campaigns, tests).
+        """
+        idx = self.indices(signals)
+        shape = (len(idx), n_ticks) + (() if self.batch is None else (self.batch,))
+        rec = np.empty(shape)
+        step, sig = self.step, self.signals
+        for k in range(n_ticks):
+            step()
+            for j, i in enumerate(idx):
+                rec[j, k] = sig[i]
+        return rec
+
     def value(self, signal: str):
         """Current value of a signal (after the last tick's outputs)."""
         try:

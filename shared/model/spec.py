@@ -43,7 +43,7 @@ from ..blocks import block_type
 from ..blocks.base import VEHICLE_KINDS, Block
 from ..errors import AuvrigError, ModelError, ParamError
 from ..params import ParamSpec
-from ..tomlio import parse_toml_text
+from ..tomlio import TomlChecker, parse_toml_text
 from .paramtable import ParamTable
 
 MAX_MODEL_BYTES = 1 << 20
@@ -66,7 +66,6 @@ class BlockSpec:
     params: dict[str, Any]
     inputs: dict[str, str]
     outputs: dict[str, str]
-    line: int | None = None
 
     @property
     def cls(self) -> type[Block]:
@@ -155,7 +154,7 @@ class ModelSpec:
                   else b for b in self.blocks]
         blocks = _apply_scale(blocks, scales or {})
         # Ports may depend on parameters (a selector's options): check the wiring again.
-        _check_wiring(blocks, self.source_name, self.source_text)
+        _check_wiring(blocks, TomlChecker(self.source_name, self.source_text, ModelError))
         return replace(self, blocks=tuple(blocks), scale={**self.scale, **(scales or {})})
 
 
@@ -190,7 +189,7 @@ def parse_model(text: str | bytes, source: str = "<model>") -> ModelSpec:
     """Validate a model file's text completely; raise ModelError with one line on any fault."""
     text, doc = parse_toml_text(text, source, "model file", MAX_MODEL_BYTES, ModelError)
     try:
-        return _build(doc, text, source)
+        return _build(doc, TomlChecker(source, text, ModelError))
     except ModelError:
         raise
     except AuvrigError as exc:
@@ -199,86 +198,54 @@ def parse_model(text: str | bytes, source: str = "<model>") -> ModelSpec:
         raise ModelError(f"{source}: model is nested too deeply") from None
 
 
-def _err(source: str, text: str, where: str, msg: str, needle: str | None = None) -> ModelError:
-    line = _line_of(text, needle) if needle else None
-    loc = f"{source}:{line}" if line else source
-    return ModelError(f"{loc}: {where}: {msg}" if where else f"{loc}: {msg}")
-
-
-def _line_of(text: str, needle: str) -> int | None:
-    for i, line in enumerate(text.splitlines(), 1):
-        if needle in line:
-            return i
-    return None
-
-
-def _check_table(value, where, allowed, source, text, needle=None):
-    if not isinstance(value, dict):
-        raise _err(source, text, where, "must be a table", needle)
-    unknown = sorted(set(value) - allowed)
-    if unknown:
-        raise _err(source, text, where, f"unknown key '{unknown[0]}' "
-                   f"(expected {', '.join(sorted(allowed))})", unknown[0])
-
-
-def _number(value, where, source, text, needle, positive=True):
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _err(source, text, where, f"expected a number, got {value!r}", needle)
-    value = float(value)
-    if not math.isfinite(value):
-        raise _err(source, text, where, f"expected a finite number, got {value!r}", needle)
-    if positive and value <= 0:
-        raise _err(source, text, where, f"must be positive, got {value:g}", needle)
-    return value
-
-
-def _build(doc: dict, text: str, source: str) -> ModelSpec:
-    _check_table(doc, "model file", _TOP_KEYS, source, text)
+def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
+    source, text = chk.source, chk.text
+    chk.table(doc, "model file", _TOP_KEYS)
     if "model" not in doc:
-        raise _err(source, text, "", "missing [model] table")
+        raise chk.err("", "missing [model] table")
     m = doc["model"]
-    _check_table(m, "[model]", _MODEL_KEYS, source, text, "[model]")
+    chk.table(m, "[model]", _MODEL_KEYS, "[model]")
     name = m.get("name")
     if not isinstance(name, str) or not _IDENT.fullmatch(name):
-        raise _err(source, text, "[model] name", f"must be an identifier, got {name!r}", "name")
+        raise chk.err("[model] name", f"must be an identifier, got {name!r}", "name")
     if "rate_hz" not in m:
-        raise _err(source, text, "[model]", "missing rate_hz", "[model]")
-    rate = _number(m["rate_hz"], "[model] rate_hz", source, text, "rate_hz")
+        raise chk.err("[model]", "missing rate_hz", "[model]")
+    rate = float(chk.number(m["rate_hz"], "[model] rate_hz", "rate_hz", positive=True))
     if rate > MAX_RATE_HZ:
-        raise _err(source, text, "[model] rate_hz", f"{rate:g} Hz is above {MAX_RATE_HZ:g} Hz",
+        raise chk.err("[model] rate_hz", f"{rate:g} Hz is above {MAX_RATE_HZ:g} Hz",
                    "rate_hz")
-    duration = _number(m.get("duration_s", 60.0), "[model] duration_s", source, text,
-                       "duration_s")
+    duration = float(chk.number(m.get("duration_s", 60.0), "[model] duration_s", "duration_s",
+                                positive=True))
     desc = m.get("description", "")
     if not isinstance(desc, str):
-        raise _err(source, text, "[model] description", "must be a string", "description")
+        raise chk.err("[model] description", "must be a string", "description")
 
     raw_blocks = doc.get("block")
     if not isinstance(raw_blocks, list) or not raw_blocks:
-        raise _err(source, text, "", "no [[block]] entries")
+        raise chk.err("", "no [[block]] entries")
     blocks: list[BlockSpec] = []
     seen: set[str] = set()
     for i, rb in enumerate(raw_blocks):
-        blocks.append(_build_block(rb, i, seen, source, text))
+        blocks.append(_build_block(rb, i, seen, chk))
 
-    blocks = _apply_scale(blocks, {}, source, text, doc.get("scale", {}))
-    signal_units = _check_wiring(blocks, source, text)
+    blocks = _apply_scale(blocks, {}, chk, doc.get("scale", {}))
+    signal_units = _check_wiring(blocks, chk)
 
     log = doc.get("log", {})
-    _check_table(log, "[log]", _LOG_KEYS, source, text, "[log]")
+    chk.table(log, "[log]", _LOG_KEYS, "[log]")
     sigs = log.get("signals", ["*"])
     if not isinstance(sigs, list) or not all(isinstance(s, str) for s in sigs):
-        raise _err(source, text, "[log] signals", "must be a list of signal names", "signals")
+        raise chk.err("[log] signals", "must be a list of signal names", "signals")
     if sigs == ["*"]:
         sigs = list(signal_units)
     for s in sigs:
         if s not in signal_units:
-            raise _err(source, text, "[log] signals", f"no block writes signal '{s}'", s)
+            raise chk.err("[log] signals", f"no block writes signal '{s}'", s)
     if len(set(sigs)) != len(sigs):
-        raise _err(source, text, "[log] signals", "lists a signal twice", "signals")
+        raise chk.err("[log] signals", "lists a signal twice", "signals")
     dec = log.get("decimation", 1)
     if isinstance(dec, bool) or not isinstance(dec, int) or not 1 <= dec <= 1_000_000:
-        raise _err(source, text, "[log] decimation", f"must be a whole number >= 1, got {dec!r}",
+        raise chk.err("[log] decimation", f"must be a whole number >= 1, got {dec!r}",
                    "decimation")
     scale = {k: float(v) for k, v in doc.get("scale", {}).items()}
     return ModelSpec(name=name, rate_hz=rate, duration_s=duration, description=desc,
@@ -287,62 +254,62 @@ def _build(doc: dict, text: str, source: str) -> ModelSpec:
                      signal_units=signal_units)
 
 
-def _build_block(rb, index, seen, source, text) -> BlockSpec:
+def _build_block(rb, index, seen, chk: TomlChecker) -> BlockSpec:
     where = f"block #{index + 1}"
     if not isinstance(rb, dict):
-        raise _err(source, text, where, "must be a table")
+        raise chk.err(where, "must be a table")
     bname = rb.get("name")
     if not isinstance(bname, str) or not _IDENT.fullmatch(bname):
-        raise _err(source, text, where, f"name must be an identifier, got {bname!r}")
+        raise chk.err(where, f"name must be an identifier, got {bname!r}")
     needle = f'"{bname}"'
     where = f"block '{bname}'"
-    _check_table(rb, where, _BLOCK_KEYS, source, text, needle)
+    chk.table(rb, where, _BLOCK_KEYS, needle)
     if bname in seen:
-        raise _err(source, text, where, "name used twice", needle)
+        raise chk.err(where, "name used twice", needle)
     seen.add(bname)
     btype = rb.get("type")
     if not isinstance(btype, str):
-        raise _err(source, text, where, "missing type", needle)
+        raise chk.err(where, "missing type", needle)
     try:
         cls = block_type(btype)
     except ModelError as exc:
-        raise _err(source, text, where, str(exc), f'"{btype}"') from None
+        raise chk.err(where, str(exc), f'"{btype}"') from None
     params_in = rb.get("params", {})
     if not isinstance(params_in, dict):
-        raise _err(source, text, where, "params must be a table", needle)
+        raise chk.err(where, "params must be a table", needle)
     params = cls.defaults()
     for key, value in params_in.items():
         try:
             spec = cls.param_spec(key)
             params[key] = spec.validate(value)
         except ParamError as exc:
-            raise _err(source, text, where, str(exc), key) from None
+            raise chk.err(where, str(exc), key) from None
     try:
         cls.check_params(params)
     except ParamError as exc:
-        raise _err(source, text, where, str(exc), needle) from None
+        raise chk.err(where, str(exc), needle) from None
     side = rb.get("side", "vehicle" if cls.kind in VEHICLE_KINDS else "controller")
     if side not in ("vehicle", "controller"):
-        raise _err(source, text, where, f"side must be 'vehicle' or 'controller', got {side!r}",
+        raise chk.err(where, f"side must be 'vehicle' or 'controller', got {side!r}",
                    needle)
     in_ports, out_ports = cls.ports(params)
     wiring = {}
     for key, ports in (("inputs", in_ports), ("outputs", out_ports)):
         table = rb.get(key, {})
         if not isinstance(table, dict):
-            raise _err(source, text, where, f"{key} must be a table", needle)
+            raise chk.err(where, f"{key} must be a table", needle)
         names = {p.name for p in ports}
         for port, sig in table.items():
             if port not in names:
-                raise _err(source, text, where, f"{key[:-1]} port '{port}' does not exist "
+                raise chk.err(where, f"{key[:-1]} port '{port}' does not exist "
                            f"(ports: {', '.join(sorted(names)) or 'none'})", port)
             if not isinstance(sig, str) or not _SIGNAL.fullmatch(sig):
-                raise _err(source, text, where, f"{key[:-1]} '{port}' must name a signal, "
+                raise chk.err(where, f"{key[:-1]} '{port}' must name a signal, "
                            f"got {sig!r}", port)
         wiring[key] = dict(table)
     outputs = {p.name: wiring["outputs"].get(p.name, f"{bname}.{p.name}") for p in out_ports}
     return BlockSpec(name=bname, type=btype, side=side, params=params,
-                     inputs=wiring["inputs"], outputs=outputs, line=_line_of(text, needle))
+                     inputs=wiring["inputs"], outputs=outputs)
 
 
 def _check_factor(pattern, factor):
@@ -352,12 +319,12 @@ def _check_factor(pattern, factor):
                          f"got {factor!r}")
 
 
-def _apply_scale(blocks, scales, source="", text="", file_scale=None):
+def _apply_scale(blocks, scales, chk: TomlChecker | None = None, file_scale=None):
     """Multiply float parameters by factors; patterns may use * and ? globs."""
     from fnmatch import fnmatchcase
 
     if file_scale is not None and not isinstance(file_scale, dict):
-        raise _err(source, text, "[scale]", "must be a table of 'block.param' = factor",
+        raise chk.err("[scale]", "must be a table of 'block.param' = factor",
                    "[scale]")
     table = dict(file_scale or {})
     table.update(scales)
@@ -368,7 +335,7 @@ def _apply_scale(blocks, scales, source="", text="", file_scale=None):
         try:
             _check_factor(pattern, factor)
         except ParamError as exc:
-            raise _err(source, text, "[scale]", str(exc), pattern) if source else exc from None
+            raise chk.err("[scale]", str(exc), pattern) if chk else exc from None
         hit = False
         for i, b in enumerate(out):
             for s in b.cls.params:
@@ -380,16 +347,16 @@ def _apply_scale(blocks, scales, source="", text="", file_scale=None):
                         params[s.name] = s.validate(params[s.name] * factor,
                                                     f"block '{b.name}' scaled by {factor:g}")
                     except ParamError as exc:
-                        raise (_err(source, text, "[scale]", str(exc), pattern) if source
+                        raise (chk.err("[scale]", str(exc), pattern) if chk
                                else exc) from None
                     out[i] = replace(out[i], params=params)
         if not hit:
             msg = f"'{pattern}' matches no float parameter"
-            raise _err(source, text, "[scale]", msg, pattern) if source else ParamError(msg)
+            raise chk.err("[scale]", msg, pattern) if chk else ParamError(msg)
     return out
 
 
-def _check_wiring(blocks: list[BlockSpec], source: str, text: str) -> dict[str, str]:
+def _check_wiring(blocks: list[BlockSpec], chk: TomlChecker) -> dict[str, str]:
     """Check writers, readers, the vehicle/controller boundary and algebraic loops."""
     writer: dict[str, tuple[BlockSpec, str]] = {}
     units: dict[str, str] = {}
@@ -399,7 +366,7 @@ def _check_wiring(blocks: list[BlockSpec], source: str, text: str) -> dict[str, 
         for port, sig in b.outputs.items():
             if sig in writer:
                 other = writer[sig][0].name
-                raise _err(source, text, f"block '{b.name}'",
+                raise chk.err(f"block '{b.name}'",
                            f"signal '{sig}' has two writers ('{other}' and '{b.name}')", sig)
             writer[sig] = (b, port)
             units[sig] = port_units.get(port, "")
@@ -407,16 +374,16 @@ def _check_wiring(blocks: list[BlockSpec], source: str, text: str) -> dict[str, 
         in_ports, _ = b.cls.ports(b.params)
         for p in in_ports:
             if p.name not in b.inputs:
-                raise _err(source, text, f"block '{b.name}'", f"input '{p.name}' is not "
+                raise chk.err(f"block '{b.name}'", f"input '{p.name}' is not "
                            f"connected", f'"{b.name}"')
         for port, sig in b.inputs.items():
             if sig not in writer:
-                raise _err(source, text, f"block '{b.name}'",
+                raise chk.err(f"block '{b.name}'",
                            f"input '{port}' reads signal '{sig}' that no block writes", sig)
             src = writer[sig][0]
             if (b.side == "controller" and src.side == "vehicle"
                     and src.cls.kind != "sensor"):
-                raise _err(source, text, f"block '{b.name}'",
+                raise chk.err(f"block '{b.name}'",
                            f"controller reads '{sig}' straight from vehicle block "
                            f"'{src.name}' (only sensors cross to the controller)", sig)
     # Algebraic loops: edges into feedthrough blocks only.
@@ -432,7 +399,7 @@ def _check_wiring(blocks: list[BlockSpec], source: str, text: str) -> dict[str, 
         for d in deps[n]:
             if state.get(d) == 1:
                 cyc = stack[stack.index(d):] + [d]
-                raise _err(source, text, "", "algebraic loop without a state: "
+                raise chk.err("", "algebraic loop without a state: "
                            + " -> ".join(reversed(cyc)), f'"{d}"')
             if d not in state:
                 visit(d)
