@@ -588,8 +588,8 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
     spec = load_model(model_ref)
     spec = spec.with_params(parse_assignments(spec, sets))
     run = load_measured(measured)
-    r = compare(spec, run, inputs=inputs)
-    sim = r.pop("_sim")
+    found = compare(spec, run, inputs=inputs)
+    r, sim = found.report, found.simulated
     if json_out != "-":
         for name, c in r["channels"].items():
             fit = "-" if c["fit_percent"] is None else f"{c['fit_percent']:.1f} %"
@@ -637,10 +637,9 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
             raise AuvrigError(f"--effects: unknown effect '{bad[0]}' "
                               f"(known: {', '.join(EFFECTS)})")
     quiet = json_out == "-"
-    r = discover(spec, run, st, progress=None if quiet else
-                 (lambda msg: click.echo(msg, err=True)))
-    r.pop("_model")
-    before, after = r.pop("_before"), r.pop("_after")
+    found = discover(spec, run, st, progress=None if quiet else
+                     (lambda msg: click.echo(msg, err=True)))
+    r = found.report
     if write_model:
         names = ", ".join(e["name"] for e in r["effects"]) or "none"
         text = spec.text_with(r["model_values"], f"{spec.name} with effects found by auvrig "
@@ -655,7 +654,7 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
 
         d = Path(report_dir)
         d.mkdir(parents=True, exist_ok=True)
-        sims = {"before": before["_sim"], "after": after["_sim"]}
+        sims = {"before": found.before.simulated, "after": found.after.simulated}
         r["figures"] = [str(compare_figure(run, sims, d / "overlay.png")),
                         str(residuals_figure(run, sims, d / "residuals.png"))]
     if not quiet:

@@ -33,10 +33,7 @@ def _discover_case(name: str) -> dict:
     overrides, fin_off, bias, seed, positions = CASES[name]
     run = hidden_run(overrides, SECONDS, seed=seed, fin_offset_deg=fin_off, bias_deg=bias,
                      positions=positions)
-    r = discover(load_model("paper"), run)
-    for k in ("_model", "_before", "_after"):
-        r.pop(k)
-    return r
+    return discover(load_model("paper"), run).report
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +157,7 @@ def test_bad_input_is_one_line(tmp_path):
 
 
 def test_a_second_round_keeps_the_first_rounds_aliases():
-    from auvrig.host.sysid.discover import merge_round
+    from auvrig.host.sysid.findings import merge_round
 
     first = merge_round([], [{"name": "fin_offset", "params": {"offset_deg": 2.0}}],
                         ["thrust_yaw_moment"])

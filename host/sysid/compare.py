@@ -18,6 +18,7 @@ heading alone (``position_rms_m`` is then ``None``).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -33,7 +34,7 @@ SIM_SIGNAL = {"heading_deg": "psi_rad", "x_m": "x_m", "y_m": "y_m", "u_mps": "u_
               "r_dps": "r_radps"}
 
 
-def _plant(spec: ModelSpec):
+def plant_of(spec: ModelSpec):
     plants = [b for b in spec.blocks if b.type == "auv3dof"]
     if len(plants) != 1:
         raise AuvrigError(f"model '{spec.name}' must have exactly one auv3dof block to compare "
@@ -44,7 +45,7 @@ def _plant(spec: ModelSpec):
 def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold"
              ) -> dict[str, np.ndarray]:
     """The model's response to the run's inputs, sampled at the run's times."""
-    plant = _plant(spec)
+    plant = plant_of(spec)
     writers = {sig for b in spec.blocks for sig in b.outputs.values()}
     for sig in ("thruster_v", "fin_deg"):
         if sig not in writers:
@@ -165,8 +166,21 @@ def xcorr(e: np.ndarray, x: np.ndarray, max_lag: int, dt: float) -> dict[str, fl
     return {"max_abs": abs(best) / norm, "lag_s": lag_best * dt}
 
 
+@dataclass(frozen=True)
+class Comparison:
+    """What :func:`compare` found: ``report``, the JSON-ready gap report of the module
+    doc (also readable as ``comparison["score"]``), and ``simulated``, the model's
+    response at the run's sample times by channel (``heading_deg``, ``x_m`` ...)."""
+
+    report: dict[str, Any]
+    simulated: dict[str, np.ndarray]
+
+    def __getitem__(self, key: str) -> Any:
+        return self.report[key]
+
+
 def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold"
-            ) -> dict[str, Any]:
+            ) -> Comparison:
     """The gap report of the module doc; ``inputs`` as :func:`replay_inputs`."""
     sim = simulate(spec, run, seed, inputs)
     t = run.t_s - run.t_s[0]
@@ -208,7 +222,7 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
                         "regime": str(kinds[int(np.argmax(counts))])})
     windows.sort(key=lambda w: -w["share"])
     score = float(np.sqrt(np.mean(combined)))
-    return {"model": spec.name, "measured": run.source, "samples": int(t.size),
+    return Comparison({"model": spec.name, "measured": run.source, "samples": int(t.size),
             "duration_s": float(t[-1]), "inputs": inputs, "channels": channels,
             "residuals": residuals,
             "position_rms_m": (float(np.sqrt(np.mean(pos_e ** 2))) if run.has_position
@@ -216,5 +230,5 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
             "heading_rms_deg": float(np.sqrt(np.mean(head_e ** 2))),
             "score": score, "windows": windows[:5],
             "regime_share": {k: float(np.mean(labels == k)) for k in
-                             ("accelerating", "cruising", "turning", "stopped")},
-            "_sim": sim}
+                             ("accelerating", "cruising", "turning", "stopped")}},
+                      sim)

@@ -1,0 +1,120 @@
+"""What ``auvrig sysid discover`` reports of a fitted candidate: each effect with its
+parameters, 95 % intervals or an unidentifiable flag, and its aliases; and the
+result of the whole workflow (:class:`Discovery`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from auvrig.shared.model import ModelSpec
+
+from .compare import Comparison
+from .effects import EFFECTS, NUISANCE, WaterCurrent
+from .fitter import GRID_FINE, Candidate
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """The result of :func:`~.discover.discover`: ``report`` (JSON-ready: verdict,
+    effects, gaps, candidates; also readable as ``discovery["verdict"]``), the
+    ``model`` with the effects added, and the comparisons ``before`` and ``after``."""
+
+    report: dict[str, Any]
+    model: ModelSpec
+    before: Comparison
+    after: Comparison
+
+    def __getitem__(self, key: str) -> Any:
+        return self.report[key]
+
+
+def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[str, Any]]:
+    """Fitted effect parameters with 95 % intervals, or flagged unidentifiable."""
+    out = []
+    k = len(c.params)
+    jac = c.jac if c.jac is not None else np.zeros((1, k))
+    s2 = c.cost / max(1, n_res - k) / max(n_eff_ratio, 1e-3)
+    free = np.array([p.smooth for p in c.params])
+    jtj = (jac.T @ jac)[np.ix_(free, free)]
+    diag = np.full(k, np.inf)
+    try:
+        if np.linalg.cond(jtj) < 1e12:
+            diag[free] = np.diag(np.linalg.inv(jtj) * s2)
+    except np.linalg.LinAlgError:
+        pass
+    vals = c.values(c.theta)
+    for i, p in enumerate(c.params):
+        if p in NUISANCE:
+            continue
+        v = vals[p.target]
+        if not p.smooth:  # grid-searched: the fine grid's spacing bounds it
+            out.append({"name": p.name, "value": v, "units": p.units, "target": p.target,
+                        "identifiable": True, "interval": [v - GRID_FINE * (p.hi - p.lo),
+                                                           v + GRID_FINE * (p.hi - p.lo)]})
+            continue
+        sd = math.sqrt(diag[i]) if diag[i] >= 0 and math.isfinite(diag[i]) else math.inf
+        ident = sd < 0.25  # normalised: an interval narrower than the bounds' range
+        half = 1.96 * sd * (p.hi - p.lo)
+        out.append({"name": p.name, "value": v, "units": p.units, "target": p.target,
+                    "identifiable": bool(ident),
+                    "interval": [v - half, v + half] if ident else None})
+    return out
+
+
+def effect_findings(c: Candidate, n_res: int, ratio: float) -> list[dict[str, Any]]:
+    params = describe_params(c, n_res, ratio)
+    out = []
+    for e in c.effects:
+        mine = [p for p in params if p["target"] in {q.target for q in EFFECTS[e].params}]
+        components = list(mine)
+        if e == "current":  # report speed and direction, as the library names them
+            n_ = next(p for p in mine if p["name"] == "north_mps")
+            e_ = next(p for p in mine if p["name"] == "east_mps")
+            cur = WaterCurrent(n_["value"], e_["value"])
+            speed = float(cur.speed_mps)
+            mine = [{"name": "speed", "value": speed, "units": "m/s",
+                     "identifiable": n_["identifiable"] and e_["identifiable"],
+                     "interval": _polar_interval(n_, e_, "speed")},
+                    {"name": "direction_deg",
+                     "value": float(cur.direction_deg),
+                     "units": "deg", "identifiable": n_["identifiable"] and e_["identifiable"]
+                     and speed > 0.01, "interval": _polar_interval(n_, e_, "dir")}]
+        out.append({"name": e, "params": {p["name"]: p["value"] for p in mine},
+                    "detail": mine, "aliases": [],
+                    **({"components": components} if e == "current" else {})})
+    return out
+
+
+def _polar_interval(n_, e_, what):
+    if not (n_["identifiable"] and e_["identifiable"]):
+        return None
+    sn = (n_["interval"][1] - n_["interval"][0]) / 3.92
+    se = (e_["interval"][1] - e_["interval"][0]) / 3.92
+    vn, ve = n_["value"], e_["value"]
+    r = math.hypot(vn, ve)
+    if what == "speed":
+        sd = math.sqrt((vn * sn) ** 2 + (ve * se) ** 2) / r if r else max(sn, se)
+        return [r - 1.96 * sd, r + 1.96 * sd]
+    if r < 1e-9:
+        return None
+    sd = math.degrees(math.sqrt((ve * sn) ** 2 + (vn * se) ** 2) / r ** 2)
+    d = math.degrees(math.atan2(ve, vn)) % 360.0
+    return [d - 1.96 * sd, d + 1.96 * sd]
+
+
+def merge_round(chosen: list[dict[str, Any]], refitted: list[dict[str, Any]],
+                aliases: list[str]) -> list[dict[str, Any]]:
+    """The effects after a round: ``refitted`` (the earlier effects with their new
+    values, then the one just accepted), each earlier one keeping the aliases it
+    was given in its own round, the new one with ``aliases``."""
+    out = [dict(e) for e in refitted]
+    for old, new in zip(chosen, out[:-1], strict=False):
+        new["aliases"] = list(old.get("aliases", []))
+    out[-1]["aliases"] = list(aliases)
+    return out
+
+

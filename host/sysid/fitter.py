@@ -1,0 +1,312 @@
+"""The batched fitter of ``auvrig sysid discover``: Levenberg-Marquardt for many
+candidate models at once.
+
+A :class:`Candidate` is the model with some effects of :mod:`.effects` added,
+its parameters (the effects', then the nuisance initial conditions)
+normalised to 0..1 within their bounds. :class:`Fitter` steps every candidate
+and every perturbed parameter set of an iteration together, as one batch of
+the :class:`~.replay.Replay`, so an iteration costs one simulation of the run,
+not one per parameter. Staircase parameters (a delay, in ticks) are found by
+grid search and profiles, the rest by Levenberg-Marquardt with
+forward-difference Jacobians (exact columns for initial conditions that move
+the track rigidly in still water).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .effects import EFFECTS, NUISANCE, EffectParam
+from .measured import MeasuredRun
+from .replay import Replay
+
+GRID_FINE = 1.0 / 150   # the fine grid's spacing for staircase parameters (of the range)
+
+
+@dataclass
+class Candidate:
+    """One model variant being fitted: the effects it adds and their parameters."""
+
+    effects: tuple[str, ...]
+    params: tuple[EffectParam, ...]          # effect parameters, then the nuisance ones
+    theta: np.ndarray                        # normalised 0..1 in each parameter's bounds
+    lam: float = 1e-2
+    cost: float = math.inf
+    jac: np.ndarray | None = None
+    resid: np.ndarray | None = None
+    trial: np.ndarray | None = None
+    hold: float = math.inf                   # held-out mean square residual at theta
+    done: bool = False
+    result: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return "+".join(self.effects) or "baseline"
+
+    def values(self, theta: np.ndarray) -> dict[str, float]:
+        return {p.target: p.lo + t * (p.hi - p.lo) for p, t in zip(self.params, theta,
+                                                                   strict=True)}
+
+    def steps(self) -> np.ndarray:
+        return np.array([(p.step or 1e-3 * (p.hi - p.lo)) / (p.hi - p.lo) for p in self.params])
+
+
+def candidate(effects: tuple[str, ...], nuisance: tuple[EffectParam, ...] = NUISANCE
+               ) -> Candidate:
+    params = tuple(p for e in effects for p in EFFECTS[e].params) + nuisance
+    theta = np.array([(p.start - p.lo) / (p.hi - p.lo) for p in params])
+    return Candidate(effects, params, theta)
+
+
+class Fitter:
+    """Levenberg-Marquardt for many candidates at once, one batch simulation per iteration."""
+
+    def __init__(self, replay: Replay, run: MeasuredRun, sigma: tuple[float, float],
+                 fit_mask: np.ndarray):
+        self.replay, self.run, self.sigma, self.mask = replay, run, sigma, fit_mask
+        out = run.outputs
+        self.h_meas = out["heading_deg"]
+        self.x_meas, self.y_meas = out.get("x_m"), out.get("y_m")
+        self.sims = 0
+
+    def residuals(self, head, x, y, mask=None) -> np.ndarray:
+        """Normalised residuals (members, 3 * samples; heading only, 1 * samples, for a
+        run without positions) over ``mask`` (default: the fit part)."""
+        m = self.mask if mask is None else mask
+        eh = ((self.h_meas[m] - head[:, m] + 180.0) % 360.0 - 180.0) / self.sigma[0]
+        if self.x_meas is None:
+            return eh
+        ex = (self.x_meas[m] - x[:, m]) / self.sigma[1]
+        ey = (self.y_meas[m] - y[:, m]) / self.sigma[1]
+        return np.concatenate([eh, ex, ey], axis=1)
+
+    def simulate(self, sets: list[dict[str, float]], whole: bool = False):
+        """One batch simulation: of the fit part only, or of the ``whole`` run."""
+        self.sims += 1
+        until = None if whole else float(self.replay.t[self.mask][-1])
+        return self.replay.run_members(sets, until)
+
+    def hold_out(self, cands: list[Candidate]) -> None:
+        """Each candidate's held-out mean square residual at its fitted values."""
+        head, x, y = self.simulate([c.values(c.theta) for c in cands], whole=True)
+        rh = self.residuals(head, x, y, ~self.mask)
+        for c, r in zip(cands, rh, strict=True):
+            c.hold = float(np.mean(r * r))
+
+    def starts(self, cands: list[Candidate], stages=("coarse", "fine")) -> None:
+        """Coarse search before Levenberg-Marquardt: a grid over a one-parameter
+        effect (then a finer one around its best point; a delay's cost is a
+        staircase, which gradients do not climb), a ring of directions for a
+        current, a few scales for multi-parameter effects. One batch per stage."""
+        for stage in stages:
+            sets, owners = [], []
+            for c in cands:
+                for th in self._start_points(c, stage):
+                    sets.append(c.values(th))
+                    owners.append((c, th))
+            if not sets:
+                return
+            head, x, y = self.simulate(sets)
+            r = self.residuals(head, x, y)
+            best: dict[int, tuple[float, np.ndarray]] = {}
+            for k, (c, th) in enumerate(owners):
+                cost = float(r[k] @ r[k])
+                if cost < best.get(id(c), (math.inf, None))[0]:
+                    best[id(c)] = (cost, th)
+            for c in cands:
+                if id(c) in best:
+                    c.theta = best[id(c)][1]
+
+    @staticmethod
+    def _start_points(c: Candidate, stage: str) -> list[np.ndarray]:
+        mine = [i for i, p in enumerate(c.params) if p in EFFECTS[c.effects[-1]].params] \
+            if c.effects else []
+        if not mine:
+            return []
+        pts = []
+        if len(mine) == 1:
+            i = mine[0]
+            if stage == "coarse":
+                grid = np.linspace(0.0, 1.0, 16)
+            else:
+                step = 1.0 / 15
+                grid = np.clip(c.theta[i] + np.linspace(-step, step, 13), 0.0, 1.0)
+                if not c.params[i].smooth:  # a delay: finish on whole ticks of the replay
+                    grid = np.unique(np.clip(c.theta[i] + np.arange(-12, 13) * GRID_FINE,
+                                             0.0, 1.0))
+            for g in grid:
+                th = c.theta.copy()
+                th[i] = g
+                pts.append(th)
+        elif stage == "coarse" and c.effects[-1] == "current":
+            for ang in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+                for speed in (0.05, 0.15):
+                    th = c.theta.copy()
+                    for i, v in zip(mine, (speed * math.cos(ang), speed * math.sin(ang)),
+                                    strict=True):
+                        p = c.params[i]
+                        th[i] = (v - p.lo) / (p.hi - p.lo)
+                    pts.append(th)
+        elif stage == "coarse":
+            for f in (0.0, 0.2, 1.0, 4.0):
+                th = c.theta.copy()
+                for i in mine:
+                    p = c.params[i]
+                    th[i] = np.clip((p.start * f - p.lo) / (p.hi - p.lo), 0.0, 1.0)
+                pts.append(th)
+        return pts
+
+    def profile(self, cands: list[Candidate], iterations: int, points: int = 11,
+                whole_range: bool = True) -> None:
+        """For candidates with a staircase parameter: fit the smooth ones at each of
+        ``points`` values of it (a profile, all in the same batches), then again at
+        points a fifth as far apart around the best, then a fine grid around that
+        and a last fit. What other parameters were fitted to with a wrong value of
+        it (a delay mimicked by a current) is undone. Without ``whole_range`` (a
+        delay already fitted in an earlier round) only the closer profile."""
+        spacing = 1.0 / (points - 1)
+
+        def closer(c: Candidate) -> np.ndarray:
+            return c.theta[self._stair(c)] + np.linspace(-spacing, spacing, 11)
+
+        # The value the start grids found is a profile point too: on a long run the
+        # cost is so sharp in a delay (10x for 0.05 s on 90 s) that the profile's
+        # own points may all lie outside its basin.
+        grids = {id(c): (np.append(np.linspace(0.0, 1.0, points), c.theta[self._stair(c)])
+                         if whole_range else closer(c)) for c in cands}
+        for level in range(0 if whole_range else 1, 2):
+            subs: list[tuple[Candidate, Candidate]] = []
+            for c in cands:
+                i = self._stair(c)
+                for g in np.unique(np.clip(grids[id(c)], 0.0, 1.0)):
+                    th = c.theta.copy()
+                    th[i] = g
+                    subs.append((c, Candidate(c.effects, c.params, th)))
+            self.fit([s for _, s in subs], iterations)
+            for c in cands:
+                best = min((s for owner, s in subs if owner is c), key=lambda s: s.cost)
+                c.theta, c.cost, c.jac, c.resid = best.theta, best.cost, best.jac, best.resid
+                c.done, c.lam = False, 1e-2
+                if level == 0:
+                    grids[id(c)] = closer(c)
+        self.starts(cands, ("fine",))
+        self.fit(cands, iterations)
+
+    @staticmethod
+    def _stair(c: Candidate) -> int:
+        return next(j for j, p in enumerate(c.params) if not p.smooth)
+
+    def rigid(self, c: Candidate) -> bool:
+        """Whether ``c``'s initial conditions move its track rigidly (no current)."""
+        return self.replay.still_water and "current" not in c.effects
+
+    def ic_columns(self, c: Candidate, head, x, y) -> dict[int, np.ndarray]:
+        """Exact d(model)/d(theta) of the initial-condition parameters from one
+        simulated track (its heading, x, y over the run's samples): in still water
+        the dynamics have no preferred place or direction, so a shifted start
+        shifts the whole track, and a turned start turns it about the start point
+        (x north, y east, heading clockwise: d x / d psi0 = -(y - y_start), d y / d
+        psi0 = x - x_start). Saves one simulation per parameter and iteration."""
+        m = self.mask
+        sh, sp = self.sigma
+        zero = np.zeros(int(m.sum()))
+        cols = {}
+        for j, p in enumerate(c.params):
+            span = p.hi - p.lo
+            if p.target == "vehicle.psi0_deg":
+                parts = [np.full(zero.size, span / sh)]
+                if sp is not None:
+                    k = math.radians(span) / sp
+                    parts += [-(y[m] - y[0]) * k, (x[m] - x[0]) * k]
+            elif p.target == "vehicle.x0_m":
+                parts = [zero, np.full(zero.size, span / sp), zero]
+            elif p.target == "vehicle.y0_m":
+                parts = [zero, zero, np.full(zero.size, span / sp)]
+            else:
+                continue
+            cols[j] = np.concatenate(parts)
+        return cols
+
+    def fit(self, cands: list[Candidate], iterations: int) -> None:
+        for _ in range(iterations):
+            sets, owners = [], []
+            active = [c for c in cands if not c.done]
+            if not active:
+                break
+            for c in active:
+                base = c.trial if c.trial is not None else c.theta
+                sets.append(c.values(base))
+                owners.append((c, "base", -1))
+                rigid = self.rigid(c)
+                for j, h in enumerate(c.steps()):
+                    if not c.params[j].smooth or (rigid and c.params[j] in NUISANCE):
+                        continue
+                    th = base.copy()
+                    th[j] = th[j] + h if th[j] + h <= 1.0 else th[j] - h
+                    sets.append(c.values(th))
+                    owners.append((c, "jac", j))
+            head, x, y = self.simulate(sets)
+            r = self.residuals(head, x, y)
+            by_c: dict[int, dict] = {}
+            for k, (c, kind, j) in enumerate(owners):
+                by_c.setdefault(id(c), {"c": c, "base": None, "cols": {}, "exact": {}})
+                if kind == "base":
+                    by_c[id(c)]["base"] = r[k]
+                    if self.rigid(c):
+                        by_c[id(c)]["exact"] = self.ic_columns(c, head[k], x[k], y[k])
+                else:
+                    by_c[id(c)]["cols"][j] = r[k]
+            for d in by_c.values():
+                c, r0 = d["c"], d["base"]
+                base = c.trial if c.trial is not None else c.theta
+                cost = float(r0 @ r0)
+                if c.trial is not None:  # judge the last step
+                    if cost < c.cost:
+                        c.theta, c.lam = c.trial, max(c.lam / 3, 1e-7)
+                        improved = c.cost - cost
+                        c.cost = cost
+                        if improved < 1e-3 * cost:
+                            c.done = True
+                    else:
+                        c.lam *= 4
+                        c.trial = None
+                        if c.lam > 1e6:
+                            c.done = True
+                        continue
+                else:
+                    c.cost = cost
+                steps = c.steps()
+                jac = np.zeros((r0.size, len(steps)))
+                for j, h in enumerate(steps):
+                    if j in d["exact"]:
+                        jac[:, j] = d["exact"][j]
+                    elif j in d["cols"]:
+                        sign = 1.0 if base[j] + h <= 1.0 else -1.0
+                        jac[:, j] = -(d["cols"][j] - r0) / (sign * h)  # d(model)/d(theta)
+                c.jac, c.resid = jac, r0
+                jtj = jac.T @ jac
+                g = jac.T @ r0
+                a = jtj + c.lam * np.diag(np.diag(jtj) + 1e-12)
+                free = np.array([p.smooth for p in c.params])
+                delta = np.zeros(len(steps))
+                try:
+                    delta[free] = np.linalg.solve(a[np.ix_(free, free)], g[free])
+                except np.linalg.LinAlgError:
+                    delta[free] = np.linalg.lstsq(a[np.ix_(free, free)], g[free], rcond=None)[0]
+                c.trial = np.clip(c.theta + delta, 0.0, 1.0)
+                if np.allclose(c.trial, c.theta, atol=1e-7):
+                    c.done = True
+                    c.trial = None
+        for c in cands:
+            c.trial = None
+
+
+# ---------------------------------------------------------------------------------------
+def bic(cost: float, n: int, k: int) -> float:
+    return n * math.log(max(cost, 1e-12) / n) + k * math.log(n)
+
+

@@ -1,0 +1,157 @@
+"""A measured run replayed through a model's plant, for many parameter sets at once.
+
+:class:`Replay` drives the plant of a model with a measured run's inputs (the
+thrust through the model's own thruster block, the measured fin angle), one
+numpy batch for every parameter set asked for, and samples heading and
+position at the run's times. :func:`noise_levels` estimates the measured
+signals' noise, which scales every residual.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from auvrig.shared.blocks.base import BlockContext
+from auvrig.shared.errors import AuvrigError
+from auvrig.shared.model import Engine, ModelSpec
+
+from .compare import plant_of, replay_inputs
+from .effects import WaterCurrent
+from .measured import MeasuredRun
+
+# Measured inputs are interpolated linearly for the replay and for the gaps reported
+# (`auvrig sysid compare --inputs linear` reproduces them): a logger samples a
+# faster controller, so a step falls between samples; a hold would bias a delay.
+INPUTS = "linear"
+
+
+class Replay:
+    """The model's plant driven by a measured run, for many parameter sets at once.
+
+    ``members`` are dicts of effect targets (``thruster.delay_s``...) -> value;
+    targets not given keep the model's values. :meth:`run` returns heading
+    (deg, what the compass reads) and position (m) at the run's sample times,
+    each ``(len(members), samples)``.
+    """
+
+    def __init__(self, spec: ModelSpec, run: MeasuredRun):
+        self.spec = spec
+        self.run = run
+        self.plant = plant_of(spec)
+        writers = {sig: b for b in spec.blocks for sig in b.outputs.values()}
+        thrusters = [b for b in spec.blocks if b.type == "thruster"]
+        fins = [b for b in spec.blocks if b.type == "convert"
+                and b.outputs.get("y") == self.plant.inputs.get("fin_rad")]
+        if len(thrusters) != 1 or not fins:
+            raise AuvrigError(f"model '{spec.name}': discover needs one thruster block and a "
+                              "deg_to_rad convert block feeding the plant's fin (as the paper "
+                              "preset has)")
+        self.thruster, self.fin = thrusters[0], fins[0]
+        #: the blocks that play the effects' roles (see :mod:`.effects`)
+        self.roles = {"vehicle": self.plant.name, "thruster": self.thruster.name,
+                      "fin": self.fin.name}
+        self.thrust_sig = self.plant.inputs["thrust_n"]
+        self.fin_sig = self.plant.inputs["fin_rad"]
+        for sig in (self.thrust_sig, self.fin_sig):
+            if len(writers[sig].outputs) != 1:
+                raise AuvrigError(f"model '{spec.name}': signal '{sig}' must come from a "
+                                  "one-output block")
+        #: no water current in the model: its initial conditions act rigidly
+        self.still_water = float(self.plant.params["current_mps"]) == 0.0
+        self.compass_bias = next((float(b.params["bias_deg"]) for b in spec.blocks
+                                  if b.type == "compass"), 0.0)
+        self.t = run.t_s - run.t_s[0]
+        self.n = int(math.ceil(self.t[-1] * spec.rate_hz)) + 1
+        self.t_tick = np.arange(self.n) / spec.rate_hz
+        self.volts, self.fin_deg = replay_inputs(run, self.t_tick, INPUTS)
+        self._thrust_cache: dict[tuple, np.ndarray] = {}
+        out = run.outputs
+        self.psi0 = float(out["heading_deg"][0])
+        # Without positions the model's own start stands (and is not fitted).
+        self.x0, self.y0 = ((float(out["x_m"][0]), float(out["y_m"][0])) if run.has_position
+                            else (float(self.plant.params["x0_m"]),
+                                  float(self.plant.params["y0_m"])))
+
+    def thrust(self, p: dict[str, float]) -> np.ndarray:
+        """The thruster block's thrust (N) per tick for the replayed voltage (cached)."""
+        keys = ("deadband_v", "delay_s", "time_constant_s", "max_thrust_n")
+        params = {**self.thruster.params,
+                  **{k: p[f"thruster.{k}"] for k in keys if f"thruster.{k}" in p}}
+        key = tuple(round(float(params[k]), 9) for k in keys)
+        hit = self._thrust_cache.get(key)
+        if hit is not None:
+            return hit
+        blk = self.thruster.cls(self.thruster.name, params, BlockContext(dt_s=self.spec.dt_s))
+        out = np.empty(self.n)
+        for k in range(self.n):
+            u = (float(self.volts[k]),)
+            out[k] = blk.output(0.0, u)[0]
+            blk.update(0.0, u)
+        if len(self._thrust_cache) > 256:
+            self._thrust_cache.clear()
+        self._thrust_cache[key] = out
+        return out
+
+    def run_members(self, members: list[dict[str, float]], until_s: float | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Simulate ``members`` together; with ``until_s`` only that much of the run
+        (samples after it are NaN)."""
+        b = len(members)
+        n = self.n if until_s is None else min(self.n, int(math.ceil(
+            until_s * self.spec.rate_hz)) + 2)
+        thrust = np.stack([self.thrust(m) for m in members], axis=1)
+        offs = np.array([m.get("fin.offset", 0.0) for m in members])
+        fin = np.radians(self.fin_deg[:, None] + offs[None, :])
+        veh = self.plant.name
+        bias = np.array([m.get("compass.bias_deg", self.compass_bias) for m in members])
+        vp: dict[str, np.ndarray] = {}
+
+        def per_member(name: str, values) -> None:
+            # The model's own value for every member stays a scalar: the plant
+            # then leaves a term that is off out of its equations.
+            arr = np.asarray(values, dtype=float)
+            if not np.all(arr == self.plant.params[name]):
+                vp[f"{veh}.{name}"] = arr
+
+        for name in ("X_u", "Y_v", "N_r", "munk_moment", "yaw_arm_m"):
+            per_member(name, [m.get(f"vehicle.{name}", self.plant.params[name])
+                              for m in members])
+        fitted = WaterCurrent(np.array([m.get("vehicle.current_n", 0.0) for m in members]),
+                              np.array([m.get("vehicle.current_e", 0.0) for m in members]))
+        if np.any(fitted.north_mps != 0.0) or np.any(fitted.east_mps != 0.0):
+            # over the model's own current, if any
+            vp |= (WaterCurrent.of_plant(self.plant.params) + fitted).plant_params(veh)
+        vp[f"{veh}.psi0_deg"] = (np.array([self.psi0 + m.get("vehicle.psi0_deg", 0.0)
+                                           for m in members]) - bias) % 360.0
+        vp[f"{veh}.x0_m"] = np.array([self.x0 + m.get("vehicle.x0_m", 0.0) for m in members])
+        vp[f"{veh}.y0_m"] = np.array([self.y0 + m.get("vehicle.y0_m", 0.0) for m in members])
+        wanted = [self.plant.outputs[k] for k in ("psi_rad", "x_m", "y_m")]
+        eng = Engine(self.spec, batch=b, batch_params=vp,
+                     drive={self.thrust_sig: (self.t_tick, thrust),
+                            self.fin_sig: (self.t_tick, fin)}, keep=wanted)
+        rec = np.full((3, self.n, b), np.nan)  # ticks past n (a shorter replay) stay NaN
+        rec[:, :n] = eng.record(wanted, n)
+        # Sample at the run's times (linear between ticks).
+        pos = self.t * self.spec.rate_hz
+        i0 = np.clip(np.floor(pos).astype(int), 0, self.n - 2)
+        w = (pos - i0)[:, None]
+        at = rec[:, i0] * (1 - w) + rec[:, i0 + 1] * w      # (3, samples, b)
+        head = np.degrees(at[0]).T + bias[:, None]
+        return head, at[1].T, at[2].T
+
+
+def noise_levels(run: MeasuredRun) -> tuple[float, float | None]:
+    """Heading (deg) and position (m; ``None`` if not measured) noise from the
+    measured signals' second differences (a smooth trajectory has almost none),
+    floored."""
+    def level(x):
+        d2 = np.diff(x, 2)
+        return float(np.median(np.abs(d2 - np.median(d2))) * 1.4826 / math.sqrt(6))
+    h = np.degrees(np.unwrap(np.radians(run.outputs["heading_deg"])))
+    if not run.has_position:
+        return max(level(h), 0.05), None
+    return max(level(h), 0.05), max(level(run.outputs["x_m"]), level(run.outputs["y_m"]), 0.005)
+
+
