@@ -1,0 +1,94 @@
+"""The command line's one output layer: human text, aligned tables and ``--json``.
+
+Every command that produces a result takes ``--json FILE`` (``-``: standard
+output). With ``--json -`` standard output carries the JSON alone, so the
+human text goes to standard error (:meth:`Output.say`) or is left out
+(:meth:`Output.show`, :meth:`Output.table`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import click
+
+from auvrig.shared.errors import AuvrigError
+
+
+def emit_json(dest: str | None, data: Any) -> None:
+    """Write ``data`` as JSON to ``dest`` (a path, or ``-`` for standard output)."""
+    if dest is None:
+        return
+    text = json.dumps(data, indent=2, default=_json_default) + "\n"
+    if dest == "-":
+        click.echo(text, nl=False)
+    else:
+        try:
+            Path(dest).write_text(text)
+        except OSError as exc:
+            raise AuvrigError(f"cannot write {dest}: {exc.strerror}") from None
+
+
+def _json_default(o):
+    try:
+        return float(o)
+    except (TypeError, ValueError):
+        return str(o)
+
+
+json_option = click.option("--json", "json_out", metavar="FILE",
+                           help="Write machine-readable results to FILE ('-': stdout).")
+
+
+
+class Output:
+    """Where a command's output goes, given its ``--json`` destination."""
+
+    def __init__(self, json_dest: str | None):
+        self.json_dest = json_dest
+
+    @property
+    def json_on_stdout(self) -> bool:
+        return self.json_dest == "-"
+
+    def say(self, text: str) -> None:
+        """A line a person reads: standard output, or standard error when that carries JSON."""
+        click.echo(text, err=self.json_on_stdout)
+
+    def show(self, text: str) -> None:
+        """Human detail that is left out when standard output carries JSON."""
+        if not self.json_on_stdout:
+            click.echo(text)
+
+    def table(self, rows: Sequence[Sequence[Any]], header: Sequence[str] | None = None,
+              right: Sequence[int] = ()) -> None:
+        """Aligned columns (``right``: the indices aligned right); left out under JSON.
+        The last column is free text and is not padded."""
+        if self.json_on_stdout:
+            return
+        cells = [[_cell(v) for v in r] for r in rows]
+        if header:
+            cells.insert(0, list(header))
+        if not cells:
+            return
+        n = max(len(r) for r in cells)
+        widths = [max((len(r[i]) for r in cells if i < len(r)), default=0) for i in range(n)]
+        for r in cells:
+            parts = [(c.rjust(widths[i]) if i in right else c.ljust(widths[i]))
+                     if i < len(r) - 1 else c for i, c in enumerate(r)]
+            click.echo("  ".join(parts).rstrip())
+
+    def json(self, data: Any) -> None:
+        emit_json(self.json_dest, data)
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+

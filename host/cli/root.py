@@ -1,0 +1,98 @@
+"""The ``auvrig`` root command: global options, the target they name, and ``main``.
+
+Errors are one line on standard error and a non-zero exit, never a traceback
+(set ``AUVRIG_DEBUG=1`` to see one).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+import click
+
+from auvrig.shared import __version__
+from auvrig.shared.errors import AuvrigError
+
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+
+
+def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict[str, Any]:
+    """``NAME=VALUE`` strings to checked values, by the model's parameter table;
+    ``--scale`` items to factors (NAME may be a glob)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name.strip():
+            raise AuvrigError(f"{what} {item!r}: expected NAME=VALUE")
+        name = name.strip()
+        if what == "--scale":
+            try:
+                out[name] = float(text)
+            except ValueError:
+                raise AuvrigError(f"--scale {item!r}: factor must be a number") from None
+            continue
+        out[name] = spec.parameters.parse_text(name, text)
+    return out
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="auvrig")
+@click.option("--target", "target_name", default=lambda: os.environ.get("AUVRIG_TARGET", "auv1"),
+              show_default="auv1 or $AUVRIG_TARGET", help="Target name.")
+@click.option("--connect", "endpoint",
+              default=lambda: os.environ.get("AUVRIG_CONNECT", "tcp/127.0.0.1:7447"),
+              show_default="tcp/127.0.0.1:7447 or $AUVRIG_CONNECT",
+              help="Zenoh endpoint of the target (or of a router).")
+@click.option("--timeout", "timeout_s", type=float, default=5.0, show_default=True,
+              help="Seconds to wait for the target.")
+@click.pass_context
+def cli(ctx, target_name, endpoint, timeout_s):
+    """auvrig: rapid control prototyping for small marine robotic vehicles."""
+    ctx.obj = {"target": target_name, "connect": endpoint, "timeout": timeout_s}
+
+
+def target_client(ctx):
+    from ..client import Target
+
+    o = ctx.find_root().obj
+    return Target(o["target"], o["connect"], o["timeout"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: one-line errors, exit 1 on failure, 2 on bad usage."""
+    try:
+        rv = cli.main(args=argv, prog_name="auvrig", standalone_mode=False)
+        # Without standalone mode click returns ctx.exit()'s code instead of raising.
+        return rv if isinstance(rv, int) else 0
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("auvrig: interrupted", err=True)
+        return 130
+    except click.ClickException as exc:
+        click.echo(f"auvrig: error: {exc.format_message()}", err=True)
+        return EXIT_USAGE
+    except AuvrigError as exc:
+        click.echo(f"auvrig: error: {exc}", err=True)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        click.echo("auvrig: interrupted", err=True)
+        return 130
+    except Exception as exc:  # a bug: still one line, the trace on request
+        if os.environ.get("AUVRIG_DEBUG"):
+            raise
+        click.echo(f"auvrig: internal error: {type(exc).__name__}: {exc} "
+                   "(AUVRIG_DEBUG=1 shows the traceback)", err=True)
+        return EXIT_ERROR
+
+
+def console() -> None:
+    """The ``auvrig`` console script."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    console()
