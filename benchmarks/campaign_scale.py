@@ -21,13 +21,12 @@ ratios to ``local_1`` measured in the same invocation.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from _report import emit
+from _report import emit, parser
 
 from auvrig.host.campaign import parse_campaign
 from auvrig.host.campaign.execute import BatchExecutor, DaskExecutor, LocalExecutor
@@ -74,11 +73,8 @@ def timed(executor, jobs, log_dir: Path) -> tuple[float, list[dict]]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--runs", type=int, default=1000)
-    ap.add_argument("--duration", type=float, default=1.0)
+    ap = parser(__doc__, runs=1000, duration=1.0)
     ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster figure")
-    ap.add_argument("--json", metavar="FILE")
     a = ap.parse_args(argv)
     camp = parse_campaign(CAMPAIGN.format(runs=a.runs, duration=a.duration), "scale.toml")
     jobs = jobs_for(camp, camp.cases)
@@ -103,7 +99,7 @@ def main(argv=None) -> int:
     for k in ("local_2", "dask_2", "batch"):
         if f"{k}_runs_per_s" in fig:
             fig[f"speedup_{k}"] = fig[f"{k}_runs_per_s"] / fig["local_1_runs_per_s"]
-    emit(fig, a.json)
+    emit(fig, a.json_out)
     return 0
 
 

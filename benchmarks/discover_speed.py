@@ -12,13 +12,12 @@ Goals (issue 5): under 60 s and under 1 GB of peak memory on this 2-core machine
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import subprocess
 import sys
 
-from _report import emit
+from _report import emit, parser
 
 CHILD = r"""
 import json, resource, sys, time
@@ -37,10 +36,7 @@ print(json.dumps({"wall_s": wall, "peak_rss_mb": resource.getrusage(
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=90.0)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--json", metavar="FILE")
+    ap = parser(__doc__, seconds=90.0, repeat=3)
     a = ap.parse_args(argv)
     runs = []
     for i in range(a.repeat):
@@ -54,7 +50,7 @@ def main(argv=None) -> int:
            "simulations": statistics.median(r["simulations"] for r in runs),
            "found": ";".join(",".join(r["effects"]) or "none" for r in runs),
            "gap_shrink_min": min(r["gap_shrink"] for r in runs)}
-    emit(fig, a.json)
+    emit(fig, a.json_out)
     return 0
 
 

@@ -12,23 +12,20 @@ counters; the serial compass on a pty; the analog altimeter) against the
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import sys
 import time
 import tomllib
 from importlib import resources
-from pathlib import Path
+
+from _report import parser, write_json
 
 from auvrig.shared.model import Engine, load_model
 from auvrig.target.io import DriverIO
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--ticks", type=int, default=5000)
-    ap.add_argument("--json", dest="json_out")
+    ap = parser(__doc__, ticks=5000)
     args = ap.parse_args(argv)
     cfg = tomllib.loads(resources.files("auvrig.target.configs")
                         .joinpath("sim-pool.toml").read_text())
@@ -68,9 +65,7 @@ def main(argv=None) -> int:
     print(f"  of which the virtual vehicle    : {med_plant:6.1f} us")
     print(f"  drivers alone                   : {drivers_only:6.1f} us "
           f"({100 * drivers_only / 1000:.1f} % of a 1 kHz tick)")
-    if args.json_out:
-        text = json.dumps(result, indent=2)
-        print(text) if args.json_out == "-" else Path(args.json_out).write_text(text)
+    write_json(result, args.json_out)
     return 0
 
 

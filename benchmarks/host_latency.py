@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -30,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _daemon import BenchDaemon, model_at_rate  # noqa: E402
+from _report import parser, write_json  # noqa: E402
 
 
 def param_sets(d, n):
@@ -96,11 +96,7 @@ def median_of(rows):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--sets", type=int, default=1000)
-    ap.add_argument("--pull-mb", type=int, default=200)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--json", dest="json_out")
+    ap = parser(__doc__, sets=1000, pull_mb=200, repeat=3)
     args = ap.parse_args(argv)
     with BenchDaemon() as d:
         ps = param_sets(d, args.sets)
@@ -118,11 +114,8 @@ def main(argv=None) -> int:
           f"{tel['overruns']:.0f} overruns (goal 100/s, 0); no host watching: "
           f"{base['overruns']:.0f} overruns; wake-up max {tel['wake_max_us']:.0f} / "
           f"{base['wake_max_us']:.0f} us (medians of {args.repeat})")
-    if args.json_out:
-        text = json.dumps({"param_set_ms": ps, "pull": pl, "telemetry": tel,
-                           "telemetry_baseline": base, "telemetry_runs": watched,
-                           "telemetry_baseline_runs": idle}, indent=2)
-        print(text) if args.json_out == "-" else Path(args.json_out).write_text(text)
+    write_json({"param_set_ms": ps, "pull": pl, "telemetry": tel, "telemetry_baseline": base,
+                "telemetry_runs": watched, "telemetry_baseline_runs": idle}, args.json_out)
     return 0
 
 

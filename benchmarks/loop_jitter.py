@@ -14,8 +14,6 @@ Goals: daemon p99 within 1.5x of the bare loop's at 500 Hz; 0 overruns at 100 Hz
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import subprocess
 import sys
@@ -24,6 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _daemon import BenchDaemon, model_at_rate  # noqa: E402
+from _report import parser, write_json  # noqa: E402
 
 BARE = """
 import sys, numpy as np
@@ -58,10 +57,7 @@ def daemon_run(d, rate, seconds):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--json", dest="json_out")
+    ap = parser(__doc__, seconds=5.0, repeat=3)
     args = ap.parse_args(argv)
     rates = (100, 500, 1000)
     rows = {r: {"bare": [], "daemon": [], "fifo": []} for r in rates}
@@ -91,10 +87,7 @@ def main(argv=None) -> int:
                   f"{m.get('tet_p99_us', 0):7.1f} {m['overruns']:9.0f}")
         print(f"{r:>6} p99 ratio daemon/bare (1 us floor): {ratio:.2f} with SCHED_FIFO, "
               f"{ratio_normal:.2f} without")
-    if args.json_out:
-        text = json.dumps({"seconds": args.seconds, "repeat": args.repeat, "rates": result},
-                          indent=2)
-        print(text) if args.json_out == "-" else Path(args.json_out).write_text(text)
+    write_json({"seconds": args.seconds, "repeat": args.repeat, "rates": result}, args.json_out)
     return 0
 
 

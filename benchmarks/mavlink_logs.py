@@ -22,7 +22,6 @@ MAVProxy reads, packets are lost and re-requested, and throughput falls.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import shutil
 import socket
@@ -36,7 +35,7 @@ import pexpect
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _daemon import BenchDaemon  # noqa: E402
-from _report import emit  # noqa: E402
+from _report import emit, parser  # noqa: E402
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 
@@ -52,20 +51,18 @@ def _sha(path: Path) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = parser(__doc__, repeat=3)
     ap.add_argument("--seconds", type=float, default=20.0, help="length of the run logged")
-    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--rates", default="150,300",
                     help="the target's [mavlink] log_kbyte_per_s values to measure "
                          "(comma-separated; the first is the default)")
-    ap.add_argument("--json", metavar="FILE")
     a = ap.parse_args(argv)
     rates = [float(r) for r in a.rates.split(",")]
     fig = {}
     for rate in rates:
         for k, v in measure(a, rate).items():
             fig[k if rate == rates[0] else f"{k}@{rate:g}"] = v
-    emit(fig, a.json)
+    emit(fig, a.json_out)
     return 0
 
 

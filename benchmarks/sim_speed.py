@@ -15,8 +15,6 @@ Figures (medians of --repeat runs, measured side by side in one process):
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -24,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _report import parser, write_json
 
 from auvrig.shared.model import Engine, load_model
 from auvrig.target.offline import run_offline
@@ -64,9 +63,7 @@ def batch_model_rate(n=1000, ticks=500) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--json", dest="json_out")
+    ap = parser(__doc__, repeat=5)
     args = ap.parse_args(argv)
     rows = {"pool_rtf": [], "pool_rtf_nolog": [], "batch_vehicle_steps_per_s": [],
             "batch_model_steps_per_s": []}
@@ -84,12 +81,7 @@ def main(argv=None) -> int:
           "vehicle-steps/s (goal 2e6)")
     print(f"batch of 1000, whole paper model  : {med['batch_model_steps_per_s']:8.3g} "
           "vehicle-steps/s")
-    if args.json_out:
-        text = json.dumps(result, indent=2)
-        if args.json_out == "-":
-            print(text)
-        else:
-            Path(args.json_out).write_text(text)
+    write_json(result, args.json_out)
     return 0
 
 

@@ -10,8 +10,6 @@ log size per minute.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import sys
 import time
@@ -19,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _daemon import BenchDaemon, model_at_rate  # noqa: E402
+from _report import parser, write_json  # noqa: E402
 
 
 def group_rss_mb(pgid: int) -> dict[int, float]:
@@ -40,10 +39,7 @@ def group_rss_mb(pgid: int) -> dict[int, float]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--minutes", type=float, default=10.0)
-    ap.add_argument("--rate", type=float, default=1000.0)
-    ap.add_argument("--json", dest="json_out")
+    ap = parser(__doc__, minutes=10.0, rate=1000.0)
     args = ap.parse_args(argv)
     samples = []
     with BenchDaemon(config="[target]\ntelemetry_hz = 50.0\n") as d:
@@ -84,9 +80,7 @@ def main(argv=None) -> int:
     print(f"peak RSS {result['peak_rss_mb']:.1f} MB (goal < 200), growth minute 1 -> end "
           f"{100 * growth:+.2f} % (goal < 5 %), overruns {final['overruns']} in "
           f"{final['ticks']} ticks, log {result['log_mb_per_min']:.1f} MB/min")
-    if args.json_out:
-        text = json.dumps(result, indent=2)
-        print(text) if args.json_out == "-" else Path(args.json_out).write_text(text)
+    write_json(result, args.json_out)
     return 0
 
 

@@ -48,29 +48,51 @@ RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
 MAX_READ_BYTES = 8 << 20
 
 
-@dataclass
-class DaemonConfig:
-    """Settings of a target, from ``--config FILE`` (TOML, table ``[target]``) and flags."""
-
-    name: str = "auv1"
-    listen: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
-    connect: list[str] = field(default_factory=list)
-    mode: str = "peer"
-    log_dir: str = "auvrig-logs"
-    autostart: str | None = None
-    telemetry_hz: float = 20.0
-    spin_us: float = 200.0
-    max_overruns: int = 10
-    grace_ticks: int = 100
-    overrun_action: str = "warn"
-    seed: int = 0
+# The [target] settings that are plain values, with their types, bounds and meaning.
+TARGET_SETTINGS = (
+    P("name", "auv1", "", "target name: 1-64 of A-Z a-z 0-9 _ -"),
+    P("mode", "peer", "", "Zenoh mode", choices=("peer", "client", "router")),
+    P("log_dir", "auvrig-logs", "", "where run logs go"),
+    P("telemetry_hz", 20.0, "Hz", "telemetry rate", min=0.0, min_open=True, max=1000.0),
+    P("spin_us", 200.0, "us", "spin before each deadline", min=0.0, max=100_000.0),
+    P("max_overruns", 10, "", "overruns before a halt", min=0, max=1_000_000_000),
+    P("grace_ticks", 100, "", "start-up ticks whose overruns do not count", min=0,
+      max=1_000_000_000),
+    P("overrun_action", "warn", "", "what overruns lead to", choices=("warn", "halt")),
+    P("seed", 0, "", "default noise seed of a run", min=0, max=2**63 - 1),
     # The GIL passes between threads at most this often: the loop thread, woken
     # from its sleep, waits at most about this long for Zenoh's and the publisher's.
-    switch_interval_us: float = 100.0
-    # SCHED_FIFO priority of the loop thread (1-99; 0 leaves it to the normal
-    # scheduler), as ros2_control_node does by default. Needs CAP_SYS_NICE or
-    # root; refused, the run goes on under the normal scheduler and logs a warning.
-    realtime_priority: int = 50
+    P("switch_interval_us", 100.0, "us", "the interpreter's thread switch interval",
+      min=1.0, max=1_000_000.0),
+    # As ros2_control_node does by default. Needs CAP_SYS_NICE or root; refused, the
+    # run goes on under the normal scheduler and logs a warning.
+    P("realtime_priority", 50, "", "SCHED_FIFO priority of the loop (0: normal)", min=0,
+      max=99),
+)
+_SCALARS = {s.name for s in TARGET_SETTINGS}
+TARGET_KEYS = _SCALARS | {"listen", "connect", "autostart"}
+_DEFAULT = {s.name: s.default for s in TARGET_SETTINGS}
+
+
+@dataclass
+class DaemonConfig:
+    """Settings of a target, from ``--config FILE`` (TOML, table ``[target]``) and flags;
+    the plain ones (types, bounds, defaults, meaning) are :data:`TARGET_SETTINGS`."""
+
+    name: str = _DEFAULT["name"]
+    listen: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
+    connect: list[str] = field(default_factory=list)
+    mode: str = _DEFAULT["mode"]
+    log_dir: str = _DEFAULT["log_dir"]
+    autostart: str | None = None
+    telemetry_hz: float = _DEFAULT["telemetry_hz"]
+    spin_us: float = _DEFAULT["spin_us"]
+    max_overruns: int = _DEFAULT["max_overruns"]
+    grace_ticks: int = _DEFAULT["grace_ticks"]
+    overrun_action: str = _DEFAULT["overrun_action"]
+    seed: int = _DEFAULT["seed"]
+    switch_interval_us: float = _DEFAULT["switch_interval_us"]
+    realtime_priority: int = _DEFAULT["realtime_priority"]
     zenoh: dict[str, Any] = field(default_factory=dict)
     # [mavlink] table (see auvrig.target.mavlink); no "url": no MAVLink endpoint.
     mavlink: dict[str, Any] = field(default_factory=dict)
@@ -127,25 +149,6 @@ class DaemonConfig:
             chk.string(self.autostart, "[target] autostart")
 
 
-# The [target] settings that are plain values, with their types, bounds and meaning.
-TARGET_SETTINGS = (
-    P("name", "auv1", "", "target name: 1-64 of A-Z a-z 0-9 _ -"),
-    P("mode", "peer", "", "Zenoh mode", choices=("peer", "client", "router")),
-    P("log_dir", "auvrig-logs", "", "where run logs go"),
-    P("telemetry_hz", 20.0, "Hz", "telemetry rate", min=0.0, min_open=True, max=1000.0),
-    P("spin_us", 200.0, "us", "spin before each deadline", min=0.0, max=100_000.0),
-    P("max_overruns", 10, "", "overruns before a halt", min=0, max=1_000_000_000),
-    P("grace_ticks", 100, "", "start-up ticks whose overruns do not count", min=0,
-      max=1_000_000_000),
-    P("overrun_action", "warn", "", "what overruns lead to", choices=("warn", "halt")),
-    P("seed", 0, "", "default noise seed of a run", min=0, max=2**63 - 1),
-    P("switch_interval_us", 100.0, "us", "the interpreter's thread switch interval",
-      min=1.0, max=1_000_000.0),
-    P("realtime_priority", 50, "", "SCHED_FIFO priority of the loop (0: normal)", min=0,
-      max=99),
-)
-_SCALARS = {s.name for s in TARGET_SETTINGS}
-TARGET_KEYS = _SCALARS | {"listen", "connect", "autostart"}
 
 
 class Run:

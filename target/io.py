@@ -82,19 +82,20 @@ def check_driver_tables(tables: list, chk: TomlChecker | None = None) -> list[di
 
 @dataclass
 class Channel:
-    """One [[channel]] (see :data:`CHANNEL_SCHEMA`)."""
+    """One [[channel]], checked and complete (:meth:`from_table`; keys, defaults and
+    bounds in :data:`CHANNEL_SCHEMA`)."""
 
     signal: str
     driver: str
-    port: str = ""
-    scale: float = 1.0
-    offset: float = 0.0
-    timeout_s: float = 0.5
-    safe: float = 0.0
+    port: str
+    scale: float
+    offset: float
+    timeout_s: float
+    safe: float
     # In failsafe, an output can close a loop of its own on a sensor signal:
     # value = safe_gain * (safe - sensor), e.g. drive the fin back to 0 deg.
-    safe_feedback: str = ""
-    safe_gain: float = 0.0
+    safe_feedback: str
+    safe_gain: float
 
     @classmethod
     def from_table(cls, t: Any, chk: TomlChecker | None = None) -> Channel:

@@ -84,6 +84,12 @@ class Output:
     def json(self, data: Any) -> None:
         emit_json(self.json_dest, data)
 
+    def result(self, data: Any, summary: str | None = None) -> None:
+        """A command's result: its one-line summary for a person, then its JSON."""
+        if summary is not None:
+            self.say(summary)
+        self.json(data)
+
 
 def _cell(v: Any) -> str:
     if v is None:

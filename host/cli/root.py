@@ -6,6 +6,7 @@ Errors are one line on standard error and a non-zero exit, never a traceback
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from typing import Any
@@ -52,6 +53,24 @@ def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict
 def cli(ctx, target_name, endpoint, timeout_s):
     """auvrig: rapid control prototyping for small marine robotic vehicles."""
     ctx.obj = {"target": target_name, "connect": endpoint, "timeout": timeout_s}
+
+
+def target_command(group, name: str | None = None, **kw):
+    """Declare a command of ``group`` that talks to the target: it takes ``--json`` and
+    is called as ``fn(target, ui, **its own arguments)`` with the target named by the
+    global options open (a :class:`~auvrig.host.client.Target`) and its
+    :class:`~.output.Output`."""
+    from .output import Output, json_option
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def run(ctx, json_out, **args):
+            with target_client(ctx) as t:
+                return fn(t, Output(json_out), **args)
+
+        return group.command(name, **kw)(json_option(click.pass_context(run)))
+
+    return wrap
 
 
 def target_client(ctx):

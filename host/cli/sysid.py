@@ -90,11 +90,19 @@ def sysid_thruster(table, speed_file, cpr, json_out):
     ui.json(out)
 
 
+def _model_and_run(help_model: str):
+    """``--model`` and ``--measured``, as ``compare`` and ``discover`` take them."""
+    def wrap(fn):
+        fn = click.option("--measured", "measured", required=True, metavar="RUN",
+                          help="Measured run: the CSV of docs/model.md, or one of the "
+                               "project's run logs (.mcap).")(fn)
+        return click.option("--model", "model_ref", required=True, metavar="MODEL",
+                            help=help_model)(fn)
+    return wrap
+
+
 @sysid.command("compare")
-@click.option("--model", "model_ref", required=True, metavar="MODEL",
-              help="Model file or preset with thruster_v and fin_deg inputs (e.g. paper).")
-@click.option("--measured", "measured", required=True, metavar="RUN",
-              help="Measured run: the CSV of docs/model.md or a run log (.mcap).")
+@_model_and_run("Model file or preset with thruster_v and fin_deg inputs (e.g. paper).")
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="Override a model parameter for the comparison.")
 @click.option("--plot", metavar="FIG.png", help="Overlay of measured and simulated.")
@@ -134,10 +142,7 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
 
 
 @sysid.command("discover")
-@click.option("--model", "model_ref", required=True, metavar="MODEL",
-              help="The model to improve (a file or a preset, e.g. paper).")
-@click.option("--measured", "measured", required=True, metavar="RUN",
-              help="Measured run: docs/model.md's CSV or one of the project's MCAP logs.")
+@_model_and_run("The model to improve (a file or a preset, e.g. paper).")
 @click.option("--effects", "effects", metavar="A,B,...",
               help="Only these candidates (default: the whole library).")
 @click.option("--write-model", "write_model", metavar="NEW.toml",
