@@ -83,13 +83,18 @@ class ParamSpec:
         if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
             raise ParamError(f"{label}: expected a number, got {value!r}")
         if self.type == "int":
-            if isinstance(value, float | np.floating) and not float(value).is_integer():
-                raise ParamError(f"{label}: expected a whole number, got {value!r}")
             if isinstance(value, float | np.floating) and not math.isfinite(value):
                 raise ParamError(f"{label}: expected a finite number, got {value!r}")
+            if isinstance(value, float | np.floating) and not float(value).is_integer():
+                raise ParamError(f"{label}: expected a whole number, got {value!r}")
             value = int(value)
+            if abs(value) > 2**63:  # no parameter is that large; nor may its message be
+                raise ParamError(f"{label}: {_digits(value)} is too large")
         else:
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:  # an integer of hundreds of digits
+                raise ParamError(f"{label}: {_digits(value)} is too large") from None
             if not math.isfinite(value):
                 raise ParamError(f"{label}: expected a finite number, got {value!r}")
         self._check_bounds(value, label)
@@ -133,6 +138,11 @@ class ParamSpec:
             **({"max_open": True} if self.max_open else {}),
             **({"choices": list(self.choices)} if self.choices else {}),
         }
+
+
+def _digits(value: int) -> str:
+    """A huge integer named by its size, not printed whole."""
+    return f"a {len(str(abs(value)))}-digit number"
 
 
 def parse_text_value(spec: ParamSpec, text: str) -> Any:

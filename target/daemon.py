@@ -46,6 +46,8 @@ from .paramstore import ParamStore
 
 RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
 MAX_READ_BYTES = 8 << 20
+#: no log is larger than this (1 TiB): an offset past it is a bad request
+MAX_LOG_OFFSET = 1 << 40
 
 
 # The [target] settings that are plain values, with their types, bounds and meaning.
@@ -354,10 +356,10 @@ class Daemon:
             with self._lock:
                 self._load(spec)
             self._start()
-        self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(fn))
+        self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(topic, fn))
                            for topic, fn in handlers.items()]
-        self.queryables.append(s.declare_queryable(T.key(cfg.name, "q/logs/read"),
-                                                   self._serve_read))
+        self.queryables.append(s.declare_queryable(
+            T.key(cfg.name, "q/logs/read"), self._serve("q/logs/read", self.read_log, blob=True)))
         self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
         if cfg.mavlink.get("url"):
             from .mavlink import MavlinkEndpoint
@@ -395,35 +397,38 @@ class Daemon:
             self.session = None
 
     # --- request plumbing ----------------------------------------------------
-    def _serve(self, fn):
+    def _serve(self, topic: str, fn, blob: bool = False):
+        """The query callback of ``topic``: every query gets exactly one reply.
+
+        A command is carried out only for a query on its exact key: a query whose
+        selector is a wildcard (``auvrig/**``) gets an error reply and changes
+        nothing. ``blob``: the reply is a header and bytes (log chunks).
+        """
         import zenoh
 
         block = zenoh.CongestionControl.BLOCK
+        key = T.key(self.cfg.name, topic)
+
+        def refuse(msg: str) -> bytes:
+            return codec.pack_blob({"ok": False, "error": msg}, b"") if blob \
+                else codec.error(msg)
 
         def callback(query):
             try:
+                if str(query.key_expr) != key:
+                    raise AuvrigError(f"'{query.key_expr}' is not a request key: ask "
+                                      f"'{key}' itself (wildcard queries change nothing)")
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 req = codec.decode(payload)
-                reply = codec.ok(**fn(req))
+                reply = codec.pack_blob(*fn(req)) if blob else codec.ok(**fn(req))
             except AuvrigError as exc:
-                reply = codec.error(str(exc))
-            except Exception as exc:  # a bug must not take the daemon down
-                reply = codec.error(f"internal error: {type(exc).__name__}: {exc}")
-            query.reply(query.key_expr, reply, congestion_control=block)
+                reply = refuse(str(exc))
+            except Exception as exc:  # a bug must not take the daemon down, nor go unanswered
+                reply = refuse(f"internal error: {type(exc).__name__}: {exc}")
+            with contextlib.suppress(Exception):  # the querier went away: nobody to answer
+                query.reply(key, reply, congestion_control=block)
 
         return callback
-
-    def _serve_read(self, query):
-        import zenoh
-
-        block = zenoh.CongestionControl.BLOCK
-        try:
-            req = codec.decode(query.payload.to_bytes() if query.payload is not None else b"")
-            meta, data = self.read_log(req)
-            query.reply(query.key_expr, codec.pack_blob(meta, data), congestion_control=block)
-        except AuvrigError as exc:
-            query.reply(query.key_expr, codec.pack_blob({"ok": False, "error": str(exc)}, b""),
-                        congestion_control=block)
 
     def publish_event(self, tick: int, t_ns: int, kind: str, detail: dict) -> None:
         """From the loop thread: queue an event for the publisher (never blocks)."""
@@ -673,8 +678,9 @@ class Daemon:
     def read_log(self, req) -> tuple[dict, bytes]:
         offset, length = req.get("offset", 0), req.get("length", 1 << 20)
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in (offset, length)) \
-                or offset < 0 or not 0 < length <= MAX_READ_BYTES:
-            raise AuvrigError(f"offset must be >= 0 and length in 1..{MAX_READ_BYTES}")
+                or not 0 <= offset <= MAX_LOG_OFFSET or not 0 < length <= MAX_READ_BYTES:
+            raise AuvrigError(f"offset must be 0..{MAX_LOG_OFFSET} and length "
+                              f"1..{MAX_READ_BYTES}")
         path, manifest = self._log_file(req.get("run"))
         with open(path, "rb") as fh:
             fh.seek(offset)

@@ -391,7 +391,7 @@ def test_tls_target_serves_hosts_that_trust_its_ca(tmp_path):
 SLOW_MODEL = """
 [model]
 name = "slow"
-rate_hz = 0.001
+rate_hz = 0.1
 [[block]]
 name = "k"
 type = "constant"
@@ -417,15 +417,16 @@ def _open_by_any_process(path: Path) -> bool:
 
 
 def test_a_stop_wakes_a_slow_loop_and_status_answers_meanwhile(daemon):
-    """A 0.001 Hz model (one tick per 1000 s) stops within a second; status answers
-    within 100 ms while the stop is in progress; no loop thread or open log is left."""
+    """A model at the slowest rate there is (0.1 Hz: a tick every 10 s) stops within a
+    second; status answers within 100 ms while the stop is in progress; no loop
+    thread or open log is left. (Before, a stop slept out the period under the lock.)"""
     import threading
 
     d = daemon()
     with d.client() as t:
         t.load_text(SLOW_MODEL, "slow.toml")
         run = t.start()["run"]
-        wait_until(lambda: t.status()["ticks"] >= 1)  # tick 0 ran; tick 1 is 1000 s away
+        wait_until(lambda: t.status()["ticks"] >= 1)  # tick 0 ran; tick 1 is 10 s away
         latencies, done = [], threading.Event()
 
         def poll():

@@ -22,7 +22,8 @@ from .root import cli, parse_assignments
               help="Override a parameter, e.g. --set fin_ctrl.K=1.5 (repeatable).")
 @click.option("--scale", "scales", multiple=True, metavar="NAME=FACTOR",
               help="Scale float parameters; NAME may be a glob, e.g. 'vehicle.*dot=1.1'.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=0, show_default=True,
+              help="Noise seed (0 to 2^63-1).")
 @click.option("--out", "out", metavar="RUN.mcap", help="Write the run log here.")
 @click.option("--plot", metavar="FIG.png", help="Also write a figure of the run.")
 @json_option

@@ -86,6 +86,9 @@ class Engine:
         self.side = side
         self.spec = spec
         self.dt_s = spec.dt_s
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
+                or not 0 <= seed < 2**63:
+            raise ModelError(f"seed must be a whole number from 0 to 2^63-1, got {seed!r}")
         self.seed = int(seed)
         self.batch = batch
         ops = SCALAR if batch is None else ArrayOps(batch)

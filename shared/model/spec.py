@@ -48,6 +48,8 @@ from .paramtable import ParamTable
 
 MAX_MODEL_BYTES = 1 << 20
 MAX_RATE_HZ = 10_000.0
+#: slower than this is no real-time model (a 10 s tick); 1e-300 Hz would overflow later
+MIN_RATE_HZ = 0.1
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
 _SIGNAL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,127}")
 _TOP_KEYS = {"model", "block", "log", "scale"}
@@ -211,9 +213,9 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
     if "rate_hz" not in m:
         raise chk.err("[model]", "missing rate_hz", "[model]")
     rate = float(chk.number(m["rate_hz"], "[model] rate_hz", "rate_hz", positive=True))
-    if rate > MAX_RATE_HZ:
-        raise chk.err("[model] rate_hz", f"{rate:g} Hz is above {MAX_RATE_HZ:g} Hz",
-                   "rate_hz")
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise chk.err("[model] rate_hz", f"{rate:g} Hz is outside {MIN_RATE_HZ:g} to "
+                      f"{MAX_RATE_HZ:g} Hz", "rate_hz")
     duration = float(chk.number(m.get("duration_s", 60.0), "[model] duration_s", "duration_s",
                                 positive=True))
     desc = m.get("description", "")

@@ -1,0 +1,184 @@
+"""A hostile peer against the real daemon on loopback: every request is answered, bounded
+in the work it causes, and changes nothing it should not."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from auvrig.shared import codec
+from auvrig.shared.zconfig import open_session, session_config
+
+
+def _raw_session(endpoint: str):
+    return open_session(session_config("peer", None, [endpoint]))
+
+
+def _replies(session, key: str, payload: bytes, timeout_s: float = 3.0) -> list[tuple[bool, bytes]]:
+    out = []
+    for r in session.get(key, payload=payload, timeout=timeout_s):
+        if r.ok is not None:
+            out.append((True, r.ok.payload.to_bytes()))
+        else:
+            out.append((False, r.err.payload.to_bytes()))
+    return out
+
+
+def _message(body: bytes) -> dict:
+    """A reply's JSON: a plain one, or the header of a blob (log chunks)."""
+    try:
+        return codec.decode(body)
+    except codec.CodecError:
+        n = int.from_bytes(body[:4], "big")
+        return json.loads(body[4:4 + n])
+
+
+def test_a_wildcard_query_reaches_no_command(daemon):
+    d = daemon("--autostart", "paper-pool")
+    with d.client() as t:
+        before = t.status()
+        assert before["state"] == "running"
+        s = _raw_session(d.endpoint)
+        try:
+            time.sleep(0.5)  # routes to the target's queryables
+            replies = []
+            for _ in range(3):
+                replies += _replies(s, "auvrig/**", b"{}")
+                replies += _replies(s, "auvrig/*/q/*", b"{}")
+        finally:
+            s.close()
+        assert replies, "every query is answered"
+        for _ok, body in replies:  # all refusals, none a result
+            msg = _message(body)
+            assert msg.get("ok") is False and "wildcard" in msg["error"], msg
+        after = t.status()
+    assert after["state"] == "running" and after["run"] == before["run"]
+    assert after["ticks"] > before["ticks"]
+
+
+def test_a_log_read_far_past_the_end_is_answered_at_once(daemon):
+    d = daemon()
+    with d.client() as t:
+        t.load("fin-control")
+        run = t.start()["run"]
+        time.sleep(0.3)
+        t.stop()
+        s = _raw_session(d.endpoint)
+        try:
+            time.sleep(0.5)
+            t0 = time.monotonic()
+            got = _replies(s, f"auvrig/{d.name}/q/logs/read",
+                           json.dumps({"run": run, "offset": 2 ** 63, "length": 16}).encode())
+            took = time.monotonic() - t0
+        finally:
+            s.close()
+        assert len(got) == 1 and took < 2.0, (got, took)
+        meta = _message(got[0][1])
+        assert meta["ok"] is False and "offset" in meta["error"]
+        assert t.status()["state"] == "loaded"
+
+
+def test_rates_are_bounded_when_a_model_loads():
+    import pytest
+
+    from auvrig.shared.errors import ModelError
+    from auvrig.shared.model import load_model, parse_model
+
+    text = load_model("fin-control").source_text
+    for bad in ("1e-300", "0.05", "20000.0"):
+        with pytest.raises(ModelError, match=r"rate_hz: .* is outside 0.1 to 10000 Hz"):
+            parse_model(text.replace("rate_hz = 100.0", f"rate_hz = {bad}"), "x.toml")
+
+
+def test_a_stop_that_times_out_leaves_no_loop_beside_the_next_run(tmp_path, monkeypatch):
+    # A driver that hangs inside a tick (a device that stopped answering): the stop
+    # cannot finish, says so, and no new run starts until the old loop has ended.
+    import threading
+
+    import pytest
+    from test_hil import sim_pool_config
+
+    from auvrig.drivers import registry
+    from auvrig.drivers.base import Driver, Reading
+    from auvrig.shared.blocks.base import P
+    from auvrig.shared.errors import AuvrigError
+    from auvrig.shared.model import load_model
+    from auvrig.target.daemon import Daemon, DaemonConfig
+
+    release = threading.Event()
+    hang = threading.Event()
+
+    class HangingCompass(Driver):
+        type_name, role, summary, needs_vehicle = "hanging-compass", "compass", "test", True
+        config_schema = (P("signal", "heading_deg", "", "vehicle signal"),)
+
+        def reader(self, port):
+            def read(tick):
+                if hang.is_set():
+                    release.wait(20.0)
+                return Reading(float(self.vehicle.get("heading_deg")), 0.0, True, tick)
+            return read
+
+    monkeypatch.setitem(registry.drivers(), HangingCompass.type_name, HangingCompass)
+    cfg = sim_pool_config()
+    drivers = [d if d["name"] != "compass" else
+               {"name": "compass", "type": "hanging-compass", "config": {}}
+               for d in cfg["driver"]]
+    dc = DaemonConfig(log_dir=str(tmp_path / "logs"), realtime_priority=0)
+    dc.drivers, dc.channels = drivers, cfg["channel"]
+    daemon = Daemon(dc)
+    monkeypatch.setattr(Daemon, "STOP_WAIT_S", 0.5)
+    with daemon._lock:
+        daemon._load(load_model("paper-pool"))
+    first = daemon._start()
+    try:
+        time.sleep(0.3)
+        hang.set()
+        time.sleep(0.1)
+        t0 = time.monotonic()
+        with pytest.raises(AuvrigError, match="still stopping"):
+            daemon.q_stop({})
+        assert time.monotonic() - t0 < 1.5
+        assert daemon.status()["state"] == "stopping"
+        with pytest.raises(AuvrigError, match="still stopping"):
+            daemon._start()
+        assert daemon.status()["loop_threads"] == 1  # the old one, alone
+        release.set()
+        assert first.ended.wait(10.0)
+        assert daemon.status()["state"] == "loaded"
+        hang.clear()
+        second = daemon._start()
+        assert second.run_id != first.run_id and daemon.status()["loop_threads"] == 1
+        second.stop()
+    finally:
+        release.set()
+        daemon.close()
+
+
+def test_inputs_that_were_internal_errors_are_one_line_each(daemon, tmp_path):
+    from conftest import run_cli
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    huge = "1" + "0" * 400
+    cases = [
+        (["sim", "paper", "--seed", "-1"], "--seed"),
+        (["sim", "paper", "--duration", "1", "--out", str(afile / "x.mcap")], "cannot create"),
+        (["sim", "paper", "--duration", "1", "--out", str(tmp_path)], "cannot create"),
+        (["sim", "paper", "--set", f"vehicle.substeps={huge}"], "substeps"),
+    ]
+    for args, text in cases:
+        r = run_cli(*args)
+        assert r.returncode in (1, 2) and r.stderr.count("\n") == 1, (args, r.stderr)
+        assert text in r.stderr and "internal error" not in r.stderr, (args, r.stderr)
+    # Over Zenoh, where JSON carries the integer whole.
+    d = daemon("--autostart", "fin-control")
+    with d.client() as t:
+        for name in ("smc.K", "vehicle.substeps", "select.select"):
+            try:
+                t.set_params({name: int(huge)})
+                raise AssertionError(f"{name} = {huge} was accepted")
+            except Exception as exc:  # noqa: BLE001 (the refusal is the point)
+                msg = str(exc)
+                assert "internal error" not in msg and "\n" not in msg, msg
+        assert t.get("smc.K") == 2.0
