@@ -252,6 +252,8 @@ class Target:
         SHA-256 from the manifest, and renames to the final name only then.
         ``progress(done_bytes, total_bytes)`` is called after each chunk.
         """
+        if not isinstance(run, str) or not T.RUN_ID.fullmatch(run) or ".." in run:
+            raise AuvrigError(f"bad run id {run!r}: a run id is a plain file name")
         entry = next((r for r in self.logs() if r.get("run") == run), None)
         if entry is None:
             raise AuvrigError(f"target '{self.name}' has no run '{run}'")
@@ -262,11 +264,19 @@ class Target:
         final = out_dir / f"{run}.mcap"
         part = final.with_name(final.name + ".part")
         size = int(entry["size"])
+        if part.is_symlink() or final.is_symlink():
+            # Appending through a link would write the log into whatever it points at.
+            raise AuvrigError(f"{part if part.is_symlink() else final} is a symbolic link; "
+                              "refusing to write through it")
         done = part.stat().st_size if part.exists() else 0
         if done > size:
             part.unlink()
             done = 0
-        with open(part, "ab") as fh:
+        try:  # O_NOFOLLOW: a link put in place since the check is refused, not followed
+            fd = os.open(part, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise AuvrigError(f"cannot write {part}: {exc.strerror}") from None
+        with os.fdopen(fd, "ab") as fh:
             while done < size:
                 meta, data = self.read_chunk(run, done, min(chunk_bytes, size - done))
                 if meta.get("offset") != done or not data:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 PREFIX = "auvrig"
 TARGET_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+#: a run id: also a file name on the target and on the host, so a plain one
+RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
 
 
 @dataclass(frozen=True)

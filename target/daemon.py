@@ -15,7 +15,6 @@ import gc
 import hashlib
 import json
 import os
-import re
 import signal
 import sys
 import threading
@@ -44,7 +43,6 @@ from .logproc import LogProcess
 from .loop import Loop, OverrunPolicy
 from .paramstore import ParamStore
 
-RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
 MAX_READ_BYTES = 8 << 20
 #: no log is larger than this (1 TiB): an offset past it is a bad request
 MAX_LOG_OFFSET = 1 << 40
@@ -665,7 +663,7 @@ class Daemon:
         return n
 
     def _log_file(self, run_id) -> tuple[Path, dict]:
-        if not isinstance(run_id, str) or not RUN_ID.fullmatch(run_id):
+        if not isinstance(run_id, str) or not T.RUN_ID.fullmatch(run_id):
             raise AuvrigError(f"bad run id {run_id!r}")
         manifest = (self.log_dir / f"{run_id}.json").resolve()
         path = (self.log_dir / f"{run_id}.mcap").resolve()

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import time
 
+import pytest
+
 from auvrig.shared import codec
 from auvrig.shared.zconfig import open_session, session_config
 
@@ -182,3 +184,82 @@ def test_inputs_that_were_internal_errors_are_one_line_each(daemon, tmp_path):
                 msg = str(exc)
                 assert "internal error" not in msg and "\n" not in msg, msg
         assert t.get("smc.K") == 2.0
+
+
+def test_nothing_is_written_outside_the_output_folder(daemon, tmp_path):
+    from auvrig.host.campaign import CampaignError, parse_campaign
+    from auvrig.shared.errors import AuvrigError
+
+    d = daemon()
+    with d.client() as t:
+        t.load("fin-control")
+        run = t.start()["run"]
+        time.sleep(0.3)
+        t.stop()
+        out = tmp_path / "pulled"
+        out.mkdir()
+        victim = tmp_path / "victim.txt"
+        victim.write_text("precious\n")
+        (out / f"{run}.mcap.part").symlink_to(victim)
+        with pytest.raises(AuvrigError, match="symbolic link"):
+            t.pull(run, out)
+        assert victim.read_text() == "precious\n"
+        for bad in ("../../x", "a/b", ".."):
+            with pytest.raises(AuvrigError, match="plain file name"):
+                t.pull(bad, out)
+    text = ('[campaign]\nname = "../../x"\nmodel = "fin-control"\n'
+            "[[metric]]\nname = 'a'\nkind = 'final'\nsignal = 'fin_rad'\n")
+    with pytest.raises(CampaignError, match="plain name"):
+        parse_campaign(text, "evil.toml")
+
+
+def test_a_campaign_that_expands_past_the_cap_is_refused_before_it_is_built():
+    import resource
+
+    from auvrig.host.campaign import CampaignError, parse_campaign
+
+    vals = ", ".join(str(1.0 + i * 1e-3) for i in range(200))
+    text = ('[campaign]\nname = "huge"\nmodel = "fin-control"\n[grid]\n'
+            f'"select.select" = {["smc"] * 20}\n'.replace("'", '"')
+            + f'"smc.K" = [{vals}]\n"smc.K_d" = [{vals}]\n"smc.lambda_per_s" = [{vals}]\n'
+            "[[metric]]\nname = 'a'\nkind = 'final'\nsignal = 'fin_rad'\n")
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.monotonic()
+    with pytest.raises(CampaignError, match="expands to 160000000 runs"):
+        parse_campaign(text, "huge.toml")
+    assert time.monotonic() - t0 < 5.0
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 200_000  # kB
+
+
+def _chain_model(n: int, reverse: bool = False) -> str:
+    """A model of ``n`` blocks: a constant and a chain of gains (listed backwards with
+    ``reverse``, the deepest a dataflow sort can meet)."""
+    gains = [["[[block]]", f'name = "b{i}"', 'type = "gain"', f'inputs = {{ u = "b{i - 1}.y" }}']
+             for i in range(1, n)]
+    if reverse:
+        gains.reverse()
+    lines = ["[model]", 'name = "chain"', "rate_hz = 10.0",
+             "[[block]]", 'name = "b0"', 'type = "constant"']
+    return "\n".join(lines + [x for g in gains for x in g]) + "\n"
+
+
+def test_model_validation_is_linear_and_the_block_count_bounded():
+    from auvrig.shared.errors import ModelError
+    from auvrig.shared.model import parse_model
+    from auvrig.shared.model.spec import MAX_BLOCKS
+
+    def seconds(n):
+        text = _chain_model(n, reverse=True)
+        t0 = time.perf_counter()
+        parse_model(text, "chain.toml")
+        return time.perf_counter() - t0
+
+    small = min(seconds(MAX_BLOCKS // 4) for _ in range(3))
+    large = min(seconds(MAX_BLOCKS) for _ in range(3))
+    assert large < 2.0 and large / small < 10.0, (small, large)  # 4x the blocks
+    text = _chain_model(15_938).replace('type = "gain"\n', 'type="gain"\n')
+    assert len(text) < 1 << 20  # under the size limit: the count refuses it
+    t0 = time.perf_counter()
+    with pytest.raises(ModelError, match=f"15938 blocks; a model may have at most {MAX_BLOCKS}"):
+        parse_model(text, "big.toml")
+    assert time.perf_counter() - t0 < 1.0

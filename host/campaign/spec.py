@@ -48,6 +48,8 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -64,6 +66,7 @@ MAX_CAMPAIGN_BYTES = 1 << 20
 MAX_RUNS = 1_000_000
 SCALE_PREFIX = "scale:"
 SHIPPED = Path(__file__).with_name("shipped")
+CAMPAIGN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 
 class CampaignError(AuvrigError):
@@ -205,6 +208,10 @@ class _Parser(TomlChecker):
                        {"name", "description", "model", "seed", "replicates", "group_by"},
                        "[campaign]")
         name = self.string(c.get("name"), "[campaign] name", "name")
+        if not CAMPAIGN_NAME.fullmatch(name) or ".." in name:
+            # It names the results folder: a plain name, never a path.
+            raise self.err("[campaign] name", f"{name!r} must be a plain name: letters, "
+                           "digits, '_', '-', '.' (no '/', no '..')", "name")
         model_ref = self.string(c.get("model"), "[campaign] model", "model")
         model = self.model(model_ref)
         seed = int(self.number(c.get("seed", 0), "[campaign] seed", "seed", integer=True))
@@ -400,11 +407,13 @@ class _Parser(TomlChecker):
 
     def expand(self, camp: Campaign) -> list[RunCase]:
         keys = list(camp.grid)
-        combos = list(itertools.product(*(camp.grid[k] for k in keys))) or [()]
         draws = range(camp.runs_mc) if camp.runs_mc else [None]
-        total = len(combos) * len(draws) * len(camp.scenarios) * camp.replicates
+        # Counted before anything is built: a few lines of grid can mean 10^8 runs.
+        total = (math.prod(len(camp.grid[k]) for k in keys) * len(draws)
+                 * len(camp.scenarios) * camp.replicates)
         if total > MAX_RUNS:
             raise self.err("", f"the campaign expands to {total} runs (at most {MAX_RUNS})")
+        combos = list(itertools.product(*(camp.grid[k] for k in keys))) or [()]
         cases = []
         for scen in camp.scenarios:
             for combo in combos:

@@ -48,6 +48,8 @@ from .paramtable import ParamTable
 
 MAX_MODEL_BYTES = 1 << 20
 MAX_RATE_HZ = 10_000.0
+#: blocks in one model: far more than a vehicle needs, few enough to validate at once
+MAX_BLOCKS = 2000
 #: slower than this is no real-time model (a 10 s tick); 1e-300 Hz would overflow later
 MIN_RATE_HZ = 0.1
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
@@ -225,6 +227,8 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
     raw_blocks = doc.get("block")
     if not isinstance(raw_blocks, list) or not raw_blocks:
         raise chk.err("", "no [[block]] entries")
+    if len(raw_blocks) > MAX_BLOCKS:
+        raise chk.err("", f"{len(raw_blocks)} blocks; a model may have at most {MAX_BLOCKS}")
     blocks: list[BlockSpec] = []
     seen: set[str] = set()
     for i, rb in enumerate(raw_blocks):
@@ -389,47 +393,48 @@ def _check_wiring(blocks: list[BlockSpec], chk: TomlChecker) -> dict[str, str]:
                            f"controller reads '{sig}' straight from vehicle block "
                            f"'{src.name}' (only sensors cross to the controller)", sig)
     # Algebraic loops: edges into feedthrough blocks only.
-    feed = {b.name: b.cls.is_feedthrough(b.params) for b in blocks}
-    deps = {b.name: sorted({writer[s][0].name for s in b.inputs.values()}) if feed[b.name]
-            else [] for b in blocks}
-    state: dict[str, int] = {}
-    stack: list[str] = []
-
-    def visit(n):
-        state[n] = 1
-        stack.append(n)
-        for d in deps[n]:
-            if state.get(d) == 1:
-                cyc = stack[stack.index(d):] + [d]
-                raise chk.err("", "algebraic loop without a state: "
-                           + " -> ".join(reversed(cyc)), f'"{d}"')
-            if d not in state:
-                visit(d)
-        stack.pop()
-        state[n] = 2
-
-    for b in blocks:
-        if b.name not in state:
-            visit(b.name)
+    _dataflow_order(blocks, chk)
     return units
 
 
 def execution_order(spec: ModelSpec) -> list[BlockSpec]:
     """Blocks in dataflow order: each feedthrough block after the writers of its inputs."""
-    writer = {sig: b.name for b in spec.blocks for sig in b.outputs.values()}
-    by_name = {b.name: b for b in spec.blocks}
-    done: set[str] = set()
+    return _dataflow_order(list(spec.blocks))
+
+
+def _dataflow_order(blocks: list[BlockSpec], chk: TomlChecker | None = None
+                    ) -> list[BlockSpec]:
+    """Depth-first post-order over "a feedthrough block reads its writers" (iterative: a
+    chain of thousands of blocks is no deeper than one); a cycle is an algebraic loop,
+    ModelError naming it."""
+    writer = {sig: b for b in blocks for sig in b.outputs.values()}
+
+    def deps(b: BlockSpec) -> list[BlockSpec]:
+        if not b.cls.is_feedthrough(b.params):
+            return []
+        return list({writer[s].name: writer[s] for s in b.inputs.values()}.values())
+
+    state: dict[str, int] = {}  # 1: on the path, 2: placed
     order: list[BlockSpec] = []
-
-    def place(b: BlockSpec):
-        if b.name in done:
-            return
-        done.add(b.name)
-        if b.cls.is_feedthrough(b.params):
-            for sig in b.inputs.values():
-                place(by_name[writer[sig]])
-        order.append(b)
-
-    for b in spec.blocks:
-        place(b)
+    for root in blocks:
+        if root.name in state:
+            continue
+        state[root.name] = 1
+        path = [(root, iter(deps(root)))]
+        while path:
+            b, pending = path[-1]
+            d = next(pending, None)
+            if d is None:
+                path.pop()
+                state[b.name] = 2
+                order.append(b)
+            elif state.get(d.name) == 1:
+                names = [x.name for x, _ in path]
+                cyc = names[names.index(d.name):] + [d.name]
+                raise (chk or TomlChecker("", "", ModelError)).err(
+                    "", "algebraic loop without a state: " + " -> ".join(reversed(cyc)),
+                    f'"{d.name}"')
+            elif d.name not in state:
+                state[d.name] = 1
+                path.append((d, iter(deps(d))))
     return order
