@@ -35,7 +35,7 @@ from _report import parser, write_json  # noqa: E402
 def param_sets(d, n):
     t = d.client
     t.load_text(model_at_rate("fin-control", 1000.0), "fin-control@1kHz")
-    t.start()
+    t.start(duration_s=0)
     times = []
     for i in range(n):
         t0 = time.perf_counter()
@@ -77,7 +77,7 @@ def telemetry(seconds=10.0, watch=True):
     with BenchDaemon(config=cfg) as d:
         t = d.client
         t.load_text(model_at_rate("fin-control", 1000.0), "fin-control@1kHz")
-        t.start()
+        t.start(duration_s=0)
         time.sleep(0.5)
         got = []
         if watch:

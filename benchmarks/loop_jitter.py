@@ -46,7 +46,7 @@ def bare(rate, seconds):
 def daemon_run(d, rate, seconds):
     t = d.client
     t.load_text(model_at_rate("paper-pool", rate), f"paper-pool@{rate:g}Hz")
-    t.start()
+    t.start(duration_s=0)
     time.sleep(seconds)
     st = t.status()
     t.stop()

@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     with BenchDaemon(config="[target]\ntelemetry_hz = 50.0\n") as d:
         t = d.client
         t.load_text(model_at_rate("paper-pool", args.rate), f"paper-pool@{args.rate:g}Hz")
-        run = t.start()["run"]
+        run = t.start(duration_s=0)["run"]
         log = d.log_dir / f"{run}.mcap"
         got = []
         sub = t.session.declare_subscriber(f"auvrig/{t.name}/telemetry",

@@ -139,9 +139,17 @@ class Target:
         """Download model text as it is (validated by the target only)."""
         return self.request("q/load", {"model_text": text, "source": source})
 
-    def start(self, seed: int | None = None) -> dict[str, Any]:
-        """Start the loaded model; ``seed`` (default: the target's) seeds its noise."""
-        return self.request("q/start", None if seed is None else {"seed": int(seed)})
+    def start(self, seed: int | None = None, duration_s: float | None = None
+              ) -> dict[str, Any]:
+        """Start the loaded model; ``seed`` (default: the target's) seeds its noise;
+        the run ends by itself after ``duration_s`` (default: the model's; 0: when
+        stopped), its log closed and listed."""
+        req: dict[str, Any] = {}
+        if seed is not None:
+            req["seed"] = int(seed)
+        if duration_s is not None:
+            req["duration_s"] = float(duration_s)
+        return self.request("q/start", req)
 
     def stop(self) -> dict[str, Any]:
         return self.request("q/stop", timeout_s=max(self.timeout_s, 35.0))

@@ -80,8 +80,8 @@ def _session(out_dir, echo, run_s, name, endpoint) -> dict[str, Any]:
     with Target(name, endpoint, timeout_s=10.0) as t:
         t.wait_alive(20.0)
         spec_info = t.load("paper-pool")
-        run = t.start()["run"]
-        echo(f"loaded {spec_info['model']}, started run {run} in real time")
+        run = t.start(duration_s=run_s)["run"]
+        echo(f"loaded {spec_info['model']}, started run {run} in real time for {run_s:g} s")
         time.sleep(8.0)
         tick = t.set_params({TUNED[0]: TUNED[1]})
         echo(f"t = {time.monotonic() - t0:4.1f} s: set {TUNED[0]} = {TUNED[1]} "
@@ -92,11 +92,16 @@ def _session(out_dir, echo, run_s, name, endpoint) -> dict[str, Any]:
         st = t.status()
         echo(f"t = {time.monotonic() - t0:4.1f} s: reconnected: {st['state']}, "
              f"{st['ticks']} ticks, {st['overruns']} overruns")
-        time.sleep(max(0.0, run_s - (time.monotonic() - t0)))
-        final = t.status()
-        t.stop()
+        # The run ends by itself at its duration (as a standalone one does): wait for it.
+        while (final := t.status())["state"] == "running" \
+                and time.monotonic() - t0 < run_s + 30.0:
+            time.sleep(0.2)
+        if final["state"] == "running":
+            t.stop()
+            final = t.status()
         path = t.pull(run, out_dir)
-        echo(f"t = {time.monotonic() - t0:4.1f} s: stopped and pulled {path.name}")
+        echo(f"t = {time.monotonic() - t0:4.1f} s: the run ended ({final.get('stop_reason')}) "
+             f"after {final['ticks']} ticks; pulled {path.name}")
     return _report(out_dir, path, echo, final)
 
 

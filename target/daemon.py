@@ -41,6 +41,7 @@ from .clock import MonotonicClock
 from .io import Channel, DriverIO, Watchdog, check_driver_tables
 from .logproc import LogProcess
 from .loop import Loop, OverrunPolicy
+from .offline import ticks_for
 from .paramstore import ParamStore
 
 MAX_READ_BYTES = 8 << 20
@@ -70,7 +71,7 @@ TARGET_SETTINGS = (
       max=99),
 )
 _SCALARS = {s.name for s in TARGET_SETTINGS}
-TARGET_KEYS = _SCALARS | {"listen", "connect", "autostart"}
+TARGET_KEYS = _SCALARS | {"listen", "connect", "autostart", "autostart_duration_s"}
 _DEFAULT = {s.name: s.default for s in TARGET_SETTINGS}
 
 
@@ -85,6 +86,8 @@ class DaemonConfig:
     mode: str = _DEFAULT["mode"]
     log_dir: str = _DEFAULT["log_dir"]
     autostart: str | None = None
+    # how long the autostarted run lasts (s): None the model's duration, 0 until stopped
+    autostart_duration_s: float | None = None
     telemetry_hz: float = _DEFAULT["telemetry_hz"]
     spin_us: float = _DEFAULT["spin_us"]
     max_overruns: int = _DEFAULT["max_overruns"]
@@ -125,6 +128,11 @@ class DaemonConfig:
                 setattr(cfg, key, chk.strings(table[key], f"[target] {key}", key))
         if "autostart" in table:
             cfg.autostart = chk.string(table["autostart"], "[target] autostart", "autostart")
+        if "autostart_duration_s" in table:
+            try:
+                cfg.autostart_duration_s = check_duration(table["autostart_duration_s"])
+            except AuvrigError as exc:
+                raise chk.err("[target]", str(exc), "autostart_duration_s") from None
         cfg.zenoh = chk.table(doc.get("zenoh", {}), "[zenoh]", None, "[zenoh]")
         cfg.mavlink = chk.table(doc.get("mavlink", {}), "[mavlink]", None, "[mavlink]")
         cfg.drivers = check_driver_tables(chk.tables(doc.get("driver", []), "[[driver]]",
@@ -151,14 +159,26 @@ class DaemonConfig:
 
 
 
+def check_duration(value) -> float:
+    """A run's length (s) from a request or a flag: 0 (until stopped) to 10^7."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            0.0 <= value <= 1e7):
+        raise AuvrigError(f"duration_s must be a number of seconds from 0 (until stopped) "
+                          f"to 1e7, got {value!r}")
+    return float(value)
+
+
 class Run:
     """One run of a model: engine, real-time loop thread, log, manifest."""
 
     def __init__(self, daemon: Daemon, spec: ModelSpec, store: ParamStore,
-                 seed: int | None = None):
+                 seed: int | None = None, duration_s: float | None = None):
         cfg = daemon.cfg
         seed = cfg.seed if seed is None else seed
         self.seed = seed
+        #: how long the run lasts (s): the model's unless given; 0 until stopped
+        self.duration_s = spec.duration_s if duration_s is None else float(duration_s)
+        self.n_ticks = ticks_for(self.duration_s, spec.rate_hz) if self.duration_s else None
         self.daemon_cfg = cfg
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
         self.run_id = f"{stamp}-{spec.name}-{uuid.uuid4().hex[:6]}"
@@ -183,6 +203,7 @@ class Run:
             self.engine = Engine(running, seed=seed)
         meta = {
             "auvrig.run": {"run_id": self.run_id, "seed": seed, "mode": "realtime",
+                           "duration_s": self.duration_s,
                            "started": self.started, "auvrig_version": __version__,
                            "target": cfg.name},
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
@@ -241,9 +262,11 @@ class Run:
             if self.io is not None:
                 self.io.start()
             loop.start()
-            loop.run(stop=self.stop_flag)
+            loop.run(self.n_ticks, stop=self.stop_flag)
             if loop.halted:
                 self.stop_reason = "halted"
+            elif self.n_ticks is not None and loop.tick >= self.n_ticks:
+                self.stop_reason = "duration"  # ended by itself: its log closes, listed
         except Exception as exc:  # a block raised: stop, say so, keep the daemon up
             self.stop_reason = f"fault: {type(exc).__name__}: {exc}"
             loop.event(loop.tick, 0, "fault", error=self.stop_reason,
@@ -321,6 +344,7 @@ class Daemon:
         # is built or joined, so status, telemetry and sets never wait behind a stop.
         self._lock = threading.RLock()
         self._starting = False
+        self._autostarting = False
         self._closing = threading.Event()
         self.session = None
 
@@ -353,7 +377,11 @@ class Daemon:
             spec = load_model(cfg.autostart)
             with self._lock:
                 self._load(spec)
-            self._start()
+                self._autostarting = True
+            try:
+                self._start()
+            finally:
+                self._autostarting = False
         self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(topic, fn))
                            for topic, fn in handlers.items()]
         self.queryables.append(s.declare_queryable(
@@ -476,7 +504,8 @@ class Daemon:
                 state = "starting"
             elif self.last_run is not None and not self.last_run.ended.is_set():
                 state = "stopping"
-            elif self.last_run is not None and self.last_run.stop_reason != "stopped":
+            elif self.last_run is not None and self.last_run.stop_reason not in ("stopped",
+                                                                                 "duration"):
                 state = "halted" if self.last_run.stop_reason == "halted" else "faulted"
             else:
                 state = "loaded" if spec is not None else "idle"
@@ -529,8 +558,12 @@ class Daemon:
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)
                                  or not 0 <= seed < 2**63):
             raise AuvrigError(f"seed must be a non-negative integer, got {seed!r}")
-        run = self._start(seed)
-        return {"run": run.run_id, "log_file": str(run.log_path), "seed": run.seed}
+        duration = req.get("duration_s")
+        if duration is not None:
+            duration = check_duration(duration)
+        run = self._start(seed, duration)
+        return {"run": run.run_id, "log_file": str(run.log_path), "seed": run.seed,
+                "duration_s": run.duration_s}
 
     def _refuse_while_changing(self) -> None:
         """Under the lock: refuse while a run is being built or is still winding down."""
@@ -540,7 +573,7 @@ class Daemon:
             raise AuvrigError(f"run {self.last_run.run_id} is still stopping; try again "
                               "in a moment")
 
-    def _start(self, seed: int | None = None) -> Run:
+    def _start(self, seed: int | None = None, duration_s: float | None = None) -> Run:
         """Build and start a run. The lock is held to check and to install it, not while
         the run is built (its log writer process takes a while to come up)."""
         with self._lock:
@@ -551,8 +584,11 @@ class Daemon:
             self._refuse_while_changing()
             self._starting = True
             spec, store = self.spec, self.store
+            autostart = self._autostarting
         try:
-            run = Run(self, spec, store, seed)
+            run = Run(self, spec, store, seed,
+                      self.cfg.autostart_duration_s if duration_s is None and autostart
+                      else duration_s)
             run.start()
         finally:
             with self._lock:

@@ -71,7 +71,7 @@ def test_a_rejected_set_changes_nothing(daemon):
     d = daemon()
     with d.client() as t:
         t.load("fin-control")
-        t.start()
+        t.start(duration_s=0)
         before = {r["name"]: r["value"] for r in t.params()}
         bad = [
             {"smc.K": 1.0, "servo.K_m": -5.0},          # second one out of bounds
@@ -95,7 +95,7 @@ def test_a_bad_model_leaves_the_running_one_untouched(daemon):
     d = daemon()
     with d.client() as t:
         t.load("fin-control")
-        t.start()
+        t.start(duration_s=0)
         for text in ("[model\n", "[model]\nname='x'\nrate_hz=-1\n", "x" * (2 << 20)):
             with pytest.raises(RemoteError):
                 t.load_text(text)
@@ -146,11 +146,11 @@ def test_autostarted_standalone_run_and_a_host_that_comes_and_goes(daemon, tmp_p
 
 
 def test_host_and_target_find_each_other_after_a_target_restart(daemon, tmp_path):
-    d = daemon("--autostart", "fin-control")
+    d = daemon("--autostart", "fin-control", "--duration", "0")
     with d.client(timeout_s=10.0) as t:
         assert t.status()["state"] == "running"
         d.kill()  # SIGKILL to the daemon and its log writer
-        d2 = DaemonProcess(tmp_path, "--autostart", "fin-control", port=d.port)
+        d2 = DaemonProcess(tmp_path, "--autostart", "fin-control", "--duration", "0", port=d.port)
         try:
             st = wait_until(lambda: _status_or_none(t), timeout_s=15.0)
             assert st["state"] == "running"
@@ -202,7 +202,7 @@ def test_cli_against_the_daemon(daemon, tmp_path):
     d = daemon()
     base = ["--connect", d.endpoint]
     assert run_cli(*base, "load", "fin-control").returncode == 0
-    assert run_cli(*base, "start").returncode == 0
+    assert run_cli(*base, "start", "--duration", "0").returncode == 0
     r = run_cli(*base, "param", "set", "smc.K", "1.25", "smc.K_d", "0.6", "--json", "-")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["tick"] > 0
@@ -283,7 +283,7 @@ json_values = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
 
 @pytest.fixture(scope="module")
 def live_target(tmp_path_factory):
-    d = DaemonProcess(tmp_path_factory.mktemp("fuzz"), "--autostart", "fin-control")
+    d = DaemonProcess(tmp_path_factory.mktemp("fuzz"), "--autostart", "fin-control", "--duration", "0")
     try:
         with d.client() as t:
             t.wait_alive(20)
@@ -462,7 +462,7 @@ def test_a_stop_wakes_a_slow_loop_and_status_answers_meanwhile(daemon):
 
 
 def test_param_load_reports_what_it_applied_and_what_it_skipped(daemon, tmp_path):
-    d = daemon("--autostart", "fin-control")
+    d = daemon("--autostart", "fin-control", "--duration", "0")
     base = ["--connect", d.endpoint]
     dump = tmp_path / "p.toml"
     assert run_cli(*base, "param", "dump", str(dump)).returncode == 0

@@ -174,7 +174,7 @@ def test_inputs_that_were_internal_errors_are_one_line_each(daemon, tmp_path):
         assert r.returncode in (1, 2) and r.stderr.count("\n") == 1, (args, r.stderr)
         assert text in r.stderr and "internal error" not in r.stderr, (args, r.stderr)
     # Over Zenoh, where JSON carries the integer whole.
-    d = daemon("--autostart", "fin-control")
+    d = daemon("--autostart", "fin-control", "--duration", "0")
     with d.client() as t:
         for name in ("smc.K", "vehicle.substeps", "select.select"):
             try:
@@ -263,3 +263,42 @@ def test_model_validation_is_linear_and_the_block_count_bounded():
     with pytest.raises(ModelError, match=f"15938 blocks; a model may have at most {MAX_BLOCKS}"):
         parse_model(text, "big.toml")
     assert time.perf_counter() - t0 < 1.0
+
+
+def test_standalone_runs_end_at_their_duration_and_are_listed_closed(daemon, tmp_path):
+    from auvrig.shared.runlog import read_run
+    from conftest import run_cli
+
+    d = daemon("--autostart", "paper-pool", "--duration", "1.5")
+    with d.client() as t:
+        first = t.status()["run"]
+        deadline = time.monotonic() + 15
+        while t.status()["state"] == "running":
+            assert time.monotonic() < deadline, "the run never ended"
+            time.sleep(0.1)
+        st = t.status()
+        assert st["state"] == "loaded" and st["stop_reason"] == "duration"
+        assert st["ticks"] == 151  # 1.5 s at 100 Hz, both ends (as an offline run)
+        entry = {r["run"]: r for r in t.logs()}[first]
+        assert entry["stop"] is not None and entry["sha256"]
+        path = t.pull(first, tmp_path)
+    log = read_run(path)
+    assert log.metadata["auvrig.result"]["stop_reason"] == "duration"
+    assert len(log.t_s) == 151 and not log.truncated
+    # start --duration from the command line; 0 runs until stopped.
+    base = ["--connect", d.endpoint]
+    r = run_cli(*base, "start", "--duration", "0.5", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["duration_s"] == 0.5
+    with d.client() as t:
+        deadline = time.monotonic() + 15
+        while t.status()["state"] == "running":
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        assert t.status()["ticks"] == 51
+        t.start(duration_s=0)
+        time.sleep(1.0)
+        assert t.status()["state"] == "running"
+        t.stop()
+    r = run_cli(*base, "start", "--duration", "-1")
+    assert r.returncode == 2 and "--duration" in r.stderr

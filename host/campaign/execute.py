@@ -19,6 +19,7 @@ or ``error`` (the run itself failed; ``error`` says why in one line).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import queue
@@ -240,23 +241,29 @@ class LiveExecutor:
         values = self.values_to_set(job)
         if values:
             t.set_params(values)
-        started = t.start(seed=job.seed)
+        # The target ends the run itself after the scenario's duration (the same ticks
+        # an offline run makes), so nothing depends on when a stop would arrive.
+        started = t.start(seed=job.seed, duration_s=job.duration_s)
         n = ticks_for(job.duration_s, spec.rate_hz)
         deadline = time.monotonic() + job.duration_s * 3 + 30
+        ended = False
         try:
-            while True:
+            while not ended:
                 st = t.status()
-                if st.get("state") != "running":
-                    raise AuvrigError(f"target '{t.name}' stopped the run early "
-                                      f"(state {st.get('state')!r})")
-                if st.get("ticks", 0) >= n:
-                    break
-                if time.monotonic() > deadline:
+                if st.get("run") == started["run"] and st.get("state") != "running":
+                    if st.get("stop_reason") != "duration" or st.get("ticks", 0) < n:
+                        raise AuvrigError(f"target '{t.name}' ended the run early (state "
+                                          f"{st.get('state')!r}: {st.get('stop_reason')})")
+                    ended = True
+                elif time.monotonic() > deadline:
                     raise AuvrigError(f"target '{t.name}' did not reach {n} ticks in time")
-                remaining = (n - st.get("ticks", 0)) / spec.rate_hz
-                time.sleep(min(0.2, max(0.01, remaining)))
+                else:
+                    remaining = (n - st.get("ticks", 0)) / spec.rate_hz
+                    time.sleep(min(0.2, max(0.01, remaining)))
         finally:
-            t.stop()
+            if not ended:
+                with contextlib.suppress(AuvrigError):
+                    t.stop()
         pulled = t.pull(started["run"], log_dir)
         path = log_dir / f"{job.key}.mcap"
         pulled.replace(path)

@@ -35,9 +35,15 @@ def load_cmd(t, ui, model_ref):
 
 
 @target_command(cli, "start")
-def start_cmd(t, ui):
-    """Start the loaded model in real time (a new run and log)."""
-    ui.result(r := t.start(), f"started run {r['run']}")
+@click.option("--duration", "duration_s", type=click.FloatRange(0, 1e7),
+              help="Run length in seconds (default: the model's; 0: until stopped).")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), help="Noise seed of the run.")
+def start_cmd(t, ui, duration_s, seed):
+    """Start the loaded model in real time (a new run and log); it ends by itself after
+    its duration, its log closed and listed."""
+    r = t.start(seed, duration_s)
+    length = "until stopped" if not r.get("duration_s") else f"for {r['duration_s']:g} s"
+    ui.result(r, f"started run {r['run']} ({length})")
 
 
 @target_command(cli, "stop")

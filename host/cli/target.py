@@ -20,11 +20,15 @@ def target():
               help="Zenoh endpoint to connect to (a router).")
 @click.option("--log-dir", help="Where run logs go (default ./auvrig-logs).")
 @click.option("--autostart", metavar="MODEL", help="Load and start MODEL at boot.")
+@click.option("--duration", "duration_s", type=click.FloatRange(0, 1e7),
+              help="Length of the autostarted run in seconds (default: the model's; 0: until "
+                   "stopped); at the end its log closes and is listed.")
 @click.option("--config", "config_file", metavar="FILE", help="Target config (TOML).")
 @click.option("--mavlink", "mavlink_url", metavar="URL",
               help="Also serve MAVLink: udpout:HOST:PORT (send to a ground station) or "
                    "udpin:HOST:PORT (listen for one).")
-def target_serve(name, listen, connect, log_dir, autostart, config_file, mavlink_url):
+def target_serve(name, listen, connect, log_dir, autostart, duration_s, config_file,
+                 mavlink_url):
     """Serve models in real time over Zenoh until SIGINT/SIGTERM."""
     from auvrig.target.daemon import Daemon, DaemonConfig
 
@@ -38,6 +42,8 @@ def target_serve(name, listen, connect, log_dir, autostart, config_file, mavlink
     for attr, value in (("name", name), ("log_dir", log_dir), ("autostart", autostart)):
         if value:
             setattr(cfg, attr, value)
+    if duration_s is not None:
+        cfg.autostart_duration_s = duration_s
     if listen:
         cfg.listen = list(listen)
     if connect:
