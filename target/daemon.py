@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import hashlib
 import json
 import os
 import signal
@@ -41,6 +40,7 @@ from .clock import MonotonicClock
 from .io import Channel, DriverIO, Watchdog, check_driver_tables
 from .logproc import LogProcess
 from .loop import Loop, OverrunPolicy
+from .manifest import closed, recover_open_runs, write_manifest
 from .offline import ticks_for
 from .paramstore import ParamStore
 
@@ -216,7 +216,7 @@ class Run:
             if self.io is not None:  # release the devices opened above
                 self.io.close()
             raise
-        self._write_manifest(stop=None)
+        write_manifest(self.manifest_path, self._manifest())
         tel_sigs = log_signals
         idx = self.engine.indices(tel_sigs)
         gather = itemgetter(*idx) if len(idx) > 1 else (lambda s, i=idx[0]: (s[i],))
@@ -289,26 +289,18 @@ class Run:
                                                   "stop_reason": self.stop_reason}})
         except LogError as exc:
             self.loop.log_failed = str(exc)
-        self._write_manifest(stop=datetime.now(UTC).isoformat(timespec="milliseconds"))
+        reason = self.stop_reason
+        if self.loop.log_failed:
+            reason += f" (logging had stopped: {self.loop.log_failed})"
+        write_manifest(self.manifest_path,
+                       closed(self._manifest(), self.log_path, reason, self.loop.tick))
 
-    def _write_manifest(self, stop: str | None) -> None:
-        size = self.log_path.stat().st_size if self.log_path.exists() else 0
-        sha = None
-        if stop is not None and self.log_path.exists():
-            h = hashlib.sha256()
-            with open(self.log_path, "rb") as fh:
-                for block in iter(lambda: fh.read(1 << 20), b""):
-                    h.update(block)
-            sha = h.hexdigest()
-        manifest = {"run": self.run_id, "model": self.spec.name,
-                    "model_sha256": self.spec.sha256, "start": self.started, "stop": stop,
-                    "size": size, "sha256": sha, "log": self.log_path.name}
-        tmp = self.manifest_path.with_suffix(".json.tmp")
-        try:
-            tmp.write_text(json.dumps(manifest, indent=1))
-            tmp.replace(self.manifest_path)
-        except OSError:
-            pass  # a full disk: the run goes on; the manifest is rewritten at the end
+    def _manifest(self) -> dict[str, Any]:
+        """The open manifest: what this run is; ``stop`` null."""
+        return {"run": self.run_id, "model": self.spec.name, "model_sha256": self.spec.sha256,
+                "start": self.started, "stop": None,
+                "size": self.log_path.stat().st_size if self.log_path.exists() else 0,
+                "sha256": None, "log": self.log_path.name}
 
     def request_stop(self) -> None:
         """Ask the loop to end; it wakes from its sleep and finishes within a tick."""
@@ -331,6 +323,8 @@ class Daemon:
         self.cfg = cfg
         Path(cfg.log_dir).mkdir(parents=True, exist_ok=True)
         self.log_dir = Path(cfg.log_dir).resolve()
+        #: runs a previous daemon left open (killed, or its disk full), closed at start
+        self.recovered = recover_open_runs(self.log_dir)
         self.spec: ModelSpec | None = None
         self.store: ParamStore | None = None
         self.run: Run | None = None
@@ -402,6 +396,9 @@ class Daemon:
         # Log writes past a file-size limit fail with an error instead of killing us.
         if hasattr(signal, "SIGXFSZ"):
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        for m in self.recovered:
+            print(f"recovered run {m['run']}: {m['stop_reason']}, {m['ticks']} ticks, "
+                  f"{m['size']} bytes", flush=True)
         self.open()
         print(f"auvrig target '{self.cfg.name}' serving on {', '.join(self.cfg.listen)}; "
               f"logs in {self.log_dir}", flush=True)

@@ -20,6 +20,7 @@ import multiprocessing as mp
 import os
 import pickle
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -88,6 +89,14 @@ def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None
         os._exit(3)
 
 
+def in_words(strerror: str | None) -> str:
+    """A writer's OS error as a person says it (the error's own text in brackets)."""
+    said = {"No space left on device": "the disk is full",
+            "File too large": "the log reached the file-size limit",
+            "Disk quota exceeded": "the disk quota is used up"}.get(strerror or "")
+    return f"{said} ({strerror})" if said else (strerror or "the writer failed")
+
+
 class LogProcess:
     """The loop's log sink, backed by a writer process (same methods as RunLogWriter)."""
 
@@ -112,7 +121,7 @@ class LogProcess:
         if status == "error":
             self._proc.join()
             raise LogError(detail)
-        self.path = path
+        self.path = Path(path)
         self.closed = False
 
     def tick(self, tick: int, t_ns: int, values: tuple, tet_us: float,
@@ -134,7 +143,17 @@ class LogProcess:
         try:
             self._conn.send_bytes(data)
         except (BrokenPipeError, OSError):
-            raise LogError(f"log writer for {self.path} stopped") from None
+            raise LogError(self._writer_failure() or f"the log writer for {self.path.name} "
+                           "stopped") from None
+
+    def _writer_failure(self) -> str | None:
+        """Why the writer gave up, in words, if it said so before it went."""
+        with contextlib.suppress(EOFError, OSError, pickle.UnpicklingError):
+            if self._conn.poll(0.5):
+                status, detail = pickle.loads(self._conn.recv_bytes())
+                if status == "failed":
+                    return f"logging stopped: {in_words(detail)}"
+        return None
 
     def _record(self, kind: int, record) -> None:
         self._flush_signals()  # keep the loop's order in the file

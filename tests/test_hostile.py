@@ -302,3 +302,62 @@ def test_standalone_runs_end_at_their_duration_and_are_listed_closed(daemon, tmp
         t.stop()
     r = run_cli(*base, "start", "--duration", "-1")
     assert r.returncode == 2 and "--duration" in r.stderr
+
+
+def test_a_killed_run_comes_back_closed_and_pullable(daemon, tmp_path):
+    import hashlib
+    import signal as _signal
+
+    from conftest import DaemonProcess
+
+    d = daemon("--autostart", "paper-pool")
+    with d.client() as t:
+        while t.status()["ticks"] < 200:
+            time.sleep(0.05)
+        run = t.status()["run"]
+    d.kill(_signal.SIGKILL)
+    d2 = DaemonProcess(tmp_path, port=d.port)  # the same log directory
+    try:
+        d2.wait_ready()
+        with d2.client() as t:
+            entry = {r["run"]: r for r in t.logs()}[run]
+            assert entry["stop"] is not None and entry["stop_reason"] == "target killed"
+            assert entry["recovered"] and entry["ticks"] >= 100
+            path = t.pull(run, tmp_path / "pulled")
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == entry["sha256"]
+        assert not list(d2.log_dir.glob("*.json.tmp"))
+    finally:
+        d2.stop()
+
+
+def test_a_full_disk_is_said_in_words_and_the_run_is_recovered(daemon, tmp_path):
+    from conftest import DaemonProcess
+
+    d = daemon("--autostart", "paper-pool", fsize_limit=48_000)
+    with d.client() as t:
+        deadline = time.monotonic() + 30
+        while (st := t.status()).get("logging", True):
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        assert "file-size limit" in st["log_error"], st["log_error"]
+        assert st["state"] == "running"
+        run = t.stop()["run"]
+        entry = {r["run"]: r for r in t.logs()}[run]
+    # The manifest fitted under the limit here, so it closed with the reason in words.
+    assert entry["stop"] is not None and "logging had stopped" in entry["stop_reason"]
+    # A manifest the disk refused: open, with an empty .json.tmp beside it.
+    manifest = d.log_dir / f"{run}.json"
+    doc = json.loads(manifest.read_text())
+    doc.update(stop=None, sha256=None)
+    manifest.write_text(json.dumps(doc))
+    (d.log_dir / f"{run}.json.tmp").write_text("")
+    d.stop()
+    d2 = DaemonProcess(tmp_path, port=d.port)
+    try:
+        d2.wait_ready()
+        with d2.client() as t:
+            entry = {r["run"]: r for r in t.logs()}[run]
+        assert entry["stop_reason"] == "disk full" and entry["sha256"]
+        assert not (d.log_dir / f"{run}.json.tmp").exists()
+    finally:
+        d2.stop()
