@@ -283,7 +283,8 @@ json_values = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
 
 @pytest.fixture(scope="module")
 def live_target(tmp_path_factory):
-    d = DaemonProcess(tmp_path_factory.mktemp("fuzz"), "--autostart", "fin-control", "--duration", "0")
+    d = DaemonProcess(tmp_path_factory.mktemp("fuzz"), "--autostart", "fin-control",
+                      "--duration", "0")
     try:
         with d.client() as t:
             t.wait_alive(20)

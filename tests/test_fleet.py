@@ -65,7 +65,8 @@ def test_target_and_host_meet_through_a_router(tmp_path):
     router_ep = f"tcp/127.0.0.1:{router_port}"
     router = open_session(session_config("router", [router_ep], None))
     try:
-        d = DaemonProcess(tmp_path, "--connect", router_ep, "--autostart", "fin-control", "--duration", "0")
+        d = DaemonProcess(tmp_path, "--connect", router_ep, "--autostart", "fin-control",
+                          "--duration", "0")
         try:
             # The host knows only the router, never the target's own port.
             r = run_cli("--connect", router_ep, "--timeout", "15", "status", "--json", "-")

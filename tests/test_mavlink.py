@@ -45,7 +45,8 @@ def _wire_names(model: str) -> list[str]:
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
 def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
     port = _free_udp_port()
-    d = daemon("--autostart", "fin-control", "--duration", "0", "--mavlink", f"udpout:127.0.0.1:{port}")
+    d = daemon("--autostart", "fin-control", "--duration", "0",
+               "--mavlink", f"udpout:127.0.0.1:{port}")
     ids = param_ids(_wire_names("fin-control"))
     mp = pexpect.spawn(str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--nowait",
                                        "--cmd=set param_ftp 0"],
