@@ -101,9 +101,33 @@ class Target:
         raise self._unreachable(timeout)
 
     def _unreachable(self, timeout: float) -> Unreachable:
+        """Which of the two it is: nothing at the endpoint, or no target of this name."""
         where = ", ".join(self.endpoints) or "the network"
-        return Unreachable(f"target '{self.name}' did not answer within {timeout:g} s "
-                           f"(via {where})")
+        head = f"target '{self.name}' did not answer within {timeout:g} s"
+        try:
+            names = self.targets(0.5)
+            info = self.session.info
+            peers = list(info.peers_zid()) + list(info.routers_zid())
+        except Exception:  # noqa: BLE001 (the session itself is gone: say the first)
+            names, peers = [], []
+        if names:
+            return Unreachable(f"{head}: no target of that name at {where} (targets there: "
+                               f"{', '.join(names)})")
+        if not peers:
+            return Unreachable(f"{head}: nothing is listening at {where} (or it refused "
+                               "this host's credentials)")
+        return Unreachable(f"{head}: {where} answers, but no target is there")
+
+    def targets(self, timeout_s: float = 1.0) -> list[str]:
+        """The names of the targets whose liveliness token this host sees, sorted."""
+        replies = self.session.liveliness().get(T.key("*", "alive"), timeout=timeout_s)
+        names = set()
+        for r in replies:
+            if r.ok is not None:
+                parts = str(r.ok.key_expr).split("/")
+                if len(parts) == 3 and T.TARGET_NAME.fullmatch(parts[1]):
+                    names.add(parts[1])
+        return sorted(names)
 
     def request(self, topic: str, request: dict | None = None,
                 timeout_s: float | None = None) -> dict[str, Any]:

@@ -361,3 +361,46 @@ def test_a_full_disk_is_said_in_words_and_the_run_is_recovered(daemon, tmp_path)
         assert not (d.log_dir / f"{run}.json.tmp").exists()
     finally:
         d2.stop()
+
+
+def test_the_command_line_reaches_a_secured_target_with_its_zenoh_config(tmp_path,
+                                                                        monkeypatch):
+    from test_daemon import AUTH
+
+    from conftest import DaemonProcess, run_cli
+
+    users = tmp_path / "users.txt"
+    users.write_text("auv:target-secret\noperator:op-secret\n")
+    d = DaemonProcess(tmp_path, config=AUTH.format(dict=users))
+    try:
+        creds = tmp_path / "host.toml"
+        creds.write_text('[zenoh]\n"transport/auth/usrpwd/user" = "operator"\n'
+                         '"transport/auth/usrpwd/password" = "op-secret"\n')
+        base = ["--connect", d.endpoint, "--timeout", "10"]
+        r = run_cli(*base, "--zenoh-config", str(creds), "status", "--json", "-")
+        assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["state"] == "idle"
+        r = run_cli("--connect", d.endpoint, "--timeout", "2", "status")  # none: nothing
+        assert r.returncode == 1 and r.stderr.count("\n") == 1
+        monkeypatch.setenv("AUVRIG_ZENOH_CONFIG", str(creds))  # or from the environment
+        r = run_cli(*base, "load", "fin-control")
+        assert r.returncode == 0, r.stderr
+        monkeypatch.delenv("AUVRIG_ZENOH_CONFIG")
+        bad = tmp_path / "bad.toml"
+        bad.write_text('[zenoh]\n"transport/auth/usrpwd/user" = 5\n[other]\n')
+        r = run_cli(*base, "--zenoh-config", str(bad), "status")
+        assert r.returncode == 1 and "unknown key 'other'" in r.stderr
+    finally:
+        d.stop()
+
+
+def test_a_connection_error_says_which_of_the_two_it_is(daemon):
+    from conftest import free_port, run_cli
+
+    d = daemon(name="auvA")
+    r = run_cli("--connect", d.endpoint, "--target", "auvZ", "--timeout", "1.5", "status")
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert "no target of that name" in r.stderr and "targets there: auvA" in r.stderr
+    r = run_cli("--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1", "status")
+    assert r.returncode == 1 and "nothing is listening at tcp/127.0.0.1:" in r.stderr
+    assert "/" + "work" not in r.stderr and "site-packages" not in r.stderr  # no internal paths

@@ -211,9 +211,10 @@ class LiveExecutor:
     name = "live"
 
     def __init__(self, targets: list[str], connect: str | list[str] | None,
-                 timeout_s: float = 10.0):
+                 timeout_s: float = 10.0, zenoh: dict[str, Any] | None = None):
         if not targets:
             raise AuvrigError("the live executor needs at least one --target")
+        self.zenoh = dict(zenoh or {})
         self.targets = list(dict.fromkeys(targets))
         self.connect = connect
         self.timeout_s = timeout_s
@@ -284,7 +285,7 @@ class LiveExecutor:
 
         def worker(name: str):
             try:
-                with Target(name, self.connect, self.timeout_s) as t:
+                with Target(name, self.connect, self.timeout_s, zenoh=self.zenoh) as t:
                     t.wait_alive(self.timeout_s)
                     while not stop.is_set():
                         try:

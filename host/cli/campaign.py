@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from .output import Output, json_option
-from .root import cli
+from .root import cli, zenoh_settings
 
 
 @cli.group()
@@ -57,7 +57,8 @@ def campaign_run(ctx, campaign_ref, workers, dask_address, targets, batch, out_d
         executor = DaskExecutor(dask_address)
     elif targets:
         o = ctx.find_root().obj
-        executor = LiveExecutor(list(targets), o["connect"], max(o["timeout"], 10.0))
+        executor = LiveExecutor(list(targets), o["connect"], max(o["timeout"], 10.0),
+                                zenoh_settings(ctx))
     elif batch:
         executor = BatchExecutor()
     else:

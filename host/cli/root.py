@@ -49,10 +49,30 @@ def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict
               help="Zenoh endpoint of the target (or of a router).")
 @click.option("--timeout", "timeout_s", type=float, default=5.0, show_default=True,
               help="Seconds to wait for the target.")
+@click.option("--zenoh-config", "zenoh_file", metavar="FILE",
+              default=lambda: os.environ.get("AUVRIG_ZENOH_CONFIG"),
+              show_default="$AUVRIG_ZENOH_CONFIG",
+              help="TOML file whose [zenoh] table sets Zenoh options by their JSON5 paths, "
+                   "as the target's config does: credentials, TLS certificates.")
 @click.pass_context
-def cli(ctx, target_name, endpoint, timeout_s):
+def cli(ctx, target_name, endpoint, timeout_s, zenoh_file):
     """auvrig: rapid control prototyping for small marine robotic vehicles."""
-    ctx.obj = {"target": target_name, "connect": endpoint, "timeout": timeout_s}
+    ctx.obj = {"target": target_name, "connect": endpoint, "timeout": timeout_s,
+               "zenoh_file": zenoh_file}
+
+
+def zenoh_settings(ctx) -> dict[str, Any]:
+    """The host's Zenoh settings from ``--zenoh-config`` (read when first needed)."""
+    from auvrig.shared.tomlio import TomlChecker, read_toml
+
+    o = ctx.find_root().obj
+    path = o.get("zenoh_file")
+    if not path:
+        return {}
+    doc = read_toml(path, "Zenoh config")
+    chk = TomlChecker(str(path), "", AuvrigError)
+    chk.table(doc, "Zenoh config", {"zenoh"})
+    return dict(chk.table(doc.get("zenoh", {}), "[zenoh]"))
 
 
 def target_command(group, name: str | None = None, **kw):
@@ -77,7 +97,7 @@ def target_client(ctx):
     from ..client import Target
 
     o = ctx.find_root().obj
-    return Target(o["target"], o["connect"], o["timeout"])
+    return Target(o["target"], o["connect"], o["timeout"], zenoh=zenoh_settings(ctx))
 
 
 def main(argv: list[str] | None = None) -> int:
