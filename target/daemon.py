@@ -382,8 +382,9 @@ class Daemon:
             T.key(cfg.name, "q/logs/read"), self._serve("q/logs/read", self.read_log, blob=True)))
         self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
         if cfg.mavlink.get("url"):
-            from .mavlink import MavlinkEndpoint
+            from .mavlink import MavlinkConfig, MavlinkEndpoint, check_security
 
+            check_security(MavlinkConfig.from_dict(cfg.mavlink), cfg.zenoh)
             self.mavlink = MavlinkEndpoint(self, cfg.mavlink)
             self.mavlink.start()
 
@@ -524,6 +525,8 @@ class Daemon:
             if shown.loop.log_failed:
                 out["log_error"] = shown.loop.log_failed
             out["stop_reason"] = None if run is not None else shown.stop_reason
+        if self.mavlink is not None:
+            out["mavlink"] = self.mavlink.counts()
         return out
 
     def q_status(self, req):

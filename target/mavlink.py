@@ -45,6 +45,7 @@ out, so clients fall back to the parameter and log protocols above.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import socket
@@ -63,6 +64,12 @@ FTP_ERR_UNKNOWN_COMMAND = 7
 # Bytes of LOG_DATA sent per pass of the loop, and the pause between passes:
 # a burst a local socket buffer holds; lost packets are re-requested by clients.
 LOG_BURST_PACKETS = 24
+# What a message may do without a signature when signing is on, and what a read-only
+# endpoint refuses (sets, commands, and the log protocol, which reads and erases logs).
+UNSIGNED_OK = ("HEARTBEAT", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST",
+               "REQUEST_DATA_STREAM", "PING", "TIMESYNC")
+CHANGING = {"PARAM_SET", "LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END",
+            "LOG_ERASE", "FILE_TRANSFER_PROTOCOL", "COMMAND_LONG"}
 RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
             "distance": 5.0, "servo": 5.0}
 
@@ -77,6 +84,13 @@ class MavlinkConfig:
     # LOG_DATA pacing (kB/s of log bytes): faster than a client reads, packets
     # are lost and re-requested after its timeout (MAVProxy: 0.7 s), which is slower.
     log_kbyte_per_s: float = 150.0
+    # MAVLink 2 signing: the shared secret, as the passphrase ground stations take
+    # (MAVProxy `signing setup PASSPHRASE`: the key is its SHA-256). With it, whatever
+    # changes state or reads logs must come signed; unsigned messages of that kind are
+    # ignored and counted.
+    signing_passphrase: str = ""
+    # Telemetry and parameter reads only: sets, commands and the log protocol are refused.
+    read_only: bool = False
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MavlinkConfig:
@@ -99,7 +113,31 @@ class MavlinkConfig:
             PwmMap(thruster_full_v=cfg.thruster_full_v, fin_full_deg=cfg.fin_full_deg)
         except (TypeError, ValueError) as exc:
             raise AuvrigError(f"[mavlink] {exc}") from None
+        if not isinstance(cfg.signing_passphrase, str) or (
+                cfg.signing_passphrase and len(cfg.signing_passphrase) < 8):
+            raise AuvrigError("[mavlink] signing_passphrase must be text of at least 8 "
+                              "characters")
+        if not isinstance(cfg.read_only, bool):
+            raise AuvrigError(f"[mavlink] read_only must be true or false, got "
+                              f"{cfg.read_only!r}")
         return cfg
+
+    @property
+    def signing_key(self) -> bytes | None:
+        """The 32-byte secret (SHA-256 of the passphrase, as MAVProxy makes it)."""
+        if not self.signing_passphrase:
+            return None
+        return hashlib.sha256(self.signing_passphrase.encode()).digest()
+
+
+def check_security(cfg: MavlinkConfig, zenoh: dict[str, Any]) -> None:
+    """A target that asks Zenoh peers for credentials asks MAVLink for signatures: refuse
+    an unsigned endpoint that could change state, unless it is declared read-only."""
+    needs_auth = any(str(k).startswith("transport/auth/") for k in zenoh)
+    if needs_auth and cfg.signing_key is None and not cfg.read_only:
+        raise AuvrigError("[mavlink]: this target's Zenoh sessions need credentials, so "
+                          "MAVLink must be signed (signing_passphrase) or declared "
+                          "telemetry-only (read_only = true)")
 
 
 def parse_url(url: str) -> tuple[str, str, int]:
@@ -110,6 +148,11 @@ def parse_url(url: str) -> tuple[str, str, int]:
             or not 0 < int(port) < 65536:
         raise AuvrigError(f"--mavlink {url!r}: expected udpin:HOST:PORT or udpout:HOST:PORT")
     return mode, host, int(port)
+
+
+def _signing_timestamp() -> int:
+    """MAVLink 2 signing time: 10 us units since 2015-01-01 (it must only grow)."""
+    return int((time.time() - 1420070400) * 1e5)
 
 
 class _UdpLink:
@@ -140,7 +183,8 @@ class _UdpLink:
         except OSError:
             pass
 
-    def read(self) -> list[bytes]:
+    def read(self) -> list[tuple[bytes, tuple[str, int]]]:
+        """The datagrams waiting, each with its sender."""
         out = []
         while True:
             try:
@@ -149,9 +193,7 @@ class _UdpLink:
                 return out
             except OSError:
                 return out
-            if self.mode == "udpin":
-                self.peer = addr
-            out.append(data)
+            out.append((data, addr))
 
     def close(self) -> None:
         self.sock.close()
@@ -170,6 +212,16 @@ class MavlinkEndpoint:
         self.mav = mavlink2.MAVLink(self.link, srcSystem=self.cfg.system_id,
                                     srcComponent=self.cfg.component_id)
         self.mav.robust_parsing = True
+        key = self.cfg.signing_key
+        if key is not None:
+            self.mav.signing.secret_key = key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = _signing_timestamp()
+            # Unsigned, only what neither changes anything nor reads a log.
+            unsigned_ok = {getattr(mavlink2, f"MAVLINK_MSG_ID_{n}") for n in UNSIGNED_OK}
+            self.mav.signing.allow_unsigned_callback = \
+                lambda _mav, msg_id: msg_id in unsigned_ok
         self.pwm = PwmMap(thruster_full_v=self.cfg.thruster_full_v,
                           fin_full_deg=self.cfg.fin_full_deg)
         self.t0 = time.monotonic()
@@ -177,7 +229,15 @@ class MavlinkEndpoint:
         self._next: dict[str, float] = {}
         self._download = None  # (log id, file, next offset, end offset)
         self._thread = threading.Thread(target=self._main, name="mavlink", daemon=True)
-        self.stats = {"rx": 0, "tx_log_bytes": 0}
+        self._signed_now = False
+        self.stats = {"rx": 0, "tx_log_bytes": 0, "bad_frames": 0, "foreign_datagrams": 0,
+                      "refused_read_only": 0}
+
+    def counts(self) -> dict[str, int]:
+        """What the endpoint received and refused (status shows it)."""
+        sig = self.mav.signing
+        return {**self.stats, "unsigned_rejected": sig.reject_count,
+                "bad_signatures": sig.badsig_count, "signed": sig.goodsig_count}
 
     def start(self) -> None:
         self._thread.start()
@@ -189,11 +249,41 @@ class MavlinkEndpoint:
         self.link.close()
 
     # --- the thread -----------------------------------------------------------------
+    def _parse_datagram(self, data: bytes) -> list:
+        """The frames of one datagram. A datagram holds whole frames: what is left of one
+        (a torn or hostile frame) is dropped, never taken as the start of the next."""
+        good = self.mav.signing.goodsig_count
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        finally:
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = self.m.HEADER_LEN_V1 + 2
+        bad = [m for m in msgs if m.get_type() == "BAD_DATA"]
+        self.stats["bad_frames"] += len(bad)
+        self._signed_now = self.mav.signing.goodsig_count > good
+        return [m for m in msgs if m.get_type() != "BAD_DATA"]
+
+    def _accept_peer(self, addr) -> bool:
+        """udpin: the stream goes to the first peer (the first that signed, with signing),
+        and stays there; udpout: to the configured one."""
+        link = self.link
+        if link.mode == "udpout" or link.peer == addr:
+            return True
+        if link.peer is None and (self.cfg.signing_key is None or self._signed_now):
+            link.peer = addr
+            return True
+        return False
+
     def _main(self) -> None:
         while not self._stop.is_set():
             try:
-                for data in self.link.read():
-                    for msg in self.mav.parse_buffer(data) or []:
+                for data, addr in self.link.read():
+                    msgs = self._parse_datagram(data)
+                    if not self._accept_peer(addr):
+                        self.stats["foreign_datagrams"] += 1
+                        continue
+                    for msg in msgs:
                         self.stats["rx"] += 1
                         self._handle(msg)
                 self._streams()
@@ -276,8 +366,13 @@ class MavlinkEndpoint:
             "LOG_ERASE": self._log_erase, "FILE_TRANSFER_PROTOCOL": self._ftp,
             "COMMAND_LONG": self._command,
         }.get(kind)
-        if handler is not None and self._for_us(msg):
-            handler(msg)
+        if handler is None or not self._for_us(msg):
+            return
+        if self.cfg.read_only and kind in CHANGING:
+            self.stats["refused_read_only"] += 1
+            self._status_text(f"{kind} refused: this MAVLink endpoint is read-only", 4)
+            return
+        handler(msg)
 
     # parameters
     def _param_table(self) -> tuple[list[dict], dict[str, str]]:

@@ -364,3 +364,120 @@ def test_simultaneous_zenoh_and_mavlink_sets_keep_a_block_rule(gcs):
             else:
                 refused["mavlink"] += 1
     assert sum(refused.values()) == rounds
+
+
+# --- security: signing, read-only, the peer a udpin endpoint serves, malformed frames -------
+PASSPHRASE = "pool-test-secret"
+
+
+def _signed(g: RawGcs, passphrase: str = PASSPHRASE) -> RawGcs:
+    g.mav.signing.secret_key = hashlib.sha256(passphrase.encode()).digest()
+    g.mav.signing.sign_outgoing = True
+    g.mav.signing.link_id = 1
+    g.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+    return g
+
+
+def _mav_config(port: int, **extra) -> str:
+    lines = [f'url = "udpout:127.0.0.1:{port}"'] + [
+        f"{k} = {str(v).lower() if isinstance(v, bool) else repr(v)}" for k, v in extra.items()]
+    return "[target]\nautostart_duration_s = 0.0\n[mavlink]\n" + "\n".join(lines) + "\n"
+
+
+def test_with_signing_on_unsigned_messages_change_and_read_nothing(daemon):
+    port = _free_udp_port()
+    d = daemon("--autostart", "paper-pool",
+               config=_mav_config(port, signing_passphrase=PASSPHRASE).replace("'", '"'))
+    g = RawGcs(port)
+    try:
+        g.recv("HEARTBEAT")  # telemetry reaches anyone (signed: it cannot be forged)
+        ids = param_ids(_wire_names("paper-pool"))
+        with d.client() as t:
+            t.stop()
+            t.start(duration_s=0)
+        g.mav.param_set_send(1, 1, ids["fin_ctrl.K"].encode(), 1.25, g.m.MAV_PARAM_TYPE_REAL32)
+        g.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+        g.mav.log_erase_send(1, 1)
+        got = g.gather(1.5)
+        assert not [m for m in got if m.get_type() == "LOG_ENTRY"]
+        with d.client() as t:
+            assert t.get("fin_ctrl.K") == 2.0
+            assert len([r for r in t.logs() if r.get("stop")]) == 1  # nothing erased
+            counts = t.status()["mavlink"]
+        assert counts["unsigned_rejected"] >= 3
+        # Signed with the shared secret: the same requests work.
+        _signed(g)
+        g.mav.param_set_send(1, 1, ids["fin_ctrl.K"].encode(), 1.25, g.m.MAV_PARAM_TYPE_REAL32)
+        v = g.recv("PARAM_VALUE", where=lambda m: m.param_id == ids["fin_ctrl.K"])
+        assert v.param_value == pytest.approx(1.25)
+        g.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+        assert g.recv("LOG_ENTRY").num_logs == 1
+        # A wrong secret is no better than none.
+        _signed(g, "not-the-secret")
+        g.mav.param_set_send(1, 1, ids["fin_ctrl.K"].encode(), 0.5, g.m.MAV_PARAM_TYPE_REAL32)
+        g.gather(1.0)
+        with d.client() as t:
+            assert t.get("fin_ctrl.K") == 1.25
+            assert t.status()["mavlink"]["bad_signatures"] >= 1
+    finally:
+        g.close()
+
+
+def test_authenticated_zenoh_refuses_an_unsigned_mavlink_endpoint(tmp_path):
+    from test_daemon import AUTH
+
+    from conftest import run_cli
+
+    users = tmp_path / "users.txt"
+    users.write_text("auv:target-secret\n")
+    port = _free_udp_port()
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(AUTH.format(dict=users) + f'[mavlink]\nurl = "udpout:127.0.0.1:{port}"\n')
+    r = run_cli("target", "serve", "--config", str(cfg), "--log-dir", str(tmp_path / "l"))
+    assert r.returncode == 1 and r.stderr.count("\n") == 1
+    assert "signing_passphrase" in r.stderr and "read_only" in r.stderr
+
+
+def test_a_read_only_endpoint_sends_telemetry_and_refuses_changes(daemon):
+    port = _free_udp_port()
+    d = daemon("--autostart", "paper-pool", config=_mav_config(port, read_only=True))
+    g = RawGcs(port)
+    try:
+        g.recv("ATTITUDE")
+        ids = param_ids(_wire_names("paper-pool"))
+        g.mav.param_set_send(1, 1, ids["fin_ctrl.K"].encode(), 1.25, g.m.MAV_PARAM_TYPE_REAL32)
+        g.mav.log_erase_send(1, 1)
+        text = "".join(m.text for m in g.gather(1.5) if m.get_type() == "STATUSTEXT")
+        assert "read-only" in text
+        with d.client() as t:
+            assert t.get("fin_ctrl.K") == 2.0
+    finally:
+        g.close()
+
+
+def test_udpin_serves_its_first_peer_only_and_a_bad_frame_costs_only_itself(daemon):
+    port = _free_udp_port()
+    d = daemon("--autostart", "paper-pool", "--duration", "0",
+               "--mavlink", f"udpin:127.0.0.1:{port}")
+    ids = param_ids(_wire_names("paper-pool"))
+    first, second = RawGcs(_free_udp_port()), RawGcs(_free_udp_port())
+    try:
+        for g in (first, second):
+            g.peer = ("127.0.0.1", port)
+        first.mav.heartbeat_send(6, 8, 0, 0, 0)
+        first.recv("HEARTBEAT")
+        second.mav.param_request_read_send(1, 1, ids["fin_ctrl.K"].encode(), -1)
+        assert not [m for m in second.gather(1.0) if m.get_type() == "PARAM_VALUE"]
+        first.recv("ATTITUDE")  # the stream stayed with the first peer
+        # A datagram of 1400 bytes of 0xFD (the MAVLink 2 magic): it costs that frame only.
+        first.sock.sendto(b"\xfd" * 1400, first.peer)
+        t0 = time.monotonic()
+        first.mav.param_request_read_send(1, 1, ids["fin_ctrl.K"].encode(), -1)
+        first.recv("PARAM_VALUE", 2.0, where=lambda m: m.param_id == ids["fin_ctrl.K"])
+        assert time.monotonic() - t0 < 1.0
+        with d.client() as t:
+            counts = t.status()["mavlink"]
+        assert counts["foreign_datagrams"] >= 1 and counts["bad_frames"] >= 1
+    finally:
+        first.close()
+        second.close()

@@ -36,9 +36,10 @@ def target_serve(name, listen, connect, log_dir, autostart, duration_s, config_f
     if mavlink_url:
         cfg.mavlink = {**cfg.mavlink, "url": mavlink_url}
     if cfg.mavlink:
-        from auvrig.target.mavlink import MavlinkConfig
+        from auvrig.target.mavlink import MavlinkConfig, check_security
 
-        MavlinkConfig.from_dict(cfg.mavlink)  # a bad setting: one line now
+        # a bad setting, or an unsigned endpoint beside authenticated Zenoh: one line now
+        check_security(MavlinkConfig.from_dict(cfg.mavlink), cfg.zenoh)
     for attr, value in (("name", name), ("log_dir", log_dir), ("autostart", autostart)):
         if value:
             setattr(cfg, attr, value)
