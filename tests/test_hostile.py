@@ -35,6 +35,15 @@ def _message(body: bytes) -> dict:
         return json.loads(body[4:4 + n])
 
 
+def _short_closed_run(t) -> str:
+    """Run fin-control for a moment and stop it: a closed log to ask for; its id."""
+    t.load("fin-control")
+    run = t.start()["run"]
+    time.sleep(0.3)
+    t.stop()
+    return run
+
+
 def test_a_wildcard_query_reaches_no_command(daemon):
     d = daemon("--autostart", "paper-pool")
     with d.client() as t:
@@ -61,10 +70,7 @@ def test_a_wildcard_query_reaches_no_command(daemon):
 def test_a_log_read_far_past_the_end_is_answered_at_once(daemon):
     d = daemon()
     with d.client() as t:
-        t.load("fin-control")
-        run = t.start()["run"]
-        time.sleep(0.3)
-        t.stop()
+        run = _short_closed_run(t)
         s = _raw_session(d.endpoint)
         try:
             time.sleep(0.5)
@@ -192,10 +198,7 @@ def test_nothing_is_written_outside_the_output_folder(daemon, tmp_path):
 
     d = daemon()
     with d.client() as t:
-        t.load("fin-control")
-        run = t.start()["run"]
-        time.sleep(0.3)
-        t.stop()
+        run = _short_closed_run(t)
         out = tmp_path / "pulled"
         out.mkdir()
         victim = tmp_path / "victim.txt"

@@ -212,22 +212,26 @@ def _metres(v: float | None) -> str:
     return "not measured" if v is None else f"{v:.3f} m"
 
 
+def _mapping_options(options):
+    """``(flag, type, default, help)`` options, in order, with their defaults shown."""
+    def wrap(fn):
+        for flag, kind, default, text in reversed(options):
+            fn = click.option(flag, type=kind, default=default, show_default=True,
+                              help=text)(fn)
+        return fn
+    return wrap
+
+
 @sysid.command("import-log")
 @click.argument("log_file", metavar="FILE")
 @click.option("--out", "out", metavar="RUN.csv",
               help="Measured-run CSV to write (default: FILE's name with -measured.csv).")
-@click.option("--thruster-channel", type=int, default=1, show_default=True,
-              help="Servo output of the thruster.")
-@click.option("--fin-channel", type=int, default=2, show_default=True,
-              help="Servo output of the fin.")
-@click.option("--center-us", type=float, default=1500.0, show_default=True,
-              help="PWM of 0 V and 0 deg.")
-@click.option("--half-range-us", type=float, default=400.0, show_default=True,
-              help="PWM from the centre to full scale.")
-@click.option("--thruster-full-v", type=float, default=10.0, show_default=True,
-              help="Thruster voltage at full-scale PWM.")
-@click.option("--fin-full-deg", type=float, default=35.0, show_default=True,
-              help="Fin angle at full-scale PWM.")
+@_mapping_options((("--thruster-channel", int, 1, "Servo output of the thruster."),
+                   ("--fin-channel", int, 2, "Servo output of the fin."),
+                   ("--center-us", float, 1500.0, "PWM of 0 V and 0 deg."),
+                   ("--half-range-us", float, 400.0, "PWM from the centre to full scale."),
+                   ("--thruster-full-v", float, 10.0, "Thruster voltage at full-scale PWM."),
+                   ("--fin-full-deg", float, 35.0, "Fin angle at full-scale PWM.")))
 @json_option
 def sysid_import_log(log_file, out, thruster_channel, fin_channel, center_us, half_range_us,
                      thruster_full_v, fin_full_deg, json_out):
