@@ -27,11 +27,13 @@ FORMATS = {
 
 
 class DataFlashWriter:
-    def __init__(self, path: Path):
+    """``formats``: name -> (type id, format characters, columns); default ArduSub's."""
+
+    def __init__(self, path: Path, formats: dict | None = None):
         self.fh = open(path, "wb")  # noqa: SIM115 (closed in close())
         self.fmts = {}
         fmt_fmt = DFFormat(0x80, "FMT", 89, "BBnNZ", "Type,Length,Name,Format,Columns")
-        for name, (tid, fmt, cols) in FORMATS.items():
+        for name, (tid, fmt, cols) in (formats or FORMATS).items():
             f = DFFormat(tid, name, 0, fmt, cols)
             length = struct.calcsize(f.msg_struct) + 3
             self.fh.write(HEAD + bytes([0x80]) + struct.pack(

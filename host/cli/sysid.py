@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -232,11 +233,21 @@ def _mapping_options(options):
                    ("--half-range-us", float, 400.0, "PWM from the centre to full scale."),
                    ("--thruster-full-v", float, 10.0, "Thruster voltage at full-scale PWM."),
                    ("--fin-full-deg", float, 35.0, "Fin angle at full-scale PWM.")))
+@click.option("--start", "start_s", type=float, metavar="S",
+              help="From this time (s on the log's clock from its first heading sample).")
+@click.option("--end", "end_s", type=float, metavar="S", help="Up to this time (s).")
+@click.option("--armed-only", is_flag=True,
+              help="Only while the vehicle is armed (the longest armed span).")
+@click.option("--accept-bad-crc", is_flag=True,
+              help="Read frames that fail their checksum too (some ground stations write "
+                   "them wrongly); counted either way.")
 @json_option
 def sysid_import_log(log_file, out, thruster_channel, fin_channel, center_us, half_range_us,
-                     thruster_full_v, fin_full_deg, json_out):
-    """Turn an ArduSub DataFlash .bin or telemetry .tlog into a measured-run CSV
-    (docs/model.md's format) for `sysid compare`."""
+                     thruster_full_v, fin_full_deg, start_s, end_s, armed_only, accept_bad_crc,
+                     json_out):
+    """Turn an ArduPilot DataFlash log (.bin) or telemetry log (.tlog) into a measured-run
+    CSV (docs/model.md's format) for `sysid compare`; ends with one summary: rows, span,
+    positions, what was masked and why."""
     ui = Output(json_out)
     from auvrig.shared.mavmap import PwmMap
 
@@ -247,19 +258,35 @@ def sysid_import_log(log_file, out, thruster_channel, fin_channel, center_us, ha
     except ValueError as exc:
         raise AuvrigError(str(exc).replace("_", "-")) from None
     mapping = LogMapping(thruster_channel, fin_channel, pwm)
-    cols = import_log(log_file, mapping)
+    bar = None
+    if not ui.json_on_stdout and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=100, unit="%", desc=Path(log_file).name[:24], leave=False)
+
+    def progress(fraction):
+        if bar is not None:
+            bar.update(round(100 * fraction) - bar.n)
+
+    try:
+        found = import_log(log_file, mapping, start_s=start_s, end_s=end_s,
+                           armed_only=armed_only, accept_bad_crc=accept_bad_crc,
+                           progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    cols, report = found.columns, found.report
     out = Path(out) if out else Path(log_file).with_name(Path(log_file).stem + "-measured.csv")
     write_measured_csv(cols, out)
+    for line in report.lines():
+        ui.say(line)
+    ui.say(f"wrote {out}")
     t = cols["t_s"]
-    ui.say(f"wrote {out}: {t.size} samples over {t[-1]:.2f} s, columns "
-               f"{', '.join(cols)}")
-    ui.json({"measured": str(out), "samples": int(t.size),
-                         "duration_s": float(t[-1]), "columns": list(cols),
-                         "mapping": {"thruster_channel": thruster_channel,
-                                     "fin_channel": fin_channel, "center_us": center_us,
-                                     "half_range_us": half_range_us,
-                                     "thruster_full_v": thruster_full_v,
-                                     "fin_full_deg": fin_full_deg}})
+    ui.json({"measured": str(out), "samples": int(t.size), "duration_s": float(t[-1]),
+             "columns": list(cols), "report": report.as_dict(),
+             "mapping": {"thruster_channel": thruster_channel, "fin_channel": fin_channel,
+                         "center_us": center_us, "half_range_us": half_range_us,
+                         "thruster_full_v": thruster_full_v, "fin_full_deg": fin_full_deg}})
 
 
 @sysid.command("added-mass")

@@ -55,8 +55,8 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
     bias = compass_bias_deg(spec)
     start = {f"{plant.name}.psi0_deg": (float(out["heading_deg"][0]) - bias) % 360.0}
     if run.has_position:
-        start |= {f"{plant.name}.x0_m": float(out["x_m"][0]),
-                  f"{plant.name}.y0_m": float(out["y_m"][0])}
+        x0, y0 = run.first_position()
+        start |= {f"{plant.name}.x0_m": x0, f"{plant.name}.y0_m": y0}
     spec = spec.with_params(start)
     t0 = run.t_s[0]
     n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1
@@ -121,8 +121,9 @@ def regimes(run: MeasuredRun) -> np.ndarray:
 
     yaw = rate(np.degrees(np.unwrap(np.radians(out["heading_deg"]))))
     labels = np.full(t.size, "cruising", dtype=object)
-    if run.has_position or "u_mps" in out:
-        speed = (np.hypot(rate(out["x_m"]), rate(out["y_m"])) if run.has_position
+    has_speed = run.has_position and bool(run.position_valid.all())
+    if has_speed or ("u_mps" in out and np.isfinite(out["u_mps"]).all()):
+        speed = (np.hypot(rate(out["x_m"]), rate(out["y_m"])) if has_speed
                  else np.abs(out["u_mps"]))
         labels[np.abs(rate(speed)) > 0.02] = "accelerating"
         stopped = speed < 0.05
@@ -189,20 +190,25 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
     for name, meas in run.outputs.items():
         if name not in sim:
             continue
-        e = _residual(name, meas, sim[name])
-        spread = float(np.linalg.norm(meas - meas.mean()))
+        ok = np.isfinite(meas)  # an imported log's rows without this measurement
+        if ok.sum() < 2:
+            continue
+        e = _residual(name, meas[ok], sim[name][ok])
+        spread = float(np.linalg.norm(meas[ok] - meas[ok].mean()))
         fit = 100.0 * (1.0 - float(np.linalg.norm(e)) / spread) if spread > 0 else None
         i = int(np.argmax(np.abs(e)))
         channels[name] = {"rms": float(np.sqrt(np.mean(e * e))), "fit_percent": fit,
-                          "max_abs": float(abs(e[i])), "t_at_max_s": float(t[i]),
-                          "units": UNITS.get(name, "")}
+                          "max_abs": float(abs(e[i])), "t_at_max_s": float(t[ok][i]),
+                          "units": UNITS.get(name, ""),
+                          **({} if ok.all() else {"samples": int(ok.sum())})}
         lags = max(1, min(20, e.size // 5))
         q, p = ljung_box(e, lags)
         residuals[name] = {"ljung_box_q": q, "p_white": p, "lags": lags,
-                           "xcorr": {inp: xcorr(e, x, lags, dt) for inp, x in
+                           "xcorr": {inp: xcorr(e, x[ok], lags, dt) for inp, x in
                                      (("thruster_v", run.thruster_v), ("fin_deg", run.fin_deg))}}
-    pos_e = (np.hypot(_residual("x_m", run.outputs["x_m"], sim["x_m"]),
-                      _residual("y_m", run.outputs["y_m"], sim["y_m"]))
+    pos_ok = run.position_valid  # rows without a measured position add nothing
+    pos_e = (np.where(pos_ok, np.hypot(_residual("x_m", run.outputs["x_m"], sim["x_m"]),
+                                       _residual("y_m", run.outputs["y_m"], sim["y_m"])), 0.0)
              if run.has_position else np.zeros(t.size))
     head_e = _residual("heading_deg", run.outputs["heading_deg"], sim["heading_deg"])
     # Combined per-sample disagreement: position in metres plus heading in tens of degrees.
@@ -225,7 +231,8 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
     return Comparison({"model": spec.name, "measured": run.source, "samples": int(t.size),
             "duration_s": float(t[-1]), "inputs": inputs, "channels": channels,
             "residuals": residuals,
-            "position_rms_m": (float(np.sqrt(np.mean(pos_e ** 2))) if run.has_position
+            "position_rms_m": (float(np.sqrt(np.mean(pos_e[pos_ok] ** 2)))
+                               if run.has_position
                                else None),
             "heading_rms_deg": float(np.sqrt(np.mean(head_e ** 2))),
             "score": score, "windows": windows[:5],

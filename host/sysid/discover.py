@@ -105,7 +105,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     # Initial conditions the run does not give exactly: the heading always, the
     # position where positions were measured (else nothing determines it).
     nuisance = NUISANCE if run.has_position else NUISANCE[:1]
-    n_res = (3 if run.has_position else 1) * int(fit_mask.sum())
+    n_res = int(fit_mask.sum()) + 2 * int((fit_mask & run.position_valid).sum())
 
     def ratio_of(c: Candidate) -> float:
         r = c.resid if c.resid is not None else np.zeros(2)

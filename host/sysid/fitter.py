@@ -71,6 +71,11 @@ class Fitter:
         out = run.outputs
         self.h_meas = out["heading_deg"]
         self.x_meas, self.y_meas = out.get("x_m"), out.get("y_m")
+        # Rows with no measured position (an import's empty cells) add no position term.
+        self.pos_ok = run.position_valid
+        if self.x_meas is not None:
+            self.x_meas = np.where(self.pos_ok, self.x_meas, 0.0)
+            self.y_meas = np.where(self.pos_ok, self.y_meas, 0.0)
         self.sims = 0
 
     def residuals(self, head, x, y, mask=None) -> np.ndarray:
@@ -80,8 +85,9 @@ class Fitter:
         eh = ((self.h_meas[m] - head[:, m] + 180.0) % 360.0 - 180.0) / self.sigma[0]
         if self.x_meas is None:
             return eh
-        ex = (self.x_meas[m] - x[:, m]) / self.sigma[1]
-        ey = (self.y_meas[m] - y[:, m]) / self.sigma[1]
+        ok = self.pos_ok[m]
+        ex = np.where(ok, (self.x_meas[m] - x[:, m]) / self.sigma[1], 0.0)
+        ey = np.where(ok, (self.y_meas[m] - y[:, m]) / self.sigma[1], 0.0)
         return np.concatenate([eh, ex, ey], axis=1)
 
     def simulate(self, sets: list[dict[str, float]], whole: bool = False):

@@ -38,8 +38,21 @@ class MeasuredRun:
 
     @property
     def has_position(self) -> bool:
-        """Whether positions (``x_m``, ``y_m``) were measured."""
+        """Whether positions (``x_m``, ``y_m``) were measured (in some rows at least)."""
         return "x_m" in self.outputs and "y_m" in self.outputs
+
+    @property
+    def position_valid(self) -> np.ndarray:
+        """Per sample: whether a position was measured (rows of an import where the
+        estimator reported none are empty: NaN)."""
+        if not self.has_position:
+            return np.zeros(self.t_s.size, dtype=bool)
+        return np.isfinite(self.outputs["x_m"]) & np.isfinite(self.outputs["y_m"])
+
+    def first_position(self) -> tuple[float, float]:
+        """The first measured position (m)."""
+        i = int(np.argmax(self.position_valid))
+        return float(self.outputs["x_m"][i]), float(self.outputs["y_m"][i])
 
 
 def load_measured(path: str | Path) -> MeasuredRun:
@@ -56,6 +69,13 @@ def load_measured(path: str | Path) -> MeasuredRun:
     if ("x_m" in cols) != ("y_m" in cols):
         have, lack = ("x_m", "y_m") if "x_m" in cols else ("y_m", "x_m")
         raise AuvrigError(f"{path}: column '{have}' without '{lack}' (positions come in pairs)")
+    if "x_m" in cols:
+        valid = np.isfinite(cols["x_m"]) & np.isfinite(cols["y_m"])
+        if np.any(np.isfinite(cols["x_m"]) != np.isfinite(cols["y_m"])):
+            raise AuvrigError(f"{path}: a row has an x_m without a y_m (positions come in "
+                              "pairs)")
+        if valid.sum() < MIN_SAMPLES:  # too few to be measured positions: heading alone
+            del cols["x_m"], cols["y_m"]
     outputs = {k: cols[k] for k in ("heading_deg", *OPTIONAL) if k in cols}
     return MeasuredRun(t, cols["thruster_v"], cols["fin_deg"], outputs, str(path))
 
@@ -63,7 +83,7 @@ def load_measured(path: str | Path) -> MeasuredRun:
 def _from_csv(path: Path) -> dict[str, np.ndarray]:
     from .tables import read_columns
 
-    return read_columns(path, REQUIRED, optional=OPTIONAL)
+    return read_columns(path, REQUIRED, optional=OPTIONAL, may_be_empty=OPTIONAL)
 
 
 def _from_mcap(path: Path) -> dict[str, np.ndarray]:

@@ -70,7 +70,7 @@ class Replay:
         out = run.outputs
         self.psi0 = float(out["heading_deg"][0])
         # Without positions the model's own start stands (and is not fitted).
-        self.x0, self.y0 = ((float(out["x_m"][0]), float(out["y_m"][0])) if run.has_position
+        self.x0, self.y0 = (run.first_position() if run.has_position
                             else (float(self.plant.params["x0_m"]),
                                   float(self.plant.params["y0_m"])))
 
@@ -152,6 +152,8 @@ def noise_levels(run: MeasuredRun) -> tuple[float, float | None]:
     h = np.degrees(np.unwrap(np.radians(run.outputs["heading_deg"])))
     if not run.has_position:
         return max(level(h), 0.05), None
-    return max(level(h), 0.05), max(level(run.outputs["x_m"]), level(run.outputs["y_m"]), 0.005)
+    ok = run.position_valid
+    return max(level(h), 0.05), max(level(run.outputs["x_m"][ok]), level(run.outputs["y_m"][ok]),
+                                    0.005)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -10,28 +11,42 @@ from auvrig.shared.errors import AuvrigError
 
 
 def read_columns(path: str | Path, names, min_rows: int = 1,
-                 optional=()) -> dict[str, np.ndarray]:
+                 optional=(), may_be_empty=()) -> dict[str, np.ndarray]:
     """The named columns of a CSV with a header line, as float arrays (finite, checked).
 
-    ``optional`` columns are returned too when the file has them.
+    ``optional`` columns are returned too when the file has them; in the columns
+    ``may_be_empty`` an empty cell is a missing value (NaN), anywhere else an error.
     """
     try:
         with open(path, encoding="utf-8") as fh:
             header = [h.strip() for h in fh.readline().strip().split(",")]
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+            rows = [line.rstrip("\r\n").split(",") for line in fh if line.strip()]
     except OSError as exc:
         raise AuvrigError(f"cannot read {path}: {exc.strerror}") from None
-    except (ValueError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
         raise AuvrigError(f"{path}: not a numeric CSV ({exc})") from None
+    empty_ok = {header.index(n) for n in may_be_empty if n in header}
+    data = np.empty((len(rows), len(header)))
+    for r, cells in enumerate(rows):
+        if len(cells) != len(header):
+            raise AuvrigError(f"{path}: row {r + 2} has {len(cells)} values, the header "
+                              f"{len(header)}")
+        for c, cell in enumerate(cells):
+            cell = cell.strip()
+            try:
+                data[r, c] = math.nan if (not cell and c in empty_ok) else float(cell)
+            except ValueError:
+                raise AuvrigError(f"{path}: row {r + 2}, column '{header[c]}': "
+                                  f"{cell[:20]!r} is not a number") from None
     for name in names:
         if name not in header:
             raise AuvrigError(f"{path}: no column '{name}' (columns: {', '.join(header)})")
-    if data.size and data.shape[1] != len(header):
-        raise AuvrigError(f"{path}: rows have {data.shape[1]} values, the header {len(header)}")
     if data.shape[0] < min_rows:
         raise AuvrigError(f"{path}: {data.shape[0]} rows; at least {min_rows} are needed")
     out = {n: data[:, header.index(n)] for n in (*names, *optional) if n in header}
     for n, col in out.items():
+        if n in may_be_empty:
+            col = col[~np.isnan(col)]
         if not np.isfinite(col).all():
             row = int(np.argmax(~np.isfinite(col))) + 2  # the header is row 1
             raise AuvrigError(f"{path}: NaN or inf in column '{n}' at row {row}")
