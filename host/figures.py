@@ -167,11 +167,17 @@ def compare_figure(run, sim, path) -> Path:
     return path
 
 
-def residuals_figure(run, sims: dict, path) -> Path:
-    """Heading and position residuals (measured - simulated) of each simulation."""
+def residuals_figure(run, sims: dict, path, windows=()) -> Path:
+    """Heading and position residuals (measured - simulated) of each simulation;
+    ``windows`` (``t0_s``, ``t1_s``, ``regime``, ``share``) shaded: where a gap is left."""
     t = run.t_s - run.t_s[0]
     out = run.outputs
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True, constrained_layout=True)
+    for w in windows:
+        for a in axes:
+            a.axvspan(w["t0_s"], w["t1_s"], color="C3", alpha=0.12, lw=0)
+        axes[0].text(w["t0_s"], 1.0, f" {w['regime']} {100 * w['share']:.0f} %", fontsize=7,
+                     va="top", transform=axes[0].get_xaxis_transform())
     for label, s in sims.items():
         eh = (out["heading_deg"] - s["heading_deg"] + 180.0) % 360.0 - 180.0
         axes[0].plot(t, eh, lw=0.8, label=label)

@@ -188,19 +188,21 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
         d.mkdir(parents=True, exist_ok=True)
         sims = {"before": found.before.simulated, "after": found.after.simulated}
         r["figures"] = [str(compare_figure(run, sims, d / "overlay.png")),
-                        str(residuals_figure(run, sims, d / "residuals.png"))]
+                        str(residuals_figure(run, sims, d / "residuals.png",
+                                             windows=r["residual"]["windows"]
+                                             if r["residual"]["unexplained"] else ()))]
     if not quiet:
-        if r["effects"]:
-            for e in r["effects"]:
-                vals = ", ".join(f"{p['name']} = {p['value']:.4g}"
-                                 + (f" [{p['interval'][0]:.3g}, {p['interval'][1]:.3g}]"
-                                    if p["interval"] else " (unidentifiable)")
-                                 for p in e["detail"])
-                alias = f"; cannot be told from {', '.join(e['aliases'])}" if e["aliases"] \
-                    else ""
-                click.echo(f"effect {e['name']}: {vals}{alias}")
-        else:
-            click.echo(f"no effect found: {r['verdict']}")
+        click.echo(r["summary"])  # the verdict in words first
+        for e in r["effects"]:
+            vals = ", ".join(f"{p['name']} = {p['value']:.4g}"
+                             + (f" [{p['interval'][0]:.3g}, {p['interval'][1]:.3g}]"
+                                if p["interval"] else
+                                " (on its search bound)" if p.get("at_bound") else
+                                " (not determined by this run)")
+                             for p in e["detail"])
+            alias = f"; cannot be told from {', '.join(e['aliases'])}" if e["aliases"] \
+                else ""
+            click.echo(f"effect {e['name']}: {vals}{alias}")
         b, a = r["gap_before"], r["gap_after"]
         click.echo(f"gap before: heading {b['heading_rms_deg']:.2f} deg, position "
                    f"{_metres(b['position_rms_m'])}, score {b['score']:.3f}; after: heading "

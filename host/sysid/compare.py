@@ -237,5 +237,8 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
             "heading_rms_deg": float(np.sqrt(np.mean(head_e ** 2))),
             "score": score, "windows": windows[:5],
             "regime_share": {k: float(np.mean(labels == k)) for k in
-                             ("accelerating", "cruising", "turning", "stopped")}},
+                             ("accelerating", "cruising", "turning", "stopped")},
+            # where the gap is: its share in each regime's samples
+            "gap_by_regime": {k: float(combined[labels == k].sum()) / total for k in
+                              ("accelerating", "cruising", "turning", "stopped")}},
                       sim)

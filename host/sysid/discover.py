@@ -51,7 +51,7 @@ from auvrig.shared.model import ModelSpec
 
 from .compare import compare
 from .effects import EFFECTS, NUISANCE, model_values
-from .findings import Discovery, describe_params, effect_findings, merge_round
+from .findings import Discovery, describe_params, determined, effect_findings, merge_round
 from .fitter import Candidate, Fitter, bic, candidate
 from .measured import MeasuredRun
 from .replay import INPUTS, Replay, noise_levels
@@ -79,7 +79,41 @@ class Settings:
     # at the model's rate, does not confirm.
     sim_rate_hz: float | None = None
     effects: tuple[str, ...] = tuple(EFFECTS)
+    # The residual is "at the noise" within this many times the sensor noise.
+    noise_floor: float = 3.0
+    # With a residual above the noise left, effects are named only if they explain at
+    # least this share of the gap ("partial"); otherwise the verdict is "unexplained".
+    partial_share: float = 0.8
 
+
+
+VERDICTS = {
+    "none": "nothing to explain: the model matches the run within the noise",
+    "effects": "the named effects bring the gap down to the noise",
+    "partial": "the named effects explain part of the gap; the rest is above the noise, "
+               "and the model lacks something the effect library does not hold",
+    "unexplained": "no effect of the library explains the gap, which is above the noise",
+}
+
+
+def summary_words(verdict: str, shrink: float, residual: dict[str, Any],
+                  tentative: list[dict[str, Any]] = ()) -> str:
+    """The verdict in words first, with the share of the gap explained and where the
+    rest is."""
+    noise = residual["times_noise"][residual["channel"]] or 0.0
+    text = f"{verdict}: {VERDICTS[verdict]}"
+    if verdict in ("effects", "partial"):
+        text += f"; {100 * max(0.0, shrink):.0f} % of the gap explained"
+    if tentative:
+        names = ", ".join(e["name"] for e in tentative)
+        text += (f"; {names} would explain {100 * max(0.0, shrink):.0f} % of it, too little "
+                 "to tell it from a stand-in for what is missing, so it is not named")
+    if residual["unexplained"]:
+        where = ", ".join(f"{k} {100 * v:.0f} %" for k, v in residual["regimes"].items())
+        spans = ", ".join(f"{w['t0_s']:.0f}-{w['t1_s']:.0f} s" for w in residual["windows"])
+        text += (f"; what is left is {noise:.0f}x the noise in {residual['channel']}, "
+                 f"mostly {where} ({spans})")
+    return text
 
 
 def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None,
@@ -113,9 +147,12 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         return max(1e-3, (1 - rho) / (1 + rho)) if rho > 0 else 1.0
 
     def acceptable(c: Candidate) -> bool:
-        """BIC margin, held-out share and physical size (the gates before compare)."""
-        return (c.result["delta_bic"] < -st.bic_margin and c.result["significant"]
-                and c.result["holdout_share"] >= st.min_holdout_share)
+        """BIC margin, held-out share, physical size and parameters the data determine
+        (none on a bound, an interval clear of "absent"): the gates before compare."""
+        return (c.result["delta_bic"] < -st.bic_margin
+                and c.result["delta_bic_eff"] < -st.bic_margin and c.result["significant"]
+                and c.result["holdout_share"] >= st.min_holdout_share
+                and c.result["determined"])
 
     def gates(c: Candidate, round_: int, current_score: float) -> bool:
         """BIC margin, held-out share, physical size; then compare's gap."""
@@ -176,12 +213,23 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                         "fit_cost": c.cost,
                         "improvement": (current.cost - c.cost) / current.cost}
             c.result["delta_bic"] = c.result["bic"] - bic_cur
+            # The same with the samples counted as the residual's colour allows: a
+            # disturbance leaves a residual of few independent samples, and a small
+            # share of it fitted away is no evidence of a missing effect.
+            n_eff = max(2.0, n_res * ratio_of(c))
+            c.result["delta_bic_eff"] = (
+                n_eff * math.log(max(c.cost, 1e-12) / max(current.cost, 1e-12))
+                + (len(c.params) - len(current.params)) * math.log(n_eff))
+            c.result["independent_samples"] = n_eff
             vals = c.values(c.theta)
             c.result["significant"] = any(abs(vals[p.target] - p.neutral) > p.least
                                           for p in EFFECTS[c.effects[-1]].params)
             excess = max(current_hold - 1.0, 1e-9)   # above-noise error held out (variance)
             c.result["holdout_share"] = ((current_hold - c.hold) / excess
                                          if current_hold > 1.0 else 0.0)
+            mine = {q.target for q in EFFECTS[c.effects[-1]].params}
+            c.result["determined"] = determined(
+                [p for p in describe_params(c, n_res, ratio_of(c)) if p["target"] in mine])
         ranked = sorted(cands, key=lambda c: c.result["bic"])
         if progress:
             progress(f"  control {control.name} cost {control.cost:.1f} hold {control.hold:.2f}; "
@@ -234,17 +282,47 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         return {"heading_rms_deg": r["heading_rms_deg"], "position_rms_m": r["position_rms_m"],
                 "score": r["score"]}
 
-    # What is left, against the sensor noise: "unexplained residual" rather than a name.
-    res_h = after["heading_rms_deg"] / sigma[0]
-    res_p = (after["position_rms_m"] / sigma[1] if run.has_position else None)
-    residual = {"heading_rms_deg": after["heading_rms_deg"],
-                "position_rms_m": after["position_rms_m"],
-                "times_noise": {"heading": res_h, "position": res_p},
-                "unexplained": bool(max(res_h, res_p or 0.0) > 3.0)}
+    def remaining(model: Candidate, comparison) -> tuple[bool, dict[str, Any]]:
+        """What is left, against the sensor noise: measured on the fitted model (its
+        initial conditions fitted too: a start read from one noisy sample is no model
+        error), over the whole run; located by compare's windows and regimes."""
+        left, floor = fitter.times_noise(model), fitter.replay_floor(model)
+        res_h, res_p = left["heading"], left["position"]
+        above = any(left[k] is not None and left[k] > st.noise_floor * floor[k]
+                    for k in left)
+        return above, {
+            "heading_rms_deg": comparison["heading_rms_deg"],
+            "position_rms_m": comparison["position_rms_m"],
+            "times_noise": {"heading": res_h, "position": res_p},
+            # what a perfect model would leave (noise and the inputs' sampling)
+            "floor_times_noise": floor,
+            "unexplained": above,
+            "channel": "position" if (res_p or 0.0) > res_h else "heading",
+            "regimes": {k: v for k, v in sorted(comparison["gap_by_regime"].items(),
+                                                key=lambda kv: -kv[1]) if v >= 0.05},
+            "windows": comparison["windows"][:3]}
+
+    above, residual = remaining(current, after)
+    shrink = 1.0 - after["score"] / before["score"] if before["score"] else 0.0
+    tentative: list[dict[str, Any]] = []
+    if verdict == "effects" and above:
+        if shrink >= st.partial_share:
+            verdict = "partial"  # named, but the model still lacks what the library has not
+        else:
+            # So much is left that the effect may only stand in for what is missing (a
+            # disturbance's drift looks like a fin offset): no name, only what it would
+            # be, and the model stays as it was.
+            verdict, tentative = "unexplained", chosen_effects
+            new_values, new_spec, after = {}, spec, before
+            above, residual = remaining(base, before)
+    elif verdict == "none" and above:
+        verdict = "unexplained"
     report = {"model": spec.name, "measured": run.source, "samples": int(t.size),
               "duration_s": float(t[-1]), "inputs": INPUTS, "verdict": verdict,
+              "summary": summary_words(verdict, shrink, residual, tentative),
+              "tentative": tentative,
               "residual": residual,
-              "effects": chosen_effects if verdict == "effects" else [],
+              "effects": chosen_effects if verdict in ("effects", "partial") else [],
               "gap_before": gap(before), "gap_after": gap(after),
               "gap_shrink": 1.0 - after["score"] / before["score"] if before["score"] else 0.0,
               "candidates": candidates_out, "noise": {"heading_deg": sigma[0],

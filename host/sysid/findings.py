@@ -52,17 +52,41 @@ def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[s
             continue
         v = vals[p.target]
         if not p.smooth:  # grid-searched: the fine grid's spacing bounds it
+            g = GRID_FINE * (p.hi - p.lo)
+            on_bound = min(v - p.lo, p.hi - v) <= g and abs(v - p.neutral) > p.least
             out.append({"name": p.name, "value": v, "units": p.units, "target": p.target,
-                        "identifiable": True, "interval": [v - GRID_FINE * (p.hi - p.lo),
-                                                           v + GRID_FINE * (p.hi - p.lo)]})
+                        "identifiable": not on_bound, "at_bound": bool(on_bound),
+                        "interval": None if on_bound else [v - g, v + g],
+                        "excludes_neutral": bool(not on_bound
+                                                 and not v - g <= p.neutral <= v + g)})
             continue
         sd = math.sqrt(diag[i]) if diag[i] >= 0 and math.isfinite(diag[i]) else math.inf
         ident = sd < 0.25  # normalised: an interval narrower than the bounds' range
         half = 1.96 * sd * (p.hi - p.lo)
+        # On its search bound (and not simply absent), the fit wanted a value the
+        # library does not allow: the data do not determine it, and no interval is given.
+        at_bound = (min(v - p.lo, p.hi - v) <= BOUND_SHARE * (p.hi - p.lo)
+                    and abs(v - p.neutral) > p.least)
+        # An interval past the bounds reaches values no vehicle has (a negative thrust).
+        beyond = ident and (v - half < p.lo or v + half > p.hi)
+        ident = ident and not at_bound and not beyond
         out.append({"name": p.name, "value": v, "units": p.units, "target": p.target,
-                    "identifiable": bool(ident),
-                    "interval": [v - half, v + half] if ident else None})
+                    "identifiable": bool(ident), "at_bound": bool(at_bound),
+                    "interval": [v - half, v + half] if ident else None,
+                    "excludes_neutral": bool(ident and not (v - half <= p.neutral
+                                                            <= v + half))})
     return out
+
+
+#: a value within this share of its range from a search bound is on it
+BOUND_SHARE = 0.01
+
+
+def determined(params: list[dict[str, Any]]) -> bool:
+    """Whether an effect's fitted parameters say it is there: each one identifiable and
+    off its bounds, and at least one clearly away from the value meaning "absent"."""
+    return bool(params) and all(p["identifiable"] for p in params) \
+        and any(p["excludes_neutral"] for p in params)
 
 
 def effect_findings(c: Candidate, n_res: int, ratio: float) -> list[dict[str, Any]]:

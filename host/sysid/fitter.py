@@ -15,7 +15,7 @@ the track rigidly in still water).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -102,6 +102,44 @@ class Fitter:
         rh = self.residuals(head, x, y, ~self.mask)
         for c, r in zip(cands, rh, strict=True):
             c.hold = float(np.mean(r * r))
+
+    def times_noise(self, c: Candidate, against=None, track=None) -> dict[str, float | None]:
+        """RMS residual of ``c`` at its fitted values (initial conditions included) over the
+        whole run, per channel, in units of the channel's noise: 1 is a perfect model.
+        ``against`` (heading, x, y of one simulation) replaces the measured run, and
+        ``track`` the simulation of ``c``: then it is how far two tracks lie apart."""
+        if track is None:
+            head, x, y = self.simulate([c.values(c.theta)], whole=True)
+        else:  # two given tracks: how far apart they are
+            head, x, y = (a[None, :] for a in track)
+        h_ref, x_ref, y_ref = (self.h_meas, self.x_meas, self.y_meas) if against is None \
+            else against
+        eh = ((h_ref - head[0] + 180.0) % 360.0 - 180.0) / self.sigma[0]
+        out: dict[str, float | None] = {"heading": float(np.sqrt(np.mean(eh * eh))),
+                                        "position": None}
+        if self.x_meas is not None and self.pos_ok.any():
+            ok = self.pos_ok
+            ep = np.hypot(x_ref - x[0], y_ref - y[0])[ok] / self.sigma[1]
+            # per axis, as the noise level is: the distance's RMS over sqrt(2)
+            out["position"] = float(np.sqrt(np.mean(ep * ep) / 2.0))
+        return out
+
+    def replay_floor(self, c: Candidate) -> dict[str, float | None]:
+        """What a perfect model would still leave, per channel, in noise units: the noise
+        itself, and how much the track depends on when, between two logged samples, a
+        command changed (the replay with commands held, against it with them
+        interpolated). Combined as independent errors."""
+        spec, run = self.replay.spec, self.replay.run
+        # A logged command took effect somewhere between its sample and the one before:
+        # the tracks with it held from the one before and from its own sample bound it.
+        early = replace(run, thruster_v=np.append(run.thruster_v[1:], run.thruster_v[-1]),
+                        fin_deg=np.append(run.fin_deg[1:], run.fin_deg[-1]))
+        values = [c.values(c.theta)]
+        h0, x0, y0 = Replay(spec, run, inputs="hold").run_members(values)
+        h1, x1, y1 = Replay(spec, early, inputs="hold").run_members(values)
+        apart = self.times_noise(c, (h0[0], x0[0], y0[0]), (h1[0], x1[0], y1[0]))
+        return {k: (None if v is None else float(np.sqrt(1.0 + v * v)))
+                for k, v in apart.items()}
 
     def starts(self, cands: list[Candidate], stages=("coarse", "fine")) -> None:
         """Coarse search before Levenberg-Marquardt: a grid over a one-parameter

@@ -36,7 +36,7 @@ class Replay:
     each ``(len(members), samples)``.
     """
 
-    def __init__(self, spec: ModelSpec, run: MeasuredRun):
+    def __init__(self, spec: ModelSpec, run: MeasuredRun, inputs: str = INPUTS):
         self.spec = spec
         self.run = run
         self.plant = plant_of(spec)
@@ -65,7 +65,7 @@ class Replay:
         self.t = run.t_s - run.t_s[0]
         self.n = int(math.ceil(self.t[-1] * spec.rate_hz)) + 1
         self.t_tick = np.arange(self.n) / spec.rate_hz
-        self.volts, self.fin_deg = replay_inputs(run, self.t_tick, INPUTS)
+        self.volts, self.fin_deg = replay_inputs(run, self.t_tick, inputs)
         self._thrust_cache: dict[tuple, np.ndarray] = {}
         out = run.outputs
         self.psi0 = float(out["heading_deg"][0])
