@@ -145,3 +145,25 @@ def test_fopdt_fit_recovers_the_papers_propeller_model_from_encoder_counts(tmp_p
     # The encoder's 0.5 s differencing window adds about 0.25 s of apparent delay/lag.
     assert 1.0 <= fit["delay_s"] + fit["time_constant_s"] <= 1.3 + 0.3 + 0.3
     assert fit["fit_percent"] > 80
+
+
+def test_the_replays_thrust_series_is_the_thruster_block_tick_for_tick():
+    from auvrig.host.sysid.replay import thrust_series
+    from auvrig.shared.blocks import block_type
+    from auvrig.shared.blocks.base import BlockContext
+
+    cls = block_type("thruster")
+    rng = np.random.default_rng(5)
+    volts = np.repeat(rng.uniform(-1.5, 1.5, 40), 25)  # steps, 1000 ticks
+    dt = 0.01
+    for delay, tc, db, sat in [(0.0, 0.0, 0.0, 1000.0), (0.8, 0.0, 0.0, 1000.0),
+                               (0.0, 1.5, 0.0, 1000.0), (0.8, 1.5, 0.3, 2.5),
+                               (0.004, 0.0, 0.2, 3.0), (0.33, 0.05, 0.0, 0.5)]:
+        p = {**cls.defaults(), "delay_s": delay, "time_constant_s": tc, "deadband_v": db,
+             "max_thrust_n": sat}
+        blk = cls("thruster", p, BlockContext(dt_s=dt))
+        want = np.empty(volts.size)
+        for k, v in enumerate(volts):
+            want[k] = blk.output(0.0, (float(v),))[0]
+            blk.update(0.0, (float(v),))
+        np.testing.assert_allclose(thrust_series(volts, p, dt), want, rtol=0, atol=1e-12)

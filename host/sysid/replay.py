@@ -13,7 +13,6 @@ import math
 
 import numpy as np
 
-from auvrig.shared.blocks.base import BlockContext
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import Engine, ModelSpec
 
@@ -83,12 +82,7 @@ class Replay:
         hit = self._thrust_cache.get(key)
         if hit is not None:
             return hit
-        blk = self.thruster.cls(self.thruster.name, params, BlockContext(dt_s=self.spec.dt_s))
-        out = np.empty(self.n)
-        for k in range(self.n):
-            u = (float(self.volts[k]),)
-            out[k] = blk.output(0.0, u)[0]
-            blk.update(0.0, u)
+        out = thrust_series(self.volts, params, self.spec.dt_s)
         if len(self._thrust_cache) > 256:
             self._thrust_cache.clear()
         self._thrust_cache[key] = out
@@ -140,6 +134,33 @@ class Replay:
         at = rec[:, i0] * (1 - w) + rec[:, i0 + 1] * w      # (3, samples, b)
         head = np.degrees(at[0]).T + bias[:, None]
         return head, at[1].T, at[2].T
+
+
+def thrust_series(volts: np.ndarray, p: dict, dt_s: float) -> np.ndarray:
+    """The ``thruster`` block's output (N) at every tick for the voltages ``volts`` (V),
+    computed on the whole series at once: the same limits, delay line, dead band,
+    saturation and first-order lag, tick for tick (tests hold it to the block)."""
+    from scipy.signal import lfilter
+
+    from auvrig.shared.blocks.dsp import lag_coefficient
+
+    def static(v):
+        v = np.clip(v, p["v_min"], p["v_max"])
+        if p["deadband_v"] > 0.0:
+            v = np.sign(v) * np.maximum(np.abs(v) - p["deadband_v"], 0.0)
+        return np.clip(p["f_T"] * v, -p["max_thrust_n"], p["max_thrust_n"])
+
+    d, tc = p["delay_s"], p["time_constant_s"]
+    if d == 0.0 and tc == 0.0:
+        return static(volts)
+    # A delay shorter than a tick still delays by one (the block's delay line).
+    n = int(round(max(d, dt_s) / dt_s)) if d > 0.0 else 0
+    delayed = np.concatenate([np.zeros(n), volts[:volts.size - n]]) if n else volts
+    a = lag_coefficient(tc, dt_s)
+    if a == 0.0:  # out[k] = static(v[k - n])
+        return static(delayed)
+    # out[0] = 0, out[k] = a out[k-1] + (1 - a) static(v[k-1-n])
+    return lfilter([0.0, 1.0 - a], [1.0, -a], static(delayed))
 
 
 def noise_levels(run: MeasuredRun) -> tuple[float, float | None]:
