@@ -15,6 +15,7 @@ one-line reason.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import threading
 import time
@@ -23,13 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import tomli_w
-
 from auvrig.shared import codec
 from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import load_model
-from auvrig.shared.tomlio import read_toml
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 CHUNK_BYTES = 4 << 20
@@ -197,29 +195,43 @@ class Target:
         return self.request("q/params/set", {"values": values})["tick"]
 
     def dump(self, path: str | Path) -> Path:
-        """Write the running values as TOML ``{"block.param" = value}``."""
-        table = {row["name"]: row["value"] for row in self.params()}
+        """Write the running values to ``path``: TOML, MAVProxy ``.parm`` or ROS 2 YAML
+        by its suffix (:mod:`auvrig.host.paramfiles`)."""
+        from .paramfiles import file_format, render
+
         path = Path(path)
-        path.write_text(tomli_w.dumps({"params": table}))
+        text = render(self.params(), file_format(path), f"auvrig_{self.name}")
+        try:
+            path.write_text(text)
+        except OSError as exc:
+            raise AuvrigError(f"cannot write {path}: {exc.strerror}") from None
         return path
 
-    @staticmethod
-    def read_param_file(path: str | Path) -> dict[str, Any]:
-        table = read_toml(path, "parameter file").get("params")
-        if not isinstance(table, dict):
-            raise AuvrigError(f"{path}: needs a [params] table of \"block.param\" = value")
-        return table
+    def read_param_file(self, path: str | Path, rows: list[dict[str, Any]] | None = None
+                        ) -> dict[str, Any]:
+        """``{"block.param": value}`` from a parameter file of any of the formats."""
+        from .paramfiles import read_file
 
-    def diff(self, path: str | Path, rows: list[dict[str, Any]] | None = None
-             ) -> list[dict[str, Any]]:
-        """Parameters whose file value differs from the running one (``rows``: a fresh list)."""
-        wanted = self.read_param_file(path)
-        running = {row["name"]: row["value"] for row in (rows or self.params())}
+        return read_file(path, rows or self.params())
+
+    def diff(self, path: str | Path | None, rows: list[dict[str, Any]] | None = None,
+             against_model: bool = False) -> list[dict[str, Any]]:
+        """Parameters whose file value differs from the running one (``rows``: a fresh
+        list); with ``path`` None and ``against_model``, the running values against the
+        model's own (as loaded)."""
+        from .paramfiles import equal
+
+        rows = rows or self.params()
+        running = {row["name"]: row["value"] for row in rows}
+        if path is None:
+            return [{"name": r["name"], "model": r.get("model_value"), "running": r["value"]}
+                    for r in rows if not equal(r.get("model_value"), r["value"])]
+        wanted = self.read_param_file(path, rows)
         out = []
         for name, value in wanted.items():
             if name not in running:
                 out.append({"name": name, "file": value, "running": None})
-            elif running[name] != value:
+            elif not equal(running[name], value):
                 out.append({"name": name, "file": value, "running": running[name]})
         return out
 
@@ -296,6 +308,13 @@ class Target:
         final = out_dir / f"{run}.mcap"
         part = final.with_name(final.name + ".part")
         size = int(entry["size"])
+        manifest = final.with_suffix(".json")
+        if final.is_file() and not final.is_symlink() and _sha256(final) == entry["sha256"]:
+            self.skipped = True  # already here and verified
+            if not manifest.exists():
+                manifest.write_text(json.dumps(entry, indent=1))
+            return final
+        self.skipped = False
         if part.is_symlink() or final.is_symlink():
             # Appending through a link would write the log into whatever it points at.
             raise AuvrigError(f"{part if part.is_symlink() else final} is a symbolic link; "
@@ -328,4 +347,18 @@ class Target:
             raise AuvrigError(f"run '{run}': SHA-256 mismatch after download (removed); "
                               "pull again")
         part.replace(final)
+        # The manifest comes with the log: what it is, and its SHA-256 to check it again.
+        manifest.write_text(json.dumps(entry, indent=1))
         return final
+
+    def closed_runs(self) -> list[dict[str, Any]]:
+        """The target's runs whose logs are complete, oldest first."""
+        return [r for r in self.logs() if r.get("stop") is not None and r.get("sha256")]
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

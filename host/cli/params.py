@@ -6,6 +6,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from ..paramfiles import equal, matching, resolve
 from .output import Output
 from .root import cli, target_command
 
@@ -38,9 +39,13 @@ def param():
 
 
 @target_command(param, "list")
-def param_list(t, ui):
-    """Every parameter: value, units, allowed values, notes, doc."""
-    rows = t.params()
+@click.argument("pattern", required=False)
+def param_list(t, ui, pattern):
+    """Every parameter, or those matching PATTERN (shell-style, any case: 'fin_ctrl.*'):
+    value, units, allowed values, notes, doc."""
+    rows = matching(t.params(), pattern)
+    if pattern and not rows:
+        raise AuvrigError(f"no parameter matches '{pattern}'")
     show_param_rows(ui, rows)
     ui.json(rows)
 
@@ -48,32 +53,83 @@ def param_list(t, ui):
 @target_command(param, "get")
 @click.argument("name")
 def param_get(t, ui, name):
-    """Print one parameter's running value."""
-    value = t.get(name)
+    """Print one parameter's running value (NAME in any case)."""
+    rows = t.params()
+    name = resolve(rows, name)
+    value = next(r["value"] for r in rows if r["name"] == name)
     ui.show(str(value))
     ui.json({"name": name, "value": value})
+
+
+@target_command(param, "describe")
+@click.argument("name")
+def param_describe(t, ui, name):
+    """Everything about one parameter: value, type, bounds, units, tunable, per-vehicle, doc."""
+    rows = t.params()
+    name = resolve(rows, name)
+    r = next(r for r in rows if r["name"] == name)
+    ui.show(f"{name} = {r['value']}" + (f" {r['units']}" if r["units"] else ""))
+    ui.table([("type", r["type"]), ("allowed", allowed(r)), ("units", r["units"] or "-"),
+              ("model's value", r.get("model_value")), ("block default", r["default"]),
+              ("tunable", "yes (live, at a tick edge)" if r["tunable"]
+               else "no (read-only while running; set it before start)"),
+              ("per vehicle", "yes" if r.get("per_vehicle", True) or r["type"] != "float"
+               else "no: one value per batch (it shapes the block)"),
+              ("doc", r["doc"])])
+    ui.json(r)
 
 
 @target_command(param, "set", context_settings={"ignore_unknown_options": True})
 @click.argument("pairs", nargs=-1, required=True, metavar="NAME VALUE [NAME VALUE ...]")
 def param_set(t, ui, pairs):
-    """Set one or many parameters atomically at the next tick boundary."""
+    """Set one or many parameters atomically at the next tick boundary (names in any case)."""
     from auvrig.shared.model import ParamTable
 
     if len(pairs) % 2:
         raise AuvrigError("param set takes NAME VALUE pairs")
-    table = ParamTable.from_rows(t.params(), f"target '{t.name}'")
-    values = {name: table.parse_text(name, text)
-              for name, text in zip(pairs[::2], pairs[1::2], strict=True)}
+    rows = t.params()
+    table = ParamTable.from_rows(rows, f"target '{t.name}'")
+    values = {}
+    for name, text in zip(pairs[::2], pairs[1::2], strict=True):
+        name = resolve(rows, name)
+        values[name] = table.parse_text(name, text)
     tick = t.set_params(values)
     when = f"at tick {tick}" if tick is not None else "(not running: from the next start)"
     ui.result({"tick": tick, "values": values}, f"set {', '.join(values)} {when}")
 
 
+@target_command(param, "reset")
+@click.argument("pattern", required=False)
+def param_reset(t, ui, pattern):
+    """Put parameters (all, or those matching PATTERN) back to the model's values, in one
+    atomic set; read-only ones only while nothing runs."""
+    rows = matching(t.params(), pattern)
+    running = t.status()["state"] == "running"
+    back = {r["name"]: r["model_value"] for r in rows
+            if not equal(r["value"], r.get("model_value")) and (r["tunable"] or not running)}
+    kept = [r["name"] for r in rows if running and not r["tunable"]
+            and not equal(r["value"], r.get("model_value"))]
+    tick = t.set_params(back) if back else None
+    msg = f"reset {len(back)} parameters" + (f" at tick {tick}" if tick is not None else "")
+    if kept:
+        msg += f"; {len(kept)} read-only kept while running: {', '.join(kept)}"
+    ui.result({"tick": tick, "values": back, "kept_read_only": kept}, msg)
+
+
 @target_command(param, "dump")
 @click.argument("file")
 def param_dump(t, ui, file):
-    """Write the running values to FILE (TOML)."""
+    """Write the running values to FILE: .toml, .parm (MAVProxy) or .yaml (ROS 2) by its
+    suffix; '-' writes TOML to standard output."""
+    if file == "-":
+        from ..paramfiles import render
+
+        text = render(t.params(), "toml", f"auvrig_{t.name}")
+        if ui.json_dest:
+            ui.json({"params": {r["name"]: r["value"] for r in t.params()}})
+        else:
+            click.echo(text, nl=False)
+        return
     path = t.dump(file)
     ui.result({"path": str(path)}, f"wrote {path}")
 
@@ -81,7 +137,8 @@ def param_dump(t, ui, file):
 @target_command(param, "load")
 @click.argument("file")
 def param_load(t, ui, file):
-    """Apply the values of FILE that differ from the running ones (one atomic set)."""
+    """Apply the values of FILE (.toml, .parm or .yaml) that differ from the running ones
+    (one atomic set)."""
     done = t.load_params(file)
     msg = f"applied {len(done.applied)} changes" + (f" at tick {done.tick}" if done.tick else "")
     if done.skipped_read_only:
@@ -92,11 +149,20 @@ def param_load(t, ui, file):
 
 
 @target_command(param, "diff")
-@click.argument("file")
-def param_diff(t, ui, file):
-    """Show where FILE differs from the running values."""
-    diffs = t.diff(file)
-    ui.table([(d["name"], d["file"], d["running"]) for d in diffs], ("NAME", "FILE", "RUNNING"))
+@click.argument("file", required=False)
+@click.option("--defaults", "against_model", is_flag=True,
+              help="Compare the running values with the model's own instead of a file.")
+def param_diff(t, ui, file, against_model):
+    """Show where FILE (or, with --defaults, the model) differs from the running values;
+    exit status 1 when anything differs, as diff's."""
+    if bool(file) == against_model:
+        raise click.UsageError("give a FILE or --defaults (one of the two)")
+    diffs = t.diff(None if against_model else file, against_model=against_model)
+    other = "MODEL" if against_model else "FILE"
+    key = "model" if against_model else "file"
+    ui.table([(d["name"], d[key], d["running"]) for d in diffs], ("NAME", other, "RUNNING"))
     if not diffs:
         ui.show("no differences")
     ui.json(diffs)
+    if diffs:
+        click.get_current_context().exit(1)

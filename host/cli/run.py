@@ -8,7 +8,38 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from .output import json_option
 from .root import cli, target_command
+
+
+@cli.command("targets")
+@json_option
+@click.pass_context
+def targets_cmd(ctx, json_out):
+    """The targets reachable at the endpoint: name, state, model."""
+    from ..client import Target
+    from .output import Output
+    from .root import target_client, zenoh_settings
+
+    ui = Output(json_out)
+    o = ctx.find_root().obj
+    with target_client(ctx) as t:
+        names = t.targets(max(1.0, min(o["timeout"], 3.0)))
+    rows = []
+    for name in names:
+        with Target(name, o["connect"], o["timeout"], zenoh=zenoh_settings(ctx)) as t:
+            try:
+                st = t.status()
+                rows.append({"target": name, "state": st["state"], "model": st["model"],
+                             "run": st.get("run")})
+            except AuvrigError as exc:
+                rows.append({"target": name, "state": "not answering", "model": None,
+                             "run": None, "error": str(exc)})
+    if not rows:
+        ui.show(f"no target at {o['connect']}")
+    ui.table([(r["target"], r["state"], r["model"], r["run"]) for r in rows],
+             ("TARGET", "STATE", "MODEL", "RUN"))
+    ui.json(rows)
 
 
 @target_command(cli)

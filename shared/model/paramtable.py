@@ -193,6 +193,11 @@ class ParamTable:
         for name in self._names:
             block, pname = split_param_name(name)
             spec = self._blocks[block].specs[pname]
-            rows.append({"name": name, "value": values.get(name, self.defaults[name]),
-                         **spec.as_dict()})
+            row = {"name": name, "value": values.get(name, self.defaults[name]),
+                   **spec.as_dict(), "model_value": self.defaults[name]}
+            if spec.type == "str":  # what it may be now (a selector's options)
+                choices = self.choices(name, values)
+                if choices:
+                    row["choices"] = list(choices)
+            rows.append(row)
         return rows
