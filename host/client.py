@@ -14,7 +14,6 @@ one-line reason.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import threading
@@ -28,6 +27,7 @@ from auvrig.shared import codec
 from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import load_model
+from auvrig.shared.runlog import file_sha256
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 CHUNK_BYTES = 4 << 20
@@ -309,7 +309,7 @@ class Target:
         part = final.with_name(final.name + ".part")
         size = int(entry["size"])
         manifest = final.with_suffix(".json")
-        if final.is_file() and not final.is_symlink() and _sha256(final) == entry["sha256"]:
+        if final.is_file() and not final.is_symlink() and file_sha256(final) == entry["sha256"]:
             self.skipped = True  # already here and verified
             if not manifest.exists():
                 manifest.write_text(json.dumps(entry, indent=1))
@@ -338,11 +338,7 @@ class Target:
                     progress(done, size)
             fh.flush()
             os.fsync(fh.fileno())
-        h = hashlib.sha256()
-        with open(part, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-        if h.hexdigest() != entry["sha256"]:
+        if file_sha256(part) != entry["sha256"]:
             part.unlink()
             raise AuvrigError(f"run '{run}': SHA-256 mismatch after download (removed); "
                               "pull again")
@@ -355,10 +351,3 @@ class Target:
         """The target's runs whose logs are complete, oldest first."""
         return [r for r in self.logs() if r.get("stop") is not None and r.get("sha256")]
 
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()

@@ -271,3 +271,14 @@ def signal_message_bytes(path: str | Path) -> list[bytes]:
 
 
 __all__ = ["RunLog", "RunLogWriter", "read_run", "signal_message_bytes"]
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file (a log, as manifests and pulls check it), read in 1 MiB blocks."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -12,26 +12,17 @@ file cut short up to its last complete chunk.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from auvrig.shared.errors import LogError
-from auvrig.shared.runlog import read_run
+from auvrig.shared.runlog import file_sha256, read_run
 
 #: why a run ended, when a later daemon had to close its manifest
 KILLED = "target killed"
 DISK_FULL = "disk full"
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def write_manifest(path: Path, manifest: dict[str, Any]) -> bool:
