@@ -140,6 +140,10 @@ class Driver:
                               f"({count} {prefix} channel{'s' if count != 1 else ''})")
         return n
 
+    def describe(self) -> str:
+        """One line for the target's console: what the back-end is and where (a port)."""
+        return f"{self.type_name} ({self.role})"
+
     # --- lifecycle -------------------------------------------------------------------
     def open(self) -> None:
         self.opened = True

@@ -92,6 +92,9 @@ class SerialCompass(Driver):
                 # One tuple assignment: the loop thread sees old or new, never half.
                 self._latest = (self.calibration.correct(r.heading_deg), now, self._count)
 
+    def describe(self) -> str:
+        return f"{self.type_name} on {self.config['port']} at {self.config['baud']} baud"
+
     def reader(self, port: str):
         """``heading`` (or no port): the latest heading, deg 0-360, with its age."""
         if port not in ("", "heading"):

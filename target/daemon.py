@@ -241,6 +241,7 @@ class Run:
                                        daemon=True)
         self.ended = threading.Event()
         self.stop_reason = "stopped"
+        self._note = lambda text: daemon.note(text)
 
     def start(self) -> None:
         # Everything built so far lives as long as the run: take it out of the
@@ -280,6 +281,8 @@ class Run:
             loop.stop(self.stop_reason)
             self._close_log()
             self.ended.set()
+            self._note(f"run {self.run_id} ended after {loop.tick} ticks "
+                       f"({loop.overruns} overruns): {self.stop_reason}")
 
     def _close_log(self) -> None:
         try:
@@ -339,6 +342,8 @@ class Daemon:
         self._lock = threading.RLock()
         self._starting = False
         self._autostarting = False
+        #: lines for the console (``target serve`` prints them; tests leave it quiet)
+        self.note = lambda text: None
         self._closing = threading.Event()
         self.session = None
 
@@ -400,6 +405,7 @@ class Daemon:
         for m in self.recovered:
             print(f"recovered run {m['run']}: {m['stop_reason']}, {m['ticks']} ticks, "
                   f"{m['size']} bytes", flush=True)
+        self.note = lambda text: print(f"auvrig: {text}", flush=True)
         self.open()
         print(f"auvrig target '{self.cfg.name}' serving on {', '.join(self.cfg.listen)}; "
               f"logs in {self.log_dir}", flush=True)
@@ -542,6 +548,7 @@ class Daemon:
         spec = parse_model(text, source)  # validated completely before anything changes
         with self._lock:
             self._load(spec)
+        self.note(f"loaded {spec.name} ({spec.sha256[:12]}) from {source}")
         return {"model": spec.name, "sha256": spec.sha256, "signals": len(spec.signal_units)}
 
     def _load(self, spec: ModelSpec) -> None:
@@ -595,6 +602,11 @@ class Daemon:
                 self._starting = False
         with self._lock:
             self.run, self.last_run = run, None
+        length = f"for {run.duration_s:g} s" if run.duration_s else "until stopped"
+        self.note(f"started run {run.run_id} of {spec.name} at {spec.rate_hz:g} Hz {length}, "
+                  f"seed {run.seed}; log {run.log_path}")
+        for name, drv in (run.io.drivers.items() if run.io is not None else ()):
+            self.note(f"  driver {name}: {drv.describe()}")
         return run
 
     def q_stop(self, req):

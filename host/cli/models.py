@@ -11,7 +11,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
-from .output import Output, json_option
+from .output import Output, json_option, plain
 from .root import cli, parse_assignments
 
 
@@ -147,7 +147,7 @@ def blocks(type_name, json_out):
             "params": [{"name": s.name, **s.as_dict()} for s in cls.params]}
     from .params import allowed
 
-    ui.show(f"{cls.type_name} ({cls.kind})\n\n{data['doc']}\n")
+    ui.show(f"{cls.type_name} ({cls.kind})\n\n{plain(data['doc'])}\n")
     for key in ("inputs", "outputs"):
         ui.show(f"{key}:")
         ui.table([("  " + p["name"], p["units"] or "-", p["doc"]) for p in data[key]])

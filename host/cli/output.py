@@ -9,6 +9,7 @@ human text goes to standard error (:meth:`Output.say`) or is left out
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -89,6 +90,15 @@ class Output:
         if summary is not None:
             self.say(summary)
         self.json(data)
+
+
+def plain(doc: str) -> str:
+    """reStructuredText as a person reads it on a terminal: ``code`` and :role:`~a.b.C`
+    become code and C."""
+    doc = re.sub(r":[a-z]+:`~?([^`<]*?)(?: <[^`]*>)?`",
+                 lambda m: m.group(1).rsplit(".", 1)[-1] if "." in m.group(1) else m.group(1),
+                 doc)
+    return re.sub(r"``([^`]*)``", r"\1", doc)
 
 
 def _cell(v: Any) -> str:

@@ -96,6 +96,10 @@ def watch(t, ui, signals, duration_s, rate_hz):
     missing = [s for s in signals if s not in known]
     if missing:
         raise AuvrigError(f"target '{t.name}' has no signal '{missing[0]}'")
+    st = t.status()
+    if st["state"] != "running":
+        raise AuvrigError(f"target '{t.name}' is {st['state']}: nothing to watch (start a run "
+                          "first: auvrig start)")
     w = Watcher(list(signals), rate_hz, echo=None if ui.json_on_stdout else click.echo)
     with contextlib.suppress(KeyboardInterrupt):
         t.watch(list(signals), w.add, duration_s=duration_s)

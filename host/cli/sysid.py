@@ -127,11 +127,17 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
     if not ui.json_on_stdout:
         for name, c in r["channels"].items():
             fit = "-" if c["fit_percent"] is None else f"{c['fit_percent']:.1f} %"
+            p_white = r["residuals"][name]["p_white"]
+            # Ljung-Box: a small p says the residual is not white noise, i.e. the
+            # model misses something that has a pattern in time.
+            white = "like noise" if p_white >= 0.05 else "patterned (not noise)"
             click.echo(f"{name:12s} rms {c['rms']:8.3f} {c['units']:5s} fit {fit:>8s}  "
                        f"max {c['max_abs']:.3f} at {c['t_at_max_s']:.1f} s  "
-                       f"white p={r['residuals'][name]['p_white']:.2g}")
+                       f"residual {white}, p = {p_white:.2g}")
         click.echo(f"position rms {_metres(r['position_rms_m'])}, heading rms "
-                   f"{r['heading_rms_deg']:.2f} deg, score {r['score']:.3f}")
+                   f"{r['heading_rms_deg']:.2f} deg; gap score {r['score']:.3f} (RMS of "
+                   "position in m and heading in tens of degrees, per sample; 0 is a "
+                   "perfect match)")
         for w in r["windows"][:3]:
             click.echo(f"  {100 * w['share']:4.0f} % of the gap in {w['t0_s']:.1f}-"
                        f"{w['t1_s']:.1f} s ({w['regime']})")
