@@ -419,3 +419,41 @@ def test_a_batch_that_raises_fails_its_runs_not_the_campaign(tmp_path, monkeypat
     assert all(r["status"] == "error" and r["error"].startswith("TypeError: ")
                for r in by_sel["pid"])
     assert all(r["status"] == "passed" for r in by_sel["smc"])
+
+
+ZIPPED = SMALL.format(sse_max=5.0).replace(
+    '"scale:servo.K_m" = [0.9, 1.1]',
+    '"scale:servo.K_m" = [0.9, 1.1]\n[grid.together]\n"smc.K" = [1.0, 2.0, 3.0]\n'
+    '"smc.K_d" = [0.3, 0.5, 0.7]\n[[grid.exclude]]\n"select.select" = "pid"\n'
+    '"smc.K" = 3.0\n')
+
+
+def test_zipped_keys_go_together_and_exclusions_leave_combinations_out():
+    camp = parse_campaign(ZIPPED, "zip.toml")
+    pairs = {(c.labels["smc.K"], c.labels["smc.K_d"]) for c in camp.cases}
+    assert pairs == {(1.0, 0.3), (2.0, 0.5), (3.0, 0.7)}  # zipped, not crossed
+    # 2 selections x 2 factors x 3 pairs = 12, less pid with K = 3 (2 runs)
+    assert len(camp.cases) == 10
+    assert not [c for c in camp.cases if c.labels["select.select"] == "pid"
+                and c.labels["smc.K"] == 3.0]
+    bad = ZIPPED.replace('"smc.K_d" = [0.3, 0.5, 0.7]', '"smc.K_d" = [0.3, 0.5]')
+    with pytest.raises(CampaignError, match="same length"):
+        parse_campaign(bad, "zip.toml")
+    bad = ZIPPED.replace('"smc.K" = 3.0\n', '"smc.K" = 9.0\n')
+    with pytest.raises(CampaignError, match="not one of the grid's values"):
+        parse_campaign(bad, "zip.toml")
+
+
+def test_set_overrides_and_check_list_on_the_command_line(tmp_path):
+    path = _write(tmp_path, ZIPPED, "zip.toml")
+    r = run_cli("campaign", "check", str(path), "--list", "--set", "select.select=pid",
+                "--json", "-")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    # select.select now one value for every run: 2 factors x 3 pairs, less the exclusion
+    assert doc["runs"] == 4 and len(doc["expanded"]) == 4
+    assert {x["overrides"]["select.select"] for x in doc["expanded"]} == {"pid"}
+    r = run_cli("campaign", "check", str(path), "--list")
+    assert r.stdout.splitlines()[1].split()[:3] == ["RUN", "SCENARIO", "SEED"]
+    r = run_cli("campaign", "check", str(path), "--set", "smc.K=-1")
+    assert r.returncode == 1 and "--set smc.K" in r.stderr and r.stderr.count("\n") == 1

@@ -104,3 +104,17 @@ def test_targets_and_pulling_the_latest_and_all_logs(daemon, tmp_path):
     assert len(got) == 2 and [x["skipped"] for x in got if x["run"] == latest] == [True]
     r = run_cli(*base, "logs", "list")
     assert "duration" in r.stdout or "SHA-256" in r.stdout
+
+
+def test_watch_gives_the_whole_series_and_says_when_nothing_runs(daemon):
+    d = daemon()
+    assert _cli(d, "load", "fin-control").returncode == 0
+    r = _cli(d, "watch", "fin_rad", "--duration", "1")
+    assert r.returncode == 1 and "nothing to watch" in r.stderr
+    assert _cli(d, "start", "--duration", "0").returncode == 0
+    r = _cli(d, "watch", "fin_rad", "--duration", "1.5", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    series = doc["series"]
+    assert len(series["fin_rad"]) == len(series["tick"]) == doc["samples"] >= 20
+    assert series["tick"] == sorted(series["tick"])

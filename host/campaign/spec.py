@@ -12,6 +12,12 @@ A campaign file is TOML::
     [grid]                          # every combination of these values
     "select.select" = ["smc", "pid", "lqr"]
     "scale:servo.K_m" = [0.9, 1.0, 1.1]     # scale: a factor on the nominal value
+    [grid.together]                 # zipped: the n-th values go together (same lengths),
+    "smc.K" = [1.0, 2.0]            # crossed with the rest as one key
+    "smc.K_d" = [0.3, 0.6]
+    [[grid.exclude]]                # combinations left out (every key given must match)
+    "select.select" = "lqr"
+    "scale:servo.K_m" = 0.9
 
     [montecarlo]                    # `runs` draws, each crossed with the grid
     runs = 100
@@ -143,6 +149,10 @@ class Campaign:
     worst_by: str | None
     worst_n: int
     cases: list[RunCase] = field(default_factory=list)
+    #: zipped grid keys: the n-th values of each go together
+    together: dict[str, list[Any]] = field(default_factory=dict)
+    #: grid combinations left out
+    exclude: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def metrics_sha256(self) -> str:
@@ -156,7 +166,8 @@ def _jsonable(v):
     raise TypeError(f"not JSON: {v!r}")
 
 
-def load_campaign(name_or_path: str | Path) -> Campaign:
+def load_campaign(name_or_path: str | Path, overrides: dict[str, Any] | None = None
+                  ) -> Campaign:
     """Read a campaign file, or a shipped campaign by name (``paper-fig13``)."""
     path = Path(name_or_path)
     if not path.exists() and not path.suffix:
@@ -171,7 +182,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
         raw = path.read_bytes()
     except OSError as exc:
         raise CampaignError(f"cannot read campaign {path}: {exc.strerror}") from None
-    return parse_campaign(raw, str(path), base_dir=path.parent)
+    return parse_campaign(raw, str(path), base_dir=path.parent, overrides=overrides)
 
 
 def shipped_campaigns() -> list[str]:
@@ -179,11 +190,16 @@ def shipped_campaigns() -> list[str]:
 
 
 def parse_campaign(text: str | bytes, source: str = "<campaign>",
-                   base_dir: Path | None = None) -> Campaign:
-    """Validate a campaign completely and expand its runs; CampaignError on any fault."""
+                   base_dir: Path | None = None,
+                   overrides: dict[str, Any] | None = None) -> Campaign:
+    """Validate a campaign completely and expand its runs; CampaignError on any fault.
+
+    ``overrides`` (``campaign run --set NAME=VALUE``): a parameter value for every run,
+    in place of a grid key of that name, else on top of each scenario's settings.
+    """
     text, doc = parse_toml_text(text, source, "campaign file", MAX_CAMPAIGN_BYTES,
                                 CampaignError)
-    p = _Parser(text, source, base_dir or Path("."))
+    p = _Parser(text, source, base_dir or Path("."), overrides)
     try:
         return p.build(doc)
     except CampaignError:
@@ -195,9 +211,11 @@ def parse_campaign(text: str | bytes, source: str = "<campaign>",
 class _Parser(TomlChecker):
     """Builds a :class:`Campaign` from a parsed document; faults name file and line."""
 
-    def __init__(self, text: str, source: str, base_dir: Path):
+    def __init__(self, text: str, source: str, base_dir: Path,
+                 overrides: dict[str, Any] | None = None):
         super().__init__(source, text, CampaignError)
         self.base_dir = base_dir
+        self.overrides = dict(overrides or {})
 
     # --- the whole file -------------------------------------------------------
     def build(self, doc: dict) -> Campaign:
@@ -219,7 +237,17 @@ class _Parser(TomlChecker):
             raise self.err("[campaign] seed", "must be >= 0", "seed")
         replicates = int(self.number(c.get("replicates", 1), "[campaign] replicates",
                                      "replicates", positive=True, integer=True))
-        grid = self.grid(doc.get("grid", {}), model)
+        grid, together, exclude = self.grid(doc.get("grid", {}), model)
+        for pname, value in self.overrides.items():  # --set: one value for every run
+            where = f"--set {pname}"
+            if isinstance(value, str):  # text from the command line: the schema's type
+                try:
+                    value = model.parameters.parse_text(pname, value)
+                except ParamError as exc:
+                    raise CampaignError(f"{where}: {exc}") from None
+            grid.pop(pname, None)
+            together.pop(pname, None)
+            grid[pname] = [self.param(model, pname, where, value)]
         runs_mc, draws = self.montecarlo(doc.get("montecarlo"), model)
         scenarios = self.scenarios(doc.get("scenario"), model)
         metrics = self.metrics(doc.get("metric"), model)
@@ -227,7 +255,7 @@ class _Parser(TomlChecker):
         if not isinstance(group_by, list) or not all(isinstance(g, str) for g in group_by):
             raise self.err("[campaign] group_by", "must be a list of names", "group_by")
         for g in group_by:
-            if g != "scenario" and g not in grid:
+            if g != "scenario" and g not in grid and g not in together:
                 raise self.err("[campaign] group_by", f"'{g}' is neither a [grid] key nor "
                                "'scenario'", g)
         rep = self.table(doc.get("report", {}), "[report]", {"signals", "worst_by", "worst"},
@@ -247,7 +275,8 @@ class _Parser(TomlChecker):
                         source=self.source, model=model, seed=seed, replicates=replicates,
                         grid=grid, runs_mc=runs_mc, draws=draws, scenarios=scenarios,
                         metrics=metrics, group_by=group_by, report_signals=signals,
-                        worst_by=worst_by, worst_n=max(0, worst_n))
+                        worst_by=worst_by, worst_n=max(0, worst_n), together=together,
+                        exclude=exclude)
         camp.cases = self.expand(camp)
         return camp
 
@@ -273,12 +302,41 @@ class _Parser(TomlChecker):
         except ParamError as exc:
             raise self.err(where, str(exc), name) from None
 
-    def grid(self, raw, model: ModelSpec) -> dict[str, list[Any]]:
+    def grid(self, raw, model: ModelSpec):
+        """The crossed keys, the zipped ones (``[grid.together]``) and the exclusions."""
         if not isinstance(raw, dict):
             raise self.err("[grid]", "must be a table of NAME = [values]", "[grid]")
+        raw = dict(raw)
+        together = self.grid_values(raw.pop("together", {}), model, "[grid.together]")
+        exclude_raw = self.tables(raw.pop("exclude", []), "[[grid.exclude]]", "exclude")
+        if len({len(v) for v in together.values()}) > 1:
+            raise self.err("[grid.together]", "its lists must have the same length (their "
+                           "n-th values go together)", "[grid.together]")
+        grid = self.grid_values(raw, model, "[grid]")
+        both = sorted(set(grid) & set(together))
+        if both:
+            raise self.err("[grid.together]", f"'{both[0]}' is also a [grid] key", both[0])
+        exclude = []
+        for i, ex in enumerate(exclude_raw):
+            where = f"[[grid.exclude]] #{i + 1}"
+            if not ex:
+                raise self.err(where, "names no grid key", "exclude")
+            for key, value in ex.items():
+                values = grid.get(key, together.get(key))
+                if values is None:
+                    raise self.err(where, f"'{key}' is not a [grid] key", key)
+                if value not in values:
+                    raise self.err(where, f"{value!r} is not one of the grid's values of "
+                                   f"'{key}'", key)
+            exclude.append(dict(ex))
+        return grid, together, exclude
+
+    def grid_values(self, raw, model: ModelSpec, table: str) -> dict[str, list[Any]]:
+        if not isinstance(raw, dict):
+            raise self.err(table, "must be a table of NAME = [values]", table)
         grid = {}
         for key, values in raw.items():
-            where = f"[grid] '{key}'"
+            where = f"{table} '{key}'"
             if not isinstance(values, list) or not values:
                 raise self.err(where, "must be a non-empty list of values", key)
             if key.startswith(SCALE_PREFIX):
@@ -406,14 +464,23 @@ class _Parser(TomlChecker):
         return out
 
     def expand(self, camp: Campaign) -> list[RunCase]:
-        keys = list(camp.grid)
+        zipped = list(camp.together)
+        keys = list(camp.grid) + zipped
         draws = range(camp.runs_mc) if camp.runs_mc else [None]
+        n_zip = len(next(iter(camp.together.values()))) if zipped else 1
         # Counted before anything is built: a few lines of grid can mean 10^8 runs.
-        total = (math.prod(len(camp.grid[k]) for k in keys) * len(draws)
+        total = (math.prod(len(camp.grid[k]) for k in camp.grid) * n_zip * len(draws)
                  * len(camp.scenarios) * camp.replicates)
         if total > MAX_RUNS:
             raise self.err("", f"the campaign expands to {total} runs (at most {MAX_RUNS})")
-        combos = list(itertools.product(*(camp.grid[k] for k in keys))) or [()]
+        crossed = itertools.product(*(camp.grid[k] for k in camp.grid))
+        rows = [tuple(camp.together[k][i] for k in zipped) for i in range(n_zip)]
+        combos = [c + z for c in crossed for z in rows] or [()]
+        combos = [c for c in combos
+                  if not any(all(dict(zip(keys, c, strict=True))[k] == v for k, v in ex.items())
+                             for ex in camp.exclude)]
+        if not combos:
+            raise self.err("[[grid.exclude]]", "leaves no run")
         cases = []
         for scen in camp.scenarios:
             for combo in combos:

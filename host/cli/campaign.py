@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from auvrig.shared.errors import AuvrigError
+
 from .output import Output, json_option
 from .root import cli, zenoh_settings
 
@@ -16,6 +18,22 @@ def campaign():
 
 
 EXIT_RUNS_FAILED = 3
+
+
+_set_option = click.option(
+    "--set", "sets", multiple=True, metavar="NAME=VALUE",
+    help="A parameter value for every run, in place of a grid key of that name "
+         "(repeatable).")
+
+
+def _overrides(sets) -> dict[str, str]:
+    out = {}
+    for item in sets:
+        name, sep, text = item.partition("=")
+        if not sep or not name.strip():
+            raise AuvrigError(f"--set {item!r}: expected NAME=VALUE")
+        out[name.strip()] = text
+    return out
 
 
 @campaign.command("run")
@@ -33,10 +51,11 @@ EXIT_RUNS_FAILED = 3
 @click.option("--fresh", is_flag=True, help="Forget finished runs and run everything again.")
 @click.option("--progress/--no-progress", default=None,
               help="Progress bar on stderr (default: when it is a terminal).")
+@_set_option
 @json_option
 @click.pass_context
 def campaign_run(ctx, campaign_ref, workers, dask_address, targets, batch, out_dir, fresh,
-                 progress, json_out):
+                 progress, sets, json_out):
     """Run CAMPAIGN (a file, or a shipped name: see `campaign list`).
 
     Rerunning the same command resumes: runs already in the results folder
@@ -52,7 +71,7 @@ def campaign_run(ctx, campaign_ref, workers, dask_address, targets, batch, out_d
                               ("--batch", batch), ("--workers", workers != 1)) if on]
     if len(chosen) > 1:
         raise click.UsageError(f"choose one executor: {' and '.join(chosen)} were both given")
-    camp = load_campaign(campaign_ref)
+    camp = load_campaign(campaign_ref, _overrides(sets))
     if dask_address:
         executor = DaskExecutor(dask_address)
     elif targets:
@@ -78,7 +97,7 @@ def campaign_run(ctx, campaign_ref, workers, dask_address, targets, batch, out_d
     for g in out.summary:
         label = ", ".join(f"{k}={v}" for k, v in g["group"].items()) or "all"
         figs = "  ".join(f"{m.name} {_fmt_stat(g['metrics'][m.name], m.is_flag)}"
-                         for m in camp.metrics[:3])
+                         for m in camp.metrics)
         click.echo(f"  {label}: {g['passed']}/{g['runs']} passed  {figs}")
     for kind, path in out.files.items():
         if kind == "report_error":
@@ -108,18 +127,28 @@ def _fmt_stat(st: dict, flag: bool) -> str:
 
 @campaign.command("check")
 @click.argument("campaign_ref", metavar="CAMPAIGN")
+@click.option("--list", "show_runs", is_flag=True, help="Also print every run it expands to.")
+@_set_option
 @json_option
-def campaign_check(campaign_ref, json_out):
+def campaign_check(campaign_ref, show_runs, sets, json_out):
     """Validate CAMPAIGN and say how many runs it expands to."""
     ui = Output(json_out)
     from ..campaign import load_campaign
 
-    camp = load_campaign(campaign_ref)
-    click.echo(f"{camp.source}: ok: campaign {camp.name}, model {camp.model.name}, "
-               f"{len(camp.cases)} runs, {len(camp.metrics)} metrics")
-    ui.json({"campaign": camp.name, "model": camp.model.name,
-                         "runs": len(camp.cases), "metrics": [m.as_dict() for m in camp.metrics],
-                         "group_by": camp.group_by})
+    camp = load_campaign(campaign_ref, _overrides(sets))
+    ui.say(f"{camp.source}: ok: campaign {camp.name}, model {camp.model.name}, "
+           f"{len(camp.cases)} runs, {len(camp.metrics)} metrics")
+    runs = [{"run": c.index, "scenario": c.scenario, "seed": c.seed,
+             "overrides": {k: v for k, v in c.labels.items() if k != "scenario"}}
+            for c in camp.cases]
+    if show_runs:
+        ui.table([(r["run"], r["scenario"], r["seed"],
+                   ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                             for k, v in r["overrides"].items()) or "-") for r in runs],
+                 ("RUN", "SCENARIO", "SEED", "VALUES"), right=(0, 2))
+    ui.json({"campaign": camp.name, "model": camp.model.name, "runs": len(camp.cases),
+             "metrics": [m.as_dict() for m in camp.metrics], "group_by": camp.group_by,
+             **({"expanded": runs} if show_runs else {})})
 
 
 @campaign.command("list")
