@@ -531,6 +531,8 @@ class Daemon:
             if shown.loop.log_failed:
                 out["log_error"] = shown.loop.log_failed
             out["stop_reason"] = None if run is not None else shown.stop_reason
+            if shown.io is not None:  # sensor signals stale behind their drivers now
+                out["stale"] = sorted(shown.io.stale)
         if self.mavlink is not None:
             out["mavlink"] = self.mavlink.counts()
         return out

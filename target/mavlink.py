@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import socket
 import threading
 import time
@@ -69,7 +68,11 @@ LOG_BURST_PACKETS = 24
 UNSIGNED_OK = ("HEARTBEAT", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST",
                "REQUEST_DATA_STREAM", "PING", "TIMESYNC")
 CHANGING = {"PARAM_SET", "LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END",
-            "LOG_ERASE", "FILE_TRANSFER_PROTOCOL", "COMMAND_LONG"}
+            "LOG_ERASE", "FILE_TRANSFER_PROTOCOL", "COMMAND_LONG", "COMMAND_INT"}
+# Streams by message id (SET_MESSAGE_INTERVAL), and the rates a client may ask for (Hz).
+STREAM_IDS = {0: "heartbeat", 1: "sys_status", 30: "attitude", 32: "position", 132: "distance",
+              36: "servo"}
+MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 50.0
 RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
             "distance": 5.0, "servo": 5.0}
 
@@ -230,6 +233,10 @@ class MavlinkEndpoint:
         self._download = None  # (log id, file, next offset, end offset)
         self._thread = threading.Thread(target=self._main, name="mavlink", daemon=True)
         self._signed_now = False
+        self.rates = dict(RATES_HZ)  # SET_MESSAGE_INTERVAL changes them
+        # A stable id of this target (AUTOPILOT_VERSION.uid): from its name.
+        self.uid = int.from_bytes(hashlib.sha256(daemon.cfg.name.encode()).digest()[:8],
+                                  "little")
         self.stats = {"rx": 0, "tx_log_bytes": 0, "bad_frames": 0, "foreign_datagrams": 0,
                       "refused_read_only": 0}
 
@@ -294,8 +301,9 @@ class MavlinkEndpoint:
             self._stop.wait(0.001 if busy else 0.005)
 
     def _due(self, what: str, now: float) -> bool:
-        if now >= self._next.get(what, 0.0):
-            self._next[what] = now + 1.0 / RATES_HZ[what]
+        rate = self.rates[what]
+        if rate > 0 and now >= self._next.get(what, 0.0):
+            self._next[what] = now + 1.0 / rate
             return True
         return False
 
@@ -318,7 +326,10 @@ class MavlinkEndpoint:
             status = status or self.daemon.status()
             rate = status.get("rate_hz") or 0.0
             load = int(min(1000, status["tet_us"]["p99"] * rate / 1000.0)) if rate else 0
-            mav.sys_status_send(0, 0, 0, load, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+            present, healthy = self._sensors(status)
+            # Voltage unknown (UINT16_MAX): no signal is mapped to a battery.
+            mav.sys_status_send(present, present, healthy, load, 65535, -1, -1, 0, 0, 0, 0, 0,
+                                0)
         tel = self.daemon.latest_telemetry
         sig = tel["signals"] if tel else {}
         psi = _heading_rad(sig)
@@ -364,7 +375,8 @@ class MavlinkEndpoint:
             "PARAM_SET": self._param_set, "LOG_REQUEST_LIST": self._log_list,
             "LOG_REQUEST_DATA": self._log_data, "LOG_REQUEST_END": self._log_end,
             "LOG_ERASE": self._log_erase, "FILE_TRANSFER_PROTOCOL": self._ftp,
-            "COMMAND_LONG": self._command,
+            "COMMAND_LONG": self._command, "COMMAND_INT": self._command,
+            "MISSION_REQUEST_LIST": self._mission_list, "TIMESYNC": self._timesync,
         }.get(kind)
         if handler is None or not self._for_us(msg):
             return
@@ -515,21 +527,89 @@ class MavlinkEndpoint:
         self.mav.file_transfer_protocol_send(0, msg.get_srcSystem(), msg.get_srcComponent(),
                                              list(payload.ljust(251, b"\0")))
 
-    def _command(self, msg) -> None:
+    def _sensors(self, status: dict) -> tuple[int, int]:
+        """SYS_STATUS sensor bits: what the model has (a compass, a range sensor), and
+        which of them are healthy (not stale behind their driver)."""
         m = self.m
-        wanted = int(msg.param1) if msg.command == m.MAV_CMD_REQUEST_MESSAGE else None
-        if msg.command == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or \
-                wanted == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            from auvrig.shared import __version__
+        spec = self.daemon.spec
+        signals = set(spec.signal_units) if spec is not None else set()
+        stale = set(status.get("stale", []))
+        present = healthy = 0
+        for sig, bit in (("heading_deg", m.MAV_SYS_STATUS_SENSOR_3D_MAG),
+                         ("range_m", m.MAV_SYS_STATUS_SENSOR_LASER_POSITION)):
+            if sig in signals:
+                present |= bit
+                if sig not in stale:
+                    healthy |= bit
+        return present, healthy
 
-            major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
-            self.mav.autopilot_version_send(caps, (major << 24) | (minor << 16) | (patch << 8),
-                                            0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                                            int.from_bytes(os.urandom(4), "little"))
-            self.mav.command_ack_send(msg.command, m.MAV_RESULT_ACCEPTED)
-        else:
-            self.mav.command_ack_send(msg.command, m.MAV_RESULT_UNSUPPORTED)
+    def _autopilot_version(self) -> None:
+        m = self.m
+        caps = (m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | m.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+        from auvrig.shared import __version__
+
+        major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
+        self.mav.autopilot_version_send(caps, (major << 24) | (minor << 16) | (patch << 8),
+                                        0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.uid)
+
+    def _command(self, msg) -> None:
+        """COMMAND_LONG and COMMAND_INT: each acknowledged with what was really done."""
+        result = self._do_command(msg)
+        self.mav.command_ack_send(msg.command, result)
+
+    def _do_command(self, msg) -> int:
+        m = self.m
+        cmd = msg.command
+        if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:  # arm: start the loaded model; disarm: stop
+            try:
+                if msg.param1 >= 0.5:
+                    self.daemon.q_start({})
+                else:
+                    self.daemon.q_stop({})
+            except AuvrigError as exc:
+                self._status_text(f"{'arm' if msg.param1 >= 0.5 else 'disarm'} refused: {exc}",
+                                  4)
+                return m.MAV_RESULT_DENIED
+            return m.MAV_RESULT_ACCEPTED
+        if cmd == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._autopilot_version()
+            return m.MAV_RESULT_ACCEPTED
+        if cmd == m.MAV_CMD_REQUEST_MESSAGE:
+            wanted = int(msg.param1)
+            if wanted == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                self._autopilot_version()
+                return m.MAV_RESULT_ACCEPTED
+            if wanted in STREAM_IDS:
+                self._next[STREAM_IDS[wanted]] = 0.0  # sent at the next pass
+                return m.MAV_RESULT_ACCEPTED
+            return m.MAV_RESULT_UNSUPPORTED
+        if cmd == m.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = STREAM_IDS.get(int(msg.param1))
+            if name is None:
+                return m.MAV_RESULT_UNSUPPORTED
+            us = float(msg.param2)
+            if us == 0:
+                self.rates[name] = RATES_HZ[name]  # the default
+            elif us < 0:
+                self.rates[name] = 0.0  # off
+            elif MIN_RATE_HZ <= 1e6 / us <= MAX_RATE_HZ:
+                self.rates[name] = 1e6 / us
+            else:
+                return m.MAV_RESULT_DENIED
+            return m.MAV_RESULT_ACCEPTED
+        # REQUEST_PROTOCOL_VERSION among them: pymavlink's dialects have no
+        # PROTOCOL_VERSION message to answer with, so clients take the heartbeat's.
+        return m.MAV_RESULT_UNSUPPORTED
+
+    def _mission_list(self, msg) -> None:
+        """Missions, fences and rally points: the target has none of each (count 0)."""
+        self.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                    getattr(msg, "mission_type", 0))
+
+    def _timesync(self, msg) -> None:
+        if msg.tc1 == 0:  # a request: answer with our time and the sender's
+            self.mav.timesync_send(time.monotonic_ns(), msg.ts1)
 
 
 def _param_id(raw) -> str:

@@ -481,3 +481,67 @@ def test_udpin_serves_its_first_peer_only_and_a_bad_frame_costs_only_itself(daem
     finally:
         first.close()
         second.close()
+
+
+def test_a_ground_station_connection_sequence_is_answered_in_full(gcs):
+    """What QGroundControl does on connecting (its Vehicle/initial-connect state machine,
+    and the MAVLink microservice documents): capabilities, protocol version, missions,
+    fence and rally, message intervals, time sync, arm and disarm."""
+    d, g = gcs
+    m = g.m
+
+    def ack(cmd, timeout_s=5.0):
+        return g.recv("COMMAND_ACK", timeout_s, where=lambda a: a.command == cmd).result
+
+    g.mav.command_long_send(1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0,
+                            m.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    v1 = g.recv("AUTOPILOT_VERSION")
+    assert ack(m.MAV_CMD_REQUEST_MESSAGE) == m.MAV_RESULT_ACCEPTED
+    g.mav.command_long_send(1, 1, m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 1, 0, 0, 0,
+                            0, 0, 0)
+    v2 = g.recv("AUTOPILOT_VERSION")
+    assert v1.uid == v2.uid != 0  # stable, per target
+    for cap in (m.MAV_PROTOCOL_CAPABILITY_MAVLINK2, m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+                m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT, m.MAV_PROTOCOL_CAPABILITY_MISSION_INT):
+        assert v2.capabilities & cap
+    g.mav.command_long_send(1, 1, m.MAV_CMD_REQUEST_PROTOCOL_VERSION, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_REQUEST_PROTOCOL_VERSION) in (m.MAV_RESULT_ACCEPTED,
+                                                       m.MAV_RESULT_UNSUPPORTED)
+    for mission_type in (m.MAV_MISSION_TYPE_MISSION, m.MAV_MISSION_TYPE_FENCE,
+                         m.MAV_MISSION_TYPE_RALLY):
+        g.mav.mission_request_list_send(1, 1, mission_type)
+        c = g.recv("MISSION_COUNT", where=lambda x, t=mission_type: x.mission_type == t)
+        assert c.count == 0
+    # Message intervals: ATTITUDE at 2 Hz, then back to its default.
+    g.mav.command_long_send(1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                            m.MAVLINK_MSG_ID_ATTITUDE, 500_000, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_SET_MESSAGE_INTERVAL) == m.MAV_RESULT_ACCEPTED
+    g.gather(0.5)
+    t0 = time.monotonic()
+    n = len(g.collect("ATTITUDE", 6, timeout_s=2.5))
+    assert n / (time.monotonic() - t0) < 3.5, n
+    g.mav.command_long_send(1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                            m.MAVLINK_MSG_ID_ATTITUDE, 1, 0, 0, 0, 0, 0)  # 1 MHz: no
+    assert ack(m.MAV_CMD_SET_MESSAGE_INTERVAL) == m.MAV_RESULT_DENIED
+    g.mav.timesync_send(0, 123456789)
+    ts = g.recv("TIMESYNC", where=lambda x: x.ts1 == 123456789)
+    assert ts.tc1 > 0
+    # SYS_STATUS: the compass and the range sensor present and healthy; voltage unknown.
+    st = g.recv("SYS_STATUS")
+    assert st.onboard_control_sensors_present & m.MAV_SYS_STATUS_SENSOR_3D_MAG
+    assert st.onboard_control_sensors_health & m.MAV_SYS_STATUS_SENSOR_3D_MAG
+    assert st.voltage_battery == 65535
+    # Disarm stops the run, arm starts the loaded model again; refusals say why.
+    g.mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM, 15.0) == m.MAV_RESULT_ACCEPTED
+    hb = g.recv("HEARTBEAT", where=lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.type == m.MAV_TYPE_SUBMARINE
+    g.mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM) == m.MAV_RESULT_DENIED  # nothing running
+    g.mav.command_int_send(1, 1, 0, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM) == m.MAV_RESULT_ACCEPTED
+    g.recv("HEARTBEAT", where=lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
+    with d.client() as t:
+        assert t.status()["state"] == "running"
+    g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_DO_SET_MODE) == m.MAV_RESULT_UNSUPPORTED
