@@ -528,20 +528,22 @@ class MavlinkEndpoint:
                                              list(payload.ljust(251, b"\0")))
 
     def _sensors(self, status: dict) -> tuple[int, int]:
-        """SYS_STATUS sensor bits: what the model has (a compass, a range sensor), and
-        which of them are healthy (not stale behind their driver)."""
+        """SYS_STATUS sensor bits: what the model has (a compass, a range sensor), and the
+        health bits (0 for a present sensor that is stale behind its driver)."""
         m = self.m
         spec = self.daemon.spec
         signals = set(spec.signal_units) if spec is not None else set()
         stale = set(status.get("stale", []))
-        present = healthy = 0
+        present, failing = 0, 0
         for sig, bit in (("heading_deg", m.MAV_SYS_STATUS_SENSOR_3D_MAG),
                          ("range_m", m.MAV_SYS_STATUS_SENSOR_LASER_POSITION)):
             if sig in signals:
                 present |= bit
-                if sig not in stale:
-                    healthy |= bit
-        return present, healthy
+                if sig in stale:
+                    failing |= bit
+        # A health bit is 0 for an error only: sensors not present (a geofence) are no
+        # error, so ground stations do not report a breach of a fence there is not.
+        return present, 0xFFFFFFFF & ~failing
 
     def _autopilot_version(self) -> None:
         m = self.m

@@ -99,6 +99,8 @@ def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
         mp.close(force=True)
         mp.logfile_read.close()
     assert mp.exitstatus == 1  # MAVProxy's exit status, whatever happened
+    # It reports no fence breach of a fence there is not (SYS_STATUS health bits).
+    assert "fence breach" not in transcript.read_text()
 
 
 # --- a raw client for protocol details --------------------------------------------------
