@@ -4,6 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+MAVPROXY = $(shell $(PYTHON) -c "import tomllib; print(tomllib.load(open('pyproject.toml', 'rb'))['tool']['auvrig']['test-tools']['mavproxy'])")
 
 .PHONY: demo test lint bench clean
 
@@ -11,9 +12,9 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
-	# MAVProxy, the ground station the MAVLink tests drive, without its GUI
-	# dependencies (wxPython, OpenCV, VTK): headless it needs only what is above.
-	$(BIN)/python -m pip install --quiet --no-deps 'mavproxy==1.8.75'
+	# MAVProxy, the ground station the MAVLink tests drive, at the version pinned in
+	# pyproject.toml ([tool.auvrig.test-tools]), without its GUI dependencies.
+	$(BIN)/python -m pip install --quiet --no-deps "mavproxy==$(MAVPROXY)"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -3,7 +3,8 @@
 # (the embedded default of `make demo` needs none of this: peer mode on loopback).
 services:
   zenohd:
-    image: eclipse/zenoh:1.0.0
+    # the router of the Zenoh the project pins (eclipse-zenoh 1.10 in pyproject.toml)
+    image: eclipse/zenoh:1.10.2
     command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
     ports:
       - "7447:7447"
@@ -11,7 +12,16 @@ services:
   target:
     build: .
     image: auvrig:latest
-    depends_on: [zenohd]
+    depends_on:
+      zenohd:
+        condition: service_started
+    # healthy once it answers through the router: the host waits for that, not for a start
+    healthcheck:
+      test: ["CMD", "auvrig", "--connect", "${AUVRIG_ROUTER:-tcp/zenohd:7447}", "--timeout", "5",
+             "status"]
+      interval: 5s
+      timeout: 10s
+      retries: 12
     environment:
       AUVRIG_ROUTER: ${AUVRIG_ROUTER:-tcp/zenohd:7447}
     command: ["target", "serve", "--name", "auv1", "--connect", "${AUVRIG_ROUTER:-tcp/zenohd:7447}",
@@ -20,8 +30,11 @@ services:
       - target-logs:/logs
 
   host:
+    build: .
     image: auvrig:latest
-    depends_on: [target]
+    depends_on:
+      target:
+        condition: service_healthy
     environment:
       AUVRIG_CONNECT: ${AUVRIG_ROUTER:-tcp/zenohd:7447}
       AUVRIG_TARGET: auv1

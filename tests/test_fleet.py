@@ -87,3 +87,18 @@ def test_real_time_demo(tmp_path):
     assert "fin_ctrl.K = 1.5" in page
     assert (out / "paper-pool.png").stat().st_size > 10_000
     assert any(Path(out).glob("*.mcap"))
+
+
+def test_compose_waits_for_health_and_matches_the_zenoh_in_use():
+    import re
+    from importlib.metadata import version
+
+    doc = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    svc = doc["services"]
+    router = svc["zenohd"]["image"].split(":")[1]
+    assert router.split(".")[:2] == version("eclipse-zenoh").split(".")[:2]
+    assert svc["host"]["depends_on"]["target"]["condition"] == "service_healthy"
+    assert "status" in svc["target"]["healthcheck"]["test"]
+    assert svc["host"].get("build") == svc["target"].get("build") == "."
+    pin = re.search(r'"eclipse-zenoh>=([\d.]+),<([\d.]+)"', (ROOT / "pyproject.toml").read_text())
+    assert pin and router.startswith(pin.group(1))
