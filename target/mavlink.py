@@ -71,10 +71,11 @@ CHANGING = {"PARAM_SET", "LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_EN
             "LOG_ERASE", "FILE_TRANSFER_PROTOCOL", "COMMAND_LONG", "COMMAND_INT"}
 # Streams by message id (SET_MESSAGE_INTERVAL), and the rates a client may ask for (Hz).
 STREAM_IDS = {0: "heartbeat", 1: "sys_status", 30: "attitude", 32: "position", 132: "distance",
-              36: "servo"}
+              36: "servo", 33: "global", 242: "home", 74: "hud"}
 MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 50.0
 RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
-            "distance": 5.0, "servo": 5.0}
+            "distance": 5.0, "servo": 5.0, "global": 5.0, "home": 0.2, "hud": 4.0}
+EARTH_RADIUS_M = 6371000.0
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,10 @@ class MavlinkConfig:
     signing_passphrase: str = ""
     # Telemetry and parameter reads only: sets, commands and the log protocol are refused.
     read_only: bool = False
+    # Where the model's origin (x = y = 0) is on Earth (deg): with it, GLOBAL_POSITION_INT
+    # and HOME_POSITION are sent, and a ground station's map shows the vehicle.
+    datum_lat_deg: float | None = None
+    datum_lon_deg: float | None = None
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MavlinkConfig:
@@ -120,6 +125,14 @@ class MavlinkConfig:
                 cfg.signing_passphrase and len(cfg.signing_passphrase) < 8):
             raise AuvrigError("[mavlink] signing_passphrase must be text of at least 8 "
                               "characters")
+        for k, lim in (("datum_lat_deg", 90.0), ("datum_lon_deg", 180.0)):
+            v = getattr(cfg, k)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)
+                                  or not -lim <= v <= lim):
+                raise AuvrigError(f"[mavlink] {k} must be a number from {-lim:g} to {lim:g}, "
+                                  f"got {v!r}")
+        if (cfg.datum_lat_deg is None) != (cfg.datum_lon_deg is None):
+            raise AuvrigError("[mavlink] datum_lat_deg and datum_lon_deg come together")
         if not isinstance(cfg.read_only, bool):
             raise AuvrigError(f"[mavlink] read_only must be true or false, got "
                               f"{cfg.read_only!r}")
@@ -346,11 +359,41 @@ class MavlinkEndpoint:
             mav.distance_sensor_send(self._boot_ms(), 10, 10000, max(0, min(cm, 65535)),
                                      m.MAV_DISTANCE_SENSOR_ULTRASOUND, 0,
                                      m.MAV_SENSOR_ROTATION_NONE, 255)
+        self._geo_streams(now, sig, psi)
         if ("thruster_v" in sig or "fin_cmd_rad" in sig) and self._due("servo", now):
             s1 = self.pwm.volts_to_pwm(float(sig.get("thruster_v", 0.0)))
             s2 = self.pwm.deg_to_pwm(math.degrees(float(sig.get("fin_cmd_rad", 0.0))))
             mav.servo_output_raw_send(int(time.monotonic() * 1e6) & 0xFFFFFFFF, 0, s1, s2,
                                       0, 0, 0, 0, 0, 0)
+
+    def _geo_streams(self, now: float, sig: dict, psi: float | None) -> None:
+        """Position on the map (with a datum), home, and the HUD's heading, speed, throttle."""
+        mav, cfg = self.mav, self.cfg
+        heading_cdeg = int(round(math.degrees(psi) % 360.0 * 100)) if psi is not None else 65535
+        u = float(sig.get("u_mps", 0.0))
+        if cfg.datum_lat_deg is not None:
+            lat0, lon0 = math.radians(cfg.datum_lat_deg), math.radians(cfg.datum_lon_deg)
+
+            def geo(x, y):  # north/east metres to 1e-7 deg, flat Earth about the datum
+                lat = lat0 + x / EARTH_RADIUS_M
+                lon = lon0 + y / (EARTH_RADIUS_M * math.cos(lat0))
+                return int(round(math.degrees(lat) * 1e7)), int(round(math.degrees(lon) * 1e7))
+
+            if "x_m" in sig and "y_m" in sig and self._due("global", now):
+                lat, lon = geo(float(sig["x_m"]), float(sig["y_m"]))
+                c, s = (math.cos(psi), math.sin(psi)) if psi is not None else (1.0, 0.0)
+                mav.global_position_int_send(self._boot_ms(), lat, lon, 0, 0,
+                                             int(u * c * 100), int(u * s * 100), 0,
+                                             heading_cdeg)
+            if self._due("home", now):
+                lat, lon = geo(0.0, 0.0)
+                mav.home_position_send(lat, lon, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                       0.0, 0.0, 0.0)
+        if psi is not None and self._due("hud", now):
+            throttle = int(round(100 * min(1.0, abs(float(sig.get("thruster_v", 0.0)))
+                                            / self.cfg.thruster_full_v)))
+            mav.vfr_hud_send(abs(u), abs(u), int(round(math.degrees(psi) % 360.0)), throttle,
+                             0.0, 0.0)
 
     def _status_text(self, text: str, severity: int) -> None:
         """STATUSTEXT; a text over 50 bytes goes in MAVLink 2 chunks (one id, chunk_seq)."""

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -547,3 +548,22 @@ def test_a_ground_station_connection_sequence_is_answered_in_full(gcs):
         assert t.status()["state"] == "running"
     g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)
     assert ack(m.MAV_CMD_DO_SET_MODE) == m.MAV_RESULT_UNSUPPORTED
+
+
+def test_with_a_datum_the_map_shows_the_vehicle_and_the_hud_its_motion(daemon):
+    port = _free_udp_port()
+    daemon("--autostart", "paper-pool",
+           config=_mav_config(port, datum_lat_deg=1.3, datum_lon_deg=103.8))
+    g = RawGcs(port)
+    try:
+        gp = g.recv("GLOBAL_POSITION_INT")
+        pos = g.recv("LOCAL_POSITION_NED")
+        # 1e-7 deg: north metres over the Earth's radius; the pool is within 50 m of it
+        assert abs(gp.lat / 1e7 - (1.3 + np.degrees(pos.x / 6371000.0))) < 2e-6
+        assert 103.8 <= gp.lon / 1e7 <= 103.8 + 0.001
+        home = g.recv("HOME_POSITION", 10.0)
+        assert home.latitude == 13_000_000 and home.longitude == 1_038_000_000
+        hud = g.recv("VFR_HUD")
+        assert 0 <= hud.heading < 360 and 0 <= hud.throttle <= 100 and hud.groundspeed >= 0
+    finally:
+        g.close()
