@@ -91,14 +91,28 @@ def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = No
 
 
 def _mark_param_changes(log: RunLog, axes) -> None:
+    """A line at each change; the changes of one tick in one label, and labels that would
+    touch (closer than 3 % of the time axis) merged, so none is drawn over another."""
+    changes: dict[float, list[str]] = {}
     for p in log.params:
         if p.get("source") == "initial" or not math.isfinite(p.get("t_s", math.nan)):
             continue
+        changes.setdefault(p["t_s"], []).append(f"{p['name']}={p['value']}")
+    if not changes:
+        return
+    span = max(float(log.t_s[-1] - log.t_s[0]), 1e-9) if len(log.t_s) else 1.0
+    groups: list[tuple[float, list[str]]] = []
+    for t in sorted(changes):
         for a in axes:
-            a.axvline(p["t_s"], color="C5", ls="--", lw=0.8)
-        axes[0].annotate(f"{p['name']}={p['value']}", (p["t_s"], 1.0),
-                         xycoords=("data", "axes fraction"), fontsize=7, rotation=90,
-                         va="top", ha="right", color="C5")
+            a.axvline(t, color="C5", ls="--", lw=0.8)
+        if groups and t - groups[-1][0] < 0.03 * span:
+            groups[-1][1].extend(changes[t])
+        else:
+            groups.append((t, list(changes[t])))
+    for t, labels in groups:
+        text = ", ".join(labels) if len(labels) <= 2 else f"{labels[0]} +{len(labels) - 1}"
+        axes[0].annotate(text, (t, 1.0), xycoords=("data", "axes fraction"), fontsize=7,
+                         rotation=90, va="top", ha="right", color="C5")
 
 
 def is_pool_run(log: RunLog) -> bool:

@@ -82,3 +82,35 @@ def test_demo_writes_log_and_figure(tmp_path):
     assert data["pool"]["detected"] and not data["pool"]["touched"]
     assert (tmp_path / "d" / "paper-pool.png").stat().st_size > 10_000
     assert "report:" in r.stdout and (tmp_path / "d" / "report.html").exists()
+
+
+def test_parameter_change_labels_are_not_drawn_over_each_other():
+    from types import SimpleNamespace
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from auvrig.host.figures import _mark_param_changes
+
+    params = [{"name": "a.x", "value": 1, "t_s": 0.0, "source": "initial"}]
+    params += [{"name": f"b.p{i}", "value": i, "t_s": 5.0, "source": "host"} for i in range(4)]
+    params += [{"name": "c.q", "value": 2, "t_s": 5.1, "source": "host"},  # touching: merged
+               {"name": "d.r", "value": 3, "t_s": 8.0, "source": "mavlink"}]
+    log = SimpleNamespace(params=params, t_s=np.linspace(0, 10, 101))
+    fig, axes = plt.subplots(2, 1)
+    _mark_param_changes(log, list(axes))
+    texts = [t.get_text() for t in axes[0].texts]
+    plt.close(fig)
+    assert len(texts) == 2 and texts[0] == "b.p0=0 +4" and texts[1] == "d.r=3"
+
+
+def test_report_says_when_it_replaces_a_figure(tmp_path):
+    out = tmp_path / "run.mcap"
+    assert run_cli("sim", "fin-control", "--duration", "1", "--out", str(out)).returncode == 0
+    first = run_cli("report", str(out))
+    again = run_cli("report", str(out), "--json", "-")
+    assert "replaced" not in first.stdout + first.stderr
+    assert json.loads(again.stdout)["overwrote"] is True and "replaced" in again.stderr

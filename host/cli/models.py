@@ -74,12 +74,14 @@ def report(run, fig, json_out):
     from ..pool import pool_metrics
 
     fig = fig or str(Path(run).with_suffix(".png"))
+    existed = Path(fig).exists()
     path = _figure(run, fig)
     log = read_run(run)
     data = {"figure": str(path), "truncated": log.truncated, "samples": len(log.t_s)}
     if is_pool_run(log):
         data["pool"] = pool_metrics(log)
-    ui.say(f"figure: {path}")
+    data["overwrote"] = existed
+    ui.say(f"figure: {path}" + (" (it replaced the file that was there)" if existed else ""))
     ui.json(data)
 
 
