@@ -74,14 +74,47 @@ def _unwrap_deg(deg):
     return np.degrees(np.unwrap(np.radians(deg)))
 
 
+def panels(names: list[str]) -> list[tuple[str, list[str]]]:
+    """Signals grouped for plotting: a command (``fin_cmd_rad``) and its response
+    (``fin_rad``) share one panel titled after them; others have a panel each."""
+    out: list[tuple[str, list[str]]] = []
+    placed: set[str] = set()
+    for name in names:
+        if name in placed:
+            continue
+        base, sep, unit = name.partition("_cmd_")
+        response = f"{base}_{unit}" if sep else None
+        if response in names and response not in placed:
+            out.append((f"{base}: command and response", [name, response]))
+            placed.update((name, response))
+            continue
+        command = next((n for n in names if n not in placed and n != name
+                        and n.replace("_cmd_", "_", 1) == name and "_cmd_" in n), None)
+        if command is not None:
+            out.append((f"{command.partition('_cmd_')[0]}: command and response",
+                        [command, name]))
+            placed.update((name, command))
+            continue
+        out.append((name, [name]))
+        placed.add(name)
+    return out
+
+
 def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = None) -> Path:
-    """Any run: each signal (up to 8) against time, one panel each."""
-    names = signals or list(log.signals)[:8]
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 1.8 * len(names) + 0.6),
+    """Any run: each signal (up to 8 panels) against time; a command and its response
+    share a titled panel."""
+    groups = panels(signals or list(log.signals))[:8]
+    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.8 * len(groups) + 0.6),
                              sharex=True, constrained_layout=True, squeeze=False)
-    for a, name in zip(axes[:, 0], names, strict=True):
-        a.plot(log.t_s, log.signal(name))
-        a.set_ylabel(name, fontsize=8)
+    for a, (title, names) in zip(axes[:, 0], groups, strict=True):
+        for name in names:
+            a.plot(log.t_s, log.signal(name), label=name,
+                   ls="--" if "_cmd_" in name and len(names) > 1 else "-")
+        if len(names) > 1:
+            a.set_title(title, fontsize=9)
+            a.legend(fontsize=7, loc="best")
+        a.set_ylabel(names[-1] if len(names) == 1 else names[-1].rsplit("_", 1)[-1],
+                     fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
     _mark_param_changes(log, axes[:, 0])
     path = Path(path)

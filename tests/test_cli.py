@@ -114,3 +114,12 @@ def test_report_says_when_it_replaces_a_figure(tmp_path):
     again = run_cli("report", str(out), "--json", "-")
     assert "replaced" not in first.stdout + first.stderr
     assert json.loads(again.stdout)["overwrote"] is True and "replaced" in again.stderr
+
+
+def test_a_command_and_its_response_share_a_titled_panel():
+    from auvrig.host.figures import panels
+
+    got = panels(["fin_rad", "fin_cmd_rad", "servo_v", "heading_deg", "heading_cmd_deg"])
+    assert got == [("fin: command and response", ["fin_cmd_rad", "fin_rad"]),
+                   ("servo_v", ["servo_v"]),
+                   ("heading: command and response", ["heading_cmd_deg", "heading_deg"])]
