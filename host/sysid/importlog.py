@@ -235,6 +235,12 @@ class _Collector:
         #: telemetry: each sender's MAV type and arming state (the vehicle's is used)
         self.heartbeats: dict[tuple[int, int], tuple[int, _Series]] = {}
 
+    def _parameter(self, name: str, value: float) -> None:
+        """A logged parameter: the output functions say what each servo channel drives."""
+        fn = re.fullmatch(r"(?:SERVO|RC)(\d+)_FUNCTION", name)
+        if fn:
+            self.functions[int(fn.group(1))] = int(value)
+
     # --- DataFlash ---------------------------------------------------------------------
     def dataflash(self, m) -> None:
         typ = m.get_type()
@@ -247,9 +253,7 @@ class _Collector:
                 self.firmware = text.split(" (")[0]
             return
         if typ == "PARM":
-            fn = re.fullmatch(r"(?:SERVO|RC)(\d+)_FUNCTION", str(getattr(m, "Name", "")))
-            if fn:
-                self.functions[int(fn.group(1))] = int(m.Value)
+            self._parameter(str(getattr(m, "Name", "")), m.Value)
             return
         if t is None:
             return
@@ -322,9 +326,7 @@ class _Collector:
                 self.firmware = text.split(" (")[0]
             return
         if typ == "PARAM_VALUE":
-            fn = re.fullmatch(r"(?:SERVO|RC)(\d+)_FUNCTION", str(m.param_id))
-            if fn:
-                self.functions[int(fn.group(1))] = int(m.param_value)
+            self._parameter(str(m.param_id), m.param_value)
             return
         if t is None:
             return
