@@ -369,7 +369,7 @@ class MavlinkEndpoint:
     def _geo_streams(self, now: float, sig: dict, psi: float | None) -> None:
         """Position on the map (with a datum), home, and the HUD's heading, speed, throttle."""
         mav, cfg = self.mav, self.cfg
-        heading_cdeg = int(round(math.degrees(psi) % 360.0 * 100)) if psi is not None else 65535
+        heading_cdeg = _whole_heading(psi, 100) if psi is not None else 65535
         u = float(sig.get("u_mps", 0.0))
         if cfg.datum_lat_deg is not None:
             lat0, lon0 = math.radians(cfg.datum_lat_deg), math.radians(cfg.datum_lon_deg)
@@ -392,7 +392,7 @@ class MavlinkEndpoint:
         if psi is not None and self._due("hud", now):
             throttle = int(round(100 * min(1.0, abs(float(sig.get("thruster_v", 0.0)))
                                             / self.cfg.thruster_full_v)))
-            mav.vfr_hud_send(abs(u), abs(u), int(round(math.degrees(psi) % 360.0)), throttle,
+            mav.vfr_hud_send(abs(u), abs(u), _whole_heading(psi, 1), throttle,
                              0.0, 0.0)
 
     def _status_text(self, text: str, severity: int) -> None:
@@ -669,6 +669,12 @@ def _heading_rad(sig: dict) -> float | None:
     if "psi_rad" in sig:
         return float(sig["psi_rad"])
     return None
+
+
+def _whole_heading(psi_rad: float, per_deg: int) -> int:
+    """Heading in whole 1/per_deg degrees, 0 <= h < 360 * per_deg (rounded, then
+    wrapped: 359.6 deg is 0 on the HUD, never the out-of-range 360)."""
+    return int(round(math.degrees(psi_rad) * per_deg)) % (360 * per_deg)
 
 
 def _wrap_pi(a: float) -> float:

@@ -567,3 +567,15 @@ def test_with_a_datum_the_map_shows_the_vehicle_and_the_hud_its_motion(daemon):
         assert 0 <= hud.heading < 360 and 0 <= hud.throttle <= 100 and hud.groundspeed >= 0
     finally:
         g.close()
+
+
+@given(st.floats(-1e4, 1e4, allow_nan=False))
+def test_a_sent_heading_is_always_in_its_field_range(psi_deg):
+    """HUD heading (deg, 0..359) and GLOBAL_POSITION_INT hdg (cdeg, 0..35999): a heading
+    that rounds up to 360 wraps to 0 rather than leaving the field's range."""
+    from auvrig.target.mavlink import _whole_heading
+    for per_deg in (1, 100):
+        h = _whole_heading(math.radians(psi_deg), per_deg)
+        assert 0 <= h < 360 * per_deg
+        err = (h / per_deg - psi_deg + 180.0) % 360.0 - 180.0
+        assert abs(err) <= 0.5 / per_deg + 1e-9
