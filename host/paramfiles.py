@@ -21,7 +21,6 @@ from __future__ import annotations
 import fnmatch
 import math
 from collections.abc import Iterable
-from difflib import get_close_matches
 from pathlib import Path
 from typing import Any
 
@@ -141,18 +140,11 @@ def _read_yaml(path, text: str) -> dict[str, Any]:
 
 
 def resolve(rows: list[dict], name: str) -> str:
-    """A parameter's name as the target spells it: exact, else the one that matches
-    regardless of case; AuvrigError naming the closest ones otherwise."""
-    names = [r["name"] for r in rows]
-    if name in names:
-        return name
-    same = [n for n in names if n.lower() == name.lower()]
-    if len(same) == 1:
-        return same[0]
-    close = get_close_matches(name.lower(), [n.lower() for n in names], n=3, cutoff=0.6)
-    hint = f" (did you mean {', '.join(n for n in names if n.lower() in close)}?)" \
-        if close else ""
-    raise AuvrigError(f"no parameter '{name}'{hint}")
+    """A parameter's name as the target spells it (any case), or the closest ones in the
+    error (:meth:`ParamTable.resolve`)."""
+    from auvrig.shared.model import ParamTable
+
+    return ParamTable.from_rows(rows).resolve(name)
 
 
 def matching(rows: list[dict], pattern: str | None) -> list[dict]:

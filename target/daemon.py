@@ -157,8 +157,6 @@ class DaemonConfig:
             chk.string(self.autostart, "[target] autostart")
 
 
-
-
 def check_duration(value) -> float:
     """A run's length (s) from a request or a flag: 0 (until stopped) to 10^7."""
     if isinstance(value, bool) or not isinstance(value, int | float) or not (
@@ -341,7 +339,6 @@ class Daemon:
         # is built or joined, so status, telemetry and sets never wait behind a stop.
         self._lock = threading.RLock()
         self._starting = False
-        self._autostarting = False
         #: lines for the console (``target serve`` prints them; tests leave it quiet)
         self.note = lambda text: None
         self._closing = threading.Event()
@@ -376,11 +373,7 @@ class Daemon:
             spec = load_model(cfg.autostart)
             with self._lock:
                 self._load(spec)
-                self._autostarting = True
-            try:
-                self._start()
-            finally:
-                self._autostarting = False
+            self._start(duration_s=cfg.autostart_duration_s)
         self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(topic, fn))
                            for topic, fn in handlers.items()]
         self.queryables.append(s.declare_queryable(
@@ -593,11 +586,8 @@ class Daemon:
             self._refuse_while_changing()
             self._starting = True
             spec, store = self.spec, self.store
-            autostart = self._autostarting
         try:
-            run = Run(self, spec, store, seed,
-                      self.cfg.autostart_duration_s if duration_s is None and autostart
-                      else duration_s)
+            run = Run(self, spec, store, seed, duration_s)
             run.start()
         finally:
             with self._lock:

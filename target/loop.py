@@ -119,21 +119,24 @@ class Loop:
         ``done(None)`` if the loop ended first (:meth:`drop_pending`).
         """
         with self._submit_lock:
-            if self._closed:
-                if done is not None:
-                    done(None)
-                return
-            self._pending.append((dict(values), source, done))
+            closed = self._closed
+            if not closed:
+                self._pending.append((dict(values), source, done))
+        if closed and done is not None:
+            done(None)
 
     def drop_pending(self) -> None:
         """After the last tick: refuse what is still queued (``done(None)``) and any later
         submission, so no caller waits for a tick that will not come."""
         with self._submit_lock:
             self._closed = True
-            while self._pending:
-                _values, _source, done = self._pending.popleft()
-                if done is not None:
-                    done(None)
+            dropped = list(self._pending)
+            self._pending.clear()
+        # Answered outside the lock: a submitter holding its store's lock may be waiting
+        # for this one, and ``done`` takes the store's.
+        for _values, _source, done in dropped:
+            if done is not None:
+                done(None)
 
     # --- the loop thread ---------------------------------------------------
     def start(self) -> None:

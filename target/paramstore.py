@@ -29,7 +29,9 @@ class ParamStore:
     def __init__(self, spec: ModelSpec):
         self.spec = spec
         self.table = spec.parameters
-        self._lock = threading.Lock()
+        # Re-entrant: a loop that has just ended answers ``done(None)`` from within
+        # ``submit``'s enqueue, on the same thread.
+        self._lock = threading.RLock()
         self.values: dict[str, Any] = dict(self.table.defaults)
         self.pending: dict[str, Any] = dict(self.values)
 
@@ -70,11 +72,6 @@ class ParamStore:
         if not isinstance(changes, dict) or not changes:
             raise ParamError("a parameter set needs at least one NAME VALUE pair")
         return self.table.check(changes, base=self.pending, running=running)
-
-    def reset_pending(self) -> None:
-        """A run ended: sets it never applied are gone."""
-        with self._lock:
-            self.pending = dict(self.values)
 
     def values_now(self) -> dict[str, Any]:
         """A copy of the values in force (a new run starts from these)."""

@@ -124,11 +124,11 @@ def param_dump(t, ui, file):
     if file == "-":
         from ..paramfiles import render
 
-        text = render(t.params(), "toml", f"auvrig_{t.name}")
+        rows = t.params()
         if ui.json_dest:
-            ui.json({"params": {r["name"]: r["value"] for r in t.params()}})
+            ui.json({"params": {r["name"]: r["value"] for r in rows}})
         else:
-            click.echo(text, nl=False)
+            click.echo(render(rows, "toml", f"auvrig_{t.name}"), nl=False)
         return
     path = t.dump(file)
     ui.result({"path": str(path)}, f"wrote {path}")

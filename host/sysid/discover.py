@@ -216,7 +216,8 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
             # The same with the samples counted as the residual's colour allows: a
             # disturbance leaves a residual of few independent samples, and a small
             # share of it fitted away is no evidence of a missing effect.
-            n_eff = max(2.0, n_res * ratio_of(c))
+            ratio = ratio_of(c)
+            n_eff = max(2.0, n_res * ratio)
             c.result["delta_bic_eff"] = (
                 n_eff * math.log(max(c.cost, 1e-12) / max(current.cost, 1e-12))
                 + (len(c.params) - len(current.params)) * math.log(n_eff))
@@ -228,8 +229,9 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
             c.result["holdout_share"] = ((current_hold - c.hold) / excess
                                          if current_hold > 1.0 else 0.0)
             mine = {q.target for q in EFFECTS[c.effects[-1]].params}
-            c.result["determined"] = determined(
-                [p for p in describe_params(c, n_res, ratio_of(c)) if p["target"] in mine])
+            c.result["_own_params"] = [p for p in describe_params(c, n_res, ratio)
+                                       if p["target"] in mine]
+            c.result["determined"] = determined(c.result["_own_params"])
         ranked = sorted(cands, key=lambda c: c.result["bic"])
         if progress:
             progress(f"  control {control.name} cost {control.cost:.1f} hold {control.hold:.2f}; "
@@ -239,12 +241,10 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         best = next((c for c in ranked[:3]
                      if gates(c, round_, current_score)), None)
         for c in cands:
-            mine = {q.target for q in EFFECTS[c.effects[-1]].params}
             candidates_out.append({k: v for k, v in c.result.items()
-                                   if k not in ("fit_cost", "_effects")}
+                                   if k not in ("fit_cost", "_effects", "_own_params")}
                                   | {"round": round_ + 1, "score": c.result["bic"],
-                                     "params": [p for p in describe_params(c, n_res, ratio_of(c))
-                                                if p["target"] in mine]})
+                                     "params": c.result["_own_params"]})
         ok = best is not None
         if not ok:
             break

@@ -110,9 +110,20 @@ class ParamTable:
             raise ParamError(f"block '{block}' has no parameter '{pname}' (known: {known})")
         return s
 
+    def resolve(self, name: str) -> str:
+        """``name`` as the table spells it: exact, else the one that matches regardless
+        of case; ParamError naming the closest ones otherwise."""
+        if name in self.defaults:
+            return name
+        same = [n for n in self._names if n.lower() == name.lower()]
+        if len(same) == 1:
+            return same[0]
+        raise ParamError(f"no parameter '{name}'" + self._did_you_mean(name))
+
     def _did_you_mean(self, name: str) -> str:
-        close = get_close_matches(name, self._names, n=3, cutoff=0.6)
-        return f" (did you mean {', '.join(close)}?)" if close else ""
+        lowered = {n.lower(): n for n in self._names}
+        close = get_close_matches(name.lower(), list(lowered), n=3, cutoff=0.6)
+        return f" (did you mean {', '.join(lowered[c] for c in close)}?)" if close else ""
 
     def choices(self, name: str, values: Mapping[str, Any] | None = None) -> tuple[str, ...]:
         """What a ``str`` parameter may be given the others' ``values`` (empty: free text)."""
