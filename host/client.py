@@ -279,6 +279,62 @@ class Target:
         finally:
             sub.undeclare()
 
+    # --- scopes ----------------------------------------------------------------------
+    def scopes(self) -> list[dict[str, Any]]:
+        """The target's scopes: definition, ``state``, ``captures`` kept, ``last`` header."""
+        return self.request("q/scopes/list")["scopes"]
+
+    def scope_add(self, name: str, signals: list[str] | str, trigger: str, pre: int = 0,
+                  post: int = 1, decimate: int = 1, mode: str = "single",
+                  keep: int | None = None, armed: bool = True) -> dict[str, Any]:
+        """Define a scope on the loaded model (see :mod:`auvrig.shared.scopes`); it samples
+        from the next tick when a run is going and ``armed``. ``{scope, state}``."""
+        table: dict[str, Any] = {"name": name, "signals": signals, "trigger": trigger,
+                                 "pre": pre, "post": post, "decimate": decimate, "mode": mode,
+                                 "armed": armed}
+        if keep is not None:
+            table["keep"] = keep
+        return self.request("q/scopes/add", {"scope": table})
+
+    def scope_remove(self, name: str) -> None:
+        self.request("q/scopes/remove", {"name": name})
+
+    def scope_arm(self, name: str) -> str:
+        """Arm a scope (held or disarmed: a new capture); its state after."""
+        return self.request("q/scopes/arm", {"name": name})["state"]
+
+    def scope_disarm(self, name: str) -> str:
+        return self.request("q/scopes/disarm", {"name": name})["state"]
+
+    def scope_trigger(self, name: str) -> str:
+        """Trigger an armed scope now (any trigger kind); its state after."""
+        return self.request("q/scopes/trigger", {"name": name})["state"]
+
+    def scope_get(self, name: str, seq: int | None = None):
+        """A kept capture of ``name`` (the last, or number ``seq``) as a
+        :class:`~auvrig.shared.scopes.Capture`, exact."""
+        from auvrig.shared.scopes import Capture
+
+        req: dict[str, Any] = {"name": name}
+        if seq is not None:
+            req["seq"] = int(seq)
+        head, data = codec.unpack_blob(self._get("q/scopes/get", req, None))
+        return Capture.from_bytes(head, data)
+
+    def wait_capture(self, name: str, timeout_s: float = 10.0, after_seq: int = 0):
+        """Wait until ``name`` has a capture numbered above ``after_seq``; return it."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            row = next((r for r in self.scopes() if r["name"] == name), None)
+            if row is None:
+                raise AuvrigError(f"target '{self.name}' has no scope '{name}'")
+            if row["seqs"] and row["seqs"][-1] > after_seq:
+                return self.scope_get(name, row["seqs"][-1])
+            if time.monotonic() >= deadline:
+                raise AuvrigError(f"scope '{name}' captured nothing within {timeout_s:g} s "
+                                  f"(state: {row['state']})")
+            time.sleep(0.05)
+
     # --- logs ------------------------------------------------------------------------
     def logs(self) -> list[dict[str, Any]]:
         """The target's runs: ``run, model, start, stop, size, sha256``."""

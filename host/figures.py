@@ -103,24 +103,31 @@ def panels(names: list[str]) -> list[tuple[str, list[str]]]:
 def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = None) -> Path:
     """Any run: each signal (up to 8 panels) against time; a command and its response
     share a titled panel."""
-    groups = panels(signals or list(log.signals))[:8]
-    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.8 * len(groups) + 0.6),
-                             sharex=True, constrained_layout=True, squeeze=False)
-    for a, (title, names) in zip(axes[:, 0], groups, strict=True):
-        for name in names:
-            a.plot(log.t_s, log.signal(name), label=name,
-                   ls="--" if "_cmd_" in name and len(names) > 1 else "-")
-        if len(names) > 1:
-            a.set_title(title, fontsize=9)
-            a.legend(fontsize=7, loc="best")
-        a.set_ylabel(names[-1] if len(names) == 1 else names[-1].rsplit("_", 1)[-1],
-                     fontsize=8)
+    fig, axes = _panel_figure(panels(signals or list(log.signals))[:8], log.t_s, log.signal,
+                              0.6)
     axes[-1, 0].set_xlabel("t (s)")
     _mark_param_changes(log, axes[:, 0])
     path = Path(path)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _panel_figure(groups, t, values, head_in: float):
+    """One panel per group of :func:`panels` against ``t``; ``values(name)`` gives a
+    signal's series. Returns the figure and its axes (n x 1)."""
+    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.8 * len(groups) + head_in),
+                             sharex=True, constrained_layout=True, squeeze=False)
+    for a, (title, names) in zip(axes[:, 0], groups, strict=True):
+        for name in names:
+            a.plot(t, values(name), label=name,
+                   ls="--" if "_cmd_" in name and len(names) > 1 else "-")
+        if len(names) > 1:
+            a.set_title(title, fontsize=9)
+            a.legend(fontsize=7, loc="best")
+        a.set_ylabel(names[-1] if len(names) == 1 else names[-1].rsplit("_", 1)[-1],
+                     fontsize=8)
+    return fig, axes
 
 
 def _mark_param_changes(log: RunLog, axes) -> None:
@@ -238,6 +245,37 @@ def residuals_figure(run, sims: dict, path, windows=()) -> Path:
     axes[1].set_ylabel("position error (m)")
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def capture_figure(c, path: str | Path) -> Path:
+    """A scope capture (:class:`~auvrig.shared.scopes.Capture`): its signals against time
+    from the trigger (s), the trigger marked, the pre-trigger part shaded, and a note
+    when samples before the trigger are missing."""
+    t = c.t_s - c.trigger_t_s
+
+    def values(name):
+        y = c.signal(name)
+        if "heading" in name and name.endswith("_deg") and len(y):  # 359 -> 0 is no jump
+            y = _unwrap_deg(y)
+            y = y - 360.0 * np.round(y[c.trigger_index] / 360.0)
+        return y
+
+    fig, axes = _panel_figure(panels(list(c.signals))[:8], t, values, 0.9)
+    for a in axes[:, 0]:
+        a.axvline(0.0, color="crimson", lw=1.2)
+        if len(t) and t[0] < 0:
+            a.axvspan(t[0], 0.0, color="0.92", zorder=0)
+    head = (f"scope {c.scope} #{c.seq}: trigger '{c.trigger}' at tick {c.trigger_tick} "
+            f"(t = {c.trigger_t_s:.3f} s); {c.trigger_index} samples before, "
+            f"{len(t) - c.trigger_index} from it on, every {c.decimate} tick(s)")
+    if c.missing_pre:
+        head += f"\n{c.missing_pre} of {c.pre} pre-trigger samples missing (armed too late)"
+    fig.suptitle(head, fontsize=9)
+    axes[-1, 0].set_xlabel("t from the trigger (s)")
     path = Path(path)
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -8,7 +8,11 @@ A run log holds, on JSON-schema channels Foxglove opens as they are:
   the tick it took effect on;
 - ``/events``: start, stop, overruns, faults ``{"tick", "t_s", "kind", "detail"}``;
 - ``/timing``: wall-clock figures (task execution time, wake-up latency), kept
-  apart so the signal channels of two identical runs are identical.
+  apart so the signal channels of two identical runs are identical;
+- ``/scopes``: one message per scope capture (:class:`auvrig.shared.scopes.Capture`):
+  its header, ``ticks``, ``t_s`` and ``values`` (one array per signal), the
+  values exact (shortest round-trip decimal), where ``/signals`` keeps 12
+  significant digits.
 
 Message log times are the run's own clock (``t_ns`` from the first tick;
 logical time offline). The model file is an attachment; run and model identity
@@ -31,11 +35,13 @@ from mcap.writer import CompressionType, Writer
 
 from . import __version__
 from .errors import LogError
+from .scopes import Capture, ScopeError
 
 SIGNALS_TOPIC = "/signals"
 PARAMS_TOPIC = "/params"
 EVENTS_TOPIC = "/events"
 TIMING_TOPIC = "/timing"
+SCOPES_TOPIC = "/scopes"
 PROFILE = "auvrig"
 MODEL_ATTACHMENT = "model.toml"
 
@@ -60,6 +66,44 @@ _TIMING_SCHEMA = {
                    "wake_latency_us": {"type": "number",
                                        "description": "wake-up after the deadline (us)"}},
 }
+
+_SCOPES_SCHEMA = {
+    "title": "auvrig.ScopeCapture", "type": "object",
+    "properties": {
+        "scope": {"type": "string"}, "seq": {"type": "integer"},
+        "trigger": {"type": "string"},
+        "trigger_tick": {"type": "integer", "description": "tick of the trigger sample"},
+        "trigger_t_s": {"type": "number", "description": "s"},
+        "trigger_index": {"type": "integer", "description": "row of the trigger sample"},
+        "missing_pre": {"type": "integer",
+                        "description": "pre-trigger samples the scope never saw"},
+        "ticks": {"type": "array", "items": {"type": "integer"}},
+        "t_s": {"type": "array", "items": {"type": "number"}},
+        "values": {"type": "object", "description": "signal name: array of values"},
+    },
+}
+
+
+def capture_record(c: Capture) -> bytes:
+    """A capture as the JSON message of ``/scopes`` (NaN and inf as null)."""
+    values = {name: [v if math.isfinite(v) else None for v in c.values[:, j].tolist()]
+              for j, name in enumerate(c.signals)}
+    msg = {**c.header(), "ticks": c.ticks.tolist(), "t_s": c.t_s.tolist(), "values": values}
+    return json.dumps(msg, allow_nan=False).encode()
+
+
+def capture_from_record(data: bytes) -> Capture:
+    """Inverse of :func:`capture_record` (ScopeError if it is not a capture)."""
+    try:
+        msg = json.loads(data)
+        sigs = msg["signals"]
+        values = np.array([[np.nan if v is None else v for v in msg["values"][s]]
+                           for s in sigs], dtype=float).T.reshape(len(msg["ticks"]), len(sigs))
+        head = {**msg, "samples": len(msg["ticks"])}
+        raw = np.array(msg["ticks"], dtype="<i8").tobytes() + values.astype("<f8").tobytes()
+    except (KeyError, TypeError, ValueError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ScopeError(f"malformed capture message ({type(exc).__name__})") from None
+    return Capture.from_bytes(head, raw)
 
 
 def _num(v) -> str:
@@ -92,7 +136,8 @@ class RunLogWriter:
         sig_schema = {"title": "auvrig.Signals", "type": "object", "properties": props}
         self._ch = {}
         for topic, schema in ((SIGNALS_TOPIC, sig_schema), (PARAMS_TOPIC, _PARAMS_SCHEMA),
-                              (EVENTS_TOPIC, _EVENTS_SCHEMA), (TIMING_TOPIC, _TIMING_SCHEMA)):
+                              (EVENTS_TOPIC, _EVENTS_SCHEMA), (TIMING_TOPIC, _TIMING_SCHEMA),
+                              (SCOPES_TOPIC, _SCOPES_SCHEMA)):
             sid = self._w.register_schema(schema["title"], "jsonschema",
                                           json.dumps(schema).encode())
             self._ch[topic] = self._w.register_channel(topic, "json", sid)
@@ -144,6 +189,14 @@ class RunLogWriter:
                                                                     wake_latency_us)
         self._add(TIMING_TOPIC, t_ns, data.encode())
 
+    def capture(self, c: Capture) -> None:
+        """Log a scope capture, timed at its trigger tick."""
+        self.capture_bytes(round(c.trigger_t_s * 1e9), capture_record(c))
+
+    def capture_bytes(self, t_ns: int, data: bytes) -> None:
+        """Log a capture already encoded by :func:`capture_record`."""
+        self._add(SCOPES_TOPIC, t_ns, data)
+
     def flush(self) -> None:
         """Close the chunk in progress and push it to the OS (bounds what a kill can lose)."""
         self._w.flush()
@@ -173,6 +226,8 @@ class RunLog:
     attachments: dict[str, bytes]
     truncated: bool = False
     channels: list[str] = field(default_factory=list)
+    #: scope captures, in the order written
+    captures: list[Capture] = field(default_factory=list)
 
     def signal(self, name: str) -> np.ndarray:
         try:
@@ -201,7 +256,7 @@ def read_run(path: str | Path) -> RunLog:
         raise LogError(f"cannot open log {path}: {exc.strerror}") from None
     channels: dict[int, str] = {}
     rows: dict[str, list[bytes]] = {SIGNALS_TOPIC: [], PARAMS_TOPIC: [], EVENTS_TOPIC: [],
-                                    TIMING_TOPIC: []}
+                                    TIMING_TOPIC: [], SCOPES_TOPIC: []}
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     truncated = False
@@ -243,7 +298,8 @@ def read_run(path: str | Path) -> RunLog:
         params = [json.loads(d) for d in rows[PARAMS_TOPIC]]
         events = [json.loads(d) for d in rows[EVENTS_TOPIC]]
         timing_rows = [json.loads(d) for d in rows[TIMING_TOPIC]]
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        captures = [capture_from_record(d) for d in rows[SCOPES_TOPIC]]
+    except (json.JSONDecodeError, UnicodeDecodeError, ScopeError) as exc:
         raise LogError(f"{path}: damaged message ({exc})") from None
     names = [k for k in (sig_rows[0] if sig_rows else {}) if k not in ("tick", "t_s")]
     tick = np.array([r["tick"] for r in sig_rows], dtype=np.int64)
@@ -254,7 +310,8 @@ def read_run(path: str | Path) -> RunLog:
               for k in ("tick", "tet_us", "wake_latency_us")}
     return RunLog(path=path, tick=tick, t_s=t_s, signals=signals, params=params, events=events,
                   timing=timing, metadata=metadata, attachments=attachments,
-                  truncated=truncated, channels=sorted(set(channels.values())))
+                  truncated=truncated, channels=sorted(set(channels.values())),
+                  captures=captures)
 
 
 def signal_message_bytes(path: str | Path) -> list[bytes]:
@@ -282,3 +339,19 @@ def file_sha256(path: str | Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def write_capture_log(c: Capture, path: str | Path) -> Path:
+    """A scope capture as a run log of its own: its samples on ``/signals`` (12 digits,
+    for Foxglove's plots) and the capture itself, exact, on ``/scopes``."""
+    meta = {"auvrig.run": {"run_id": c.run or "", "mode": "scope capture", "scope": c.scope,
+                           "seq": c.seq, "trigger": c.trigger,
+                           "trigger_tick": c.trigger_tick},
+            "auvrig.model": {"rate_hz": c.rate_hz}}
+    w = RunLogWriter(path, list(c.signals), {}, "", meta)
+    t_ns = np.round(c.ticks * (1_000_000_000 / c.rate_hz)).astype(np.int64)
+    for k, t, row in zip(c.ticks.tolist(), t_ns.tolist(), c.values.tolist(), strict=True):
+        w.signals(k, t, row)
+    w.capture(c)
+    w.close()
+    return Path(path)

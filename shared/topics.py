@@ -44,8 +44,19 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("q/signals", "query", "{}", "[{name, units}]", "on request"),
     Topic("q/logs/list", "query", "{}", "[{run, model, start, stop, size, sha256}]",
           "on request"),
-    Topic("q/logs/read", "query", "{run, offset, length}", "{run, offset, size, data_b64}",
+    Topic("q/logs/read", "query", "{run, offset, length}",
+          "blob: {run, offset, size, closed, sha256} | the bytes",
           "on request"),
+    Topic("q/scopes/list", "query", "{}", "{scopes: [{name, signals, trigger, pre, post, "
+          "decimate, mode, keep, armed, state, captures, seqs, waits, last}]}", "on request"),
+    Topic("q/scopes/add", "query", "{scope: {name, signals, trigger, pre, post, ...}}",
+          "{scope, state}", "on request"),
+    Topic("q/scopes/remove", "query", "{name}", "{name}", "on request"),
+    Topic("q/scopes/arm", "query", "{name}", "{name, state}", "on request"),
+    Topic("q/scopes/disarm", "query", "{name}", "{name, state}", "on request"),
+    Topic("q/scopes/trigger", "query", "{name}", "{name, state}", "on request"),
+    Topic("q/scopes/get", "query", "{name, seq?}",
+          "blob: capture header | ticks int64 | values float64 (little-endian)", "on request"),
 )}
 
 

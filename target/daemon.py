@@ -43,6 +43,7 @@ from .loop import Loop, OverrunPolicy
 from .manifest import closed, recover_open_runs, write_manifest
 from .offline import ticks_for
 from .paramstore import ParamStore
+from .scopes import ScopeSet
 
 MAX_READ_BYTES = 8 << 20
 #: no log is larger than this (1 TiB): an offset past it is a bad request
@@ -188,6 +189,8 @@ class Run:
         running = spec.with_params(store.values_now())
         self.io = None
         log_signals = list(spec.log_signals)
+        #: signals this target has values of (None: all; real hardware: not the plant's)
+        self.known_signals: set[str] | None = None
         if cfg.channels:
             self.engine = Engine(running, seed=seed, side="controller")
             self.io = DriverIO(running, self.engine, cfg.drivers, cfg.channels, seed=seed)
@@ -195,6 +198,7 @@ class Run:
                 known = set(self.engine.boundary_in) | {
                     sig for b in spec.blocks if b.side == "controller"
                     for sig in b.outputs.values()}
+                self.known_signals = known
                 log_signals = [s for s in log_signals if s in known]
             self.io.open()
         else:
@@ -225,6 +229,10 @@ class Run:
             queue.append((tick, t_ns, tel_sigs, gather(signals)))
 
         every = max(1, round(spec.rate_hz / cfg.telemetry_hz))
+        #: the loaded model's scopes, sampled by this run's loop
+        self.scopes: ScopeSet = daemon.scopes
+        self._capture_lock = threading.Lock()
+        self._publish_capture = daemon.publish_capture
         self.stop_flag = threading.Event()
         clock = MonotonicClock(spec.rate_hz, cfg.spin_us, wake=self.stop_flag)
         self.loop = Loop(self.engine, clock, self.log,
@@ -232,7 +240,7 @@ class Run:
                          policy=OverrunPolicy(cfg.max_overruns, cfg.grace_ticks,
                                               cfg.overrun_action),
                          on_event=daemon.publish_event, telemetry=telemetry,
-                         telemetry_every=every, io=self.io)
+                         telemetry_every=every, io=self.io, scopes=self.scopes)
         if self.io is not None:
             self.io.on_event = lambda k, t, kind, d: self.loop.event(k, t, kind, **d)
         self.thread = threading.Thread(target=self._main, name=f"loop-{spec.name}",
@@ -242,6 +250,8 @@ class Run:
         self._note = lambda text: daemon.note(text)
 
     def start(self) -> None:
+        self.scopes.attach(self.engine.index, self.run_id, on_capture=self._on_capture,
+                           known=self.known_signals)
         # Everything built so far lives as long as the run: take it out of the
         # collector's view, so a full collection (which holds the GIL, in
         # whichever thread it happens) stays short and does not stall the loop.
@@ -272,6 +282,7 @@ class Run:
                        trace=traceback.format_exc(limit=3))
         finally:
             loop.drop_pending()  # sets that never took effect are refused, not waited for
+            self.take_captures(final=True)
             if self.io is not None:
                 with contextlib.suppress(Exception):
                     self.io.stop()  # outputs to their safe values
@@ -281,6 +292,24 @@ class Run:
             self.ended.set()
             self._note(f"run {self.run_id} ended after {loop.tick} ticks "
                        f"({loop.overruns} overruns): {self.stop_reason}")
+
+    def take_captures(self, final: bool = False) -> None:
+        """Off the loop (the publisher, and once after the last tick): copy completed scope
+        captures out, into the run's log and onto the events topic."""
+        with self._capture_lock:
+            if final:
+                self.scopes.detach()
+            elif self.scopes.attached:
+                self.scopes.collect()
+
+    def _on_capture(self, c) -> None:
+        log = self.loop.log
+        if log is not None:
+            try:
+                log.capture(c)
+            except LogError as exc:
+                self._note(f"scope capture {c.scope} #{c.seq} not logged: {exc}")
+        self._publish_capture(c)
 
     def _close_log(self) -> None:
         try:
@@ -328,6 +357,8 @@ class Daemon:
         self.recovered = recover_open_runs(self.log_dir)
         self.spec: ModelSpec | None = None
         self.store: ParamStore | None = None
+        #: the loaded model's scopes (definitions, state, kept captures)
+        self.scopes = ScopeSet()
         self.run: Run | None = None
         self.last_run: Run | None = None
         self.telemetry_queue: deque = deque(maxlen=200)
@@ -364,6 +395,9 @@ class Daemon:
             "q/stop": self.q_stop, "q/params/list": self.q_params_list,
             "q/params/set": self.q_params_set, "q/signals": self.q_signals,
             "q/logs/list": self.q_logs_list,
+            "q/scopes/list": self.q_scopes_list, "q/scopes/add": self.q_scopes_add,
+            "q/scopes/remove": self.q_scopes_remove, "q/scopes/arm": self.q_scopes_arm,
+            "q/scopes/disarm": self.q_scopes_disarm, "q/scopes/trigger": self.q_scopes_trigger,
         }
         self.publisher = threading.Thread(target=self._publish_main, name="publisher",
                                           daemon=True)
@@ -376,8 +410,9 @@ class Daemon:
             self._start(duration_s=cfg.autostart_duration_s)
         self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(topic, fn))
                            for topic, fn in handlers.items()]
-        self.queryables.append(s.declare_queryable(
-            T.key(cfg.name, "q/logs/read"), self._serve("q/logs/read", self.read_log, blob=True)))
+        for topic, fn in (("q/logs/read", self.read_log), ("q/scopes/get", self.q_scopes_get)):
+            self.queryables.append(s.declare_queryable(T.key(cfg.name, topic),
+                                                       self._serve(topic, fn, blob=True)))
         self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
         if cfg.mavlink.get("url"):
             from .mavlink import MavlinkConfig, MavlinkEndpoint, check_security
@@ -453,6 +488,12 @@ class Daemon:
 
         return callback
 
+    def publish_capture(self, c) -> None:
+        """A scope capture was copied out: say so on the events topic."""
+        self.publish_event(c.trigger_tick, round(c.trigger_t_s * 1e9), "scope_capture",
+                           {"scope": c.scope, "seq": c.seq, "samples": len(c.ticks),
+                            "missing_pre": c.missing_pre})
+
     def publish_event(self, tick: int, t_ns: int, kind: str, detail: dict) -> None:
         """From the loop thread: queue an event for the publisher (never blocks)."""
         self.event_queue.append({"tick": tick, "t_s": t_ns * 1e-9, "kind": kind,
@@ -471,6 +512,8 @@ class Daemon:
                     if dog.check() and not was:
                         self.publish_event(run.loop.tick, 0, "watchdog",
                                            {"stalled_s": dog.limit_s})
+                if run is not None:
+                    run.take_captures()
                 while self.telemetry_queue:
                     tick, t_ns, names, values = self.telemetry_queue.popleft()
                     msg = {"tick": tick, "t_s": t_ns * 1e-9, "signals": dict(zip(names, values,
@@ -552,6 +595,7 @@ class Daemon:
         self._refuse_while_changing()
         self.spec = spec
         self.store = ParamStore(spec)
+        self.scopes = ScopeSet(spec.scopes, spec.rate_hz)
         self.run = None
         self.last_run = None
 
@@ -662,6 +706,46 @@ class Daemon:
             raise AuvrigError("no model loaded")
         return {"signals": [{"name": n, "units": u, "logged": n in spec.log_signals}
                             for n, u in spec.signal_units.items()]}
+
+    # --- scopes ----------------------------------------------------------------
+    def _scopes(self) -> ScopeSet:
+        if self.spec is None:
+            raise AuvrigError("no model loaded")
+        return self.scopes
+
+    def q_scopes_list(self, req):
+        return {"scopes": self._scopes().rows()}
+
+    def q_scopes_add(self, req):
+        with self._lock:
+            scopes = self._scopes()
+            self._refuse_while_changing()
+            signals = self.spec.signal_units
+        d = scopes.add(req.get("scope"), signals)  # waits for a tick edge: outside the lock
+        if scopes is not self.scopes:
+            raise AuvrigError("a new model was loaded meanwhile; add the scope to it")
+        row = next(r for r in scopes.rows() if r["name"] == d.name)
+        return {"scope": d.to_dict(), "state": row["state"]}
+
+    def q_scopes_remove(self, req):
+        self._scopes().remove(req.get("name"))
+        return {"name": req.get("name")}
+
+    def q_scopes_arm(self, req):
+        return {"name": req.get("name"), "state": self._scopes().arm(req.get("name"))}
+
+    def q_scopes_disarm(self, req):
+        return {"name": req.get("name"), "state": self._scopes().disarm(req.get("name"))}
+
+    def q_scopes_trigger(self, req):
+        return {"name": req.get("name"), "state": self._scopes().trigger(req.get("name"))}
+
+    def q_scopes_get(self, req) -> tuple[dict, bytes]:
+        seq = req.get("seq")
+        if seq is not None and (isinstance(seq, bool) or not isinstance(seq, int)):
+            raise AuvrigError(f"seq must be a capture number, got {seq!r}")
+        head, data = self._scopes().capture(req.get("name"), seq).to_bytes()
+        return {"ok": True, **head}, data
 
     def q_logs_list(self, req):
         runs = self.runs()

@@ -8,6 +8,10 @@ order. The writer process owns the :class:`~auvrig.shared.runlog.RunLogWriter`.
 If the loop's process dies, the writer sees the pipe close and still finishes
 the file, so a killed run leaves a complete log up to its last handed-over tick.
 
+Scope captures come from another thread (the daemon's publisher) on a pipe of
+their own, so the loop's pipe has one writer and the loop never waits behind a
+capture; the writer drains that pipe before it finishes the file.
+
 The writer is forked (cheap, and an offline run has no other threads); a
 process that runs threads of its own (the Zenoh daemon) should pass
 ``start_method="forkserver"``.
@@ -19,24 +23,28 @@ import contextlib
 import multiprocessing as mp
 import os
 import pickle
+import threading
 import time
+from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from auvrig.shared.errors import LogError
-from auvrig.shared.runlog import RunLogWriter
+from auvrig.shared.runlog import RunLogWriter, capture_record
 
 _SIGNALS, _PARAMS, _EVENT, _CLOSE = 0, 1, 2, 3
 FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
 
 
-def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None:
+def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
+                 n_signals: int) -> None:
     """Child process: receive records, write the MCAP file, report errors back."""
     # The forked child holds a copy of the loop's end too; close it, or the pipe
     # never reports EOF when the loop's process dies.
     parent_end.close()
+    side_parent.close()
     try:
         writer = RunLogWriter(**args)
     except LogError as exc:
@@ -46,13 +54,31 @@ def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None
     close_meta = None
     failed = None
     last_flush = time.monotonic()
+    side_open = True
+
+    def drain_side(timeout: float = 0.0) -> None:
+        nonlocal side_open
+        while side_open and side.poll(timeout):
+            try:
+                data = side.recv_bytes()
+            except (EOFError, OSError):
+                side_open = False
+                return
+            t_ns = int.from_bytes(data[:8], "little", signed=True)
+            writer.capture_bytes(t_ns, data[8:])
+            timeout = 0.0
+
     try:
         while True:
             # Push the chunk in progress to the file at least every FLUSH_S, so a
             # kill of everything loses at most that much.
-            if not conn.poll(FLUSH_S):
-                writer.flush()
-                last_flush = time.monotonic()
+            ready = wait([conn, side] if side_open else [conn], FLUSH_S)
+            if side in ready:
+                drain_side()
+            if conn not in ready:
+                if not ready:
+                    writer.flush()
+                    last_flush = time.monotonic()
                 continue
             try:
                 msg = conn.recv_bytes()
@@ -70,6 +96,7 @@ def _writer_main(conn, parent_end, args: dict[str, Any], n_signals: int) -> None
                     writer.tick(int(row[0]), int(row[1]), row[4:], row[2], row[3])
             elif kind == _CLOSE:
                 close_meta = pickle.loads(msg[1:])
+                drain_side()  # captures sent before the close are in the file
                 break
             else:
                 record = pickle.loads(msg[1:])
@@ -105,6 +132,8 @@ class LogProcess:
                  start_method: str = "fork", handover_s: float | None = 0.25):
         ctx = mp.get_context(start_method)
         self._conn, child = ctx.Pipe()
+        self._side, side_child = ctx.Pipe(duplex=False)[::-1]
+        self._side_lock = threading.Lock()
         self.n = len(signals)
         self.batch = batch
         self._rows: list[tuple] = []
@@ -113,10 +142,12 @@ class LogProcess:
         self._handover_ns = 1 << 62 if handover_s is None else int(handover_s * 1e9)
         args = {"path": str(path), "signals": list(signals), "units": dict(units),
                 "model_text": model_text, "metadata": metadata}
-        self._proc = ctx.Process(target=_writer_main, args=(child, self._conn, args, self.n),
+        self._proc = ctx.Process(target=_writer_main,
+                                 args=(child, self._conn, side_child, self._side, args, self.n),
                                  daemon=True, name="auvrig-log-writer")
         self._proc.start()
         child.close()
+        side_child.close()
         status, detail = pickle.loads(self._conn.recv_bytes())
         if status == "error":
             self._proc.join()
@@ -165,19 +196,32 @@ class LogProcess:
     def event(self, tick: int, t_ns: int, kind: str, **detail) -> None:
         self._record(_EVENT, (tick, t_ns, kind, detail))
 
+    def capture(self, c) -> None:
+        """Log a scope capture (any thread but the loop's; thread-safe)."""
+        data = round(c.trigger_t_s * 1e9).to_bytes(8, "little", signed=True) + capture_record(c)
+        with self._side_lock:
+            if self.closed:
+                raise LogError(f"the log {self.path.name} is closed")
+            try:
+                self._side.send_bytes(data)
+            except (BrokenPipeError, OSError):
+                raise LogError(f"the log writer for {self.path.name} stopped") from None
+
     def flush(self) -> None:
         self._flush_signals()
 
     def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
         """Hand over what is left, let the writer finish the file, wait for it."""
-        if self.closed:
-            return
-        self.closed = True
+        with self._side_lock:  # no capture is half-sent when the close goes out
+            if self.closed:
+                return
+            self.closed = True
         self._flush_signals()
         self._send(bytes([_CLOSE]) + pickle.dumps(metadata))
         with contextlib.suppress(EOFError, OSError):
             pickle.loads(self._conn.recv_bytes())
         self._proc.join(timeout=60)
         self._conn.close()
+        self._side.close()
         if self._proc.exitcode not in (0, None):
             raise LogError(f"log writer for {self.path} failed (exit {self._proc.exitcode})")

@@ -7,9 +7,10 @@ One tick ``k``:
 3. drivers are read (sensor channels into the model): ``io.read(tick, t_ns)``;
 4. the engine runs every block (``Engine.step``);
 5. drivers are written (actuator channels out of the model): ``io.write(tick, t_ns)``;
+   then the armed scopes sample the tick (:mod:`auvrig.target.scopes`);
 6. every ``decimation``-th tick the logged signals and the tick's timing go to
    the log sink, and every ``telemetry_every``-th tick to the telemetry hook;
-7. the task execution time (TET, steps 2-6) and the wake-up latency are
+7. the task execution time (TET, steps 2-6, scopes included) and the wake-up latency are
    recorded; a tick that ends after the next deadline is an overrun, and the
    :class:`OverrunPolicy` decides what follows.
 
@@ -82,8 +83,10 @@ class Loop:
                  policy: OverrunPolicy | None = None,
                  on_event: Callable[[int, int, str, dict], None] | None = None,
                  telemetry: Callable[[int, int], None] | None = None, telemetry_every: int = 0,
-                 io: TickIO | None = None):
+                 io: TickIO | None = None, scopes=None):
         self.engine = engine
+        #: a :class:`~auvrig.target.scopes.ScopeSet` sampled at the end of every tick
+        self.scopes = scopes
         self.io = io
         self.clock = clock
         self.log = log
@@ -150,6 +153,8 @@ class Loop:
     def event(self, tick: int, t_ns: int, kind: str, **detail) -> None:
         if self.log is not None:
             self._guard(self.log.event, tick, t_ns, kind, **detail)
+        if self.scopes is not None:
+            self.scopes.on_event(tick, kind, detail)
         if self.on_event is not None:
             self.on_event(tick, t_ns, kind, detail)
 
@@ -176,6 +181,8 @@ class Loop:
         telemetry, tel_every = self.telemetry, self.telemetry_every
         period_us = self.period_us
         io = self.io
+        scopes = self.scopes
+        scope_tick = scopes.tick if scopes is not None else None
         now_ns = time.perf_counter_ns
         end = None if n_ticks is None else self.tick + n_ticks
         k = self.tick
@@ -190,6 +197,8 @@ class Loop:
                 engine.apply_params(values)
                 if self.log is not None:
                     self._guard(self.log.params, k, t_ns, values, source)
+                if scopes is not None:
+                    scopes.on_event(k, "params", {"names": sorted(values), "source": source})
                 if done is not None:
                     done(k)
             if io is not None:
@@ -197,6 +206,8 @@ class Loop:
             step()
             if io is not None:
                 io.write(k, t_ns)
+            if scope_tick is not None:
+                scope_tick(k, signals)
             log = self.log
             tet_us = (now_ns() - t0) / 1000.0
             if log is not None and k % decimation == 0:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from auvrig.shared.runlog import RunLogWriter
 from .clock import LogicalClock
 from .logproc import LogProcess
 from .loop import Loop
+from .scopes import ScopeSet
 
 
 @dataclass
@@ -37,6 +38,8 @@ class OfflineResult:
     log_path: str | None
     final: dict[str, float]
     engine: Engine
+    #: the captures of the model's scopes (also in the log)
+    captures: list = field(default_factory=list)
 
     @property
     def real_time_factor(self) -> float:
@@ -89,13 +92,26 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
         else:
             writer = LogProcess(out, list(spec.log_signals), spec.signal_units,
                                 spec.source_text, meta, handover_s=None)
-    loop = Loop(engine, LogicalClock(spec.rate_hz), writer)
+    scopes = None
+    captures: list = []
+    if spec.scopes:
+        scopes = ScopeSet(spec.scopes, spec.rate_hz)
+
+        def on_capture(c):
+            captures.append(c)
+            if writer is not None:
+                writer.capture(c)
+
+        scopes.attach(engine.index, run_id, sync=True, on_capture=on_capture)
+    loop = Loop(engine, LogicalClock(spec.rate_hz), writer, scopes=scopes)
     t0 = time.perf_counter()
     try:
         loop.start()
         loop.run(n)
         loop.stop("duration reached")
     finally:
+        if scopes is not None:
+            scopes.detach()
         if writer is not None:
             writer.close({"auvrig.result": {"ticks": loop.tick,
                                             "wall_s": time.perf_counter() - t0}})
@@ -104,7 +120,7 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
     return OfflineResult(run_id=run_id, model=spec.name, model_sha256=spec.sha256, seed=seed,
                          rate_hz=spec.rate_hz, duration_s=(n - 1) / spec.rate_hz, ticks=n,
                          wall_s=wall, log_path=str(out) if out is not None else None,
-                         final=final, engine=engine)
+                         final=final, engine=engine, captures=captures)
 
 
 def _plain(v):

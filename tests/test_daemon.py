@@ -481,3 +481,65 @@ def test_param_load_reports_what_it_applied_and_what_it_skipped(daemon, tmp_path
     assert "applied 0 changes; skipped 1 read-only: servo.angle0_deg" in r.stderr + r.stdout
     with d.client() as t:
         assert t.get("servo.angle0_deg") == 0.0 and t.get("smc.K") == 1.75
+
+
+SCOPE_NAMES = ["a", "b", "step", "", "x" * 70, "1"]
+scope_values = st.one_of(st.none(), st.booleans(), st.integers(-5, 200_000),
+                         st.floats(allow_nan=True), st.text(max_size=20),
+                         st.sampled_from(["fin_meas_rad", "fin_cmd_rad,amp_v", "manual", "free",
+                                          "fin_meas_rad rising 0.1", "event params",
+                                          "event overrun", "nope falling 1"]),
+                         st.lists(st.sampled_from(["fin_meas_rad", "amp_v", "zz"]), max_size=3))
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(op=st.sampled_from(["add", "add", "add", "arm", "disarm", "trigger", "get", "remove"]),
+       name=st.sampled_from(SCOPE_NAMES) | st.integers() | st.none(),
+       table=st.dictionaries(st.sampled_from(["signals", "trigger", "pre", "post", "decimate",
+                                              "mode", "keep", "armed", "extra"]),
+                             scope_values, max_size=6))
+def test_fuzzed_scope_requests_are_done_or_refused_in_one_line(live_target, op, name, table):
+    t = live_target
+    req = {"scope": {"name": name, **table}} if op == "add" else {"name": name}
+    try:
+        if op == "get" and isinstance(name, str):
+            t.scope_get(name)
+        elif op == "get":
+            t._get("q/scopes/get", req, None)
+        else:
+            t.request(f"q/scopes/{op}", req)
+    except Exception as exc:  # noqa: BLE001 (refused: RemoteError or a blob's refusal)
+        assert "\n" not in str(exc), exc
+    rows = t.scopes()
+    assert len(rows) <= 16 and t.status()["state"] == "running"
+    if len(rows) > 3:  # keep room: remove what the examples added
+        for r in rows:
+            t.scope_remove(r["name"])
+
+
+def test_a_standalone_run_captures_with_no_host_and_the_log_has_it(daemon, tmp_path):
+    from auvrig.shared.model import load_model
+
+    model = tmp_path / "fin-scoped.toml"
+    model.write_text(load_model("fin-control").source_text + """
+[[scope]]
+name = "step"
+signals = ["fin_cmd_rad", "fin_meas_rad"]
+trigger = "fin_cmd_rad rising 0.1"
+pre = 20
+post = 80
+""")
+    d = daemon("--autostart", str(model), "--duration", "1.5")
+    with d.client() as t:  # a host comes only after the run has ended by itself
+        deadline = time.monotonic() + 15
+        while not t.closed_runs() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        (run,) = t.closed_runs()
+        path = t.pull(run["run"], tmp_path)
+    (c,) = read_run(path).captures
+    assert c.scope == "step" and c.trigger_tick == 50  # the step at t0_s = 0.5 s, 100 Hz
+    assert len(c.ticks) == 100 and c.missing_pre == 0 and c.run == run["run"]
+    r = run_cli("scope", "get", "step", "--log", str(path), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["trigger_tick"] == 50

@@ -7,7 +7,18 @@ commands to the root group when imported here.
 
 from __future__ import annotations
 
-from . import campaign, compass, demo, logs, models, params, run, sysid, target  # noqa: F401
+from . import (  # noqa: F401
+    campaign,
+    compass,
+    demo,
+    logs,
+    models,
+    params,
+    run,
+    scope,
+    sysid,
+    target,
+)
 from .root import cli, console, main
 
 __all__ = ["cli", "console", "main"]

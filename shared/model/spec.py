@@ -23,6 +23,13 @@ Layout of a model file::
     [scale]                              # model uncertainty: factors on parameters
     "servo.K_m" = 1.1
 
+    [[scope]]                            # a triggered target scope (auvrig.shared.scopes)
+    name = "step"
+    signals = ["fin_rad", "servo_v"]
+    trigger = "fin_rad rising 0.1"
+    pre = 100
+    post = 400
+
 The controller side never sees the plant: a controller-side block may read a
 vehicle-side signal only when a sensor block produces it.
 """
@@ -43,6 +50,7 @@ from ..blocks import block_type
 from ..blocks.base import VEHICLE_KINDS, Block
 from ..errors import AuvrigError, ModelError, ParamError
 from ..params import ParamSpec
+from ..scopes import ScopeDef, ScopeError, check_scope, check_scope_set
 from ..tomlio import TomlChecker, parse_toml_text
 from .paramtable import ParamTable
 
@@ -54,7 +62,7 @@ MAX_BLOCKS = 2000
 MIN_RATE_HZ = 0.1
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
 _SIGNAL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,127}")
-_TOP_KEYS = {"model", "block", "log", "scale"}
+_TOP_KEYS = {"model", "block", "log", "scale", "scope"}
 _MODEL_KEYS = {"name", "rate_hz", "duration_s", "description"}
 _BLOCK_KEYS = {"name", "type", "side", "params", "inputs", "outputs"}
 _LOG_KEYS = {"signals", "decimation"}
@@ -91,6 +99,8 @@ class ModelSpec:
     source_text: str
     source_name: str
     signal_units: dict[str, str] = field(default_factory=dict)
+    #: the model's ``[[scope]]`` definitions
+    scopes: tuple[ScopeDef, ...] = ()
 
     @property
     def dt_s(self) -> float:
@@ -254,10 +264,20 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
         raise chk.err("[log] decimation", f"must be a whole number >= 1, got {dec!r}",
                    "decimation")
     scale = {k: float(v) for k, v in doc.get("scale", {}).items()}
+    scopes = []
+    for raw in chk.tables(doc.get("scope", []), "[[scope]]", "[[scope]]"):
+        try:
+            scopes.append(check_scope(raw, signal_units))
+        except ScopeError as exc:
+            raise chk.err("[[scope]]", str(exc), f'"{raw.get("name")}"') from None
+    try:
+        check_scope_set(scopes)
+    except ScopeError as exc:
+        raise chk.err("[[scope]]", str(exc), "[[scope]]") from None
     return ModelSpec(name=name, rate_hz=rate, duration_s=duration, description=desc,
                      blocks=tuple(blocks), log_signals=tuple(sigs), log_decimation=dec,
                      scale=scale, source_text=text, source_name=source,
-                     signal_units=signal_units)
+                     signal_units=signal_units, scopes=tuple(scopes))
 
 
 def _build_block(rb, index, seen, chk: TomlChecker) -> BlockSpec:
