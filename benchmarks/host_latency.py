@@ -11,8 +11,15 @@
   host watching, run alternately with it (``--repeat``), so overruns the
   machine causes (a virtual machine descheduling the process for milliseconds)
   are told from overruns telemetry causes. Medians.
+- ``foxglove``: through the Foxglove bridge (``auvrig foxglove``), driven by
+  Foxglove's own client library (``@foxglove/ws-protocol``, with node; ``make
+  test`` installs it in tests/node): the time from a Foxglove parameter set to
+  its reply, which the bridge sends once the target applied it at a tick
+  (1 kHz model; goal p99 < 10 ms on loopback), and the bridge process's CPU
+  while a Foxglove client takes everything of ``paper-pool`` at 50 Hz telemetry.
 
-    python benchmarks/host_latency.py [--sets 1000] [--pull-mb 200] [--json FILE|-]
+    python benchmarks/host_latency.py [--sets 1000] [--pull-mb 200] [--only foxglove]
+                                      [--json FILE|-]
 """
 
 from __future__ import annotations
@@ -91,13 +98,86 @@ def telemetry(seconds=10.0, watch=True):
             "wake_max_us": st["wake_latency_us"]["max"]}
 
 
+NODE_DIR = Path(__file__).resolve().parents[1] / "tests" / "node"
+
+
+def _node(*args: str) -> dict:
+    import subprocess
+
+    out = subprocess.run(["node", str(NODE_DIR / "foxglove_client.cjs"), *args],
+                         capture_output=True, text=True, timeout=600, cwd=NODE_DIR)
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    if "error" in report:
+        raise RuntimeError(report["error"])
+    return report
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def foxglove(n_sets: int, seconds: float = 10.0) -> dict:
+    import subprocess
+
+    if not (NODE_DIR / "node_modules" / "@foxglove").is_dir():
+        return {"skipped": "Foxglove's npm client is not installed (make test, or npm ci "
+                           "in tests/node)"}
+    from _daemon import free_port as port_of
+
+    with BenchDaemon(config="[target]\ntelemetry_hz = 50.0\n") as d:
+        t = d.client
+        t.load_text(model_at_rate("fin-control", 1000.0), "fin-control@1kHz")
+        t.start(duration_s=0)
+        port = port_of()
+        bridge = subprocess.Popen([str(Path(sys.executable).with_name("auvrig")), "--connect",
+                                   d.endpoint, "foxglove", "--port", str(port)],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            bridge.stdout.readline()
+            url = f"ws://127.0.0.1:{port}"
+            sets = _node("sets", url, "smc.K", str(n_sets), "1.5", "2.0")
+            t.stop()  # then the pool test, whose pose the bridge turns into /tf as well
+            t.load("paper-pool")
+            t.start(duration_s=0)
+            time.sleep(2 * 1.0)  # the bridge sees the new model at its next status poll
+            cpu0, w0 = _cpu_s(bridge.pid), time.perf_counter()
+            held = _node("hold", url, str(seconds))
+            cpu = (_cpu_s(bridge.pid) - cpu0) / (time.perf_counter() - w0)
+        finally:
+            bridge.terminate()
+            bridge.wait(timeout=10)
+        t.stop()
+    return {"param_set_ms": sets, "bridge_cpu_fraction": cpu, "received": held["counts"],
+            "seconds": seconds}
+
+
+def report_foxglove(fx: dict) -> None:
+    if "skipped" in fx:
+        print(f"foxglove: skipped: {fx['skipped']}")
+        return
+    ps = fx["param_set_ms"]
+    print(f"foxglove set, client to applied  : p50 {ps['p50_ms']:.2f} ms, p99 "
+          f"{ps['p99_ms']:.2f} ms, max {ps['max_ms']:.1f} ms over {ps['n']} sets "
+          "(goal p99 < 10 ms)")
+    got = fx["received"]
+    print(f"foxglove bridge at 50 Hz         : {100 * fx['bridge_cpu_fraction']:.1f} % of a "
+          f"core; the client got {got.get('/signals', 0) / fx['seconds']:.1f} /signals and "
+          f"{got.get('/tf', 0) / fx['seconds']:.1f} /tf per second")
+
+
 def median_of(rows):
     return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
 
 
 def main(argv=None) -> int:
-    ap = parser(__doc__, sets=1000, pull_mb=200, repeat=3)
+    ap = parser(__doc__, sets=1000, pull_mb=200, repeat=3, only="")
     args = ap.parse_args(argv)
+    if args.only == "foxglove":
+        fx = foxglove(args.sets)
+        report_foxglove(fx)
+        write_json({"foxglove": fx}, args.json_out)
+        return 0
     with BenchDaemon() as d:
         ps = param_sets(d, args.sets)
         pl = pull(d, args.pull_mb)
@@ -114,8 +194,11 @@ def main(argv=None) -> int:
           f"{tel['overruns']:.0f} overruns (goal 100/s, 0); no host watching: "
           f"{base['overruns']:.0f} overruns; wake-up max {tel['wake_max_us']:.0f} / "
           f"{base['wake_max_us']:.0f} us (medians of {args.repeat})")
+    fx = foxglove(args.sets)
+    report_foxglove(fx)
     write_json({"param_set_ms": ps, "pull": pl, "telemetry": tel, "telemetry_baseline": base,
-                "telemetry_runs": watched, "telemetry_baseline_runs": idle}, args.json_out)
+                "telemetry_runs": watched, "telemetry_baseline_runs": idle, "foxglove": fx},
+               args.json_out)
     return 0
 
 

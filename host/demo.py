@@ -4,10 +4,13 @@
    with simulated drivers (``--config sim-pool``: the simulated PC104 card, an
    NMEA compass on a pseudo-terminal, the analog altimeter; the virtual
    vehicle behind them);
-2. downloads ``paper-pool``, starts it in real time;
-3. tunes a controller parameter live part-way (the fin controller's gain);
-4. disconnects the host while the target runs on standalone, then reconnects;
-5. stops the run, pulls the log (SHA-256 checked), and writes a report: PNG
+2. starts a Foxglove bridge to it (``auvrig foxglove``, a host process) and prints
+   the URL to watch the run live in Foxglove (the demo itself needs no viewer),
+   with the shipped layout written beside the report;
+3. downloads ``paper-pool``, starts it in real time;
+4. tunes a controller parameter live part-way (the fin controller's gain);
+5. disconnects the host while the target runs on standalone, then reconnects;
+6. stops the run, pulls the log (SHA-256 checked), and writes a report: PNG
    figures and a short HTML page (track, heading, fin, altimeter, the
    parameter change marked), whose path it prints.
 
@@ -61,15 +64,46 @@ def run_demo(out_dir: Path, echo: Callable[[str], None] = print, run_s: float = 
     else:
         name, endpoint = remote
         echo(f"using target '{name}' via {endpoint}")
+    bridge = _bridge(out_dir, echo, name, endpoint)
     try:
         return _session(out_dir, echo, run_s, name, endpoint)
     finally:
-        if daemon is not None:
-            daemon.terminate()
-            try:
-                daemon.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                daemon.kill()
+        for proc, wait_s in ((bridge, 10), (daemon, 20)):
+            if proc is not None:
+                _end(proc, wait_s)
+
+
+def _end(proc: subprocess.Popen, wait_s: float) -> None:
+    """Ask a child to finish, wait for it, kill it if it does not."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=wait_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def _bridge(out_dir: Path, echo, name: str, endpoint: str) -> subprocess.Popen | None:
+    """``auvrig foxglove`` in front of the demo's target (port 8765, or a free one)."""
+    from .layout import write_layout
+
+    port = 8765
+    with socket.socket() as s:
+        if s.connect_ex(("127.0.0.1", port)) == 0:  # taken: another bridge, another tool
+            port = _free_port()
+    exe = Path(sys.executable).with_name("auvrig")
+    proc = subprocess.Popen([str(exe), "--target", name, "--connect", endpoint, "foxglove",
+                             "--port", str(port)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    first = proc.stdout.readline()
+    if "foxglove bridge" not in first:
+        echo(f"(no Foxglove bridge: {first.strip() or 'it did not start'})")
+        proc.kill()
+        return None
+    url = proc.stdout.readline().split("open ", 1)[-1].split(" (or", 1)[0].strip()
+    layout = write_layout(out_dir / "foxglove-layout.json")
+    echo(f"watch it live in Foxglove: open {url}")
+    echo(f"  (ws://127.0.0.1:{port}; the pool-test layout to import: {layout})")
+    return proc
 
 
 def _session(out_dir, echo, run_s, name, endpoint) -> dict[str, Any]:

@@ -9,15 +9,25 @@ A run log holds, on JSON-schema channels Foxglove opens as they are:
 - ``/events``: start, stop, overruns, faults ``{"tick", "t_s", "kind", "detail"}``;
 - ``/timing``: wall-clock figures (task execution time, wake-up latency), kept
   apart so the signal channels of two identical runs are identical;
+- ``/tf``, ``/scene``, ``/log``: Foxglove's well-known ``foxglove.FrameTransform``
+  (world -> vehicle, at most 50 Hz, when ``x_m``, ``y_m`` and ``psi_rad`` are
+  logged), ``foxglove.SceneUpdate`` (the hull and the pool, once at the start) and
+  ``foxglove.Log`` (every event and parameter change), so the 3D, Map and Log
+  panels show the run (:mod:`auvrig.shared.wellknown`);
 - ``/scopes``: one message per scope capture (:class:`auvrig.shared.scopes.Capture`):
   its header, ``ticks``, ``t_s`` and ``values`` (one array per signal), the
   values exact (shortest round-trip decimal), where ``/signals`` keeps 12
   significant digits.
 
 Message log times are the run's own clock (``t_ns`` from the first tick;
-logical time offline). The model file is an attachment; run and model identity
-are metadata records. Chunks are zstd-compressed; a file cut short (process
-killed) reads back up to its last complete chunk.
+logical time offline) plus a time base: a real-time run sets it to the wall
+clock (UTC, ns since the epoch) at its first tick (:meth:`RunLogWriter.set_time_base`),
+so Foxglove shows when it happened; the messages keep the run time (``t_s``).
+The metadata record ``auvrig.time`` says which. The model file is an
+attachment; run and model identity, and the overrides a run was made with
+(``auvrig.overrides``; a campaign's ``auvrig.campaign``), are metadata
+records. Chunks are zstd-compressed; a file cut short (process killed) reads
+back up to its last complete chunk.
 """
 
 from __future__ import annotations
@@ -34,6 +44,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from . import __version__
+from . import wellknown as wk
 from .errors import LogError
 from .scopes import Capture, ScopeError
 
@@ -42,6 +53,11 @@ PARAMS_TOPIC = "/params"
 EVENTS_TOPIC = "/events"
 TIMING_TOPIC = "/timing"
 SCOPES_TOPIC = "/scopes"
+TF_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
+LOG_TOPIC = "/log"
+#: the highest rate of /tf messages (Hz): smooth in the 3D panel, cheap to write
+POSE_MAX_HZ = 50.0
 PROFILE = "auvrig"
 MODEL_ATTACHMENT = "model.toml"
 
@@ -67,7 +83,7 @@ _TIMING_SCHEMA = {
                                        "description": "wake-up after the deadline (us)"}},
 }
 
-_SCOPES_SCHEMA = {
+SCOPES_SCHEMA = {
     "title": "auvrig.ScopeCapture", "type": "object",
     "properties": {
         "scope": {"type": "string"}, "seq": {"type": "integer"},
@@ -121,7 +137,11 @@ class RunLogWriter:
 
     def __init__(self, path: str | Path, signals: list[str], units: dict[str, str],
                  model_text: str, metadata: dict[str, dict[str, str]],
-                 chunk_size: int = 256 * 1024):
+                 chunk_size: int = 256 * 1024, scene: dict[str, Any] | None = None,
+                 logged_hz: float | None = None):
+        """``scene``: :func:`auvrig.shared.wellknown.scene_update`'s geometry (``length_m``,
+        ``pool``); ``logged_hz``: how often :meth:`signals` is called per second of run
+        time (sets the /tf decimation)."""
         self.path = Path(path)
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
@@ -137,10 +157,23 @@ class RunLogWriter:
         self._ch = {}
         for topic, schema in ((SIGNALS_TOPIC, sig_schema), (PARAMS_TOPIC, _PARAMS_SCHEMA),
                               (EVENTS_TOPIC, _EVENTS_SCHEMA), (TIMING_TOPIC, _TIMING_SCHEMA),
-                              (SCOPES_TOPIC, _SCOPES_SCHEMA)):
+                              (SCOPES_TOPIC, SCOPES_SCHEMA)):
             sid = self._w.register_schema(schema["title"], "jsonschema",
                                           json.dumps(schema).encode())
             self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        self._pose_idx = ([self.signal_names.index(s) for s in wk.POSE_SIGNALS]
+                          if all(s in self.signal_names for s in wk.POSE_SIGNALS) else None)
+        wanted = [(LOG_TOPIC, wk.LOG), (SCENE_TOPIC, wk.SCENE_UPDATE)]
+        if self._pose_idx is not None:
+            wanted.append((TF_TOPIC, wk.FRAME_TRANSFORM))
+        for topic, name in wanted:
+            sid = self._w.register_schema(name, "jsonschema", wk.schema(name))
+            self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        self._pose_every = max(1, math.ceil((logged_hz or POSE_MAX_HZ) / POSE_MAX_HZ))
+        self._n_logged = 0
+        self._scene = scene if scene is not None else {}
+        self._scene_due = True
+        self._base_ns = 0
         for name, data in metadata.items():
             self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
         self._w.add_attachment(0, 0, MODEL_ATTACHMENT, "application/toml", model_text.encode())
@@ -152,13 +185,40 @@ class RunLogWriter:
         self._seq = {topic: 0 for topic in self._ch}
         self.closed = False
 
+    def set_time_base(self, epoch_ns: int) -> None:
+        """Before the first tick of a real-time run: the wall-clock time (ns since the
+        epoch, UTC) of run time 0; every message's log time is shifted by it."""
+        self._base_ns = int(epoch_ns)
+        self._w.add_metadata("auvrig.time", {
+            "log_time": "wall clock (UTC, ns since the epoch) = epoch_ns_at_t0 + run time",
+            "epoch_ns_at_t0": str(self._base_ns)})
+
     def _add(self, topic: str, t_ns: int, data: bytes) -> None:
         seq = self._seq[topic]
         self._seq[topic] = seq + 1
-        self._w.add_message(self._ch[topic], t_ns, data, t_ns, seq)
+        t = t_ns + self._base_ns
+        self._w.add_message(self._ch[topic], t, data, t, seq)
+
+    def _first_tick(self, t_ns: int) -> None:
+        self._scene_due = False
+        if not self._base_ns:
+            self._w.add_metadata("auvrig.time", {
+                "log_time": "run time (ns from the first tick; logical time offline)"})
+        scene = wk.scene_update(t_ns + self._base_ns, **self._scene)
+        self._add(SCENE_TOPIC, t_ns, wk.encode(scene))
+
+    def _pose(self, t_ns: int, values) -> None:
+        x, y, psi = (float(values[i]) for i in self._pose_idx)
+        self._add(TF_TOPIC, t_ns, wk.frame_transform_json(t_ns + self._base_ns, x, y, psi))
 
     def signals(self, tick: int, t_ns: int, values) -> None:
         """Log the values of the logged signals (in the order given at open) at ``tick``."""
+        if self._scene_due:
+            self._first_tick(t_ns)
+        if self._pose_idx is not None:
+            if self._n_logged % self._pose_every == 0:
+                self._pose(t_ns, values)
+            self._n_logged += 1
         t_s = t_ns * 1e-9
         if math.isfinite(sum(values)):
             data = self._sig_fmt % (tick, t_s, *values)
@@ -175,14 +235,21 @@ class RunLogWriter:
 
     def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None:
         """Log parameter values that took effect on ``tick``."""
+        plain = {}
         for name, value in values.items():
             v = value.tolist() if isinstance(value, np.ndarray) else value
+            plain[name] = v
             msg = {"tick": tick, "t_s": t_ns * 1e-9, "name": name, "value": v, "source": source}
             self._add(PARAMS_TOPIC, t_ns, json.dumps(msg).encode())
+        if source != "initial":  # the initial values are a table, not news
+            line = wk.params_line(t_ns + self._base_ns, plain, source, tick)
+            self._add(LOG_TOPIC, t_ns, wk.encode(line))
 
     def event(self, tick: int, t_ns: int, kind: str, **detail) -> None:
         msg = {"tick": tick, "t_s": t_ns * 1e-9, "kind": kind, "detail": detail}
         self._add(EVENTS_TOPIC, t_ns, json.dumps(msg, default=str).encode())
+        line = wk.event_line(t_ns + self._base_ns, kind, detail, tick)
+        self._add(LOG_TOPIC, t_ns, wk.encode(line))
 
     def timing(self, tick: int, t_ns: int, tet_us: float, wake_latency_us: float) -> None:
         data = '{"tick":%d,"tet_us":%.1f,"wake_latency_us":%.1f}' % (tick, tet_us,

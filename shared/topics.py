@@ -33,7 +33,9 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("status", "publish", "-", "status object (see Daemon.status)", "1 Hz"),
     Topic("telemetry", "publish", "-", "{tick, t_s, signals: {name: value}}",
           "telemetry_hz (default 20 Hz)", reliable=False),
-    Topic("events", "publish", "-", "{tick, t_s, kind, detail}", "as they happen"),
+    Topic("events", "publish", "-", "{tick, t_s, kind, detail}: the loop's events, and "
+          "params ({values, source, tick}: a set took effect) and scope_capture",
+          "as they happen"),
     Topic("q/status", "query", "{}", "status object", "on request"),
     Topic("q/load", "query", "{model_text, source}", "{model, sha256, signals}", "on request"),
     Topic("q/start", "query", "{seed?}", "{run, log_file, seed}", "on request"),

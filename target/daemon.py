@@ -34,6 +34,7 @@ from auvrig.shared.errors import AuvrigError, LogError
 from auvrig.shared.model import Engine, ModelSpec, load_model, parse_model
 from auvrig.shared.model.spec import MAX_MODEL_BYTES
 from auvrig.shared.tomlio import TomlChecker, read_toml
+from auvrig.shared.wellknown import scene_of_params
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 from .clock import MonotonicClock
@@ -203,7 +204,11 @@ class Run:
             self.io.open()
         else:
             self.engine = Engine(running, seed=seed)
+        changed = {k: v for k, v in store.values_now().items()
+                   if spec.parameters.defaults.get(k) != v}
         meta = {
+            "auvrig.overrides": {"set": json.dumps(changed, default=str), "seed": seed,
+                                 "duration_s": self.duration_s},
             "auvrig.run": {"run_id": self.run_id, "seed": seed, "mode": "realtime",
                            "duration_s": self.duration_s,
                            "started": self.started, "auvrig_version": __version__,
@@ -213,7 +218,9 @@ class Run:
         }
         try:
             self.log = LogProcess(self.log_path, log_signals, spec.signal_units,
-                                  spec.source_text, meta, start_method="forkserver")
+                                  spec.source_text, meta, start_method="forkserver",
+                                  scene=scene_of_params(running.parameters.defaults),
+                                  logged_hz=spec.rate_hz / spec.log_decimation)
         except Exception:
             if self.io is not None:  # release the devices opened above
                 self.io.close()
@@ -270,6 +277,8 @@ class Run:
         try:
             if self.io is not None:
                 self.io.start()
+            with contextlib.suppress(LogError):  # a dead writer is found at the first tick
+                self.log.set_time_base(time.time_ns())  # log times on the wall clock
             loop.start()
             loop.run(self.n_ticks, stop=self.stop_flag)
             if loop.halted:
@@ -682,7 +691,9 @@ class Daemon:
                 raise AuvrigError("a run is starting; try again in a moment")
             run = self.run if self.run is not None and not self.run.ended.is_set() else None
             if run is None:  # not running: the values (read-only ones too) hold from next start
-                return {"tick": None, "values": store.set_idle(values)}
+                values = store.set_idle(values)
+                self._said_params(None, values, source)
+                return {"tick": None, "values": values}
             applied = threading.Event()
             at: list[int | None] = []
 
@@ -698,7 +709,15 @@ class Daemon:
             raise AuvrigError("the loop did not reach a tick boundary within 5 s")
         if at[0] is None:
             raise AuvrigError("the run stopped before the set took effect; nothing changed")
+        self._said_params(at[0], values, source)
         return {"tick": at[0], "values": values}
+
+    def _said_params(self, tick: int | None, values: dict[str, Any], source: str) -> None:
+        """Tell every host (the Foxglove bridge, a watching CLI) that values changed."""
+        rate = self.spec.rate_hz if self.spec is not None else 1.0
+        t_ns = round(tick * 1e9 / rate) if tick is not None else 0
+        self.publish_event(tick if tick is not None else -1, t_ns, "params",
+                           {"values": values, "source": source, "tick": tick})
 
     def q_signals(self, req):
         spec = self.spec

@@ -34,7 +34,7 @@ import numpy as np
 from auvrig.shared.errors import LogError
 from auvrig.shared.runlog import RunLogWriter, capture_record
 
-_SIGNALS, _PARAMS, _EVENT, _CLOSE = 0, 1, 2, 3
+_SIGNALS, _PARAMS, _EVENT, _CLOSE, _TIME_BASE = 0, 1, 2, 3, 4
 FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
 
 
@@ -102,6 +102,8 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
                 record = pickle.loads(msg[1:])
                 if kind == _PARAMS:
                     writer.params(*record)
+                elif kind == _TIME_BASE:
+                    writer.set_time_base(record)
                 else:
                     tick, t_ns, ev_kind, detail = record
                     writer.event(tick, t_ns, ev_kind, **detail)
@@ -129,7 +131,8 @@ class LogProcess:
 
     def __init__(self, path, signals: list[str], units: dict[str, str], model_text: str,
                  metadata: dict[str, dict[str, str]], batch: int = 256,
-                 start_method: str = "fork", handover_s: float | None = 0.25):
+                 start_method: str = "fork", handover_s: float | None = 0.25,
+                 scene: dict[str, Any] | None = None, logged_hz: float | None = None):
         ctx = mp.get_context(start_method)
         self._conn, child = ctx.Pipe()
         self._side, side_child = ctx.Pipe(duplex=False)[::-1]
@@ -141,7 +144,8 @@ class LogProcess:
         # an offline run (None) only in full batches.
         self._handover_ns = 1 << 62 if handover_s is None else int(handover_s * 1e9)
         args = {"path": str(path), "signals": list(signals), "units": dict(units),
-                "model_text": model_text, "metadata": metadata}
+                "model_text": model_text, "metadata": metadata, "scene": scene,
+                "logged_hz": logged_hz}
         self._proc = ctx.Process(target=_writer_main,
                                  args=(child, self._conn, side_child, self._side, args, self.n),
                                  daemon=True, name="auvrig-log-writer")
@@ -195,6 +199,10 @@ class LogProcess:
 
     def event(self, tick: int, t_ns: int, kind: str, **detail) -> None:
         self._record(_EVENT, (tick, t_ns, kind, detail))
+
+    def set_time_base(self, epoch_ns: int) -> None:
+        """Before the first tick: the wall-clock time of run time 0 (see RunLogWriter)."""
+        self._record(_TIME_BASE, int(epoch_ns))
 
     def capture(self, c) -> None:
         """Log a scope capture (any thread but the loop's; thread-safe)."""

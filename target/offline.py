@@ -6,6 +6,7 @@ logged signal values, bit for bit (the run id and wall-clock figures differ).
 
 from __future__ import annotations
 
+import json
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ from typing import Any
 from auvrig.shared import __version__
 from auvrig.shared.model import Engine, ModelSpec
 from auvrig.shared.runlog import RunLogWriter
+from auvrig.shared.wellknown import scene_of_params
 
 from .clock import LogicalClock
 from .logproc import LogProcess
@@ -61,7 +63,8 @@ def ticks_for(duration_s: float, rate_hz: float) -> int:
 def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
                 out: str | Path | None = None, overrides: dict[str, Any] | None = None,
                 scales: dict[str, float] | None = None, drive=None,
-                inline_log: bool = False) -> OfflineResult:
+                inline_log: bool = False,
+                metadata: dict[str, dict[str, Any]] | None = None) -> OfflineResult:
     """Run ``spec`` for ``duration_s`` (default: the model's) in logical time.
 
     ``overrides``/``scales`` are applied (validated whole) before anything runs;
@@ -69,8 +72,10 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
     recorded signals (see :class:`Engine`). ``inline_log`` writes the log in
     this process instead of a writer process: slower for long runs, but
     cheaper for many short ones and usable where a process may not fork
-    (a Dask worker).
+    (a Dask worker). ``metadata``: more records for the log (a campaign's run key).
     """
+    made_with = {"set": json.dumps(overrides or {}, default=str),
+                 "scale": json.dumps(scales or {}), "seed": seed}
     if overrides or scales:
         spec = spec.with_params(overrides or {}, scales)
     duration = spec.duration_s if duration_s is None else float(duration_s)
@@ -85,13 +90,17 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
                            "auvrig_version": __version__, "target": "offline"},
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
+            "auvrig.overrides": {**made_with, "duration_s": duration},
+            **(metadata or {}),
         }
+        look = {"scene": scene_of_params(spec.parameters.defaults),
+                "logged_hz": spec.rate_hz / spec.log_decimation}
         if inline_log:
             writer = RunLogWriter(out, list(spec.log_signals), spec.signal_units,
-                                  spec.source_text, meta)
+                                  spec.source_text, meta, **look)
         else:
             writer = LogProcess(out, list(spec.log_signals), spec.signal_units,
-                                spec.source_text, meta, handover_s=None)
+                                spec.source_text, meta, handover_s=None, **look)
     scopes = None
     captures: list = []
     if spec.scopes:

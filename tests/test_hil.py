@@ -80,9 +80,12 @@ def hil_run(tmp_path, seconds, during=None, overrides=None, spec=None):
 
 @pytest.mark.parametrize("preset", ["paper-pool", "paper-pool-hil"])
 def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path, preset):
-    spec, hil, events, loop = hil_run(tmp_path, 32.0, spec=load_model(preset))
+    # Started 5.8 m nearer the wall than the preset (x0 20 m, not 14.2 m): the same
+    # approach, detection and turn, 10 s sooner.
+    spec, hil, events, loop = hil_run(tmp_path, 22.0, spec=load_model(preset),
+                                      overrides={"vehicle.x0_m": 20.0})
     off_path = tmp_path / "off.mcap"
-    run_offline(spec, 32.0, out=off_path)
+    run_offline(spec, 22.0, out=off_path)
     off = read_run(off_path)
     m, m_off = pool_metrics(hil), pool_metrics(off)
     assert m["detected"] and 1.8 <= m["detect_range_m"] <= 2.0

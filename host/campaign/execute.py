@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import os
 import queue
 import tempfile
@@ -107,7 +108,11 @@ def run_offline_job(job: Job, log_dir: str | None = None, return_log: bool = Fal
             path = Path(tmp) / f"{job.key}.mcap"
         else:
             path = Path(log_dir) / f"{job.key}.mcap"
-        run_offline(spec, job.duration_s, seed=job.seed, out=path, inline_log=True)
+        made_with = {"auvrig.campaign": {"run_key": job.key, "index": job.index,
+                                         "set": json.dumps(job.values, default=str),
+                                         "scale": json.dumps(job.scales)}}
+        run_offline(spec, job.duration_s, seed=job.seed, out=path, inline_log=True,
+                    metadata=made_with)
         tr = Trace.from_log(read_run(path), job.duration_s)
         out = _scored(job, tr, executor, wall_s=time.perf_counter() - t0,
                       log=None if tmp else str(path))

@@ -11,6 +11,7 @@ from . import (  # noqa: F401
     campaign,
     compass,
     demo,
+    foxglove,
     logs,
     models,
     params,

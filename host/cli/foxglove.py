@@ -1,0 +1,57 @@
+"""``auvrig foxglove``: a Foxglove WebSocket bridge to a live target, and its layout."""
+
+from __future__ import annotations
+
+import time
+
+import click
+
+from .output import Output, json_option
+from .root import cli, zenoh_settings
+
+
+@cli.command("foxglove")
+@click.option("--target", "target_name", default=None,
+              help="Target name [default: the global --target].")
+@click.option("--connect", "endpoint", default=None,
+              help="Zenoh endpoint [default: the global --connect].")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Address the WebSocket server listens on (0.0.0.0: every interface).")
+@click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True,
+              help="WebSocket port (0: any free one).")
+@click.option("--layout", "layout_file", metavar="FILE", default=None,
+              help="Write the shipped Foxglove layout to FILE and exit.")
+@click.option("--duration", "duration_s", type=float, default=None,
+              help="Serve this many seconds, then stop [default: until Ctrl-C].")
+@json_option
+@click.pass_context
+def foxglove_cmd(ctx, target_name, endpoint, host, port, layout_file, duration_s, json_out):
+    """Serve the target live to Foxglove: signals, the vehicle in 3D, events, scope
+    captures, and its tunable parameters in the Parameters panel (sets are atomic,
+    bounds-checked, at a tick edge). Open the printed URL in Foxglove; --layout FILE
+    writes the pool-test layout to import there (Layout > Import from file)."""
+    ui = Output(json_out)
+    if layout_file:
+        from ..layout import write_layout
+
+        ui.result({"layout": str(write_layout(layout_file))}, f"wrote {layout_file}")
+        return
+    from ..bridge import Bridge
+    from ..client import Target
+
+    o = ctx.find_root().obj
+    t = Target(target_name or o["target"], endpoint or o["connect"], o["timeout"],
+               zenoh=zenoh_settings(ctx))
+    with t, Bridge(t, host, port) as b:
+        ui.say(f"foxglove bridge for target '{t.name}' on {b.url}")
+        ui.say(f"  open {b.app_url()} (or Foxglove: Open connection > Foxglove WebSocket > "
+               f"{b.url})")
+        ui.json({"url": b.url, "app_url": b.app_url(), "port": b.port})
+        end = None if duration_s is None else time.monotonic() + duration_s
+        try:
+            while end is None or time.monotonic() < end:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        ui.say(f"bridge stopped: {b.stats['telemetry']} samples, {b.stats['events']} "
+               f"events, {b.stats['sets']} sets ({b.stats['refused']} refused)")

@@ -1,0 +1,1 @@
+"""Foxglove layouts shipped with auvrig (exported JSON; ``auvrig foxglove --layout FILE``)."""

@@ -1,0 +1,285 @@
+"""Foxglove: the live bridge driven by Foxglove's own client library (@foxglove/ws-protocol,
+run with node), the well-known messages checked against @foxglove/schemas' JSON schemas,
+and run logs read by @mcap/core. ``make test`` installs the npm packages from
+tests/node/package-lock.json."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from auvrig.host.layout import build_layout_json, shipped_text
+from auvrig.shared import wellknown as wk
+from auvrig.shared.model import load_model
+from auvrig.shared.runlog import read_run
+from auvrig.target.offline import run_offline
+from conftest import DaemonProcess, free_port, run_cli
+
+NODE_DIR = Path(__file__).parent / "node"
+SCRIPT = NODE_DIR / "foxglove_client.cjs"
+needs_node = pytest.mark.skipif(
+    shutil.which("node") is None or not (NODE_DIR / "node_modules" / "@foxglove").is_dir(),
+    reason="Foxglove's npm client libraries are not installed: run `make test` (or "
+           "`npm ci` in tests/node)")
+
+
+def node(*args: str, timeout: float = 60.0) -> dict:
+    r = subprocess.run(["node", str(SCRIPT), *args], capture_output=True, text=True,
+                       timeout=timeout, cwd=NODE_DIR)
+    report = json.loads(r.stdout.strip().splitlines()[-1])
+    assert r.returncode == 0 and "error" not in report, (report, r.stderr)
+    return report
+
+
+class BridgeProcess:
+    """``auvrig foxglove`` as a subprocess in front of a target."""
+
+    def __init__(self, endpoint: str):
+        self.port = free_port()
+        exe = Path(sys.executable).with_name("auvrig")
+        self.proc = subprocess.Popen([str(exe), "--connect", endpoint, "foxglove", "--port",
+                                      str(self.port)], stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        first = self.proc.stdout.readline()
+        assert "foxglove bridge for target" in first, first
+        self.url = f"ws://127.0.0.1:{self.port}"
+
+    def stop(self) -> str:
+        self.proc.terminate()
+        try:
+            out, _ = self.proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        return out
+
+
+@needs_node
+def test_foxglove_client_watches_and_tunes_a_live_target_through_the_bridge(daemon,
+                                                                            tmp_path):
+    d = daemon()
+    bridge = None
+    try:
+        with d.client() as t:
+            t.load("paper-pool")
+            t.scope_add("look", "u_mps", "manual", pre=10, post=20)
+            t.start(duration_s=0)
+            bridge = BridgeProcess(d.endpoint)
+            # A capture taken while the client watches comes out on /scopes.
+            trigger = threading.Timer(1.0, lambda: t.scope_trigger("look"))
+            trigger.start()
+            plan = {"watch_ms": 2000,
+                    "set": {"name": "mission.turn_fin_deg", "value": 12.0},
+                    "bad": {"name": "mission.turn_fin_deg", "value": 60.0},
+                    "external": {"name": "fin_ctrl.K", "value": 1.7}}
+            proc = subprocess.Popen(["node", str(SCRIPT), "live", bridge.url, json.dumps(plan)],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    cwd=NODE_DIR)
+            line = proc.stdout.readline()
+            assert line.strip() == "EXTERNAL fin_ctrl.K", (line, proc.stderr.read())
+            t.set_params({"fin_ctrl.K": 1.7})  # from elsewhere: the panel must show it
+            out, err = proc.communicate(timeout=60)
+            trigger.join()
+            look = t.scope_get("look")
+            rep = json.loads(out.strip().splitlines()[-1])
+            assert proc.returncode == 0 and "error" not in rep, (rep, err)
+            assert t.get("mission.turn_fin_deg") == 12.0  # what auvrig param get shows
+            # The CLI agrees, and Foxglove's set took effect at a tick of the run.
+            r = run_cli("--connect", d.endpoint, "param", "get", "mission.turn_fin_deg")
+            assert r.returncode == 0 and r.stdout.strip() == "12.0", (r.stdout, r.stderr)
+            # Two more: the bridge follows a new model.
+            t.stop()
+            run = t.logs()[-1]["run"]
+            path = t.pull(run, tmp_path)
+            t.load("fin-control")
+            t.start(duration_s=0)
+            followed = node("watch", bridge.url, "smc_v", "10000")
+    finally:
+        if bridge is not None:
+            bridge.stop()
+    assert rep["protocol"] == "foxglove.sdk.v1"
+    assert "parameters" in rep["capabilities"]
+    topics = {c["topic"]: c for c in rep["channels"]}
+    assert {"/signals", "/tf", "/scene", "/log", "/scopes"} <= set(topics)
+    assert topics["/tf"]["schemaName"] == "foxglove.FrameTransform"
+    # Telemetry at its 20 Hz, on both clients at once; every well-known message valid.
+    assert 30 <= rep["received"]["/signals"] <= 50 and rep["received"]["/tf"] >= 30
+    assert rep["second_client_signals"] >= 30
+    assert rep["scopes"] == [{"scope": "look", "seq": 1, "samples": 30,
+                              "trigger_tick": look.trigger_tick}]
+    assert rep["invalid"] == [], rep["invalid"]
+    assert rep["validated"]["foxglove.FrameTransform"] >= 30
+    assert rep["validated"]["foxglove.SceneUpdate"] >= 1 and rep["validated"]["foxglove.Log"] >= 2
+    sig, tf = rep["first_signals"], rep["first_tf"]
+    assert tf["translation"]["x"] == pytest.approx(sig["y_m"], abs=0.5)  # east
+    assert tf["translation"]["y"] == pytest.approx(sig["x_m"], abs=0.5)  # north
+    # Parameters: the tunable ones, with their values; a set; a refusal that changes nothing.
+    params = rep["parameters"]
+    assert params["fin_ctrl.K"] == 2.0 and "vehicle.m" in params
+    tunable = {r["name"] for r in load_model("paper-pool").param_table() if r["tunable"]}
+    assert set(params) == tunable
+    assert rep["set_reply"] == [{"name": "mission.turn_fin_deg", "type": "float64",
+                                 "value": 12.0}]
+    assert rep["bad_reply"][0]["value"] == 12.0  # unchanged
+    (status,) = rep["bad_status"]
+    assert status["level"] == 2 and "at most 45" in status["message"]
+    assert "nothing changed" in status["message"]
+    assert any(p["name"] == "fin_ctrl.K" and p["value"] == 1.7 for p in rep["external_seen"])
+    assert any("refused" in m for m in rep["logs"])
+    assert rep["reconnected_tick_advance"] > 20  # the target ran on meanwhile
+    assert "smc_v" in followed["schema_signals"] and "x_m" not in followed["schema_signals"]
+    # The run's log recorded the Foxglove set at the tick it took effect on.
+    log = read_run(path)
+    history = log.param_history("mission.turn_fin_deg")
+    assert history[-1][1] == 12.0 and history[-1][0] > 0
+    assert all(v != 60.0 for _, v in history)
+
+
+@needs_node
+def test_the_bridge_follows_a_target_that_restarts(tmp_path):
+    port = free_port()
+    d = DaemonProcess(tmp_path, "--autostart", "fin-control", "--duration", "0", port=port)
+    bridge = None
+    try:
+        d.wait_ready()
+        bridge = BridgeProcess(d.endpoint)
+        node("watch", bridge.url, "fin_meas_rad", "10000")
+        d.stop()
+        d = DaemonProcess(tmp_path, "--autostart", "paper-pool", "--duration", "0", port=port)
+        d.wait_ready()
+        after = node("watch", bridge.url, "range_m", "20000")
+    finally:
+        if bridge is not None:
+            bridge.stop()
+        d.stop()
+    assert after["samples"][-1]["tick"] < 2000  # the new run, from its start
+    assert after["validated"].get("foxglove.FrameTransform", 0) >= 1, after
+    assert after["invalid"] == []
+
+
+@needs_node
+def test_every_log_opens_in_foxglove_with_well_known_channels(daemon, tmp_path):
+    offline = tmp_path / "offline.mcap"
+    run_offline(load_model("paper-pool"), 8.0, out=offline, overrides={"fin_ctrl.K": 1.5},
+                scales={"vehicle.m": 1.1}, seed=3)
+    d = daemon("--autostart", "paper-pool", "--duration", "1.5")
+    with d.client() as t:
+        deadline = time.monotonic() + 15
+        while not t.closed_runs() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        realtime = t.pull(t.closed_runs()[0]["run"], tmp_path)
+    rep = node("logs", str(offline), str(realtime))
+    assert rep["invalid"] == [], rep["invalid"]
+    for f in rep["files"]:
+        assert f["unresolved"] == 0 and f["messages"] > 0
+        assert {"/signals", "/params", "/events", "/timing", "/tf", "/scene", "/log"} <= set(
+            f["topics"]), f["topics"]
+    off, rt = rep["files"]
+    # Offline: logical time from 0, and it says so; real time: wall-clock log times.
+    assert int(off["first_log_time_ns"]) == 0 and "run time" in off["metadata"]["auvrig.time"][
+        "log_time"]
+    assert abs(int(rt["first_log_time_ns"]) / 1e9 - time.time()) < 600
+    assert rt["metadata"]["auvrig.time"]["epoch_ns_at_t0"] == rt["first_log_time_ns"]
+    made = off["metadata"]["auvrig.overrides"]
+    assert json.loads(made["set"]) == {"fin_ctrl.K": 1.5} and made["seed"] == "3"
+    assert json.loads(made["scale"]) == {"vehicle.m": 1.1}
+    # /tf at 50 Hz of a 100 Hz run, /scene once; the project's own reader is unchanged.
+    assert off["topics"]["/tf"] == pytest.approx(off["topics"]["/signals"] / 2, abs=1)
+    assert off["topics"]["/scene"] == 1
+    log = read_run(realtime)  # the project's own reader: run time, as before
+    assert log.t_s[0] == 0.0 and len(log.tick) == rt["topics"]["/signals"]
+
+
+def test_frame_transform_maps_north_east_down_onto_foxglove_east_north_up():
+    tf = wk.frame_transform(5_000_000_123, 10.0, 3.0, 0.0)  # heading north
+    assert tf["timestamp"] == {"sec": 5, "nsec": 123}
+    assert tf["translation"] == {"x": 3.0, "y": 10.0, "z": 0.0}
+    yaw = 2 * math.atan2(tf["rotation"]["z"], tf["rotation"]["w"])
+    assert yaw == pytest.approx(math.pi / 2)  # north is +y in east-north-up
+    east = wk.frame_transform(0, 0.0, 0.0, math.pi / 2)
+    assert 2 * math.atan2(east["rotation"]["z"], east["rotation"]["w"]) == pytest.approx(0.0)
+    for psi in (0.0, 1.0, -2.5, 3.1):
+        fast = json.loads(wk.frame_transform_json(7, 1.5, -2.0, psi))
+        slow = wk.frame_transform(7, 1.5, -2.0, psi)
+        for part in ("translation", "rotation"):
+            assert fast[part] == pytest.approx(slow[part], abs=1e-15)
+        assert {k: v for k, v in fast.items() if k not in ("translation", "rotation")} == {
+            k: v for k, v in slow.items() if k not in ("translation", "rotation")}
+    assert json.loads(wk.frame_transform_json(0, math.nan, 0.0, 0.0))["translation"]["x"] == 0.0
+
+
+def test_the_shipped_layout_is_the_sdk_s_export_and_uses_only_published_topics(tmp_path):
+    assert shipped_text() == build_layout_json()  # regenerate: python -m auvrig.host.layout
+    text = shipped_text()
+    for topic in ("/scene", "/log", "/signals.heading_deg", "/signals.target_heading_deg",
+                  "/signals.fin_cmd_rad", "/signals.fin_rad", "/signals.thruster_v",
+                  "/signals.prop_speed_rps", "/signals.range_m"):
+        assert topic in text
+    json.loads(text)
+    signals = load_model("paper-pool").signal_units
+    for path in (p for p in text.split('"') if p.startswith("/signals.")):
+        assert path.split(".", 1)[1] in signals, path
+    r = run_cli("foxglove", "--layout", str(tmp_path / "layout.json"))
+    assert r.returncode == 0 and (tmp_path / "layout.json").read_text() == text
+
+
+@pytest.fixture(scope="module")
+def bridged(tmp_path_factory):
+    """fin-control running on a real daemon, and a bridge to it in this process."""
+    from auvrig.host.bridge import Bridge
+
+    d = DaemonProcess(tmp_path_factory.mktemp("fx"), "--autostart", "fin-control",
+                      "--duration", "0")
+    try:
+        with d.client() as t:
+            t.wait_alive(20)
+            with d.client() as tb, Bridge(tb, port=0) as b:
+                deadline = time.monotonic() + 10
+                while not b.on_get_parameters(None, []) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                yield t, b
+    finally:
+        d.stop()
+
+
+fx_values = (st.none() | st.booleans() | st.integers(-10**12, 10**12)
+             | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12)
+             | st.lists(st.floats(allow_nan=False), max_size=3)
+             | st.dictionaries(st.text(max_size=3), st.integers(), max_size=2))
+
+
+@settings(max_examples=50, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(sets=st.lists(st.tuples(st.sampled_from(["smc.K", "pid.kp", "select.select",
+                                                 "disturbance.enabled", "command.t0_s",
+                                                 "nope.x", "", "smc"]), fx_values),
+                     min_size=1, max_size=3))
+def test_any_set_from_a_foxglove_client_is_done_whole_or_refused_and_answered(bridged, sets):
+    import foxglove
+
+    t, b = bridged
+    before = {r["name"]: r["value"] for r in t.params()}
+    params = []
+    for name, value in sets:
+        try:
+            params.append(foxglove.Parameter(name, value=value))
+        except Exception:  # noqa: BLE001 (a value the SDK itself cannot carry)
+            return
+    answer = b.on_set_parameters(None, params)  # never raises: always an answer
+    assert isinstance(answer, list)
+    after = {r["name"]: r["value"] for r in t.params()}
+    changed = {k for k in after if after[k] != before[k]}
+    assert changed <= {name for name, _ in sets}  # nothing else moved
+    if changed:  # accepted: every value of the set took effect, as the target coerced it
+        assert all(name in after for name, _ in sets)
+    assert t.status()["state"] == "running"
