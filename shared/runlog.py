@@ -10,7 +10,7 @@ A run log holds, on JSON-schema channels Foxglove opens as they are:
 - ``/timing``: wall-clock figures (task execution time, wake-up latency), kept
   apart so the signal channels of two identical runs are identical;
 - ``/tf``, ``/scene``, ``/log``: Foxglove's well-known ``foxglove.FrameTransform``
-  (world -> vehicle, at most 50 Hz, when ``x_m``, ``y_m`` and ``psi_rad`` are
+  (world -> vehicle, at most 20 Hz, when ``x_m``, ``y_m`` and ``psi_rad`` are
   logged), ``foxglove.SceneUpdate`` (the hull and the pool, once at the start) and
   ``foxglove.Log`` (every event and parameter change), so the 3D, Map and Log
   panels show the run (:mod:`auvrig.shared.wellknown`);
@@ -56,8 +56,9 @@ SCOPES_TOPIC = "/scopes"
 TF_TOPIC = "/tf"
 SCENE_TOPIC = "/scene"
 LOG_TOPIC = "/log"
-#: the highest rate of /tf messages (Hz): smooth in the 3D panel, cheap to write
-POSE_MAX_HZ = 50.0
+#: the highest rate of /tf messages (Hz): the live telemetry rate; a fifth of the writer's
+#: cost per tick that 100 Hz would add
+POSE_MAX_HZ = 20.0
 PROFILE = "auvrig"
 MODEL_ATTACHMENT = "model.toml"
 

@@ -193,8 +193,8 @@ def test_every_log_opens_in_foxglove_with_well_known_channels(daemon, tmp_path):
     made = off["metadata"]["auvrig.overrides"]
     assert json.loads(made["set"]) == {"fin_ctrl.K": 1.5} and made["seed"] == "3"
     assert json.loads(made["scale"]) == {"vehicle.m": 1.1}
-    # /tf at 50 Hz of a 100 Hz run, /scene once; the project's own reader is unchanged.
-    assert off["topics"]["/tf"] == pytest.approx(off["topics"]["/signals"] / 2, abs=1)
+    # /tf at 20 Hz of a 100 Hz run, /scene once; the project's own reader is unchanged.
+    assert off["topics"]["/tf"] == pytest.approx(off["topics"]["/signals"] / 5, abs=1)
     assert off["topics"]["/scene"] == 1
     log = read_run(realtime)  # the project's own reader: run time, as before
     assert log.t_s[0] == 0.0 and len(log.tick) == rt["topics"]["/signals"]
