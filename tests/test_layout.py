@@ -128,3 +128,15 @@ def test_no_module_imports_itself_round_a_cycle():
         if m not in state:
             visit(m, [m])
     assert not cycles, "\n".join(cycles)
+
+
+def test_python_dash_m_auvrig_is_the_command_line(tmp_path):
+    import sys
+
+    # From another folder, so the checkout's own folders on sys.path prove nothing.
+    r = subprocess.run([sys.executable, "-m", "auvrig", "--version"], capture_output=True,
+                       text=True, cwd=tmp_path, timeout=60)
+    assert r.returncode == 0 and r.stdout.startswith("auvrig, version"), r.stderr
+    r = subprocess.run([sys.executable, "-m", "auvrig", "nope"], capture_output=True,
+                       text=True, cwd=tmp_path, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
