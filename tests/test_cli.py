@@ -14,6 +14,21 @@ def test_version_and_help():
     assert r.returncode == 0 and "sim" in r.stdout and "demo" in r.stdout
 
 
+def test_no_help_summary_is_cut_short():
+    from click.testing import CliRunner
+
+    from auvrig.host.cli import cli
+
+    groups = [("", cli)] + [(n, c) for n, c in cli.commands.items() if hasattr(c, "commands")]
+    for name, group in groups:
+        r = CliRunner().invoke(cli, [*([name] if name else []), "--help"], terminal_width=80)
+        listing = r.output.split("Commands:", 1)[1]
+        assert "..." not in listing, (name, listing)
+        for sub in group.commands.values():  # each summary is the first sentence, whole
+            first = sub.get_short_help_str(limit=1_000)
+            assert " ".join(first.split()[-2:]) in " ".join(listing.split()), (name, first)
+
+
 def test_sim_json_summary(tmp_path):
     out = tmp_path / "run.mcap"
     r = run_cli("sim", "paper", "--duration", "20", "--set", "thruster_v.value=0.5",

@@ -26,10 +26,13 @@ from .root import cli, zenoh_settings
 @json_option
 @click.pass_context
 def foxglove_cmd(ctx, target_name, endpoint, host, port, layout_file, duration_s, json_out):
-    """Serve the target live to Foxglove: signals, the vehicle in 3D, events, scope
-    captures, and its tunable parameters in the Parameters panel (sets are atomic,
-    bounds-checked, at a tick edge). Open the printed URL in Foxglove; --layout FILE
-    writes the pool-test layout to import there (Layout > Import from file)."""
+    """Serve the target live to Foxglove, and let it tune the parameters.
+
+    Signals, the vehicle in 3D, events and scope captures go out on a Foxglove
+    WebSocket; the Parameters panel lists the tunable parameters, and a set from it
+    is atomic, bounds-checked and applied at a tick edge. Open the printed URL in
+    Foxglove; --layout FILE writes the pool-test layout to import there (Layout >
+    Import from file)."""
     ui = Output(json_out)
     if layout_file:
         from ..layout import write_layout

@@ -39,7 +39,25 @@ def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict
     return out
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class Group(click.Group):
+    """A command group whose listing gives each command's first sentence whole, wrapped
+    onto more lines when it is long, never cut short with '...'."""
+
+    group_class = type  # subgroups are Groups too
+
+    def format_commands(self, ctx, formatter) -> None:
+        rows = []
+        for name in self.list_commands(ctx):
+            cmd = self.get_command(ctx, name)
+            if cmd is not None and not cmd.hidden:
+                rows.append((name, cmd.get_short_help_str(limit=1_000)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+@click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"],
+                                          "max_content_width": 100})
 @click.version_option(__version__, prog_name="auvrig")
 @click.option("--target", "target_name", default=lambda: os.environ.get("AUVRIG_TARGET", "auv1"),
               show_default="auv1 or $AUVRIG_TARGET", help="Target name.")

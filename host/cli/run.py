@@ -89,7 +89,7 @@ def stop_cmd(t, ui):
 @click.option("--rate", "rate_hz", type=float, default=5.0, show_default=True,
               help="Screen refreshes per second.")
 def watch(t, ui, signals, duration_s, rate_hz):
-    """Show live values of SIGNAL ... (a refreshing table with sparklines)."""
+    """Show live values of the signals named (a refreshing table with sparklines)."""
     from ..watch import Watcher
 
     known = {s["name"] for s in t.signals()}
