@@ -31,7 +31,9 @@ SERVO_OUTPUT_RAW    5    servo1 = thruster_v, servo2 = fin_cmd_rad (PwmMap)
 Parameters: PARAM_REQUEST_LIST, PARAM_REQUEST_READ (by index, or by id with
 index -1), PARAM_SET answered with PARAM_VALUE (index and count always set);
 ids and value encoding as :mod:`auvrig.shared.mavmap` documents. A refused
-set answers with the unchanged value and a STATUSTEXT saying why.
+set answers with the unchanged value and a STATUSTEXT saying why. The last
+parameter is ``ARMING_CHECK``, read-only, 1: the checks every start makes
+(arm is a start: until disarmed) cannot be turned off.
 
 Logs: the closed runs, oldest first, are log ids 1..N. LOG_REQUEST_LIST,
 LOG_ENTRY, LOG_REQUEST_DATA at any offset and count (LOG_DATA of 90 bytes;
@@ -58,6 +60,10 @@ from auvrig.shared.errors import AuvrigError
 from auvrig.shared.mavmap import PwmMap, from_wire, param_ids, to_wire, wire_able
 
 LOG_CHUNK = 90
+#: a read-only parameter, 1 (ArduPilot's "all checks"): a start is always checked (a model
+#: validated whole, drivers that open, a writable log), and a ground station that reads
+#: it does not warn that arming checks are off
+ARMING_CHECK = "ARMING_CHECK"
 FTP_NAK = 129
 FTP_ERR_UNKNOWN_COMMAND = 7
 # Bytes of LOG_DATA sent per pass of the loop, and the pause between passes:
@@ -435,20 +441,28 @@ class MavlinkEndpoint:
         each row with its ``choices``; and their ids."""
         store = self.daemon.store
         if store is None:
-            return [], {}
+            return [{"name": ARMING_CHECK, "value": 1.0, "synthetic": True}], {
+                ARMING_CHECK: ARMING_CHECK}
         values = store.values_now()
         rows = []
         for r in store.table.rows(values):
             choices = store.table.choices(r["name"], values)
             if wire_able(store.table.spec(r["name"]), choices):
                 rows.append({**r, "choices": choices})
-        return rows, param_ids([r["name"] for r in rows])
+        ids = param_ids([r["name"] for r in rows])
+        if ARMING_CHECK not in ids.values():
+            rows.append({"name": ARMING_CHECK, "value": 1.0, "synthetic": True})
+            ids[ARMING_CHECK] = ARMING_CHECK
+        return rows, ids
 
     def _send_param(self, rows, ids, i: int) -> None:
         r = rows[i]
-        spec = self.daemon.store.table.spec(r["name"])
-        self.mav.param_value_send(ids[r["name"]].encode(),
-                                  to_wire(spec, r["value"], r["choices"]),
+        if r.get("synthetic"):
+            value = r["value"]
+        else:
+            spec = self.daemon.store.table.spec(r["name"])
+            value = to_wire(spec, r["value"], r["choices"])
+        self.mav.param_value_send(ids[r["name"]].encode(), value,
                                   self.m.MAV_PARAM_TYPE_REAL32, len(rows), i)
 
     def _param_list(self, msg) -> None:
@@ -477,6 +491,12 @@ class MavlinkEndpoint:
             self._status_text(f"no parameter {_param_id(msg.param_id)}", 4)
             return
         name = rows[i]["name"]
+        if rows[i].get("synthetic"):
+            self._status_text(f"{ARMING_CHECK} is read-only: the start checks (a model "
+                              "validated whole, drivers that open, a writable log) always "
+                              "run", 4)
+            self._send_param(rows, ids, i)
+            return
         spec = self.daemon.store.table.spec(name)
         try:
             value = from_wire(spec, float(msg.param_value), rows[i]["choices"])
@@ -608,8 +628,8 @@ class MavlinkEndpoint:
         cmd = msg.command
         if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:  # arm: start the loaded model; disarm: stop
             try:
-                if msg.param1 >= 0.5:
-                    self.daemon.q_start({})
+                if msg.param1 >= 0.5:  # armed until disarmed, as a vehicle is
+                    self.daemon.q_start({"duration_s": 0})
                 else:
                     self.daemon.q_stop({})
             except AuvrigError as exc:

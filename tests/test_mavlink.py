@@ -46,8 +46,9 @@ def _wire_names(model: str) -> list[str]:
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
 def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
     port = _free_udp_port()
-    d = daemon("--autostart", "fin-control", "--duration", "0",
-               "--mavlink", f"udpout:127.0.0.1:{port}")
+    d = daemon("--mavlink", f"udpout:127.0.0.1:{port}")
+    with d.client() as t:
+        t.load("fin-control")  # loaded, not running: the ground station arms it
     ids = param_ids(_wire_names("fin-control"))
     mp = pexpect.spawn(str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--nowait",
                                        "--cmd=set param_ftp 0"],
@@ -57,7 +58,20 @@ def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
     try:
         # Every parameter the model has a MAVLink form for, with the right count.
         mp.expect(r"Received (\d+) parameters")
-        assert int(mp.match.group(1)) == len(_wire_names("fin-control"))
+        # ... and ARMING_CHECK, read-only: the start checks are always on.
+        assert int(mp.match.group(1)) == len(_wire_names("fin-control")) + 1
+        mp.sendline("param show ARMING_CHECK")
+        mp.expect(r"ARMING_CHECK\s+1\.0")
+        mp.sendline("param set ARMING_CHECK 0")
+        mp.expect("ARMING_CHECK is read-only")
+        # Arm from the ground station: the loaded model starts, until disarmed.
+        mp.sendline("arm throttle")
+        with d.client() as t:
+            deadline = time.monotonic() + 10
+            while t.status()["state"] != "running":
+                assert time.monotonic() < deadline, "arm never started the model"
+                time.sleep(0.1)
+        mp.expect("ARMED")
         # A set is echoed, and the target's Zenoh side sees it at a tick boundary.
         mp.sendline(f"param set {ids['smc.K']} 1.5")
         with d.client() as t:
@@ -100,8 +114,10 @@ def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
         mp.close(force=True)
         mp.logfile_read.close()
     assert mp.exitstatus == 1  # MAVProxy's exit status, whatever happened
-    # It reports no fence breach of a fence there is not (SYS_STATUS health bits).
-    assert "fence breach" not in transcript.read_text()
+    # It reports no fence breach of a fence there is not (SYS_STATUS health bits), and
+    # no arming checks off: they are on (ARMING_CHECK 1).
+    said = transcript.read_text()
+    assert "fence breach" not in said and "Arming checks disabled" not in said
 
 
 # --- a raw client for protocol details --------------------------------------------------
@@ -204,7 +220,7 @@ def test_param_read_by_index_and_by_id_and_bad_sets(gcs):
     ids = param_ids(names)
     g.mav.param_request_read_send(1, 1, b"", 3)
     v = g.recv("PARAM_VALUE", where=lambda m: m.param_index == 3)
-    assert v.param_id == ids[names[3]] and v.param_count == len(names)
+    assert v.param_id == ids[names[3]] and v.param_count == len(names) + 1  # and ARMING_CHECK
     name = "fin_ctrl.K"
     g.mav.param_request_read_send(1, 1, ids[name].encode(), -1)
     v = g.recv("PARAM_VALUE", where=lambda m: m.param_id == ids[name])
