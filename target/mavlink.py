@@ -648,6 +648,9 @@ class MavlinkEndpoint:
             if wanted in STREAM_IDS:
                 self._next[STREAM_IDS[wanted]] = 0.0  # sent at the next pass
                 return m.MAV_RESULT_ACCEPTED
+            if wanted == PROTOCOL_VERSION_ID:
+                self.mav.send(protocol_version_class(m)(200, 200, 200, [0] * 8, [0] * 8))
+                return m.MAV_RESULT_ACCEPTED
             return m.MAV_RESULT_UNSUPPORTED
         if cmd == m.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = STREAM_IDS.get(int(msg.param1))
@@ -663,8 +666,9 @@ class MavlinkEndpoint:
             else:
                 return m.MAV_RESULT_DENIED
             return m.MAV_RESULT_ACCEPTED
-        # REQUEST_PROTOCOL_VERSION among them: pymavlink's dialects have no
-        # PROTOCOL_VERSION message to answer with, so clients take the heartbeat's.
+        if cmd == m.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            self.mav.send(protocol_version_class(m)(200, 200, 200, [0] * 8, [0] * 8))
+            return m.MAV_RESULT_ACCEPTED
         return m.MAV_RESULT_UNSUPPORTED
 
     def _mission_list(self, msg) -> None:
@@ -675,6 +679,60 @@ class MavlinkEndpoint:
     def _timesync(self, msg) -> None:
         if msg.tc1 == 0:  # a request: answer with our time and the sender's
             self.mav.timesync_send(time.monotonic_ns(), msg.ts1)
+
+
+PROTOCOL_VERSION_ID = 300
+
+
+def protocol_version_class(m):
+    """MAVLink's PROTOCOL_VERSION (id 300, minimal.xml), which pymavlink's dialects leave
+    out, as a message class of dialect ``m``: fields in wire order, CRC extra 217 (what
+    pymavlink's own generator computes from the definition; a test checks it).
+    Register it in a decoder's ``mavlink_map`` to read it back."""
+    global _PROTOCOL_VERSION
+    if _PROTOCOL_VERSION is not None:
+        return _PROTOCOL_VERSION
+    import struct
+
+    class ProtocolVersion(m.MAVLink_message):
+        id = PROTOCOL_VERSION_ID
+        msgname = "PROTOCOL_VERSION"
+        fieldnames = ["version", "min_version", "max_version", "spec_version_hash",
+                      "library_version_hash"]
+        ordered_fieldnames = fieldnames
+        fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+        fielddisplays_by_name: dict = {}
+        fieldenums_by_name: dict = {}
+        fieldunits_by_name: dict = {}
+        native_format = bytearray(b"<HHHBB")
+        orders = [0, 1, 2, 3, 4]
+        lengths = [1, 1, 1, 8, 8]
+        array_lengths = [0, 0, 0, 8, 8]
+        crc_extra = 217
+        unpacker = struct.Struct("<HHH8B8B")
+        instance_field = None
+        instance_offset = -1
+
+        def __init__(self, version, min_version, max_version, spec_version_hash,
+                     library_version_hash):
+            m.MAVLink_message.__init__(self, self.id, self.msgname)
+            self._fieldnames = self.fieldnames
+            self._instance_field, self._instance_offset = None, -1
+            self.version, self.min_version, self.max_version = (version, min_version,
+                                                                 max_version)
+            self.spec_version_hash = list(spec_version_hash)
+            self.library_version_hash = list(library_version_hash)
+
+        def pack(self, mav, force_mavlink1=False):
+            return self._pack(mav, self.crc_extra, self.unpacker.pack(
+                self.version, self.min_version, self.max_version, *self.spec_version_hash,
+                *self.library_version_hash), force_mavlink1=force_mavlink1)
+
+    _PROTOCOL_VERSION = ProtocolVersion
+    return ProtocolVersion
+
+
+_PROTOCOL_VERSION = None
 
 
 def _param_id(raw) -> str:

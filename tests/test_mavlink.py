@@ -523,9 +523,18 @@ def test_a_ground_station_connection_sequence_is_answered_in_full(gcs):
     for cap in (m.MAV_PROTOCOL_CAPABILITY_MAVLINK2, m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
                 m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT, m.MAV_PROTOCOL_CAPABILITY_MISSION_INT):
         assert v2.capabilities & cap
-    g.mav.command_long_send(1, 1, m.MAV_CMD_REQUEST_PROTOCOL_VERSION, 0, 1, 0, 0, 0, 0, 0, 0)
-    assert ack(m.MAV_CMD_REQUEST_PROTOCOL_VERSION) in (m.MAV_RESULT_ACCEPTED,
-                                                       m.MAV_RESULT_UNSUPPORTED)
+    # PROTOCOL_VERSION (not in pymavlink's dialects): MAVLink 2 only, decoded by pymavlink
+    # with the message registered, its CRC extra checked against the generator below.
+    from auvrig.target.mavlink import protocol_version_class
+
+    m.mavlink_map[300] = protocol_version_class(m)
+    for cmd, p1 in ((m.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1), (m.MAV_CMD_REQUEST_MESSAGE, 300)):
+        g.mav.command_long_send(1, 1, cmd, 0, p1, 0, 0, 0, 0, 0, 0)
+        got = g.gather(1.0)  # the message, then the acknowledgement
+        acks = [x.result for x in got if x.get_type() == "COMMAND_ACK" and x.command == cmd]
+        pvs = [x for x in got if x.get_type() == "PROTOCOL_VERSION"]
+        assert acks == [m.MAV_RESULT_ACCEPTED] and len(pvs) == 1, got
+        assert (pvs[0].version, pvs[0].min_version, pvs[0].max_version) == (200, 200, 200)
     for mission_type in (m.MAV_MISSION_TYPE_MISSION, m.MAV_MISSION_TYPE_FENCE,
                          m.MAV_MISSION_TYPE_RALLY):
         g.mav.mission_request_list_send(1, 1, mission_type)
@@ -595,3 +604,32 @@ def test_a_sent_heading_is_always_in_its_field_range(psi_deg):
         assert 0 <= h < 360 * per_deg
         err = (h / per_deg - psi_deg + 180.0) % 360.0 - 180.0
         assert abs(err) <= 0.5 / per_deg + 1e-9
+
+
+PROTOCOL_VERSION_XML = """<?xml version="1.0"?>
+<mavlink><version>3</version><messages>
+  <message id="300" name="PROTOCOL_VERSION">
+    <description>Version and capability of protocol version (MAVLink's minimal.xml).</description>
+    <field type="uint16_t" name="version">MAVLink version * 100</field>
+    <field type="uint16_t" name="min_version">Minimum MAVLink version supported</field>
+    <field type="uint16_t" name="max_version">Maximum MAVLink version supported</field>
+    <field type="uint8_t[8]" name="spec_version_hash">First 8 bytes of the git hash</field>
+    <field type="uint8_t[8]" name="library_version_hash">First 8 bytes of the git hash</field>
+  </message>
+</messages></mavlink>
+"""
+
+
+def test_protocol_version_is_the_message_pymavlink_s_generator_makes(tmp_path):
+    from pymavlink.dialects.v20 import common
+    from pymavlink.generator import mavparse
+
+    from auvrig.target.mavlink import protocol_version_class
+
+    xml = tmp_path / "pv.xml"
+    xml.write_text(PROTOCOL_VERSION_XML)
+    (msg,) = mavparse.MAVXML(str(xml), mavparse.PROTOCOL_2_0).message
+    cls = protocol_version_class(common)
+    assert (cls.id, cls.crc_extra) == (msg.id, msg.crc_extra)
+    assert cls.ordered_fieldnames == [f.name for f in msg.ordered_fields]
+    assert cls.unpacker.size == msg.wire_length
