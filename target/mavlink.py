@@ -689,9 +689,8 @@ def protocol_version_class(m):
     out, as a message class of dialect ``m``: fields in wire order, CRC extra 217 (what
     pymavlink's own generator computes from the definition; a test checks it).
     Register it in a decoder's ``mavlink_map`` to read it back."""
-    global _PROTOCOL_VERSION
-    if _PROTOCOL_VERSION is not None:
-        return _PROTOCOL_VERSION
+    if m.__name__ in _PROTOCOL_VERSION:
+        return _PROTOCOL_VERSION[m.__name__]
     import struct
 
     class ProtocolVersion(m.MAVLink_message):
@@ -728,11 +727,11 @@ def protocol_version_class(m):
                 self.version, self.min_version, self.max_version, *self.spec_version_hash,
                 *self.library_version_hash), force_mavlink1=force_mavlink1)
 
-    _PROTOCOL_VERSION = ProtocolVersion
+    _PROTOCOL_VERSION[m.__name__] = ProtocolVersion
     return ProtocolVersion
 
 
-_PROTOCOL_VERSION = None
+_PROTOCOL_VERSION: dict[str, type] = {}
 
 
 def _param_id(raw) -> str:
