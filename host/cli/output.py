@@ -1,4 +1,4 @@
-"""The command line's one output layer: human text, aligned tables and ``--json``.
+"""The command line's one output layer: human text, tables (drawn by rich) and ``--json``.
 
 Every command that produces a result takes ``--json FILE`` (``-``: standard
 output). With ``--json -`` standard output carries the JSON alone, so the
@@ -66,21 +66,35 @@ class Output:
 
     def table(self, rows: Sequence[Sequence[Any]], header: Sequence[str] | None = None,
               right: Sequence[int] = ()) -> None:
-        """Aligned columns (``right``: the indices aligned right); left out under JSON.
-        The last column is free text and is not padded."""
-        if self.json_on_stdout:
+        """Aligned columns, drawn by rich (``right``: the indices aligned right); left out
+        under JSON. On a terminal the last column (free text) wraps at its width; into a
+        pipe or a file every row stays one line, for grep and scripts."""
+        if self.json_on_stdout or (not rows and not header):
             return
+        import io
+        import shutil
+        import sys
+
+        from rich.console import Console
+        from rich.table import Table
+        from rich.text import Text
+
         cells = [[_cell(v) for v in r] for r in rows]
-        if header:
-            cells.insert(0, list(header))
-        if not cells:
-            return
-        n = max(len(r) for r in cells)
-        widths = [max((len(r[i]) for r in cells if i < len(r)), default=0) for i in range(n)]
+        n = max([len(r) for r in cells] + [len(header or ())])
+        t = Table(box=None, show_edge=False, pad_edge=False, padding=(0, 2, 0, 0),
+                  show_header=bool(header), header_style="")
+        for i in range(n):
+            t.add_column(header[i] if header and i < len(header) else "",
+                         justify="right" if i in right else "left", no_wrap=i < n - 1,
+                         overflow="fold")
         for r in cells:
-            parts = [(c.rjust(widths[i]) if i in right else c.ljust(widths[i]))
-                     if i < len(r) - 1 else c for i, c in enumerate(r)]
-            click.echo("  ".join(parts).rstrip())
+            t.add_row(*(Text(c) for c in r), *([""] * (n - len(r))))
+        tty = sys.stdout.isatty()
+        buf = io.StringIO()
+        Console(file=buf, width=shutil.get_terminal_size().columns if tty else 100_000,
+                color_system=None, highlight=False, emoji=False).print(t)
+        for line in buf.getvalue().splitlines():
+            click.echo(line.rstrip())
 
     def json(self, data: Any) -> None:
         emit_json(self.json_dest, data)
