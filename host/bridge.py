@@ -205,9 +205,10 @@ class Bridge:
         now = time.time_ns()
         self.stats["telemetry"] += 1
         ch = self._channels.get("/signals")
-        if ch is not None:
-            ch.log(codec.encode({"tick": msg.get("tick"), "t_s": msg.get("t_s"), **sig}),
-                   log_time=now)
+        with contextlib.suppress(Exception):  # re-advertised meanwhile: the next one goes
+            if ch is not None:
+                ch.log(codec.encode({"tick": msg.get("tick"), "t_s": msg.get("t_s"), **sig}),
+                       log_time=now)
         try:
             x, y, psi = (float(sig[s]) for s in wk.POSE_SIGNALS)
         except (KeyError, TypeError, ValueError):
