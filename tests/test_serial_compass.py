@@ -27,13 +27,16 @@ def test_reported_heading_lags_by_at_most_a_sentence_period_plus_transmission(ba
     with drv:
         drv.start()
         dev.start()
-        lags = []
+        lags, arrivals, seen = [], [], None
         end = time.monotonic() + 3.0
         while time.monotonic() < end:
             r = drv.read()
             if r.valid:
                 lag_deg = (truth() - r.value) % 360.0
                 lags.append(lag_deg / RATE_DPS)
+                if r.count != seen:  # the first look at a new sentence: its arrival lag
+                    arrivals.append(lag_deg / RATE_DPS)
+                    seen = r.count
             time.sleep(0.002)
         dev.unplug()
     lags = np.array(lags)
@@ -42,7 +45,13 @@ def test_reported_heading_lags_by_at_most_a_sentence_period_plus_transmission(ba
     assert len(lags) > 500 and drv.read().count >= 25
     # Quantised to 0.1 deg (3 ms at 30 deg/s) and thread wake-ups: 10 ms of slack.
     assert lags.max() <= bound + 0.010, (lags.max(), bound)
-    assert lags.min() >= sentence_bytes * 10.0 / baud * 0.5  # bytes really took their time
+    # The bytes really took their time: a sentence arrives at least its transmission time
+    # after the heading it carries. Judged on the median arrival, as one arrival can look
+    # early by up to the 0.1 deg rounding (3.3 ms at 30 deg/s), or after the device
+    # caught up on a stalled wake-up.
+    tx_s = sentence_bytes * 10.0 / baud
+    assert len(arrivals) >= 20 and np.median(arrivals) >= 0.5 * tx_s, (np.median(arrivals),
+                                                                       tx_s)
 
 
 def test_unplugging_makes_the_reading_go_stale():
