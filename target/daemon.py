@@ -291,7 +291,10 @@ class Run:
                        trace=traceback.format_exc(limit=3))
         finally:
             loop.drop_pending()  # sets that never took effect are refused, not waited for
-            self.take_captures(final=True)
+            try:
+                self.take_captures(final=True)
+            except Exception as exc:  # noqa: BLE001 (the log must still be closed below)
+                self._note(f"scope captures of run {self.run_id} not all kept: {exc}")
             if self.io is not None:
                 with contextlib.suppress(Exception):
                     self.io.stop()  # outputs to their safe values
