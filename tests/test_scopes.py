@@ -170,6 +170,9 @@ trigger = "t_s rising 0.5"
 pre = 20
 post = 30
 """, "ramp-scope.toml")
+    (tmp_path / "ramp-scope.toml").write_text(spec.source_text)
+    r = run_cli("sim", str(tmp_path / "ramp-scope.toml"), "--out", str(tmp_path / "c.mcap"))
+    assert r.returncode == 0 and "scope half #1: 't_s rising 0.5' at tick 50" in r.stdout
     res = run_offline(spec, out=tmp_path / "r.mcap")
     log = read_run(tmp_path / "r.mcap")
     (live,), (logged,) = res.captures, log.captures

@@ -49,6 +49,15 @@ def sim(model, duration, sets, scales, seed, out, plot, json_out):
                f"({result.duration_s:g} s) in {result.wall_s:.2f} s, "
                f"{result.real_time_factor:.0f}x real time"
                + (f"; log {out}" if out else ""))
+    if result.captures:  # the model's [[scope]]s: what they caught, in the log's /scopes
+        summary["captures"] = [c.header() for c in result.captures]
+        for c in result.captures[:5]:
+            ui.say(f"  scope {c.scope} #{c.seq}: '{c.trigger}' at tick {c.trigger_tick} "
+                   f"(t = {c.trigger_t_s:.3f} s), {len(c.ticks)} samples"
+                   + (f", {c.missing_pre} before it missing" if c.missing_pre else ""))
+        if len(result.captures) > 5:
+            ui.say(f"  ... {len(result.captures) - 5} more captures"
+                   + (" (auvrig scope get NAME --log FILE)" if out else ""))
     ui.json(summary)
 
 
