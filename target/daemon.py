@@ -425,13 +425,14 @@ class Daemon:
         for topic, fn in (("q/logs/read", self.read_log), ("q/scopes/get", self.q_scopes_get)):
             self.queryables.append(s.declare_queryable(T.key(cfg.name, topic),
                                                        self._serve(topic, fn, blob=True)))
-        self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
         if cfg.mavlink.get("url"):
             from .mavlink import MavlinkConfig, MavlinkEndpoint, check_security
 
             check_security(MavlinkConfig.from_dict(cfg.mavlink), cfg.zenoh)
             self.mavlink = MavlinkEndpoint(self, cfg.mavlink)
             self.mavlink.start()
+        # Last: a host that sees the token finds every endpoint up (MAVLink's socket too).
+        self.token = s.liveliness().declare_token(T.key(cfg.name, "alive"))
 
     def serve_forever(self) -> None:
         """Open, then run until SIGINT or SIGTERM; stop the run and close cleanly."""

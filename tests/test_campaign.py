@@ -22,6 +22,7 @@ from auvrig.host.campaign.execute import (
 )
 from auvrig.host.campaign.metrics import MetricSpec, Trace
 from auvrig.host.campaign.runner import run_campaign
+from auvrig.shared.errors import AuvrigError
 from conftest import run_cli
 
 SMALL = """
@@ -139,13 +140,10 @@ def test_batch_path_runs_one_batch_per_value_of_a_design_parameter(tmp_path):
 
 
 def test_dask_local_cluster_gives_the_same_metrics(local_reference, tmp_path):
-    distributed = pytest.importorskip("distributed")
+    pytest.importorskip("distributed")
     camp, ref = local_reference
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  scheduler_port=0) as cluster:
-        out = run_campaign(camp, DaskExecutor(cluster.scheduler_address), tmp_path / "out",
-                           progress=False)
+    # --dask local:2: a LocalCluster of two worker processes, its workers checked first.
+    out = run_campaign(camp, DaskExecutor("local:2"), tmp_path / "out", progress=False)
     assert {r["executor"] for r in out.rows} == {"dask"}
     _close(_metrics(ref), _metrics(out), EXACT)
     for r in out.rows:  # logs came back from the workers
@@ -457,3 +455,31 @@ def test_set_overrides_and_check_list_on_the_command_line(tmp_path):
     assert r.stdout.splitlines()[1].split()[:3] == ["RUN", "SCENARIO", "SEED"]
     r = run_cli("campaign", "check", str(path), "--set", "smc.K=-1")
     assert r.returncode == 1 and "--set smc.K" in r.stderr and r.stderr.count("\n") == 1
+
+
+
+class _Workers:
+    """What ``Client.run`` answers: each worker's auvrig version (None: not installed).
+    A real cluster of workers with the project is the local:2 test above."""
+
+    def __init__(self, found):
+        self.found = found
+
+    def run(self, fn):
+        return self.found
+
+
+def test_dask_workers_without_the_project_or_at_another_version_are_one_clear_error():
+    import importlib.metadata
+
+    here = importlib.metadata.version("auvrig")
+    with pytest.raises(AuvrigError, match=r"1 of 2 Dask workers lack auvrig \(tcp://b\): "
+                                          r"start them in this environment \(dask worker"):
+        DaskExecutor.check_workers(_Workers({"tcp://a": here, "tcp://b": None}))
+    with pytest.raises(AuvrigError, match=r"Dask workers run auvrig 0\.0\.1, this host"):
+        DaskExecutor.check_workers(_Workers({"tcp://a": "0.0.1"}))
+    with pytest.raises(AuvrigError, match="no workers"):
+        DaskExecutor.check_workers(_Workers({}))
+    DaskExecutor.check_workers(_Workers({"tcp://a": here}))
+    with pytest.raises(AuvrigError, match="local:N with N from 1 to 256"):
+        DaskExecutor("local:x")

@@ -167,25 +167,81 @@ class LocalExecutor:
 
 
 class DaskExecutor:
-    """Offline runs on a Dask distributed cluster at ``address`` (``tcp://host:8786``)."""
+    """Offline runs on a Dask distributed cluster at ``address`` (``tcp://host:8786``),
+    or on a cluster of this machine's own: ``local`` (one worker process per core) or
+    ``local:N`` (N worker processes, one thread each)."""
 
     name = "dask"
 
     def __init__(self, address: str):
         self.address = address
+        self.local_workers: int | None = None
+        if address == "local" or address.startswith("local:"):
+            n = address.partition(":")[2]
+            if n and (not n.isdigit() or not 1 <= int(n) <= 256):
+                raise AuvrigError(f"--dask {address}: local:N with N from 1 to 256")
+            self.local_workers = int(n) if n else (os.cpu_count() or 1)
 
-    def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
+    def _connect(self):
+        from distributed import Client, LocalCluster
+
+        cluster = None
+        if self.local_workers is not None:
+            cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1,
+                                   processes=True, host="127.0.0.1", dashboard_address=None,
+                                   scheduler_port=0)
+            return Client(cluster), cluster
         try:
-            from distributed import Client, as_completed
-        except ImportError:
-            raise AuvrigError("--dask needs the 'distributed' package "
-                              "(pip install 'auvrig[dask]')") from None
-        try:
-            client = Client(self.address, timeout="10s")
+            return Client(self.address, timeout="10s"), None
         except (OSError, TimeoutError) as exc:
             raise AuvrigError(f"cannot reach the Dask scheduler at {self.address}: "
                               f"{exc}") from None
+
+    @staticmethod
+    def check_workers(client) -> None:
+        """Every worker has the project, at this host's version: else one clear error
+        (not a pickling traceback at the first run)."""
+        import importlib.metadata
+
+        def worker_auvrig() -> str | None:
+            # A local function: cloudpickle sends it by value, so it runs on a worker
+            # that lacks the project too.
+            import importlib.metadata
+            import importlib.util
+
+            try:  # a missing parent package raises rather than answering None
+                if importlib.util.find_spec("auvrig.host.campaign") is None:
+                    return None
+            except ImportError:
+                return None
+            try:
+                return importlib.metadata.version("auvrig")
+            except importlib.metadata.PackageNotFoundError:
+                return "unknown"
+
+        found = client.run(worker_auvrig)
+        if not found:
+            raise AuvrigError("the Dask cluster has no workers")
+        here = importlib.metadata.version("auvrig")
+        missing = sorted(w for w, v in found.items() if v is None)
+        if missing:
+            raise AuvrigError(f"{len(missing)} of {len(found)} Dask workers lack auvrig "
+                              f"({', '.join(missing[:3])}): start them in this environment "
+                              "(dask worker SCHEDULER) or from the project's Docker image")
+        other = sorted({v for v in found.values() if v not in (here, "unknown")})
+        if other:
+            raise AuvrigError(f"Dask workers run auvrig {', '.join(other)}, this host "
+                              f"{here}: install the same version on both")
+
+    def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
         try:
+            from distributed import as_completed
+        except ImportError:
+            raise AuvrigError("--dask needs the 'distributed' package "
+                              "(pip install 'auvrig[dask]')") from None
+        client, cluster = self._connect()
+        try:
+            self.check_workers(client)
             futures = [client.submit(run_offline_job, job, None, True, "dask", pure=False,
                                      key=f"auvrig-run-{job.key}-{job.index}") for job in jobs]
             try:
@@ -202,6 +258,8 @@ class DaskExecutor:
                 raise
         finally:
             client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 class LiveExecutor:

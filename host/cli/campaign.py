@@ -41,7 +41,8 @@ def _overrides(sets) -> dict[str, str]:
 @click.option("--workers", type=int, default=1, show_default=True,
               help="Local worker processes (1: in this process).")
 @click.option("--dask", "dask_address", metavar="ADDRESS",
-              help="Run on a Dask cluster, e.g. tcp://scheduler:8786.")
+              help="Run on a Dask cluster, e.g. tcp://scheduler:8786; 'local' or 'local:N' "
+                   "starts one on this machine (N worker processes).")
 @click.option("--target", "targets", multiple=True, metavar="NAME",
               help="Run on this live target over Zenoh (repeatable; runs spread over them; "
                    "--connect names the endpoint).")
