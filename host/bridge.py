@@ -231,8 +231,6 @@ class Bridge:
             return
         if kind == "scope_capture":
             self._publish_capture(detail)
-        if kind in ("start", "stop"):  # a new run: its parameters as they now are
-            self._model_key = None
         self._channels["/log"].log(wk.encode(wk.event_line(now, kind, detail,
                                                            ev.get("tick"))), log_time=now)
 

@@ -113,14 +113,12 @@ def capture_from_record(data: bytes) -> Capture:
     """Inverse of :func:`capture_record` (ScopeError if it is not a capture)."""
     try:
         msg = json.loads(data)
-        sigs = msg["signals"]
         values = np.array([[np.nan if v is None else v for v in msg["values"][s]]
-                           for s in sigs], dtype=float).T.reshape(len(msg["ticks"]), len(sigs))
-        head = {**msg, "samples": len(msg["ticks"])}
-        raw = np.array(msg["ticks"], dtype="<i8").tobytes() + values.astype("<f8").tobytes()
+                           for s in msg["signals"]], dtype=float).T
+        ticks = msg["ticks"]
     except (KeyError, TypeError, ValueError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ScopeError(f"malformed capture message ({type(exc).__name__})") from None
-    return Capture.from_bytes(head, raw)
+    return Capture.from_arrays(msg, ticks, values)
 
 
 def _num(v) -> str:
@@ -259,7 +257,7 @@ class RunLogWriter:
 
     def capture(self, c: Capture) -> None:
         """Log a scope capture, timed at its trigger tick."""
-        self.capture_bytes(round(c.trigger_t_s * 1e9), capture_record(c))
+        self.capture_bytes(c.trigger_t_ns, capture_record(c))
 
     def capture_bytes(self, t_ns: int, data: bytes) -> None:
         """Log a capture already encoded by :func:`capture_record`."""
@@ -417,8 +415,7 @@ def write_capture_log(c: Capture, path: str | Path) -> Path:
                            "trigger_tick": c.trigger_tick},
             "auvrig.model": {"rate_hz": c.rate_hz}}
     w = RunLogWriter(path, list(c.signals), {}, "", meta)
-    t_ns = np.round(c.ticks * (1_000_000_000 / c.rate_hz)).astype(np.int64)
-    for k, t, row in zip(c.ticks.tolist(), t_ns.tolist(), c.values.tolist(), strict=True):
+    for k, t, row in zip(c.ticks.tolist(), c.t_ns.tolist(), c.values.tolist(), strict=True):
         w.signals(k, t, row)
     w.capture(c)
     w.close()

@@ -253,13 +253,23 @@ class Capture:
         return self.pre - self.missing_pre
 
     @property
+    def trigger_t_ns(self) -> int:
+        """Run time of the trigger sample (ns), as the run's clock times its tick."""
+        return round(self.trigger_tick * 1_000_000_000 / self.rate_hz)
+
+    @property
     def trigger_t_s(self) -> float:
-        return round(self.trigger_tick * 1_000_000_000 / self.rate_hz) * 1e-9
+        return self.trigger_t_ns * 1e-9
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        """Run time of each sample (ns, int64), as the run's clock times its tick."""
+        return np.round(self.ticks * (1_000_000_000 / self.rate_hz)).astype(np.int64)
 
     @property
     def t_s(self) -> np.ndarray:
         """Run time of each sample (s), as the run's log times it."""
-        return np.round(self.ticks * (1_000_000_000 / self.rate_hz)) * 1e-9
+        return self.t_ns * 1e-9
 
     def signal(self, name: str) -> np.ndarray:
         try:
@@ -289,13 +299,28 @@ class Capture:
         """Inverse of :meth:`to_bytes`; ScopeError when the sizes do not agree."""
         try:
             n, m = int(head["samples"]), len(head["signals"])
-            if n < 0 or len(data) != 8 * n * (m + 1):
-                raise ScopeError(f"capture of {n} samples x {m} signals but {len(data)} bytes")
-            ticks = np.frombuffer(data, "<i8", n).astype(np.int64)
-            values = np.frombuffer(data, "<f8", n * m, offset=8 * n).reshape(n, m)
-            return cls(scope=str(head["scope"]), seq=int(head["seq"]),
-                       signals=tuple(head["signals"]), ticks=ticks, values=values.copy(),
-                       trigger=str(head["trigger"]), trigger_tick=int(head["trigger_tick"]),
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ScopeError(f"malformed capture ({type(exc).__name__}: {exc})") from None
+        if n < 0 or len(data) != 8 * n * (m + 1):
+            raise ScopeError(f"capture of {n} samples x {m} signals but {len(data)} bytes")
+        ticks = np.frombuffer(data, "<i8", n).astype(np.int64)
+        values = np.frombuffer(data, "<f8", n * m, offset=8 * n).reshape(n, m).copy()
+        return cls.from_arrays(head, ticks, values)
+
+    @classmethod
+    def from_arrays(cls, head: dict[str, Any], ticks, values) -> Capture:
+        """A capture from its header (as :meth:`header` writes it) and its samples:
+        ``ticks`` (n,) and ``values`` (n, signals); ScopeError if they do not fit."""
+        try:
+            signals = tuple(head["signals"])
+            ticks = np.asarray(ticks, dtype=np.int64)
+            values = np.asarray(values, dtype=float)
+            if ticks.ndim != 1 or values.shape != (len(ticks), len(signals)):
+                raise ValueError(f"{values.shape} values for {len(ticks)} ticks x "
+                                 f"{len(signals)} signals")
+            return cls(scope=str(head["scope"]), seq=int(head["seq"]), signals=signals,
+                       ticks=ticks, values=values, trigger=str(head["trigger"]),
+                       trigger_tick=int(head["trigger_tick"]),
                        rate_hz=float(head["rate_hz"]), pre=int(head["pre"]),
                        post=int(head["post"]), decimate=int(head["decimate"]),
                        missing_pre=int(head["missing_pre"]), run=head.get("run"),

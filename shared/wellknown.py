@@ -40,10 +40,6 @@ def schema(name: str) -> bytes:
     return resources.files("auvrig.shared.foxglove_schemas").joinpath(_FILES[name]).read_bytes()
 
 
-def schema_dict(name: str) -> dict[str, Any]:
-    return json.loads(schema(name))
-
-
 def stamp(t_ns: int) -> dict[str, int]:
     """A foxglove time from nanoseconds."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)

@@ -187,7 +187,8 @@ class Run:
         self.log_path = Path(cfg.log_dir) / f"{self.run_id}.mcap"
         self.manifest_path = self.log_path.with_suffix(".json")
         self.started = datetime.now(UTC).isoformat(timespec="milliseconds")
-        running = spec.with_params(store.values_now())
+        values_now = store.values_now()
+        running = spec.with_params(values_now)
         self.io = None
         log_signals = list(spec.log_signals)
         #: signals this target has values of (None: all; real hardware: not the plant's)
@@ -204,8 +205,7 @@ class Run:
             self.io.open()
         else:
             self.engine = Engine(running, seed=seed)
-        changed = {k: v for k, v in store.values_now().items()
-                   if spec.parameters.defaults.get(k) != v}
+        changed = {k: v for k, v in values_now.items() if spec.parameters.defaults.get(k) != v}
         meta = {
             "auvrig.overrides": {"set": json.dumps(changed, default=str), "seed": seed,
                                  "duration_s": self.duration_s},
@@ -503,7 +503,7 @@ class Daemon:
 
     def publish_capture(self, c) -> None:
         """A scope capture was copied out: say so on the events topic."""
-        self.publish_event(c.trigger_tick, round(c.trigger_t_s * 1e9), "scope_capture",
+        self.publish_event(c.trigger_tick, c.trigger_t_ns, "scope_capture",
                            {"scope": c.scope, "seq": c.seq, "samples": len(c.ticks),
                             "missing_pre": c.missing_pre})
 

@@ -206,7 +206,7 @@ class LogProcess:
 
     def capture(self, c) -> None:
         """Log a scope capture (any thread but the loop's; thread-safe)."""
-        data = round(c.trigger_t_s * 1e9).to_bytes(8, "little", signed=True) + capture_record(c)
+        data = c.trigger_t_ns.to_bytes(8, "little", signed=True) + capture_record(c)
         with self._side_lock:
             if self.closed:
                 raise LogError(f"the log {self.path.name} is closed")

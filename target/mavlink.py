@@ -64,6 +64,7 @@ LOG_CHUNK = 90
 #: validated whole, drivers that open, a writable log), and a ground station that reads
 #: it does not warn that arming checks are off
 ARMING_CHECK = "ARMING_CHECK"
+ARMING_ROW = {"name": ARMING_CHECK, "value": 1.0, "synthetic": True}
 FTP_NAK = 129
 FTP_ERR_UNKNOWN_COMMAND = 7
 # Bytes of LOG_DATA sent per pass of the loop, and the pause between passes:
@@ -441,8 +442,7 @@ class MavlinkEndpoint:
         each row with its ``choices``; and their ids."""
         store = self.daemon.store
         if store is None:
-            return [{"name": ARMING_CHECK, "value": 1.0, "synthetic": True}], {
-                ARMING_CHECK: ARMING_CHECK}
+            return [ARMING_ROW], {ARMING_CHECK: ARMING_CHECK}
         values = store.values_now()
         rows = []
         for r in store.table.rows(values):
@@ -451,7 +451,7 @@ class MavlinkEndpoint:
                 rows.append({**r, "choices": choices})
         ids = param_ids([r["name"] for r in rows])
         if ARMING_CHECK not in ids.values():
-            rows.append({"name": ARMING_CHECK, "value": 1.0, "synthetic": True})
+            rows.append(ARMING_ROW)
             ids[ARMING_CHECK] = ARMING_CHECK
         return rows, ids
 

@@ -121,6 +121,20 @@ def daemon(tmp_path):
         d.stop()
 
 
+@pytest.fixture(scope="module")
+def live_target(tmp_path_factory):
+    """fin-control running until stopped on a real daemon (one per test module): a
+    client of it."""
+    d = DaemonProcess(tmp_path_factory.mktemp("live"), "--autostart", "fin-control",
+                      "--duration", "0")
+    try:
+        with d.client() as t:
+            t.wait_alive(20)
+            yield t
+    finally:
+        d.stop()
+
+
 def pytest_addoption(parser):
     parser.addoption("--hardware", action="store_true",
                      help="also run tests that need real hardware attached")

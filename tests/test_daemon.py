@@ -281,18 +281,6 @@ json_values = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
                         st.text(max_size=6), st.lists(st.integers(), max_size=2))
 
 
-@pytest.fixture(scope="module")
-def live_target(tmp_path_factory):
-    d = DaemonProcess(tmp_path_factory.mktemp("fuzz"), "--autostart", "fin-control",
-                      "--duration", "0")
-    try:
-        with d.client() as t:
-            t.wait_alive(20)
-            yield t
-    finally:
-        d.stop()
-
-
 @settings(max_examples=60, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(values=st.dictionaries(st.sampled_from(PARAM_NAMES), json_values, max_size=4))

@@ -234,22 +234,17 @@ def test_the_shipped_layout_is_the_sdk_s_export_and_uses_only_published_topics(t
 
 
 @pytest.fixture(scope="module")
-def bridged(tmp_path_factory):
+def bridged(live_target):
     """fin-control running on a real daemon, and a bridge to it in this process."""
     from auvrig.host.bridge import Bridge
+    from auvrig.host.client import Target
 
-    d = DaemonProcess(tmp_path_factory.mktemp("fx"), "--autostart", "fin-control",
-                      "--duration", "0")
-    try:
-        with d.client() as t:
-            t.wait_alive(20)
-            with d.client() as tb, Bridge(tb, port=0) as b:
-                deadline = time.monotonic() + 10
-                while not b.on_get_parameters(None, []) and time.monotonic() < deadline:
-                    time.sleep(0.05)
-                yield t, b
-    finally:
-        d.stop()
+    t = live_target
+    with Target(t.name, t.endpoints) as tb, Bridge(tb, port=0) as b:
+        deadline = time.monotonic() + 10
+        while not b.on_get_parameters(None, []) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        yield t, b
 
 
 fx_values = (st.none() | st.booleans() | st.integers(-10**12, 10**12)

@@ -7,7 +7,7 @@ import time
 import click
 
 from .output import Output, json_option
-from .root import cli, zenoh_settings
+from .root import cli, target_client
 
 
 @cli.command("foxglove")
@@ -40,12 +40,8 @@ def foxglove_cmd(ctx, target_name, endpoint, host, port, layout_file, duration_s
         ui.result({"layout": str(write_layout(layout_file))}, f"wrote {layout_file}")
         return
     from ..bridge import Bridge
-    from ..client import Target
 
-    o = ctx.find_root().obj
-    t = Target(target_name or o["target"], endpoint or o["connect"], o["timeout"],
-               zenoh=zenoh_settings(ctx))
-    with t, Bridge(t, host, port) as b:
+    with target_client(ctx, target_name, endpoint) as t, Bridge(t, host, port) as b:
         ui.say(f"foxglove bridge for target '{t.name}' on {b.url}")
         ui.say(f"  open {b.app_url()} (or Foxglove: Open connection > Foxglove WebSocket > "
                f"{b.url})")

@@ -111,11 +111,14 @@ def target_command(group, name: str | None = None, **kw):
     return wrap
 
 
-def target_client(ctx):
+def target_client(ctx, name: str | None = None, endpoint: str | None = None):
+    """A client of the target the global options name (``name``/``endpoint``: a
+    command's own options instead)."""
     from ..client import Target
 
     o = ctx.find_root().obj
-    return Target(o["target"], o["connect"], o["timeout"], zenoh=zenoh_settings(ctx))
+    return Target(name or o["target"], endpoint or o["connect"], o["timeout"],
+                  zenoh=zenoh_settings(ctx))
 
 
 def main(argv: list[str] | None = None) -> int:
