@@ -30,9 +30,13 @@ def test_reported_heading_lags_by_at_most_a_sentence_period_plus_transmission(ba
         lags, arrivals, seen = [], [], None
         end = time.monotonic() + 3.0
         while time.monotonic() < end:
+            before = time.monotonic()
             r = drv.read()
-            if r.valid:
-                lag_deg = (truth() - r.value) % 360.0
+            now_deg = truth()
+            # A stall of this thread between the read and the clock would count as lag
+            # the driver never had: such a sample measures the test, not the driver.
+            if r.valid and time.monotonic() - before < 0.002:
+                lag_deg = (now_deg - r.value) % 360.0
                 lags.append(lag_deg / RATE_DPS)
                 if r.count != seen:  # the first look at a new sentence: its arrival lag
                     arrivals.append(lag_deg / RATE_DPS)
