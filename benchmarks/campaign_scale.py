@@ -2,25 +2,39 @@
 
 A Monte-Carlo campaign of the fin loop (model ``fin-control``, SMC, the 2 Hz
 disturbance on, servo K_m and tau_m each uniform within +-10 %), ``--runs``
-runs (default 1000) of ``--duration`` s (default 1 s, 101 ticks), executed
+runs (default 2000) of ``--duration`` s (default 10 s, 1001 ticks), executed
 side by side in one invocation by
 
 - ``local_1``: one local worker (in this process), every run logged to MCAP,
   read back and scored;
 - ``local_2``: two local worker processes, the same;
-- ``dask_2``: a 2-worker ``distributed.LocalCluster`` on loopback (logs sent
-  back to the host with the results);
-- ``batch``: the numpy batch path (all runs stepped together, scored in memory).
+- ``batch``: the batch path in this process (one group, stepped together,
+  scored in memory on what each log would hold);
+- ``dask_1``, ``dask_2``: a ``distributed.LocalCluster`` of 1 and 2 worker
+  processes on loopback (started before the clock starts, as a user's cluster
+  is), the runs sent as chunks of the batch path.
 
 Each figure is runs per second over the whole campaign (results files and
-report excluded: the report would be the same for all). ``speedup_*`` are
-ratios to ``local_1`` measured in the same invocation.
+report excluded: the report would be the same for all); the batch and Dask
+figures are medians of ``--repeat`` campaigns (the local ones, slow, run once).
+At ``--duration 1`` a 2000-run campaign is about 0.15 s of work on the batch
+path, less than a cluster's fixed cost of sending and gathering (about 0.2 s
+here): the ratio then measures Dask's overhead, not its scaling. ``speedup_*`` are
+ratios to ``local_1``, ``dask_2_over_batch`` the Dask cluster's rate over the
+single-process batch path's (goal: at least 1.6), all measured in the same
+invocation. ``identical_*`` says whether every run's metrics equal
+``local_1``'s bit for bit. ``dask_fixed_s`` and ``dask_work_s`` fit the two
+Dask walls as ``fixed + work / workers`` (what does not shrink with more
+workers: connecting, sending chunks, gathering; and what does), and
+``dask_N_projected_runs_per_s`` extrapolate that to more workers of this speed.
 
-    python benchmarks/campaign_scale.py [--runs 1000] [--duration 1] [--json FILE|-]
+    python benchmarks/campaign_scale.py [--runs 2000] [--duration 10] [--repeat 3]
+        [--no-dask] [--json FILE|-]
 """
 
 from __future__ import annotations
 
+import statistics
 import sys
 import tempfile
 import time
@@ -72,33 +86,52 @@ def timed(executor, jobs, log_dir: Path) -> tuple[float, list[dict]]:
     return len(jobs) / wall, results
 
 
+def median_of(repeat: int, executor, jobs, log_dir: Path) -> tuple[float, list[dict]]:
+    runs = [timed(executor, jobs, log_dir) for _ in range(max(1, repeat))]
+    return statistics.median(r for r, _ in runs), runs[-1][1]
+
+
 def main(argv=None) -> int:
-    ap = parser(__doc__, runs=1000, duration=1.0)
-    ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster figure")
+    ap = parser(__doc__, runs=2000, duration=10.0, repeat=3)
+    ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster figures")
     a = ap.parse_args(argv)
     camp = parse_campaign(CAMPAIGN.format(runs=a.runs, duration=a.duration), "scale.toml")
     jobs = jobs_for(camp, camp.cases)
-    fig: dict[str, float] = {"runs": a.runs, "duration_s": a.duration}
+    fig: dict[str, float | bool] = {"runs": a.runs, "duration_s": a.duration}
+    out: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        fig["local_1_runs_per_s"], ref = timed(LocalExecutor(1), jobs, tmp / "l1")
-        fig["local_2_runs_per_s"], _ = timed(LocalExecutor(2), jobs, tmp / "l2")
+        fig["local_1_runs_per_s"], out["local_1"] = timed(LocalExecutor(1), jobs, tmp / "l1")
+        fig["local_2_runs_per_s"], out["local_2"] = timed(LocalExecutor(2), jobs, tmp / "l2")
+        fig["batch_runs_per_s"], out["batch"] = median_of(a.repeat, BatchExecutor(), jobs,
+                                                          tmp / "b")
         if not a.no_dask:
             from distributed import LocalCluster
 
-            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                              host="127.0.0.1", dashboard_address=None,
-                              scheduler_port=0) as cluster:
-                fig["dask_2_runs_per_s"], _ = timed(DaskExecutor(cluster.scheduler_address),
-                                                    jobs, tmp / "d2")
-        fig["batch_runs_per_s"], batch = timed(BatchExecutor(), jobs, tmp / "b")
-    by_key = {r["key"]: r["metrics"]["sse_deg"] for r in ref}
-    fig["batch_max_sse_diff_deg"] = max(abs(r["metrics"]["sse_deg"] - by_key[r["key"]])
-                                        for r in batch)
-    fig["batch_seconds_for_runs"] = a.runs / fig["batch_runs_per_s"]
-    for k in ("local_2", "dask_2", "batch"):
+            for n in (1, 2):
+                with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  scheduler_port=0) as cluster:
+                    ex = DaskExecutor(cluster.scheduler_address)
+                    timed(ex, jobs[:50], tmp / f"warm{n}")  # workers import and compile
+                    fig[f"dask_{n}_runs_per_s"], out[f"dask_{n}"] = median_of(
+                        a.repeat, ex, jobs, tmp / f"d{n}")
+    ref = {r["key"]: (r["status"], r["metrics"]) for r in out["local_1"]}
+    for name, results in out.items():
+        if name != "local_1":
+            fig[f"identical_{name}"] = all(ref[r["key"]] == (r["status"], r["metrics"])
+                                           for r in results)
+    for k in ("local_2", "batch", "dask_1", "dask_2"):
         if f"{k}_runs_per_s" in fig:
             fig[f"speedup_{k}"] = fig[f"{k}_runs_per_s"] / fig["local_1_runs_per_s"]
+    if "dask_2_runs_per_s" in fig:
+        fig["dask_2_over_batch"] = fig["dask_2_runs_per_s"] / fig["batch_runs_per_s"]
+        w1, w2 = a.runs / fig["dask_1_runs_per_s"], a.runs / fig["dask_2_runs_per_s"]
+        work = max(2.0 * (w1 - w2), 1e-9)        # wall(N) = fixed + work / N
+        fixed = max(w1 - work, 0.0)
+        fig["dask_fixed_s"], fig["dask_work_s"] = fixed, work
+        for n in (4, 8, 16):
+            fig[f"dask_{n}_projected_runs_per_s"] = a.runs / (fixed + work / n)
     emit(fig, a.json_out)
     return 0
 

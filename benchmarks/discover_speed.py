@@ -5,7 +5,8 @@ hidden thrust delay of 0.8 s, random thrust and fin steps, compass and
 position noise). Each repetition runs in a fresh process so its peak resident
 memory is its own; the figures are medians over ``--repeat``.
 
-Goals (issue 5): under 60 s and under 1 GB of peak memory on this 2-core machine.
+Goals: under 10 s median (issue 15; 20 s in issue 11) and under 1 GB of peak memory on
+this 2-core machine.
 
     python benchmarks/discover_speed.py [--seconds 90] [--repeat 3] [--json FILE|-]
 """

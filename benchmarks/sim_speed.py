@@ -3,8 +3,9 @@
 Figures (medians of --repeat runs, measured side by side in one process):
 
 - ``pool_rtf``: simulated seconds per wall second of ``auvrig sim paper-pool
-  --duration 70`` at the model's rate (100 Hz), log written (goal >= 300);
-  ``pool_rtf_nolog`` the same without a log, to show what logging costs;
+  --duration 70`` at the model's rate (100 Hz), log written (goal >= 800,
+  issue 15); ``pool_rtf_nolog`` the same without a log: the loop's own bound,
+  which the log's writer process can at best reach;
 - ``batch_vehicle_steps_per_s``: vehicle-steps per second of 1000 vehicles of
   docs/model.md (+-10 % on the hydrodynamic coefficients) stepped together with
   numpy, RK4 (goal >= 2e6); ``batch_model_steps_per_s`` the same for the
@@ -74,8 +75,8 @@ def main(argv=None) -> int:
         rows["batch_model_steps_per_s"].append(batch_model_rate())
     med = {k: statistics.median(v) for k, v in rows.items()}
     result = {"median": med, "runs": rows, "repeat": args.repeat,
-              "goals": {"pool_rtf": 300.0, "batch_vehicle_steps_per_s": 2e6}}
-    print(f"paper-pool 70 s at 100 Hz, log on : {med['pool_rtf']:8.0f}x real time (goal 300x)")
+              "goals": {"pool_rtf": 800.0, "batch_vehicle_steps_per_s": 2e6}}
+    print(f"paper-pool 70 s at 100 Hz, log on : {med['pool_rtf']:8.0f}x real time (goal 800x)")
     print(f"paper-pool 70 s at 100 Hz, no log : {med['pool_rtf_nolog']:8.0f}x real time")
     print(f"batch of 1000 vehicles, RK4 plant : {med['batch_vehicle_steps_per_s']:8.3g} "
           "vehicle-steps/s (goal 2e6)")

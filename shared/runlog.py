@@ -34,12 +34,22 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    Message,
+    MessageIndex,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
@@ -121,6 +131,92 @@ def capture_from_record(data: bytes) -> Capture:
     return Capture.from_arrays(msg, ticks, values)
 
 
+#: the significant digits a run log keeps of a signal (``/signals``)
+LOG_DIGITS = 12
+
+
+def as_logged(x) -> np.ndarray:
+    """The values a run log gives back for ``x`` (``"%.12g"`` written, parsed again),
+    exactly, for a whole array at once: how a run scored in memory (the batch path)
+    sees what a run scored from its log sees. NaN and infinities as they are."""
+    x = np.asarray(x, dtype=float)
+    out = x.copy()
+    ok = np.isfinite(x) & (x != 0.0)
+    a = np.abs(x[ok])
+    k = (LOG_DIGITS - 1) - np.floor(np.log10(a)).astype(int)  # digits after the point
+    kk = np.clip(k, 0, 22)                                      # 10**kk is exact
+    scaled = x[ok] * 10.0 ** kk
+    m = np.rint(scaled)
+    frac = np.abs(scaled - np.trunc(scaled))
+    # m / 10**k is then the correctly rounded value of the written decimal; where the
+    # product's own rounding could matter (a near tie, a digit count off by one at a
+    # power of ten, a number too large or small for an exact 10**k), the slow way.
+    sure = (np.abs(frac - 0.5) > 1e-3) & (k == kk) & (np.abs(m) >= 10.0 ** (LOG_DIGITS - 1)) \
+        & (np.abs(m) < 10.0 ** LOG_DIGITS)
+    vals = np.where(sure, m / 10.0 ** kk, 0.0)
+    slow = np.flatnonzero(~sure)
+    if slow.size:
+        src = x[ok][slow]
+        vals[slow] = [float("%.12g" % v) for v in src]
+    out[ok] = vals
+    return out
+
+
+class _PackedIndex(MessageIndex):
+    """A chunk's message index written in one pack, not two small writes a message
+    (the same bytes as :meth:`MessageIndex.write`)."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        flat = [v for rec in self.records for v in rec]
+        stream.write(struct.pack(f"<{len(flat)}Q", *flat))
+        stream.finish_record()
+
+
+class _TickWriter(Writer):
+    """mcap's Writer with a lean :meth:`add_message` for the log's hot path.
+
+    The same records, byte for byte, as mcap's own ``add_message`` (a Message
+    record in the open chunk, its offset in the chunk's message index, the
+    file's statistics): without building a Message object and five small writes
+    per message, about half its cost. Chunks, indexes, the summary and the footer
+    are mcap's own. It reaches into the Writer's private state, which is why
+    ``mcap`` is pinned below 2 in pyproject.toml; a test reads every log it writes
+    with mcap's reader and with ``@mcap/core``."""
+
+    _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, 2 times
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None:
+        st = self._Writer__statistics
+        cb = self._Writer__chunk_builder
+        if cb is None:
+            return super().add_message(channel_id, log_time, data, publish_time, sequence)
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        buf = cb.record_writer._buffer
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = _PackedIndex(channel_id=channel_id,
+                                                                  records=[])
+        index.records.append((log_time, buf.tell()))
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        cb.num_messages += 1
+        buf.write(self._HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence,
+                                  log_time, publish_time))
+        buf.write(data)
+        self._Writer__maybe_finalize_chunk()
+
+
 def _num(v) -> str:
     f = float(v)
     return "%.12g" % f if math.isfinite(f) else "null"
@@ -146,7 +242,8 @@ class RunLogWriter:
             self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         except OSError as exc:
             raise LogError(f"cannot create log {self.path}: {exc.strerror}") from None
-        self._w = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._w = _TickWriter(self._file, chunk_size=chunk_size,
+                              compression=CompressionType.ZSTD)
         self._w.start(profile=PROFILE, library=f"auvrig {__version__}")
         self.signal_names = list(signals)
         props = {"tick": {"type": "integer"}, "t_s": {"type": "number", "description": "s"}}

@@ -14,6 +14,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from auvrig.shared import __version__
 from auvrig.shared.model import Engine, ModelSpec
 from auvrig.shared.runlog import RunLogWriter
@@ -58,6 +60,17 @@ class OfflineResult:
 def ticks_for(duration_s: float, rate_hz: float) -> int:
     """Ticks covering ``[0, duration_s]`` inclusive at ``rate_hz``."""
     return int(round(duration_s * rate_hz)) + 1
+
+
+def logged_ticks(spec: ModelSpec, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ticks an offline run of ``spec`` for ``duration_s`` logs (every decimation-th)
+    and their run times (s) as its log gives them back: what a run scored in memory
+    must look at to be scored as its log is."""
+    clock = LogicalClock(spec.rate_hz)
+    ticks = np.arange(0, ticks_for(duration_s, spec.rate_hz), spec.log_decimation)
+    t_s = np.array([clock.tick_time_ns(int(k)) * 1e-9 for k in ticks])
+    keep = t_s <= duration_s + 1e-9
+    return ticks[keep], t_s[keep]
 
 
 def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,

@@ -24,9 +24,22 @@ def test_batch_of_perturbed_vehicles_matches_scalar_runs():
     for i in range(n):
         one = spec.with_params({k: float(v[i]) for k, v in batch.items()})
         hs = history(Engine(one), SIGNALS, 1500)
-        for s in SIGNALS:
-            np.testing.assert_allclose(hb[s][:, i] if hb[s].ndim > 1 else hb[s], hs[s],
-                                       rtol=1e-9, atol=1e-9)
+        for s in SIGNALS:  # the compiled batch plant and the Python one: bit for bit
+            np.testing.assert_array_equal(hb[s][:, i] if hb[s].ndim > 1 else hb[s], hs[s])
+
+
+def test_a_noisy_batch_with_each_runs_seed_is_each_run_bit_for_bit():
+    # The pool test: compass and range noise, a mission, a controller. Each member
+    # draws its noise from a generator seeded as its own run's.
+    spec = load_model("paper-pool")
+    seeds = [3, 8, 11, 200]
+    signals = [s for b in spec.blocks for s in b.outputs.values()]
+    hb = Engine(spec, batch=len(seeds), seeds=seeds).record(signals, 2000)
+    for i, seed in enumerate(seeds):
+        np.testing.assert_array_equal(hb[:, :, i], Engine(spec, seed=seed).record(signals,
+                                                                                  2000))
+    with pytest.raises(ModelError, match="one per vehicle"):
+        Engine(spec, batch=2, seeds=[1, 2, 3])
 
 
 def test_batch_closed_loop_fin_control_matches_scalar():
@@ -151,3 +164,54 @@ def test_every_float_parameter_of_every_block_type_batches_or_says_why_not():
                     from None
             checked += 1
     assert checked > 80
+
+
+@pytest.mark.parametrize("batch", [None, 4])
+def test_an_open_loop_record_is_what_stepping_gives_and_leaves_the_state_so(batch):
+    # A replay's engine (inputs driven, the plant alone) records in one compiled call;
+    # an engine of the same model stepped tick by tick must give the same track, and
+    # a record continued from where the first stopped the rest of it.
+    spec = load_model("paper")
+    t = np.arange(0.0, 30.0, spec.dt_s)
+    volts = np.where(t > 1.0, 0.8, 0.0) + 0.2 * np.sin(0.3 * t)
+    fin = 10.0 * np.sign(np.sin(0.4 * t))
+    n = 1 if batch is None else batch
+    params = None if batch is None else {"vehicle.current_mps": np.linspace(0, 0.2, n),
+                                         "vehicle.N_r": np.linspace(0, 0.5, n)}
+    plant = spec.block("vehicle")
+    signals = [plant.outputs[k] for k in ("psi_rad", "x_m", "y_m", "u_mps")]
+
+    def engine():  # the plant's own inputs driven, as a replay drives them
+        return Engine(spec, batch=batch, batch_params=params, keep=signals,
+                      drive={plant.inputs["thrust_n"]: (t, 4.03 * volts),
+                             plant.inputs["fin_rad"]: (t, np.radians(fin))})
+
+    fast = engine()
+    assert fast._open_loop() is not None
+    whole = np.concatenate([fast.record(signals, 1000), fast.record(signals, 2000)], axis=1)
+    slow = engine()
+    slow._open = None  # force the tick-by-tick loop
+    stepped = slow.record(signals, 3000)
+    np.testing.assert_allclose(whole, stepped, rtol=1e-12, atol=1e-12)
+    assert fast.tick == slow.tick == 3000
+    for s in signals:
+        np.testing.assert_allclose(fast.value(s), slow.value(s), rtol=1e-12, atol=1e-12)
+
+
+def test_a_thrusters_delay_and_lag_batch_per_vehicle_as_one_by_one_runs():
+    # A Monte-Carlo draw of the thruster's dead time and lag stays one batch: each
+    # vehicle as its own run gives, mixed with vehicles that have neither (the
+    # block is then feedthrough for those) and with either alone.
+    spec = load_model("paper").with_params({"thruster_v.value": 0.7, "fin_deg.value": 6.0})
+    delay = np.array([0.0, 0.25, 0.0, 0.5, 0.013, 0.3])
+    lag = np.array([0.0, 0.0, 0.8, 1.5, 0.0, 0.004])
+    batch = {"thruster.delay_s": delay, "thruster.time_constant_s": lag}
+    signals = ["thrust_n", "u_mps", "psi_rad", "x_m"]
+    hb = history(Engine(spec, batch=delay.size, batch_params=batch), signals, 800)
+    for i in range(delay.size):
+        one = spec.with_params({"thruster.delay_s": float(delay[i]),
+                                "thruster.time_constant_s": float(lag[i])})
+        hs = history(Engine(one), signals, 800)
+        for s in signals:
+            np.testing.assert_allclose(hb[s][:, i], hs[s], rtol=1e-12, atol=1e-12,
+                                       err_msg=f"{s} of vehicle {i}")

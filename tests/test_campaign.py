@@ -118,7 +118,8 @@ def test_batch_path_gives_the_same_metrics(local_reference, tmp_path):
     camp, ref = local_reference
     out = run_campaign(camp, BatchExecutor(), tmp_path / "out", progress=False)
     assert {r["executor"] for r in out.rows} == {"batch"}
-    _close(_metrics(ref), _metrics(out), EXACT)
+    # Bit for bit: each member's own noise, scored on what its log would hold.
+    assert _metrics(out) == _metrics(ref)
 
 
 def test_batch_path_runs_one_batch_per_value_of_a_design_parameter(tmp_path):
@@ -139,15 +140,87 @@ def test_batch_path_runs_one_batch_per_value_of_a_design_parameter(tmp_path):
     assert len(by_q) == 2
 
 
+NOISY_MC = """
+[campaign]
+name = "noisy-mc"
+model = "paper"
+seed = 9
+[grid]
+"thruster_v.value" = [0.4, 0.8]
+"fin_deg.value" = [0.0, 6.0]
+"compass.noise_deg" = [0.3]
+[montecarlo]
+runs = 12
+[montecarlo.draw]
+"vehicle.X_uu" = { dist = "uniform", low = 0.9, high = 1.1, relative = true }
+"thruster.time_constant_s" = { dist = "uniform", low = 0.0, high = 0.6 }
+"thruster.delay_s" = { dist = "uniform", low = 0.0, high = 0.3 }
+[[scenario]]
+name = "run"
+duration_s = 4.0
+[[metric]]
+name = "heading_rms"
+kind = "rms_error"
+signal = "heading_deg"
+reference = "fin_deg"
+[[metric]]
+name = "u_final"
+kind = "final"
+signal = "u_mps"
+[[metric]]
+name = "heading_final"
+kind = "final"
+signal = "heading_deg"
+"""
+
+
 def test_dask_local_cluster_gives_the_same_metrics(local_reference, tmp_path):
     pytest.importorskip("distributed")
     camp, ref = local_reference
     # --dask local:2: a LocalCluster of two worker processes, its workers checked first.
     out = run_campaign(camp, DaskExecutor("local:2"), tmp_path / "out", progress=False)
     assert {r["executor"] for r in out.rows} == {"dask"}
-    _close(_metrics(ref), _metrics(out), EXACT)
-    for r in out.rows:  # logs came back from the workers
-        assert (tmp_path / "out" / "logs" / f"{r['key']}.mcap").stat().st_size > 1000
+    assert _metrics(out) == _metrics(ref)
+
+
+def test_dask_batches_a_noisy_grid_and_monte_carlo_campaign_as_local_runs(tmp_path):
+    # A grid crossed with Monte-Carlo draws of the thruster's lag and dead time and a
+    # damping factor, on a model with a noisy compass: sent to a two-worker cluster
+    # as batches, every run's metrics are the local executor's, bit for bit.
+    pytest.importorskip("distributed")
+    camp = parse_campaign(NOISY_MC, "noisy-mc.toml")
+    assert len(camp.cases) == 48
+    ref = run_campaign(camp, LocalExecutor(2), tmp_path / "local", progress=False)
+    out = run_campaign(camp, DaskExecutor("local:2"), tmp_path / "dask", progress=False)
+    assert {r["executor"] for r in out.rows} == {"dask"} and len(out.rows) == 48
+    assert _metrics(out) == _metrics(ref)
+    # each run its own noise (with the fin at 0 the heading does not depend on the
+    # thrust, so a draw's two thrust levels read the same noise: 12 pairs)
+    assert len({r["metrics"]["heading_final"] for r in out.rows}) == 36
+
+
+@pytest.mark.parametrize("executor", ["batch", "dask"])
+def test_a_failing_run_in_a_batch_fails_alone(tmp_path, executor):
+    # One run of a batch has a value its block refuses: the batch is made again
+    # member by member, and only that run is an error (its cause in words).
+    if executor == "dask":
+        pytest.importorskip("distributed")
+    from auvrig.host.campaign.execute import Job
+    from auvrig.host.campaign.runner import jobs_for
+
+    camp = parse_campaign(NOISY_MC.replace("runs = 12", "runs = 3"), "noisy-mc.toml")
+    jobs = jobs_for(camp, camp.cases)
+    bad = jobs[5].key
+    jobs = [Job(**{**j.__dict__, "values": {**j.values, "vehicle.m": -1.0}})
+            if j.key == bad else j for j in jobs]
+    results: dict[str, dict] = {}
+    ex = BatchExecutor() if executor == "batch" else DaskExecutor("local:2")
+    ex.run(jobs, tmp_path, lambda r: results.setdefault(r["key"], r))
+    assert len(results) == 12
+    errors = [r for r in results.values() if r["status"] == "error"]
+    assert [r["key"] for r in errors] == [bad]
+    assert "block 'vehicle': parameter 'm'" in errors[0]["error"]
+    assert all(r["status"] == "passed" for r in results.values() if r["key"] != bad)
 
 
 def test_live_targets_give_the_same_metrics(local_reference, daemon, tmp_path):

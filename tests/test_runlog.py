@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import subprocess
@@ -173,3 +174,32 @@ def test_killed_run_alone_still_gets_its_log_finished(tmp_path):
     assert len(log.t_s) > 1000 and np.all(np.diff(log.tick) == 1)
     with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_the_lean_message_path_writes_mcaps_own_bytes(tmp_path, monkeypatch):
+    # The log's hot path adds messages without mcap's Message objects; the file must be
+    # the one mcap's own add_message writes, byte for byte, chunks, indexes and summary
+    # included (a chunk size small enough for a few dozen chunks).
+    import mcap.writer
+
+    from auvrig.shared import runlog
+
+    spec = load_model("paper-pool")
+
+    def write(path):
+        w = runlog.RunLogWriter(path, list(spec.log_signals), spec.signal_units,
+                                spec.source_text, {"auvrig.run": {"run_id": "x"}},
+                                chunk_size=16 * 1024)
+        for k in range(3000):
+            t_ns = k * 10_000_000
+            w.tick(k, t_ns, [math.sin(0.001 * k * (j + 1)) for j in range(len(spec.log_signals))],
+                   12.5, 3.25)
+            if k % 700 == 0:
+                w.event(k, t_ns, "warning", detail=str(k))
+        w.close({"auvrig.result": {"ticks": 3000}})
+
+    write(tmp_path / "lean.mcap")
+    monkeypatch.setattr(runlog._TickWriter, "add_message", mcap.writer.Writer.add_message)
+    write(tmp_path / "mcap.mcap")
+    lean, own = (tmp_path / "lean.mcap").read_bytes(), (tmp_path / "mcap.mcap").read_bytes()
+    assert len(lean) > 50_000 and lean == own

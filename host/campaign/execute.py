@@ -5,8 +5,8 @@ the calling thread as each run finishes, in whatever order they finish:
 
 - :class:`LocalExecutor`: offline runs in local processes (``--workers N``;
   1 runs them in this process);
-- :class:`DaskExecutor`: offline runs on a Dask distributed cluster; logs come
-  back to the host with the results, so workers need no shared disk;
+- :class:`DaskExecutor`: offline runs on a Dask distributed cluster, sent as
+  batches (chunks of the batch path's groups), scored on the workers;
 - :class:`LiveExecutor`: runs on live targets over Zenoh, spread over them;
   each run is load, set, start, wait, stop, pull the log, score;
 - :class:`BatchExecutor`: runs that differ only in float parameters stepped
@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import math
 import os
 import queue
 import tempfile
@@ -169,12 +170,18 @@ class LocalExecutor:
 class DaskExecutor:
     """Offline runs on a Dask distributed cluster at ``address`` (``tcp://host:8786``),
     or on a cluster of this machine's own: ``local`` (one worker process per core) or
-    ``local:N`` (N worker processes, one thread each)."""
+    ``local:N`` (N worker processes, one thread each).
+
+    The runs go as batches (:func:`batch_groups`, split by :func:`dask_chunks` for the
+    cluster's threads), each stepped and scored on a worker as the batch path does
+    (:func:`run_batch`): the same metrics as every other executor, bit for bit, and
+    no per-run log. Results come back as each chunk finishes."""
 
     name = "dask"
 
-    def __init__(self, address: str):
+    def __init__(self, address: str, max_batch: int = 1000):
         self.address = address
+        self.max_batch = max_batch
         self.local_workers: int | None = None
         if address == "local" or address.startswith("local:"):
             n = address.partition(":")[2]
@@ -242,17 +249,15 @@ class DaskExecutor:
         client, cluster = self._connect()
         try:
             self.check_workers(client)
-            futures = [client.submit(run_offline_job, job, None, True, "dask", pure=False,
-                                     key=f"auvrig-run-{job.key}-{job.index}") for job in jobs]
+            threads = sum(client.nthreads().values())
+            chunks = dask_chunks(batch_groups(jobs, self.max_batch), threads)
+            futures = [client.submit(run_batch, chunk, "dask", pure=False,
+                                     key=f"auvrig-batch-{chunk[0].key}-{i}")
+                       for i, chunk in enumerate(chunks)]
             try:
                 for fut in as_completed(futures):
-                    res = fut.result()
-                    blob = res.pop("log_bytes", None)
-                    if blob is not None:
-                        path = log_dir / f"{res['key']}.mcap"
-                        path.write_bytes(blob)
-                        res["log"] = str(path)
-                    on_done(res)
+                    for res in fut.result():
+                        on_done(res)
             except BaseException:
                 client.cancel(futures)
                 raise
@@ -260,6 +265,22 @@ class DaskExecutor:
             client.close()
             if cluster is not None:
                 cluster.close()
+
+
+def dask_chunks(groups: list[list[Job]], threads: int,
+                per_thread: int = 2, least: int = 32) -> list[list[Job]]:
+    """Split batch groups into chunks for ``threads`` worker threads: about
+    ``per_thread`` chunks a thread over the whole campaign (so a slow one does not
+    leave the others idle at the end), none smaller than ``least`` runs where the
+    group allows (a chunk pays a batch's fixed cost once), largest first."""
+    total = sum(len(g) for g in groups)
+    size = max(least, math.ceil(total / max(1, threads * per_thread)))
+    out = []
+    for g in groups:
+        n = max(1, round(len(g) / size))
+        step = math.ceil(len(g) / n)
+        out += [g[i:i + step] for i in range(0, len(g), step)]
+    return sorted(out, key=len, reverse=True)
 
 
 class LiveExecutor:
@@ -290,7 +311,8 @@ class LiveExecutor:
         base = _parsed(job.model_text, job.model_source)
         spec = base.with_params(job.values, job.scales)
         out = {}
-        for name in spec.param_names():
+        for name in _touched(job.model_text, job.model_source, tuple(job.values),
+                             tuple(job.scales)):
             v = spec.param_value(name)
             if v != base.param_value(name) or name in job.values:
                 out[name] = v.item() if isinstance(v, np.generic) else v
@@ -396,11 +418,11 @@ class BatchExecutor:
 
     Runs are grouped by everything that cannot be a batch array (non-float
     values, parameters that are not ``per_vehicle``, scenario, duration);
-    within a group the float values and factors become per-member arrays. The
-    members share one noise generator per block (seeded with the group's first
-    seed), so noisy models give other noise than one-by-one runs; noise-free
-    models give the same numbers.
-    Signals are kept in memory; no per-run log is written.
+    within a group the float values and factors become per-member arrays, and
+    each member keeps its own seed: its noise is the noise of its own run. Each
+    run is scored on what its log would hold (the logged ticks, the log's 12
+    digits), so its metrics are those of the same run made offline and scored
+    from its log, bit for bit. No per-run log is written.
     """
 
     name = "batch"
@@ -409,58 +431,146 @@ class BatchExecutor:
         self.max_batch = max_batch
 
     def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
-        groups: dict[tuple, list[tuple[Job, dict[str, float]]]] = {}
-        for job in jobs:
-            base = _parsed(job.model_text, job.model_source)
-            fixed, arrays = {}, {}
-            for name, v in LiveExecutor.values_to_set(job).items():
-                if self._per_vehicle(base, name):
-                    arrays[name] = float(v)
-                else:
-                    fixed[name] = v
-            gkey = (job.model_text, job.duration_s, tuple(sorted(fixed.items())))
-            groups.setdefault(gkey, []).append((job, arrays))
-        for members in groups.values():
-            for i in range(0, len(members), self.max_batch):
-                self._group(members[i:i + self.max_batch], on_done)
+        for members in batch_groups(jobs, self.max_batch):
+            for res in run_batch(members):
+                on_done(res)
 
-    @staticmethod
-    def _per_vehicle(spec, name: str) -> bool:
-        """Whether ``name`` can take one value per vehicle of a batch."""
-        pspec = spec.param_spec(name)
-        return pspec.type == "float" and pspec.per_vehicle
 
-    def _group(self, members: list[tuple[Job, dict[str, float]]], on_done: OnDone) -> None:
-        from auvrig.target.offline import ticks_for
+@functools.lru_cache(maxsize=256)
+def _touched(text: str, source: str, names: tuple[str, ...], patterns: tuple[str, ...]
+             ) -> tuple[str, ...]:
+    """The parameters of the model that values for ``names`` and factors on
+    ``patterns`` can change, in the model's order."""
+    from fnmatch import fnmatchcase
 
-        t0 = time.perf_counter()
-        job0 = members[0][0]
-        base = _parsed(job0.model_text, job0.model_source)
-        fixed = {k: v for k, v in LiveExecutor.values_to_set(job0).items()
-                 if not self._per_vehicle(base, k)}
-        names = sorted({k for _, a in members for k in a})
+    return tuple(n for n in _parsed(text, source).param_names()
+                 if n in names or any(fnmatchcase(n, p) for p in patterns))
+
+
+def batch_groups(jobs: list[Job], max_batch: int) -> list[list[Job]]:
+    """``jobs`` as groups that can be stepped together (at most ``max_batch`` each), in
+    order of first appearance. Grouped by what cannot be a batch array (the model,
+    the duration, values and factors of parameters that are not per vehicle), read
+    off the jobs as they are: no model is built here (the workers build them)."""
+    groups: dict[tuple, list[Job]] = {}
+    for job in jobs:
+        groups.setdefault(_group_key(job), []).append(job)
+    return [members[i:i + max_batch] for members in groups.values()
+            for i in range(0, len(members), max_batch)]
+
+
+def _group_key(job: Job) -> tuple:
+    base = _parsed(job.model_text, job.model_source)
+    fixed = tuple(sorted((k, repr(v)) for k, v in job.values.items()
+                         if not _known_per_vehicle(base, k)))
+    shaping = tuple(sorted((p, f) for p, f in job.scales.items()
+                           if _scales_a_shape(job.model_text, job.model_source, p)))
+    return (job.model_text, job.duration_s, fixed, shaping)
+
+
+def _known_per_vehicle(spec, name: str) -> bool:
+    try:
+        return _per_vehicle(spec, name)
+    except AuvrigError:  # an unknown name: a group of its own, where it fails alone
+        return False
+
+
+@functools.lru_cache(maxsize=1024)
+def _scales_a_shape(text: str, source: str, pattern: str) -> bool:
+    """Whether a factor ``pattern`` scales a float parameter that is not per vehicle."""
+    from fnmatch import fnmatchcase
+
+    spec = _parsed(text, source)
+    return any(fnmatchcase(name, pattern) and spec.param_spec(name).type == "float"
+               and not spec.param_spec(name).per_vehicle for name in spec.param_names())
+
+
+def _vehicle_values(job: Job) -> dict[str, float] | None:
+    """The run's values, if every one is of a per-vehicle float parameter: computed as
+    :meth:`ModelSpec.with_params` would (the value, then each factor in turn), without
+    building a model (the batch's engine checks them); None otherwise."""
+    names = _touched(job.model_text, job.model_source, tuple(job.values), tuple(job.scales))
+    base = _parsed(job.model_text, job.model_source)
+    if not all(_per_vehicle(base, n) for n in names) \
+            or not all(isinstance(v, float | int) and not isinstance(v, bool)
+                       for v in job.values.values()):
+        return None
+    from fnmatch import fnmatchcase
+
+    out = {}
+    for n in names:
+        v = float(job.values.get(n, base.param_value(n)))
+        for pattern, factor in job.scales.items():
+            if fnmatchcase(n, pattern):
+                v = v * factor
+        out[n] = v
+    return out
+
+
+def _per_vehicle(spec, name: str) -> bool:
+    """Whether ``name`` can take one value per vehicle of a batch."""
+    pspec = spec.param_spec(name)
+    return pspec.type == "float" and pspec.per_vehicle
+
+
+def run_batch(jobs: list[Job], executor: str = "batch") -> list[dict[str, Any]]:
+    """Step ``jobs`` (one group of :func:`batch_groups`) as one batch and score each on
+    what its log would hold. Never raises: a run whose values are refused is an
+    error by itself, and a batch that fails is run again run by run, so a failing
+    run fails alone, not its batch."""
+    from auvrig.shared.runlog import as_logged
+    from auvrig.target.offline import logged_ticks, ticks_for
+
+    t0 = time.perf_counter()
+    base = _parsed(jobs[0].model_text, jobs[0].model_source)
+    out: list[dict[str, Any]] = []
+    members: list[tuple[Job, dict[str, float]]] = []
+    fixed: dict[str, Any] | None = None
+    others: list[Job] = []
+    for job in jobs:
         try:
-            spec = base.with_params(fixed)
-            n_b = len(members)
-            batch_params = {k: np.array([a.get(k, spec.param_value(k)) for _, a in members])
-                            for k in names}
-            eng = Engine(spec, seed=job0.seed, batch=n_b, batch_params=batch_params)
-            sigs = sorted({s for m in job0.metrics for s in m.signals_needed()})
-            n = ticks_for(job0.duration_s, spec.rate_hz)
-            rec = eng.record(sigs, n)
-            t_s = np.arange(n) / spec.rate_hz
-        except Exception as exc:  # one failing batch fails its runs, not the campaign
-            for job, _ in members:
-                on_done(_result(job, "error", "batch", error=error_text(exc)))
-            return
-        wall = (time.perf_counter() - t0) / len(members)
-        nominal = {r["name"]: r["value"] for r in spec.param_table()}
-        for b, (job, arrays) in enumerate(members):
-            params = {**nominal, **arrays}
-            tr = Trace(t_s=t_s, signals={s: rec[j, :, b] for j, s in enumerate(sigs)},
-                       params=params)
-            try:
-                scored = _scored(job, tr, "batch", wall_s=wall)
-            except Exception as exc:
-                scored = _result(job, "error", "batch", error=error_text(exc))
-            on_done(scored)
+            values = _vehicle_values(job)
+            if values is None:
+                values = LiveExecutor.values_to_set(job)
+        except Exception as exc:
+            out.append(_result(job, "error", executor, error=error_text(exc)))
+            continue
+        mine = {k: v for k, v in values.items() if not _per_vehicle(base, k)}
+        if fixed is None:
+            fixed = mine
+        if mine != fixed:  # not of this batch after all: its own
+            others.append(job)
+            continue
+        members.append((job, {k: float(v) for k, v in values.items()
+                              if _per_vehicle(base, k)}))
+    if others:
+        out += run_batch(others, executor)
+    if not members:
+        return out
+    job0 = members[0][0]
+    names = sorted({k for _, a in members for k in a})
+    try:
+        spec = base.with_params(fixed or {})
+        batch_params = {k: np.array([a.get(k, spec.param_value(k)) for _, a in members])
+                        for k in names}
+        eng = Engine(spec, seed=job0.seed, batch=len(members), batch_params=batch_params,
+                     seeds=[job.seed for job, _ in members])
+        sigs = sorted({s for m in job0.metrics for s in m.signals_needed()})
+        n = ticks_for(job0.duration_s, spec.rate_hz)
+        rec = eng.record(sigs, n)
+    except Exception as exc:
+        if len(members) > 1:
+            return out + [r for job, _ in members for r in run_batch([job], executor)]
+        return out + [_result(job0, "error", executor, error=error_text(exc))]
+    logged, t_s = logged_ticks(spec, job0.duration_s)  # what its log would hold
+    values = as_logged(rec[:, logged, :])
+    wall = (time.perf_counter() - t0) / len(members)
+    nominal = {r["name"]: r["value"] for r in spec.param_table()}
+    for b, (job, arrays) in enumerate(members):
+        tr = Trace(t_s=t_s, signals={s: values[j, :, b] for j, s in enumerate(sigs)},
+                   params={**nominal, **arrays})
+        try:
+            out.append(_scored(job, tr, executor, wall_s=wall))
+        except Exception as exc:
+            out.append(_result(job, "error", executor, error=error_text(exc)))
+    return out

@@ -65,13 +65,16 @@ class Settings:
     bic_margin: float = 10.0       # a new effect must lower BIC by at least this
     min_holdout_share: float = 0.3  # ... and explain this share of held-out excess error
     second_effect_share: float = 0.1  # look for a second effect if this much of the gap
-                                      # score remains
+                                      # score remains, or the residual is above the noise
     # ... and, simulated at the model's own rate by `compare`, shrink the whole
     # run's gap score by at least this share (the final word on every acceptance).
     min_gap_shrink: float = 0.2
     # A second effect must explain most of what the first left (a lag on top of a
     # delay can always trim a little more off the replay's own error).
     second_min_gap_shrink: float = 0.6
+    # When the second effect lowers the fit's cost this many times over, the first
+    # is chosen again with the second in place (it may only have stood in for it).
+    rechoose_ratio: float = 10.0
     iterations: int = 12
     # The replay's tick rate while fitting (None: the model's). Lower is faster,
     # but a vehicle whose heading is very sensitive to the fin near zero (pure
@@ -86,6 +89,9 @@ class Settings:
     partial_share: float = 0.8
 
 
+
+#: candidates within this factor of the best cost are timed each with its own switch points
+TIMING_CONTENDERS = 3.0
 
 VERDICTS = {
     "none": "nothing to explain: the model matches the run within the noise",
@@ -172,46 +178,61 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                      + f" -> {'accept' if ok else 'reject'}")
         return ok
 
-    base = candidate((), nuisance)
-    accepted: list[str] = []
-    current = base
-    before = compare(spec, run, inputs=INPUTS)
-    current_score = before["score"]
-    candidates_out: list[dict[str, Any]] = []
-    chosen_effects: list[dict[str, Any]] = []
-    verdict = "none"
-    for round_ in range(2):
-        tried = [e for e in st.effects if e not in accepted]
-        cands = [candidate(tuple(accepted) + (e,), nuisance) for e in tried]
-        # Start from what is already fitted: the accepted effects and the nuisance ICs.
-        for c in cands:
-            for i, p in enumerate(c.params):
-                for j, q in enumerate(current.params):
-                    if p == q:
-                        c.theta[i] = current.theta[j]
+    def above_floor(model: Candidate) -> bool:
+        """Whether ``model`` (fitted) leaves more than the noise floor in any channel."""
+        left, floor = fitter.times_noise(model), fitter.replay_floor(model)
+        return any(left[k] is not None and left[k] > st.noise_floor * floor[k] for k in left)
+
+    def seeded(effects: tuple[str, ...], source: Candidate) -> Candidate:
+        """A candidate of ``effects`` starting from ``source``'s values where they share a
+        parameter (the effects already fitted, the nuisance initial conditions)."""
+        c = candidate(effects, nuisance)
+        for i, p in enumerate(c.params):
+            for j, q in enumerate(source.params):
+                if p == q:
+                    c.theta[i] = source.theta[j]
+        return c
+
+    def fit_round(bases: list[Candidate], control: Candidate) -> list[Candidate]:
+        """Fit every candidate ``base.effects + (e,)`` of each of ``bases`` (seeded from
+        it; the same set of effects once) beside ``control`` (the model so far, fitted
+        on in the same batches, so a new effect is judged against the best the old
+        model can do, not its last step) and score each against it; ranked by BIC."""
+        cands, seen, delayed = [], set(), set()
+        for b in bases:
+            for e in st.effects:
+                if e not in b.effects and frozenset(b.effects + (e,)) not in seen:
+                    seen.add(frozenset(b.effects + (e,)))
+                    cands.append(seeded(b.effects + (e,), b))
+                    if any(not p.smooth for p in b.params):
+                        delayed.add(id(cands[-1]))
         fitter.starts(cands)
-        # The baseline is fitted in the same batches as the first candidates; later,
-        # the model so far goes on being fitted beside the new candidates, so a new
-        # effect is judged against the best the old model can do, not its last step.
-        control = base if round_ == 0 else current
         control.done, control.lam = False, 1e-2
         fitter.fit(cands + [control], st.iterations)
         # A staircase parameter (a delay) was gridded with the initial conditions
         # as measured; grid it again around its value with the fitted ones, refit.
+        # A delay fitted in an earlier round is only refined, tick by tick.
         stairs = [c for c in cands if not all(p.smooth for p in c.params)]
-        if stairs:
-            # A delay accepted in an earlier round is only refined around its value.
-            fitter.profile(stairs, max(4, st.iterations // 2),
-                           whole_range=not any(not p.smooth for e in accepted
-                                               for p in EFFECTS[e].params))
+        for level, group in ((0, [c for c in stairs if id(c) not in delayed]),
+                             (2, [c for c in stairs if id(c) in delayed])):
+            if group:
+                fitter.profile(group, max(4, st.iterations // 2), first_level=level)
         fitter.hold_out(cands + [control])
-        current_hold = control.hold
-        bic_cur = bic(current.cost, n_res, len(current.params))
+        score(cands, control)
+        ranked = sorted(cands, key=lambda c: c.result["bic"])
+        if progress:
+            progress(f"  control {control.name} cost {control.cost:.1f} hold {control.hold:.2f}; "
+                     + ", ".join(f"{c.name} {c.cost:.1f}/{c.hold:.2f}" for c in ranked[:4]))
+        return ranked
+
+    def score(cands: list[Candidate], control: Candidate) -> None:
+        """Each candidate's evidence against ``control`` (both fitted, held out)."""
+        bic_cur = bic(control.cost, n_res, len(control.params))
         for c in cands:
             c.result = {"name": c.effects[-1], "with": list(c.effects[:-1]),
                         "bic": bic(c.cost, n_res, len(c.params)),
                         "fit_cost": c.cost,
-                        "improvement": (current.cost - c.cost) / current.cost}
+                        "improvement": (control.cost - c.cost) / control.cost}
             c.result["delta_bic"] = c.result["bic"] - bic_cur
             # The same with the samples counted as the residual's colour allows: a
             # disturbance leaves a residual of few independent samples, and a small
@@ -219,61 +240,239 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
             ratio = ratio_of(c)
             n_eff = max(2.0, n_res * ratio)
             c.result["delta_bic_eff"] = (
-                n_eff * math.log(max(c.cost, 1e-12) / max(current.cost, 1e-12))
-                + (len(c.params) - len(current.params)) * math.log(n_eff))
+                n_eff * math.log(max(c.cost, 1e-12) / max(control.cost, 1e-12))
+                + (len(c.params) - len(control.params)) * math.log(n_eff))
             c.result["independent_samples"] = n_eff
             vals = c.values(c.theta)
             c.result["significant"] = any(abs(vals[p.target] - p.neutral) > p.least
                                           for p in EFFECTS[c.effects[-1]].params)
-            excess = max(current_hold - 1.0, 1e-9)   # above-noise error held out (variance)
-            c.result["holdout_share"] = ((current_hold - c.hold) / excess
-                                         if current_hold > 1.0 else 0.0)
+            excess = max(control.hold - 1.0, 1e-9)   # above-noise error held out (variance)
+            c.result["holdout_share"] = ((control.hold - c.hold) / excess
+                                         if control.hold > 1.0 else 0.0)
             mine = {q.target for q in EFFECTS[c.effects[-1]].params}
             c.result["_own_params"] = [p for p in describe_params(c, n_res, ratio)
                                        if p["target"] in mine]
             c.result["determined"] = determined(c.result["_own_params"])
-        ranked = sorted(cands, key=lambda c: c.result["bic"])
-        if progress:
-            progress(f"  control {control.name} cost {control.cost:.1f} hold {control.hold:.2f}; "
-                     + ", ".join(f"{c.name} {c.cost:.1f}/{c.hold:.2f}" for c in ranked[:4]))
-        # The best by BIC that passes every gate (the first three are examined: one
-        # that fits the fitted part best can still fail the held-out part).
-        best = next((c for c in ranked[:3]
-                     if gates(c, round_, current_score)), None)
-        for c in cands:
+
+    def record(ranked: list[Candidate], round_: int) -> None:
+        for c in ranked:
             candidates_out.append({k: v for k, v in c.result.items()
                                    if k not in ("fit_cost", "_effects", "_own_params")}
                                   | {"round": round_ + 1, "score": c.result["bic"],
                                      "params": c.result["_own_params"]})
-        ok = best is not None
-        if not ok:
-            break
-        best_hold = best.hold
-        trial_effects = best.result["_effects"]
-        current_score = best.result["gap_score"]
-        # Indistinguishable: an acceptable explanation by itself that the run does
-        # not reject in favour of the chosen one, i.e. not worse by more than the
-        # BIC margin on both the fitted and the held-out part (samples counted as
-        # the residual's colour allows: a coloured residual has fewer independent
-        # ones). Two effects that differ by a few percent of a term fit each part
-        # about equally, and the parts then disagree on which is better.
+
+    def choose(ranked: list[Candidate], round_: int, current_score: float
+               ) -> Candidate | None:
+        """The best by BIC that passes every gate (the first three are examined: one
+        that fits the fitted part best can still fail the held-out part)."""
+        return next((c for c in ranked[:3] if gates(c, round_, current_score)), None)
+
+    def aliases_of(best: Candidate, ranked: list[Candidate]) -> list[str]:
+        """Indistinguishable: an acceptable explanation by itself that the run does
+        not reject in favour of the chosen one, i.e. not worse by more than the
+        BIC margin on both the fitted and the held-out part (samples counted as
+        the residual's colour allows: a coloured residual has fewer independent
+        ones). Two effects that differ by a few percent of a term fit each part
+        about equally, and the parts then disagree on which is better."""
         n_eff = n_res * ratio_of(best)
         n_eff_hold = n_eff * hold.sum() / fit_mask.sum()
 
-        def as_good(c: Candidate, best=best, n_eff=n_eff, n_eff_hold=n_eff_hold) -> bool:
-            worse_fit = n_eff * math.log(max(c.cost, 1e-12) / max(best.cost, 1e-12))
-            worse_hold = n_eff_hold * math.log(max(c.hold, 1e-12) / max(best.hold, 1e-12))
-            return acceptable(c) and not (worse_fit > st.bic_margin
-                                          and worse_hold > st.bic_margin)
+        def not_worse(c_parts: tuple[float, float], best_parts: tuple[float, float]) -> bool:
+            worse_fit = n_eff * math.log(max(c_parts[0], 1e-12) / max(best_parts[0], 1e-12))
+            worse_hold = n_eff_hold * math.log(max(c_parts[1], 1e-12)
+                                               / max(best_parts[1], 1e-12))
+            return not (worse_fit > st.bic_margin and worse_hold > st.bic_margin)
 
-        aliases = [c.effects[-1] for c in ranked if c is not best and as_good(c)]
-        chosen_effects = merge_round(chosen_effects, trial_effects, aliases)
-        accepted.append(best.effects[-1])
-        current, current_hold = best, best_hold
-        verdict = "effects"
-        # A second effect only if a large part of the held-out excess remains.
-        if current_score <= st.second_effect_share * before["score"]:
-            break
+        def as_good(c: Candidate) -> bool:
+            # With the run's steps timed, each model is also compared with its own
+            # timing: the shared one is the chosen model's and favours it.
+            mine, theirs = own_timing.get(c.effects), own_timing.get(best.effects)
+            return acceptable(c) and (not_worse((c.cost, c.hold), (best.cost, best.hold))
+                                      or (mine is not None and theirs is not None
+                                          and not_worse(mine, theirs)))
+
+        return [c.effects[-1] for c in ranked if c is not best and as_good(c)]
+
+    def gap_of(c: Candidate) -> float:
+        """compare's gap score (the whole run, the model's rate) of ``c``'s model."""
+        c.result["_effects"] = effect_findings(c, n_res, ratio_of(c))
+        return compare(spec.with_params(model_values(spec, c.result["_effects"],
+                                                     replay.roles)), run)["score"]
+
+    def stands(c: Candidate) -> bool:
+        """Whether ``c`` passes every gate against the model as it was, with the
+        parameters of each of its effects determined (not only the last one's)."""
+        score([c], base)
+        params = describe_params(c, n_res, ratio_of(c))
+        return all(determined([p for p in params
+                               if p["target"] in {q.target for q in EFFECTS[e].params}])
+                   for e in c.effects) and gates(c, 0, before["score"])
+
+    def refit_from(model: Candidate, lower: Candidate) -> Candidate:
+        """A candidate of a later round reached a much lower cost but was not accepted:
+        its values of ``model``'s parameters may lie in a better minimum than the one
+        ``model``'s own fit settled in. ``model`` fitted again from there; the refit
+        if it fits better and passes the same gates, else ``model``."""
+        again = seeded(model.effects, lower)
+        fitter.fit([again], st.iterations)
+        if not all(p.smooth for p in again.params):
+            fitter.profile([again], max(4, st.iterations // 2), first_level=2)
+        if again.cost >= model.cost:
+            return model
+        fitter.hold_out([again])
+        score([again], base)
+        if progress:
+            progress(f"  {model.name} refitted from {lower.name}'s values: cost "
+                     f"{model.cost:.1f} -> {again.cost:.1f}")
+        return again if gates(again, 0, before["score"]) else model
+
+    def rechoose(pair: Candidate, ranked2: list[Candidate], steps):
+        """The first effect was chosen without the second, which then lowered the cost
+        many times over: the first may only have stood in for it. With the second in
+        place (fitted alone from the pair's values), choose its partner again among
+        every other effect, the first included: a partner that passes the gates
+        against the second alone and beats the pair by the BIC margin replaces the
+        first; none at all, and the second alone stands if it passes by itself."""
+        second = pair.effects[-1]
+        alone = seeded((second,), pair)
+        ranked3 = fit_round([alone], alone)
+        record(ranked3, 2)
+        score([alone], base)
+        alone_ok = gates(alone, 0, before["score"])
+        if "_effects" not in alone.result:
+            alone.result["gap_score"] = gap_of(alone)
+        partner = choose(ranked3, 1, alone.result["gap_score"])
+        first_step = (alone, aliases_of(pair, ranked2))
+        if partner is None:
+            return [first_step] if alone_ok else steps
+        if set(partner.effects) == set(pair.effects) \
+                or partner.result["bic"] > pair.result["bic"] - st.bic_margin:
+            return steps
+        return [first_step, (partner, aliases_of(partner, ranked3))]
+
+    whole = Fitter(replay, run, sigma, np.ones_like(fit_mask))
+    # fit-part cost and held-out mean square of each model timed with its own steps
+    own_timing: dict[tuple[str, ...], tuple[float, float]] = {}
+    n_whole = int(t.size) + 2 * int(run.position_valid.sum())
+
+    def timed(lead: Candidate) -> tuple[Candidate, float]:
+        """``lead`` with the switch points of the run's stepped commands (:mod:`.timing`)
+        fitted beside its own parameters, and its BIC. Over the whole run: a switch
+        point is the data's, not the model's, and the held-out part's steps need
+        theirs as much as the fitted part's."""
+        own = tuple(p for p in lead.params if p not in nuisance)
+        params = own + tuple(s.param() for s in replay.steps) + nuisance
+        theta = np.concatenate([lead.theta[:len(own)],
+                                [p.start for p in params[len(own):-len(nuisance)]],
+                                lead.theta[len(own):]])
+        c = Candidate(lead.effects, params, theta)
+        whole.fit([c], 2 * st.iterations)
+        if not all(p.smooth for p in own):  # a delay: found again with the new timing
+            whole.profile([c], max(4, st.iterations // 2), first_level=2)
+        if c.resid is not None:  # its fit and held-out parts, as a round scores them
+            r = c.resid.reshape(-1, t.size)
+            own_timing[lead.effects] = (float(np.sum(r[:, fit_mask] ** 2)),
+                                        float(np.mean(r[:, ~fit_mask] ** 2)))
+        return c, bic(c.cost, n_whole, len(lead.params))
+
+    def place_steps(contenders: list[Candidate]) -> dict[str, Any]:
+        """Time the steps with each contender (the round's best few), keep the switch
+        points of the one that fits best with its own, and replay every later
+        simulation so: each model is judged with the timing that suits it, not with
+        one that suits another."""
+        fits = [timed(c) for c in contenders]
+        best, _ = min(fits, key=lambda f: f[1])
+        values = best.values(best.theta)
+        replay.set_switch_points({s: values[s.target] for s in replay.steps})
+        if progress:
+            progress(f"  input steps: {len(replay.steps)} switch points fitted with "
+                     + ", ".join(f"{c.name} (whole-run BIC {b:.1f})" for c, b in fits)
+                     + f"; {best.name}'s kept")
+        return {"steps": len(replay.steps), "fitted_with": list(best.effects)}
+
+    timing: dict[str, Any] | None = None
+
+    def timed_round(bases: list[Candidate], control: Candidate, round_: int,
+                    current_score: float) -> tuple[list[Candidate], Candidate | None]:
+        """:func:`fit_round` and :func:`choose`, with the run's steps timed (first by the
+        best models of the first round; later only to confirm a candidate that would
+        be accepted) and the round fitted again on the inputs as they were; once
+        more if that changed which model is best. The ranking and the choice."""
+        nonlocal timing
+        # A later round starts on the inputs interpolated: the steps timed for the
+        # model so far suit it, and would hide what it lacks.
+        kept = (dict(replay.switch), timing)
+        if round_ > 0 and timing is not None:
+            replay.set_switch_points({})
+            timing = None
+        ranked = fit_round(bases, control)
+        best = choose(ranked, round_, current_score)
+        if best is None and kept[1] is not None:  # nothing new: the timing as it was
+            replay.set_switch_points(kept[0])
+            timing = kept[1]
+            control.done, control.lam = False, 1e-2
+            fitter.fit([control], st.iterations)
+            return ranked, None
+        for _ in range(2):
+            if not replay.steps or (timing is not None and best is None):
+                break
+            # The model so far is always a contender: a new effect must prove itself
+            # with the timing that suits the old model too.
+            pool = [c for c in sorted(ranked, key=lambda c: c.cost)[:3]
+                    if c.cost <= TIMING_CONTENDERS * min(ranked[0].cost, control.cost)]
+            contenders = sorted(pool + [control], key=lambda c: c.cost)
+            if timing is not None and contenders[0].effects == tuple(timing["fitted_with"]):
+                break
+            timing = place_steps(contenders)
+            ranked = fit_round(bases, control)
+            best = choose(ranked, round_, current_score)
+        return ranked, best
+
+    base = candidate((), nuisance)
+    before = compare(spec, run, inputs=INPUTS)
+    candidates_out: list[dict[str, Any]] = []
+    # The effects accepted, in order: (fitted candidate, its aliases).
+    steps: list[tuple[Candidate, list[str]]] = []
+    ranked1, first = timed_round([base], base, 0, before["score"])
+    record(ranked1, 0)
+    # No effect alone passes, but the gap is above the noise: two effects may each
+    # explain too little alone. The best one is taken on trial; a pair found with it
+    # chooses its partner again, and whatever results must stand against the model
+    # as it was, every effect's parameters determined.
+    on_trial = first is None and ranked1[0].cost < base.cost and above_floor(base)
+    if on_trial:
+        first = ranked1[0]
+        first.result["gap_score"] = gap_of(first)
+    if first is not None:
+        steps = [(first, aliases_of(first, ranked1))]
+        # A second effect only if a large part of the gap remains, or what remains is
+        # above the noise (a gap shrunk by 90 % can still be 40x the noise).
+        if on_trial or first.result["gap_score"] > st.second_effect_share * before["score"] \
+                or above_floor(first):
+            # Pairs with the first effect, and with a close runner-up: an effect that
+            # only stood in for the right one would otherwise hide its pairs.
+            # With none accepted alone, every pair.
+            bases = [first] + [c for c in ranked1 if c is not first and (
+                on_trial or (c in ranked1[:3] and c.cost <= TIMING_CONTENDERS * first.cost))]
+            ranked2, second = timed_round(bases, first, 1, first.result["gap_score"])
+            record(ranked2, 1)
+            if second is not None:
+                steps.append((second, aliases_of(second, ranked2)))
+                if on_trial or not set(first.effects) <= set(second.effects) \
+                        or second.cost * st.rechoose_ratio < first.cost:
+                    steps = rechoose(second, ranked2, steps)
+            elif not on_trial:
+                lower = min(ranked2, key=lambda c: c.cost)
+                if lower.cost * st.rechoose_ratio < first.cost:
+                    steps = [(refit_from(first, lower), steps[0][1])]
+        if on_trial and not stands(steps[-1][0]):
+            steps = []
+
+    chosen_effects: list[dict[str, Any]] = []
+    for c, aliases in steps:
+        chosen_effects = merge_round(chosen_effects, c.result["_effects"], aliases)
+    current = steps[-1][0] if steps else base
+    verdict = "effects" if steps else "none"
     new_values = model_values(spec, chosen_effects, replay.roles) if chosen_effects else {}
     new_spec = spec.with_params(new_values) if new_values else spec
     after = compare(new_spec, run, inputs=INPUTS) if new_values else before
@@ -328,5 +527,6 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
               "candidates": candidates_out, "noise": {"heading_deg": sigma[0],
                                                       "position_m": sigma[1]},
               "model_values": new_values, "simulations": fitter.sims,
+              "input_steps": timing,
               "wall_s": time.perf_counter() - t0}
     return Discovery(report, new_spec, before, after)

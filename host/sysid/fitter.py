@@ -25,6 +25,10 @@ from .measured import MeasuredRun
 from .replay import Replay
 
 GRID_FINE = 1.0 / 150   # the fine grid's spacing for staircase parameters (of the range)
+#: effects whose fit starts from several points of the coarse search, not its best
+#: only: a weak current's cost has a minimum for more than one direction
+MULTISTART = ("current",)
+MULTISTART_POINTS = 3
 
 
 @dataclass
@@ -41,6 +45,9 @@ class Candidate:
     trial: np.ndarray | None = None
     hold: float = math.inf                   # held-out mean square residual at theta
     done: bool = False
+    # other start points the coarse search found promising (a current's directions);
+    # :meth:`Fitter.fit` runs Levenberg-Marquardt from each and keeps the best
+    alternates: list[np.ndarray] = field(default_factory=list)
     result: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -156,14 +163,15 @@ class Fitter:
                 return
             head, x, y = self.simulate(sets)
             r = self.residuals(head, x, y)
-            best: dict[int, tuple[float, np.ndarray]] = {}
+            costs: dict[int, list[tuple[float, int, np.ndarray]]] = {}
             for k, (c, th) in enumerate(owners):
-                cost = float(r[k] @ r[k])
-                if cost < best.get(id(c), (math.inf, None))[0]:
-                    best[id(c)] = (cost, th)
+                costs.setdefault(id(c), []).append((float(r[k] @ r[k]), k, th))
             for c in cands:
-                if id(c) in best:
-                    c.theta = best[id(c)][1]
+                if id(c) in costs:
+                    ranked = sorted(costs[id(c)], key=lambda e: e[:2])
+                    c.theta = ranked[0][2]
+                    if stage == "coarse" and c.effects and c.effects[-1] in MULTISTART:
+                        c.alternates = _apart([th for _, _, th in ranked])[1:MULTISTART_POINTS]
 
     @staticmethod
     def _start_points(c: Candidate, stage: str) -> list[np.ndarray]:
@@ -205,24 +213,33 @@ class Fitter:
         return pts
 
     def profile(self, cands: list[Candidate], iterations: int, points: int = 11,
-                whole_range: bool = True) -> None:
+                first_level: int = 0) -> None:
         """For candidates with a staircase parameter: fit the smooth ones at each of
-        ``points`` values of it (a profile, all in the same batches), then again at
-        points a fifth as far apart around the best, then a fine grid around that
-        and a last fit. What other parameters were fitted to with a wrong value of
-        it (a delay mimicked by a current) is undone. Without ``whole_range`` (a
-        delay already fitted in an earlier round) only the closer profile."""
+        ``points`` values of it over its whole range (level 0: a profile, all in the
+        same batches), then at points a fifth as far apart around the best (level
+        1), then at every replay tick within half of that spacing (level 2), each
+        point fitted, and a last fit. What other parameters were fitted to with a
+        wrong value of it (a delay mimicked by a current) is undone. A delay
+        already fitted (an earlier round; a new input timing) starts at level 2."""
         spacing = 1.0 / (points - 1)
 
         def closer(c: Candidate) -> np.ndarray:
             return c.theta[self._stair(c)] + np.linspace(-spacing, spacing, 11)
 
+        def ticks(c: Candidate) -> np.ndarray:
+            p = c.params[self._stair(c)]
+            tick = 1.0 / self.replay.spec.rate_hz / (p.hi - p.lo)
+            k = int(math.ceil(spacing / 10 / tick - 1e-9))
+            return c.theta[self._stair(c)] + np.arange(-k, k + 1) * tick
+
         # The value the start grids found is a profile point too: on a long run the
         # cost is so sharp in a delay (10x for 0.05 s on 90 s) that the profile's
         # own points may all lie outside its basin.
-        grids = {id(c): (np.append(np.linspace(0.0, 1.0, points), c.theta[self._stair(c)])
-                         if whole_range else closer(c)) for c in cands}
-        for level in range(0 if whole_range else 1, 2):
+        first = {0: lambda c: np.append(np.linspace(0.0, 1.0, points),
+                                        c.theta[self._stair(c)]),
+                 1: closer, 2: ticks}[first_level]
+        grids = {id(c): first(c) for c in cands}
+        for level in range(first_level, 3):
             subs: list[tuple[Candidate, Candidate]] = []
             for c in cands:
                 i = self._stair(c)
@@ -235,9 +252,7 @@ class Fitter:
                 best = min((s for owner, s in subs if owner is c), key=lambda s: s.cost)
                 c.theta, c.cost, c.jac, c.resid = best.theta, best.cost, best.jac, best.resid
                 c.done, c.lam = False, 1e-2
-                if level == 0:
-                    grids[id(c)] = closer(c)
-        self.starts(cands, ("fine",))
+                grids[id(c)] = closer(c) if level == 0 else ticks(c)
         self.fit(cands, iterations)
 
     @staticmethod
@@ -276,6 +291,20 @@ class Fitter:
         return cols
 
     def fit(self, cands: list[Candidate], iterations: int) -> None:
+        """Levenberg-Marquardt on every candidate together, ``iterations`` at most; a
+        candidate with :attr:`~Candidate.alternates` is fitted from each of them too
+        (in the same batches) and keeps the lowest cost found."""
+        subs = [(c, Candidate(c.effects, c.params, th.copy())) for c in cands
+                for th in c.alternates]
+        for c in cands:
+            c.alternates = []
+        self._fit(cands + [sub for _, sub in subs], iterations)
+        for c, sub in subs:
+            if sub.cost < c.cost:
+                c.theta, c.cost, c.jac, c.resid = sub.theta, sub.cost, sub.jac, sub.resid
+                c.lam, c.done = sub.lam, sub.done
+
+    def _fit(self, cands: list[Candidate], iterations: int) -> None:
         for _ in range(iterations):
             sets, owners = [], []
             active = [c for c in cands if not c.done]
@@ -350,6 +379,16 @@ class Fitter:
 
 
 # ---------------------------------------------------------------------------------------
+def _apart(points: list[np.ndarray], least: float = 0.12) -> list[np.ndarray]:
+    """``points`` (best first) without those within ``least`` (normalised, any
+    parameter) of a better one: start points that are not the same start."""
+    kept: list[np.ndarray] = []
+    for th in points:
+        if all(np.max(np.abs(th - k)) > least for k in kept):
+            kept.append(th)
+    return kept
+
+
 def bic(cost: float, n: int, k: int) -> float:
     return n * math.log(max(cost, 1e-12) / n) + k * math.log(n)
 

@@ -19,6 +19,7 @@ from auvrig.shared.model import Engine, ModelSpec
 from .compare import plant_of, replay_inputs
 from .effects import WaterCurrent
 from .measured import MeasuredRun
+from .timing import Step, find_steps, stepped_inputs
 
 # Measured inputs are interpolated linearly for the replay and for the gaps reported
 # (`auvrig sysid compare --inputs linear` reproduces them): a logger samples a
@@ -64,8 +65,12 @@ class Replay:
         self.t = run.t_s - run.t_s[0]
         self.n = int(math.ceil(self.t[-1] * spec.rate_hz)) + 1
         self.t_tick = np.arange(self.n) / spec.rate_hz
-        self.volts, self.fin_deg = replay_inputs(run, self.t_tick, inputs)
-        self._thrust_cache: dict[tuple, np.ndarray] = {}
+        volts, fin_deg = replay_inputs(run, self.t_tick, inputs)
+        self._base = {"thruster_v": volts, "fin_deg": fin_deg}
+        #: the run's stepped commands (:mod:`.timing`), whose switch points a fit may set
+        self.steps = find_steps(run)
+        self._by_target = {s.target: s for s in self.steps}
+        self.set_switch_points({})
         out = run.outputs
         self.psi0 = float(out["heading_deg"][0])
         # Without positions the model's own start stands (and is not fitted).
@@ -73,11 +78,30 @@ class Replay:
                             else (float(self.plant.params["x0_m"]),
                                   float(self.plant.params["y0_m"])))
 
-    def thrust(self, p: dict[str, float]) -> np.ndarray:
-        """The thruster block's thrust (N) per tick for the replayed voltage (cached)."""
+    def set_switch_points(self, points: dict[Step, float]) -> None:
+        """Replay every later simulation with these steps at these points of their
+        intervals (fractions, :func:`.timing.stepped_inputs`); ``{}``: interpolated."""
+        self.switch = dict(points)
+        inputs = stepped_inputs(self.run, self.t_tick, self._base, self.switch)
+        self.volts, self.fin_deg = inputs["thruster_v"], inputs["fin_deg"]
+        self._thrust_cache: dict[tuple, np.ndarray] = {}
+
+    def _inputs_of(self, m: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        """A member's own input series (V, deg per tick), if it sets switch points."""
+        mine = {self._by_target[k]: v for k, v in m.items() if k in self._by_target}
+        if not mine:
+            return self.volts, self.fin_deg
+        inputs = stepped_inputs(self.run, self.t_tick, self._base, self.switch | mine)
+        return inputs["thruster_v"], inputs["fin_deg"]
+
+    def thrust(self, p: dict[str, float], volts: np.ndarray | None = None) -> np.ndarray:
+        """The thruster block's thrust (N) per tick for the replayed voltage (cached), or
+        for ``volts`` (a member's own series, not cached)."""
         keys = ("deadband_v", "delay_s", "time_constant_s", "max_thrust_n")
         params = {**self.thruster.params,
                   **{k: p[f"thruster.{k}"] for k in keys if f"thruster.{k}" in p}}
+        if volts is not None and volts is not self.volts:
+            return thrust_series(volts, params, self.spec.dt_s)
         key = tuple(round(float(params[k]), 9) for k in keys)
         hit = self._thrust_cache.get(key)
         if hit is not None:
@@ -95,9 +119,15 @@ class Replay:
         b = len(members)
         n = self.n if until_s is None else min(self.n, int(math.ceil(
             until_s * self.spec.rate_hz)) + 2)
-        thrust = np.stack([self.thrust(m) for m in members], axis=1)
         offs = np.array([m.get("fin.offset", 0.0) for m in members])
-        fin = np.radians(self.fin_deg[:, None] + offs[None, :])
+        if any(k in self._by_target for m in members for k in m):  # switch points fitted
+            own = [self._inputs_of(m) for m in members]
+            thrust = np.stack([self.thrust(m, volts) for m, (volts, _) in
+                               zip(members, own, strict=True)], axis=1)
+            fin = np.radians(np.stack([f for _, f in own], axis=1) + offs[None, :])
+        else:
+            thrust = np.stack([self.thrust(m) for m in members], axis=1)
+            fin = np.radians(self.fin_deg[:, None] + offs[None, :])
         veh = self.plant.name
         bias = np.array([m.get("compass.bias_deg", self.compass_bias) for m in members])
         vp: dict[str, np.ndarray] = {}

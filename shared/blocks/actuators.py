@@ -33,28 +33,45 @@ class Thruster(Block):
         P("deadband_v", 0.0, "V", "half-width of the dead band around 0 V", min=0.0, max=100.0),
         P("max_thrust_n", 1000.0, "N", "thrust saturation magnitude", min=0.0, min_open=True,
           max=1e6),
-        P("delay_s", 0.0, "s", "pure delay of the voltage", tunable=False, min=0.0, max=60.0,
-          per_vehicle=False),
+        P("delay_s", 0.0, "s", "pure delay of the voltage", tunable=False, min=0.0, max=60.0),
         P("time_constant_s", 0.0, "s", "first-order lag of the thrust", tunable=False,
-          min=0.0, max=60.0, per_vehicle=False),
+          min=0.0, max=60.0),
     )
 
     @classmethod
     def is_feedthrough(cls, p):
-        return p["delay_s"] == 0.0 and p["time_constant_s"] == 0.0
+        # In a batch, if it is for any vehicle (its output then needs this tick's input).
+        return bool(np.any((np.asarray(p["delay_s"]) == 0.0)
+                           & (np.asarray(p["time_constant_s"]) == 0.0)))
 
     @classmethod
     def check_params(cls, p):
         check_limits(p, "v_min", "v_max")
 
     def configure(self):
-        self.a = lag_coefficient(self.p["time_constant_s"], self.dt)
+        tc = self.p["time_constant_s"]
+        self.a = lag_coefficient(tc, self.dt) if not isinstance(tc, np.ndarray) else \
+            np.where(tc > 0.0, np.exp(-self.dt / np.maximum(tc, 1e-300)), 0.0)
 
     def reset(self):
-        # A delay shorter than a tick still delays by one, so output() never reads u.
-        d = self.p["delay_s"]
-        self.delay = DelayLine(max(d, self.dt) if d > 0.0 else 0.0, self.dt, self.full(0.0))
+        d, tc = self.p["delay_s"], self.p["time_constant_s"]
         self.lagged = self.full(0.0)
+        # One delay and lag for every vehicle: a delay line; else each vehicle its own
+        # (a Monte-Carlo draw of them stays one batch).
+        self._per_vehicle = isinstance(d, np.ndarray) or isinstance(tc, np.ndarray)
+        if self._per_vehicle:
+            b = self.ctx.batch
+            d = np.broadcast_to(np.asarray(d, dtype=float), (b,))
+            # A delay shorter than a tick still delays by one, as the delay line does.
+            self.n_ticks = np.where(d > 0.0, np.rint(np.maximum(d, self.dt) / self.dt),
+                                    0).astype(int)
+            self.a = np.broadcast_to(np.asarray(self.a, dtype=float), (b,))
+            self.hist = np.zeros((int(self.n_ticks.max()) + 1, b))
+            self.cols = np.arange(b)
+            self.k = 0
+            return
+        # A delay shorter than a tick still delays by one, so output() never reads u.
+        self.delay = DelayLine(max(d, self.dt) if d > 0.0 else 0.0, self.dt, self.full(0.0))
         self._lag_mode = not self.is_feedthrough(self.p)
 
     def _static(self, v):
@@ -64,7 +81,14 @@ class Thruster(Block):
         v = ops.sign(v) * ops.maximum(abs(v) - db, 0.0) if ops.any(db > 0.0) else v
         return ops.clip(p["f_T"] * v, -p["max_thrust_n"], p["max_thrust_n"])
 
+    def _delayed(self, now):
+        """Per vehicle: its input ``n_ticks`` ago (this tick's for no delay)."""
+        past = self.hist[(self.k - self.n_ticks) % len(self.hist), self.cols]
+        return np.where(self.n_ticks == 0, now, past)
+
     def output(self, t_s, u):
+        if self._per_vehicle:
+            return (np.where(self.a == 0.0, self._static(self._delayed(u[0])), self.lagged),)
         if self._lag_mode:
             if self.a == 0.0:
                 return (self._static(self.delay.head()) if self.delay.n else self.lagged,)
@@ -72,6 +96,14 @@ class Thruster(Block):
         return (self._static(u[0]),)
 
     def update(self, t_s, u):
+        if self._per_vehicle:
+            v = self._delayed(u[0])
+            self.hist[self.k % len(self.hist)] = u[0]
+            self.k += 1
+            self.lagged = np.where(self.a > 0.0,
+                                   self.a * self.lagged + (1.0 - self.a) * self._static(v),
+                                   self.lagged)
+            return
         if not self._lag_mode:
             return
         v = self.delay.push(u[0])

@@ -21,7 +21,7 @@ state only) is not *feedthrough*; only such a block may close a loop.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -50,13 +50,29 @@ class BlockContext:
     ``dt_s`` is the tick period in seconds; ``ops`` the math back-end
     (:mod:`auvrig.shared.blocks.ops`); ``rng`` a numpy Generator seeded for
     this block alone; ``batch`` the number of vehicles stepped together
-    (``None`` for a single scalar run).
+    (``None`` for a single scalar run); ``seeds``, in a batch, one per vehicle:
+    :attr:`rngs` are then seeded (with ``crc``, the block's) as that vehicle's own
+    run seeds ``rng``, so its noise is the noise of that run, draw for draw.
     """
 
     dt_s: float
     ops: Any = SCALAR
     rng: np.random.Generator | None = None
     batch: int | None = None
+    seeds: list[int] | None = None
+    crc: int = 0
+
+    @property
+    def rngs(self) -> list[np.random.Generator] | None:
+        """One generator per vehicle (``seeds``), made on first use: most blocks draw
+        no noise, and a thousand generators a block would cost more than the run."""
+        if self.seeds is None:
+            return None
+        if self._rngs is None:
+            self._rngs = [np.random.default_rng([s, self.crc]) for s in self.seeds]
+        return self._rngs
+
+    _rngs: list[np.random.Generator] | None = field(default=None, repr=False)
 
 
 class Block:
@@ -144,7 +160,22 @@ class Block:
         """Gaussian noise of standard deviation ``std``, one draw per vehicle."""
         if self.ctx.batch is None:
             return float(self.ctx.rng.normal(0.0, 1.0)) * std
-        return self.ctx.rng.normal(0.0, 1.0, self.ctx.batch) * std
+        if self.ctx.rngs is None:
+            return self.ctx.rng.normal(0.0, 1.0, self.ctx.batch) * std
+        # Each vehicle's own stream, drawn NOISE_BLOCK at a time (a vectorised draw
+        # gives what as many single draws would): one call per vehicle per block of
+        # ticks, not per tick.
+        buf = getattr(self, "_noise_buf", None)
+        if buf is None or self._noise_at == buf.shape[1]:
+            buf = self._noise_buf = np.stack([g.normal(0.0, 1.0, NOISE_BLOCK)
+                                              for g in self.ctx.rngs])
+            self._noise_at = 0
+        self._noise_at += 1
+        return buf[:, self._noise_at - 1] * std
+
+
+#: per-vehicle noise is drawn this many values at a time
+NOISE_BLOCK = 256
 
 
 def P(name: str, default: Any, units: str = "", doc: str = "", **kw) -> ParamSpec:

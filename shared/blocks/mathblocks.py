@@ -210,6 +210,12 @@ class TimeSeries(Block):
             return (self.v[i],)
         return (self.full(float(self.v[i])),)
 
+    def at(self, t_s: np.ndarray) -> np.ndarray:
+        """The values :meth:`output` gives at each of the times ``t_s`` (s), at once:
+        ``(len(t_s),)`` or ``(len(t_s), batch)`` as the series is."""
+        i = np.maximum(np.searchsorted(self.t, t_s + 1e-9, side="right") - 1, 0)
+        return self.v[i]
+
 
 class Switch(Block):
     """``y = in1`` while ``control >= threshold``, else ``in0``."""

@@ -90,104 +90,146 @@ class Auv3Dof(Block):
     )
 
     def configure(self):
-        p, ops = self.p, self.ops
+        p = self.p
         a11, a22, a66 = -p["X_udot"], -p["Y_vdot"], -p["N_rdot"]
         self.m11 = p["m"] + a11
         self.m22 = p["m"] + a22
         self.m66 = p["I_z"] + a66
-        beta = p["current_dir_deg"] * _DEG
         self.h = self.dt / p["substeps"]
         self.n_sub = int(p["substeps"])
-        self.rk4 = _make_rk4(self.h, self.n_sub,
-            m11=self.m11, m22=self.m22, m66=self.m66, X_uu=p["X_uu"], Y_vv=p["Y_vv"],
-            N_rr=p["N_rr"], X_u=p["X_u"], Y_v=p["Y_v"], N_r=p["N_r"],
-            munk=p["munk_moment"] * (a11 - a22), half_L=0.5 * p["L"], arm=p["yaw_arm_m"],
-            cx=p["current_mps"] * ops.cos(beta), cy=p["current_mps"] * ops.sin(beta),
-            sin=ops.sin, cos=ops.cos)
+        self.coef = coefficients(p)
+        if self.ops.batch:  # one row per coefficient, one column per vehicle
+            self.coef_rows = np.ascontiguousarray(np.stack(
+                [np.broadcast_to(np.asarray(c, dtype=float), (self.ctx.batch,))
+                 for c in self.coef]))
 
     def reset(self):
         p = self.p
-        f = self.full
-        self.s = (f(p["u0_mps"]), f(p["v0_mps"]), f(p["r0_radps"]),
-                  f(p["x0_m"]), f(p["y0_m"]), f(p["psi0_deg"] * _DEG))
+        s0 = (p["u0_mps"], p["v0_mps"], p["r0_radps"], p["x0_m"], p["y0_m"],
+              p["psi0_deg"] * _DEG)
+        if self.ops.batch:  # the state as one (6, batch) array, rows u v r x y psi
+            self.s = np.ascontiguousarray(np.stack(
+                [np.broadcast_to(np.asarray(v, dtype=float), (self.ctx.batch,)) for v in s0]))
+        else:
+            self.s = tuple(float(v) for v in s0)
 
     def output(self, t_s, u):
         s = self.s
         return (s[3], s[4], s[5], s[0], s[1], s[2])
 
     def update(self, t_s, u):
-        self.s = self.rk4(self.s, u[0], self.ops.sin(u[1]))
+        if self.ops.batch:
+            # A new array each tick: outputs handed out before stay what they were.
+            s_out = np.empty_like(self.s)
+            _kernel().advance(self.s, s_out, self._column(u[0]), self._column(u[1]),
+                              self.coef_rows, self.h, self.n_sub, _NO_TRACK, False)
+            self.s = s_out
+        else:
+            self.s = rk4_tick(*self.s, u[0], math.sin(u[1]), self.h, self.n_sub, *self.coef)
+
+    def trajectory(self, inputs: list[np.ndarray]) -> np.ndarray:
+        """Run ``n`` ticks open loop in one call (compiled): ``inputs`` are the thrust (N)
+        and fin angle (rad) at every tick, each ``(n, batch)`` (``(n,)`` unbatched).
+        Returns the outputs at every tick before its update, ``(6, n, batch)`` in the
+        order of :attr:`outputs` (``(6, n)`` unbatched), and leaves the state after
+        the last tick: what ``n`` calls of :meth:`output` and :meth:`update` give.
+        Called by the engine's open-loop :meth:`~auvrig.shared.model.Engine.record`."""
+        b = self.ctx.batch if self.ops.batch else 1
+        tau, phi = (np.ascontiguousarray(np.broadcast_to(
+            np.asarray(x, dtype=float).reshape(len(x), -1), (len(x), b))) for x in inputs)
+        n = tau.shape[0]
+        s_in = self.s if self.ops.batch else np.array(self.s).reshape(6, 1)
+        coef = self.coef_rows if self.ops.batch else np.array(self.coef).reshape(-1, 1)
+        s_out, track = np.empty_like(s_in), np.empty((6, n, b))
+        _kernel().advance(s_in, s_out, tau, phi, coef, self.h, self.n_sub, track, True)
+        if self.ops.batch:
+            self.s = s_out
+            return track
+        self.s = tuple(float(v) for v in s_out[:, 0])
+        return track[:, :, 0]
+
+    def _column(self, x) -> np.ndarray:
+        """An input as a (1, batch) float array (a signal may be one float for all)."""
+        if type(x) is np.ndarray and x.shape == (self.ctx.batch,) and x.dtype == np.float64:
+            return x.reshape(1, self.ctx.batch)
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float),
+                                                    (self.ctx.batch,))).reshape(1, self.ctx.batch)
 
     def kinetic_energy_j(self):
         """Kinetic energy of vehicle plus added mass, relative to the water (J)."""
-        u, v, r = self.s[:3]
+        u, v, r = self.s[0], self.s[1], self.s[2]
         return 0.5 * (self.m11 * u * u + self.m22 * v * v + self.m66 * r * r)
 
 
-def _make_rk4(h, n_sub, m11, m22, m66, X_uu, Y_vv, N_rr, X_u, Y_v, N_r, munk, half_L, arm,
-              cx, cy, sin, cos):
-    """One tick of classical RK4 on docs/model.md's equations, constants bound.
+_NO_TRACK = np.empty((6, 0, 0))
 
-    Returns ``rk4(state, tau_x, sin_phi) -> state`` advancing ``(u, v, r, x, y,
-    psi)`` by ``n_sub`` steps of ``h`` seconds with the inputs held; works on
-    floats or numpy arrays (one value per vehicle) alike. The right-hand side
-    is written once, with the inverse masses folded into its coefficients and
-    the forces scaled once per tick; a term whose coefficient is zero for every
-    vehicle (linear damping, Munk moment, current: off in docs/model.md) is left out
-    of it, not computed as zero. ``psidot = r`` is used directly.
-    """
-    i11, i22, i66 = 1.0 / m11, 1.0 / m22, 1.0 / m66
+
+def _kernel():
+    """The compiled loops over ticks and vehicles (:mod:`.plant_kernel`), imported on
+    the first batch or open-loop run only: the target's scalar loop never needs them."""
+    from . import plant_kernel
+
+    return plant_kernel
+
+
+def coefficients(p) -> tuple:
+    """The right-hand side's constants from the block's parameters, in the order
+    :func:`rk4_tick` takes them (each a float, or an array of one per vehicle):
+    inverse masses folded in, so a tick scales the forces once."""
+    a11, a22, a66 = -p["X_udot"], -p["Y_vdot"], -p["N_rdot"]
+    i11, i22, i66 = 1.0 / (p["m"] + a11), 1.0 / (p["m"] + a22), 1.0 / (p["I_z"] + a66)
+    beta = np.radians(p["current_dir_deg"])
+    cos_b, sin_b = np.cos(beta), np.sin(beta)
+    coef = (i11, i22, i66,
+            (p["m"] + a22) * i11, (p["m"] + a11) * i22,           # Coriolis
+            p["X_uu"] * i11, p["Y_vv"] * i22, p["N_rr"] * i66,    # quadratic damping
+            p["X_u"] * i11, p["Y_v"] * i22, p["N_r"] * i66,       # linear damping
+            p["munk_moment"] * (a11 - a22) * i66,                # Munk moment
+            0.5 * p["L"], p["yaw_arm_m"],
+            p["current_mps"] * cos_b, p["current_mps"] * sin_b)  # current, north and east
+    if any(isinstance(c, np.ndarray) and c.ndim for c in coef):
+        return coef
+    return tuple(float(c) for c in coef)  # Python floats: the scalar loop's fast type
+
+
+def rk4_tick(u, v, r, x, y, psi, tau_x, sin_phi, h, n_sub, i11, i22, i66, cu, cv,
+             du_, dv_, dr_, lu, lv, lr, mk, half_L, arm, cx, cy, rates=None):
+    """One tick of classical RK4 on docs/model.md's equations, on floats: ``n_sub``
+    steps of ``h`` seconds with the inputs (thrust ``tau_x`` N, ``sin(phi)``) held.
+    Returns the new ``(u, v, r, x, y, psi)``. The constants are
+    :func:`coefficients`'. This one function is the plant's maths: the scalar loop
+    calls it as Python, batches and open-loop runs as compiled code
+    (:mod:`.plant_kernel`, which passes ``rates``: :func:`_rates` compiled).
+    ``psidot = r`` is used directly."""
+    if rates is None:
+        rates = _rates
     hh, h6 = 0.5 * h, h / 6.0
-    cu, cv = m22 * i11, m11 * i22          # Coriolis coefficients
-    du_, dv_, dr_ = X_uu * i11, Y_vv * i22, N_rr * i66
+    tau_y = tau_x * sin_phi
+    k = (tau_x * i11, tau_y * i22, (half_L * tau_y + arm * tau_x) * i66,
+         cu, cv, du_, dv_, dr_, lu, lv, lr, mk, cx, cy)
+    for _ in range(n_sub):
+        du1, dv1, dr1, dx1, dy1 = rates(u, v, r, psi, k)
+        u2, v2, r2, p2 = u + hh * du1, v + hh * dv1, r + hh * dr1, psi + hh * r
+        du2, dv2, dr2, dx2, dy2 = rates(u2, v2, r2, p2, k)
+        u3, v3, r3, p3 = u + hh * du2, v + hh * dv2, r + hh * dr2, psi + hh * r2
+        du3, dv3, dr3, dx3, dy3 = rates(u3, v3, r3, p3, k)
+        u4, v4, r4, p4 = u + h * du3, v + h * dv3, r + h * dr3, psi + h * r3
+        du4, dv4, dr4, dx4, dy4 = rates(u4, v4, r4, p4, k)
+        x = x + h6 * (dx1 + 2.0 * (dx2 + dx3) + dx4)
+        y = y + h6 * (dy1 + 2.0 * (dy2 + dy3) + dy4)
+        psi = psi + h6 * (r + 2.0 * (r2 + r3) + r4)
+        u = u + h6 * (du1 + 2.0 * (du2 + du3) + du4)
+        v = v + h6 * (dv1 + 2.0 * (dv2 + dv3) + dv4)
+        r = r + h6 * (dr1 + 2.0 * (dr2 + dr3) + dr4)
+    return u, v, r, x, y, psi
 
-    def on(c):
-        return bool(np.any(c != 0.0))
 
-    if on(X_u) or on(Y_v) or on(N_r) or on(munk):
-        lu, lv, lr, mk = X_u * i11, Y_v * i22, N_r * i66, munk * i66
-
-        def dyn(u, v, r, fu, fv, fr):
-            return (fu + cu * v * r - (du_ * abs(u) + lu) * u,
-                    fv - cv * u * r - (dv_ * abs(v) + lv) * v,
-                    fr + mk * u * v - (dr_ * abs(r) + lr) * r)
-    else:
-        def dyn(u, v, r, fu, fv, fr):
-            return (fu + cu * v * r - du_ * abs(u) * u,
-                    fv - cv * u * r - dv_ * abs(v) * v,
-                    fr - dr_ * abs(r) * r)
-
-    if on(cx) or on(cy):
-        def kin(u, v, psi):
-            c, s = cos(psi), sin(psi)
-            return u * c - v * s + cx, u * s + v * c + cy
-    else:
-        def kin(u, v, psi):
-            c, s = cos(psi), sin(psi)
-            return u * c - v * s, u * s + v * c
-
-    def rk4(state, tau_x, sin_phi):
-        u, v, r, x, y, psi = state
-        tau_y = tau_x * sin_phi
-        fu, fv, fr = tau_x * i11, tau_y * i22, (half_L * tau_y + arm * tau_x) * i66
-        for _ in range(n_sub):
-            du1, dv1, dr1 = dyn(u, v, r, fu, fv, fr)
-            dx1, dy1 = kin(u, v, psi)
-            u2, v2, r2, p2 = u + hh * du1, v + hh * dv1, r + hh * dr1, psi + hh * r
-            du2, dv2, dr2 = dyn(u2, v2, r2, fu, fv, fr)
-            dx2, dy2 = kin(u2, v2, p2)
-            u3, v3, r3, p3 = u + hh * du2, v + hh * dv2, r + hh * dr2, psi + hh * r2
-            du3, dv3, dr3 = dyn(u3, v3, r3, fu, fv, fr)
-            dx3, dy3 = kin(u3, v3, p3)
-            u4, v4, r4, p4 = u + h * du3, v + h * dv3, r + h * dr3, psi + h * r3
-            du4, dv4, dr4 = dyn(u4, v4, r4, fu, fv, fr)
-            dx4, dy4 = kin(u4, v4, p4)
-            x = x + h6 * (dx1 + 2.0 * (dx2 + dx3) + dx4)
-            y = y + h6 * (dy1 + 2.0 * (dy2 + dy3) + dy4)
-            psi = psi + h6 * (r + 2.0 * (r2 + r3) + r4)
-            u = u + h6 * (du1 + 2.0 * (du2 + du3) + du4)
-            v = v + h6 * (dv1 + 2.0 * (dv2 + dv3) + dv4)
-            r = r + h6 * (dr1 + 2.0 * (dr2 + dr3) + dr4)
-        return (u, v, r, x, y, psi)
-
-    return rk4
+def _rates(u, v, r, psi, k):
+    """docs/model.md's right-hand side: (udot, vdot, rdot, xdot, ydot) at one state;
+    ``k`` the forces already divided by the masses, then the constants."""
+    fu, fv, fr, cu, cv, du_, dv_, dr_, lu, lv, lr, mk, cx, cy = k
+    c, s = math.cos(psi), math.sin(psi)
+    return (fu + cu * v * r - (du_ * abs(u) + lu) * u,
+            fv - cv * u * r - (dv_ * abs(v) + lv) * v,
+            fr + mk * u * v - (dr_ * abs(r) + lr) * r,
+            u * c - v * s + cx, u * s + v * c + cy)

@@ -54,8 +54,10 @@ class Engine:
     """A model ready to run: blocks built, signals allocated, tick counter at 0.
 
     ``seed`` seeds every block's own generator (noise), so the same model,
-    parameters and seed give the same signals bit for bit. ``batch`` steps
-    ``n`` vehicles together: every signal is then a numpy array of shape
+    parameters and seed give the same signals bit for bit; ``seeds`` (one per
+    vehicle of a batch) give each vehicle the noise its own run with that seed
+    has. ``batch`` steps ``n`` vehicles together: every signal is then a numpy
+    array of shape
     ``(n,)`` and ``batch_params`` may give per-vehicle values (arrays of shape
     ``(n,)``) for float parameters, e.g. ``{"vehicle.X_uu": 0.75 * (1 + d)}``.
     ``drive`` replaces the writer of a signal by a recorded series
@@ -80,7 +82,7 @@ class Engine:
     def __init__(self, spec: ModelSpec, seed: int = 0, batch: int | None = None,
                  batch_params: dict[str, np.ndarray] | None = None,
                  drive: dict[str, tuple[Any, Any]] | None = None, side: str | None = None,
-                 keep: list[str] | None = None):
+                 keep: list[str] | None = None, seeds: list[int] | None = None):
         if side not in (None, "controller", "vehicle"):
             raise ModelError(f"side must be 'controller' or 'vehicle', got {side!r}")
         self.side = side
@@ -91,21 +93,32 @@ class Engine:
             raise ModelError(f"seed must be a whole number from 0 to 2^63-1, got {seed!r}")
         self.seed = int(seed)
         self.batch = batch
+        if seeds is not None:
+            if batch is None or len(seeds) != batch:
+                raise ModelError(f"seeds: one per vehicle of the batch ({batch}), "
+                                 f"got {len(seeds)}")
+            for s in seeds:
+                if isinstance(s, bool) or not isinstance(s, int | np.integer) \
+                        or not 0 <= s < 2**63:
+                    raise ModelError(f"seed must be a whole number from 0 to 2^63-1, got {s!r}")
         ops = SCALAR if batch is None else ArrayOps(batch)
         self.tick = 0
-        order = [b for b in execution_order(spec) if side is None or b.side == side]
+        overrides = self._batch_overrides(spec, batch, batch_params)
+        order = [b for b in execution_order(spec, overrides) if side is None or b.side == side]
         if keep is not None:
             order = self._needed(order, keep, drive or {})
         names = [sig for b in spec.blocks for sig in b.outputs.values()]
         self.index = {name: i for i, name in enumerate(names)}
         self.signals: list[Any] = [0.0] * len(names)
-        overrides = self._batch_overrides(spec, batch, batch_params)
         drive = dict(drive or {})
         self.blocks: dict[str, Any] = {}
         plan = []
         for b in order:
+            crc = zlib.crc32(b.name.encode())
             ctx = BlockContext(dt_s=self.dt_s, ops=ops, batch=batch,
-                               rng=np.random.default_rng([self.seed, zlib.crc32(b.name.encode())]))
+                               rng=np.random.default_rng([self.seed, crc]),
+                               seeds=None if seeds is None else [int(s) for s in seeds],
+                               crc=crc)
             driven = [sig for sig in b.outputs.values() if sig in drive]
             if driven:
                 if len(b.outputs) != 1:
@@ -234,6 +247,8 @@ class Engine:
         """
         idx = self.indices(signals)
         shape = (len(idx), n_ticks) + (() if self.batch is None else (self.batch,))
+        if self._open_loop() is not None and n_ticks > 0:
+            return self._record_open_loop(idx, n_ticks, shape)
         rec = np.empty(shape)
         step, sig = self.step, self.signals
         for k in range(n_ticks):
@@ -241,6 +256,44 @@ class Engine:
             for j, i in enumerate(idx):
                 rec[j, k] = sig[i]
         return rec
+
+    def _open_loop(self):
+        """``(block, input indices, output indices)`` if this engine is open loop: one
+        block that can run a whole series at once (``trajectory``), every other a
+        driven series (or absent: its signal holds). Else None."""
+        if not hasattr(self, "_open"):
+            self._open = None
+            rest = [p for p in self._plan if not isinstance(p[0], TimeSeries)]
+            if self.side is None and len(rest) == 1 and hasattr(rest[0][0], "trajectory"):
+                blk, ins, out = rest[0]
+                self._open = (blk, ins, (out,) if isinstance(out, int) else out)
+        return self._open
+
+    def _record_open_loop(self, idx, n_ticks, shape) -> np.ndarray:
+        """:meth:`record` for an open-loop engine: the driven series at every tick at
+        once, then the one block's whole run in one call; signals and tick as after
+        ``n_ticks`` steps."""
+        blk, ins, outs = self._open
+        t = (self.tick + np.arange(n_ticks)) / self.spec.rate_hz
+        series = {p[2]: p[0].at(t) for p in self._plan if isinstance(p[0], TimeSeries)}
+        inputs = [series[i] if i in series else np.broadcast_to(self.signals[i], shape[1:])
+                  for i in ins]
+        track = blk.trajectory(inputs)
+        for i, col in series.items():
+            self.signals[i] = col[-1] if col.ndim == 2 else self._constant(col[-1])
+        for j, i in enumerate(outs):
+            self.signals[i] = track[j, -1]
+        self.tick += n_ticks
+        rec = np.empty(shape)
+        where = {i: j for j, i in enumerate(outs)}
+        for j, i in enumerate(idx):
+            rec[j] = track[where[i]] if i in where else (
+                series[i][:, None] if self.batch is not None and series[i].ndim == 1
+                else series[i]) if i in series else self.signals[i]
+        return rec
+
+    def _constant(self, value):
+        return float(value) if self.batch is None else np.full(self.batch, float(value))
 
     def value(self, signal: str):
         """Current value of a signal (after the last tick's outputs)."""

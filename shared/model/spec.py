@@ -417,20 +417,25 @@ def _check_wiring(blocks: list[BlockSpec], chk: TomlChecker) -> dict[str, str]:
     return units
 
 
-def execution_order(spec: ModelSpec) -> list[BlockSpec]:
-    """Blocks in dataflow order: each feedthrough block after the writers of its inputs."""
-    return _dataflow_order(list(spec.blocks))
+def execution_order(spec: ModelSpec, batch_values: dict[str, dict[str, Any]] | None = None
+                    ) -> list[BlockSpec]:
+    """Blocks in dataflow order: each feedthrough block after the writers of its inputs.
+    ``batch_values`` (block -> per-vehicle values) count too: a block is feedthrough if
+    it is for any vehicle of a batch."""
+    return _dataflow_order(list(spec.blocks), batch_values=batch_values)
 
 
-def _dataflow_order(blocks: list[BlockSpec], chk: TomlChecker | None = None
+def _dataflow_order(blocks: list[BlockSpec], chk: TomlChecker | None = None,
+                    batch_values: dict[str, dict[str, Any]] | None = None
                     ) -> list[BlockSpec]:
     """Depth-first post-order over "a feedthrough block reads its writers" (iterative: a
     chain of thousands of blocks is no deeper than one); a cycle is an algebraic loop,
     ModelError naming it."""
     writer = {sig: b for b in blocks for sig in b.outputs.values()}
+    extra = batch_values or {}
 
     def deps(b: BlockSpec) -> list[BlockSpec]:
-        if not b.cls.is_feedthrough(b.params):
+        if not b.cls.is_feedthrough({**b.params, **extra.get(b.name, {})}):
             return []
         return list({writer[s].name: writer[s] for s in b.inputs.values()}.values())
 
