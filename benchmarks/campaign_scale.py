@@ -28,6 +28,10 @@ Dask walls as ``fixed + work / workers`` (what does not shrink with more
 workers: connecting, sending chunks, gathering; and what does), and
 ``dask_N_projected_runs_per_s`` extrapolate that to more workers of this speed.
 
+``small_local_1_s`` and ``small_batch_s``: the whole command ``auvrig campaign
+run`` (a fresh process each, medians of ``--repeat``) for a small campaign, 12
+runs of 3 s of the pool test, on one local process and on the batch path.
+
     python benchmarks/campaign_scale.py [--runs 2000] [--duration 10] [--repeat 3]
         [--no-dask] [--json FILE|-]
 """
@@ -35,6 +39,7 @@ workers: connecting, sending chunks, gathering; and what does), and
 from __future__ import annotations
 
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -86,6 +91,41 @@ def timed(executor, jobs, log_dir: Path) -> tuple[float, list[dict]]:
     return len(jobs) / wall, results
 
 
+SMALL = """
+[campaign]
+name = "small"
+model = "paper-pool"
+seed = 5
+[montecarlo]
+runs = 12
+[montecarlo.draw]
+"vehicle.X_uu" = { dist = "uniform", low = 0.9, high = 1.1, relative = true }
+"vehicle.N_rr" = { dist = "uniform", low = 0.9, high = 1.1, relative = true }
+[[scenario]]
+name = "short"
+duration_s = 3.0
+[[metric]]
+name = "u_final"
+kind = "final"
+signal = "u_mps"
+"""
+
+
+def small_command_s(tmp: Path, option: str, repeat: int) -> float:
+    """Wall time of ``auvrig campaign run`` for :data:`SMALL`, a fresh process each."""
+    path = tmp / "small.toml"
+    path.write_text(SMALL)
+    exe = Path(sys.executable).with_name("auvrig")
+    walls = []
+    for i in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        subprocess.run([str(exe), "campaign", "run", str(path), *option.split(), "--out",
+                        str(tmp / f"small-{option.strip('-')}-{i}")], check=True,
+                       capture_output=True)
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
 def median_of(repeat: int, executor, jobs, log_dir: Path) -> tuple[float, list[dict]]:
     runs = [timed(executor, jobs, log_dir) for _ in range(max(1, repeat))]
     return statistics.median(r for r, _ in runs), runs[-1][1]
@@ -116,6 +156,8 @@ def main(argv=None) -> int:
                     timed(ex, jobs[:50], tmp / f"warm{n}")  # workers import and compile
                     fig[f"dask_{n}_runs_per_s"], out[f"dask_{n}"] = median_of(
                         a.repeat, ex, jobs, tmp / f"d{n}")
+        fig["small_local_1_s"] = small_command_s(tmp, "--workers 1", a.repeat)
+        fig["small_batch_s"] = small_command_s(tmp, "--batch", a.repeat)
     ref = {r["key"]: (r["status"], r["metrics"]) for r in out["local_1"]}
     for name, results in out.items():
         if name != "local_1":

@@ -31,8 +31,9 @@ def test_batch_of_perturbed_vehicles_matches_scalar_runs():
 def test_a_noisy_batch_with_each_runs_seed_is_each_run_bit_for_bit():
     # The pool test: compass and range noise, a mission, a controller. Each member
     # draws its noise from a generator seeded as its own run's.
+    # 20 vehicles: the compiled loops (a batch of fewer steps in Python, the same function)
     spec = load_model("paper-pool")
-    seeds = [3, 8, 11, 200]
+    seeds = [3, 8, 11, 200, *range(1000, 1016)]
     signals = [s for b in spec.blocks for s in b.outputs.values()]
     hb = Engine(spec, batch=len(seeds), seeds=seeds).record(signals, 2000)
     for i, seed in enumerate(seeds):
@@ -192,10 +193,11 @@ def test_an_open_loop_record_is_what_stepping_gives_and_leaves_the_state_so(batc
     slow = engine()
     slow._open = None  # force the tick-by-tick loop
     stepped = slow.record(signals, 3000)
-    np.testing.assert_allclose(whole, stepped, rtol=1e-12, atol=1e-12)
+    # compiled (the whole run in one call) and Python (tick by tick), bit for bit
+    np.testing.assert_array_equal(whole, stepped)
     assert fast.tick == slow.tick == 3000
     for s in signals:
-        np.testing.assert_allclose(fast.value(s), slow.value(s), rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(fast.value(s), slow.value(s))
 
 
 def test_a_thrusters_delay_and_lag_batch_per_vehicle_as_one_by_one_runs():
@@ -215,3 +217,20 @@ def test_a_thrusters_delay_and_lag_batch_per_vehicle_as_one_by_one_runs():
         for s in signals:
             np.testing.assert_allclose(hb[s][:, i], hs[s], rtol=1e-12, atol=1e-12,
                                        err_msg=f"{s} of vehicle {i}")
+
+
+def test_the_compiled_plant_and_the_python_one_agree_bit_for_bit(monkeypatch):
+    # One function, plant.rk4_tick: run as Python (a small batch before the compiled
+    # loops are loaded) and compiled (numba), vehicle by vehicle the same numbers.
+    from auvrig.shared.blocks import plant
+
+    spec = load_model("paper").with_params({"thruster_v.value": 0.9, "fin_deg.value": -7.0})
+    n = 6
+    params = {"vehicle.current_mps": np.linspace(0.0, 0.3, n),
+              "vehicle.N_r": np.linspace(0.0, 0.4, n), "vehicle.munk_moment": np.ones(n)}
+    runs = {}
+    for name, compiled in (("python", False), ("compiled", True)):
+        monkeypatch.setattr(plant, "_compiled_loaded", lambda c=compiled: c)
+        runs[name] = history(Engine(spec, batch=n, batch_params=params), SIGNALS, 1500)
+    for s in SIGNALS:
+        np.testing.assert_array_equal(runs["python"][s], runs["compiled"][s])

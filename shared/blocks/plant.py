@@ -29,6 +29,7 @@ tick, inputs held. The same code runs on floats or numpy arrays (batches).
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
@@ -118,12 +119,17 @@ class Auv3Dof(Block):
         return (s[3], s[4], s[5], s[0], s[1], s[2])
 
     def update(self, t_s, u):
-        if self.ops.batch:
+        if self.ops.batch and (self.ctx.batch >= COMPILED_FROM or _compiled_loaded()):
             # A new array each tick: outputs handed out before stay what they were.
             s_out = np.empty_like(self.s)
             _kernel().advance(self.s, s_out, self._column(u[0]), self._column(u[1]),
                               self.coef_rows, self.h, self.n_sub, _NO_TRACK, False)
             self.s = s_out
+        elif self.ops.batch:  # a few vehicles: the same function, vehicle by vehicle
+            tau, phi = self._column(u[0])[0], self._column(u[1])[0]
+            rows = [rk4_tick(*self.s[:, j], tau[j], math.sin(phi[j]), self.h, self.n_sub,
+                             *self.coef_rows[:, j]) for j in range(self.ctx.batch)]
+            self.s = np.array(rows).T.copy()
         else:
             self.s = rk4_tick(*self.s, u[0], math.sin(u[1]), self.h, self.n_sub, *self.coef)
 
@@ -162,6 +168,13 @@ class Auv3Dof(Block):
 
 
 _NO_TRACK = np.empty((6, 0, 0))
+#: a batch of fewer vehicles steps in Python until the compiled loops are loaded
+#: (loading them costs about 0.3 s, more than a small campaign's whole run)
+COMPILED_FROM = 16
+
+
+def _compiled_loaded() -> bool:
+    return f"{__package__}.plant_kernel" in sys.modules
 
 
 def _kernel():
