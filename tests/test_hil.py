@@ -156,7 +156,10 @@ def test_the_daemon_runs_the_pool_test_against_simulated_drivers(daemon, tmp_pat
     with d.client() as t:
         time.sleep(3.0)
         st = t.status()
-        assert st["state"] == "running" and st["overruns"] == 0
+        # As above: on a shared 2-core VM a stall of the machine (not the loop) can
+        # make a tick late; overruns are bounded (1 % of the ticks), not forbidden.
+        # The loop's own timing goals live in benchmarks/loop_jitter.py.
+        assert st["state"] == "running" and st["overruns"] <= 0.01 * max(st["ticks"], 100)
         samples = []
         t.watch(["heading_deg", "x_m"], samples.append, duration_s=0.5)
         assert samples and samples[-1]["signals"]["x_m"] > 14.2  # the virtual vehicle moves
