@@ -41,13 +41,14 @@ def _overrides(sets) -> dict[str, str]:
 @click.option("--workers", type=int, default=1, show_default=True,
               help="Local worker processes (1: in this process).")
 @click.option("--dask", "dask_address", metavar="ADDRESS",
-              help="Run on a Dask cluster, e.g. tcp://scheduler:8786; 'local' or 'local:N' "
-                   "starts one on this machine (N worker processes).")
+              help="Run on a Dask cluster, e.g. tcp://scheduler:8786, in batches; 'local' or "
+                   "'local:N' starts one on this machine (N worker processes).")
 @click.option("--target", "targets", multiple=True, metavar="NAME",
               help="Run on this live target over Zenoh (repeatable; runs spread over them; "
                    "--connect names the endpoint).")
 @click.option("--batch", is_flag=True,
-              help="Step runs that differ only in float parameters together (numpy batch).")
+              help="Step runs that differ only in float parameters together, in this process "
+                   "(no per-run logs; the same metrics).")
 @click.option("--out", "out_dir", metavar="DIR", help="Results folder (default campaign-NAME).")
 @click.option("--fresh", is_flag=True, help="Forget finished runs and run everything again.")
 @click.option("--progress/--no-progress", default=None,
