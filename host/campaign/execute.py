@@ -90,13 +90,11 @@ def _scored(job: Job, tr: Trace, executor: str, **kw) -> dict[str, Any]:
                    failed=failed, **kw)
 
 
-def run_offline_job(job: Job, log_dir: str | None = None, return_log: bool = False,
-                    executor: str = "local") -> dict[str, Any]:
+def run_offline_job(job: Job, log_dir: str | None = None) -> dict[str, Any]:
     """Run one job offline, log it to MCAP, read the log back and score it.
 
-    The log goes to ``log_dir/<key>.mcap``; with ``return_log`` it is written
-    to a temporary file and its bytes come back in ``result["log_bytes"]``
-    (for workers on other machines). Never raises: a failure is a result.
+    The log goes to ``log_dir/<key>.mcap`` (a temporary file, removed, without
+    ``log_dir``). Never raises: a failure is a result.
     """
     from auvrig.target.offline import run_offline
 
@@ -104,7 +102,7 @@ def run_offline_job(job: Job, log_dir: str | None = None, return_log: bool = Fal
     tmp = None
     try:
         spec = job_spec(job)
-        if return_log or log_dir is None:
+        if log_dir is None:
             tmp = tempfile.mkdtemp(prefix="auvrig-run-")
             path = Path(tmp) / f"{job.key}.mcap"
         else:
@@ -115,13 +113,10 @@ def run_offline_job(job: Job, log_dir: str | None = None, return_log: bool = Fal
         run_offline(spec, job.duration_s, seed=job.seed, out=path, inline_log=True,
                     metadata=made_with)
         tr = Trace.from_log(read_run(path), job.duration_s)
-        out = _scored(job, tr, executor, wall_s=time.perf_counter() - t0,
-                      log=None if tmp else str(path))
-        if return_log:
-            out["log_bytes"] = path.read_bytes()
-        return out
+        return _scored(job, tr, "local", wall_s=time.perf_counter() - t0,
+                       log=None if tmp else str(path))
     except Exception as exc:  # a bug in a block must not take the campaign down
-        return _result(job, "error", executor, error=error_text(exc),
+        return _result(job, "error", "local", error=error_text(exc),
                        wall_s=time.perf_counter() - t0)
     finally:
         if tmp is not None:

@@ -165,9 +165,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         share = c.result["holdout_share"]
         ok = acceptable(c)
         if ok:  # the final gate: the whole run, at the model's rate, through compare
-            c.result["_effects"] = effect_findings(c, n_res, ratio_of(c))
-            trial_spec = spec.with_params(model_values(spec, c.result["_effects"], replay.roles))
-            c.result["gap_score"] = compare(trial_spec, run)["score"]
+            c.result["gap_score"] = gap_of(c)
             need = st.min_gap_shrink if round_ == 0 else st.second_min_gap_shrink
             ok = c.result["gap_score"] <= (1.0 - need) * current_score
         if progress:
@@ -178,10 +176,15 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                      + f" -> {'accept' if ok else 'reject'}")
         return ok
 
-    def above_floor(model: Candidate) -> bool:
-        """Whether ``model`` (fitted) leaves more than the noise floor in any channel."""
+    def against_floor(model: Candidate) -> tuple[dict, dict, bool]:
+        """What ``model`` (fitted) leaves per channel and its floor, in noise units, and
+        whether it is above the floor in any channel."""
         left, floor = fitter.times_noise(model), fitter.replay_floor(model)
-        return any(left[k] is not None and left[k] > st.noise_floor * floor[k] for k in left)
+        return left, floor, any(left[k] is not None and left[k] > st.noise_floor * floor[k]
+                                for k in left)
+
+    def above_floor(model: Candidate) -> bool:
+        return against_floor(model)[2]
 
     def seeded(effects: tuple[str, ...], source: Candidate) -> Candidate:
         """A candidate of ``effects`` starting from ``source``'s values where they share a
@@ -339,7 +342,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         record(ranked3, 2)
         score([alone], base)
         alone_ok = gates(alone, 0, before["score"])
-        if "_effects" not in alone.result:
+        if "gap_score" not in alone.result:  # gates stopped before compare
             alone.result["gap_score"] = gap_of(alone)
         partner = choose(ranked3, 1, alone.result["gap_score"])
         first_step = (alone, aliases_of(pair, ranked2))
@@ -485,10 +488,8 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         """What is left, against the sensor noise: measured on the fitted model (its
         initial conditions fitted too: a start read from one noisy sample is no model
         error), over the whole run; located by compare's windows and regimes."""
-        left, floor = fitter.times_noise(model), fitter.replay_floor(model)
+        left, floor, above = against_floor(model)
         res_h, res_p = left["heading"], left["position"]
-        above = any(left[k] is not None and left[k] > st.noise_floor * floor[k]
-                    for k in left)
         return above, {
             "heading_rms_deg": comparison["heading_rms_deg"],
             "position_rms_m": comparison["position_rms_m"],

@@ -65,7 +65,6 @@ class Thruster(Block):
             # A delay shorter than a tick still delays by one, as the delay line does.
             self.n_ticks = np.where(d > 0.0, np.rint(np.maximum(d, self.dt) / self.dt),
                                     0).astype(int)
-            self.a = np.broadcast_to(np.asarray(self.a, dtype=float), (b,))
             self.hist = np.zeros((int(self.n_ticks.max()) + 1, b))
             self.cols = np.arange(b)
             self.k = 0

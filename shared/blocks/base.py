@@ -127,6 +127,8 @@ class Block:
         self.ctx = ctx
         self.dt = ctx.dt_s
         self.ops = ctx.ops
+        self._noise_buf: np.ndarray | None = None  # per-vehicle noise drawn ahead
+        self._noise_at = 0
         self.configure()
         self.reset()
 
@@ -165,7 +167,7 @@ class Block:
         # Each vehicle's own stream, drawn NOISE_BLOCK at a time (a vectorised draw
         # gives what as many single draws would): one call per vehicle per block of
         # ticks, not per tick.
-        buf = getattr(self, "_noise_buf", None)
+        buf = self._noise_buf
         if buf is None or self._noise_at == buf.shape[1]:
             buf = self._noise_buf = np.stack([g.normal(0.0, 1.0, NOISE_BLOCK)
                                               for g in self.ctx.rngs])

@@ -100,17 +100,14 @@ class Auv3Dof(Block):
         self.n_sub = int(p["substeps"])
         self.coef = coefficients(p)
         if self.ops.batch:  # one row per coefficient, one column per vehicle
-            self.coef_rows = np.ascontiguousarray(np.stack(
-                [np.broadcast_to(np.asarray(c, dtype=float), (self.ctx.batch,))
-                 for c in self.coef]))
+            self.coef_rows = self._rows(self.coef)
 
     def reset(self):
         p = self.p
         s0 = (p["u0_mps"], p["v0_mps"], p["r0_radps"], p["x0_m"], p["y0_m"],
               p["psi0_deg"] * _DEG)
         if self.ops.batch:  # the state as one (6, batch) array, rows u v r x y psi
-            self.s = np.ascontiguousarray(np.stack(
-                [np.broadcast_to(np.asarray(v, dtype=float), (self.ctx.batch,)) for v in s0]))
+            self.s = self._rows(s0)
         else:
             self.s = tuple(float(v) for v in s0)
 
@@ -158,8 +155,14 @@ class Auv3Dof(Block):
         """An input as a (1, batch) float array (a signal may be one float for all)."""
         if type(x) is np.ndarray and x.shape == (self.ctx.batch,) and x.dtype == np.float64:
             return x.reshape(1, self.ctx.batch)
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float),
-                                                    (self.ctx.batch,))).reshape(1, self.ctx.batch)
+        return self._rows([x])
+
+    def _rows(self, values) -> np.ndarray:
+        """``values`` (floats, or arrays of one per vehicle) as a contiguous
+        ``(len(values), batch)`` float array."""
+        b = self.ctx.batch
+        return np.ascontiguousarray(np.stack([np.broadcast_to(np.asarray(v, dtype=float), (b,))
+                                              for v in values]))
 
     def kinetic_energy_j(self):
         """Kinetic energy of vehicle plus added mass, relative to the water (J)."""

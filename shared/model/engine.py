@@ -139,6 +139,7 @@ class Engine:
             raise ModelError(f"cannot drive '{next(iter(drive))}': no block writes it")
         self._plan = plan
         self._step = _compile_step(plan)
+        self._open = self._open_loop()
         mine = {sig for b in order for sig in b.outputs.values()}
         read = {sig: b for b in order for sig in b.inputs.values()}
         #: signals this side reads that the other side writes (set them before a tick)
@@ -247,7 +248,7 @@ class Engine:
         """
         idx = self.indices(signals)
         shape = (len(idx), n_ticks) + (() if self.batch is None else (self.batch,))
-        if self._open_loop() is not None and n_ticks > 0:
+        if self._open is not None and n_ticks > 0:
             return self._record_open_loop(idx, n_ticks, shape)
         rec = np.empty(shape)
         step, sig = self.step, self.signals
@@ -261,13 +262,11 @@ class Engine:
         """``(block, input indices, output indices)`` if this engine is open loop: one
         block that can run a whole series at once (``trajectory``), every other a
         driven series (or absent: its signal holds). Else None."""
-        if not hasattr(self, "_open"):
-            self._open = None
-            rest = [p for p in self._plan if not isinstance(p[0], TimeSeries)]
-            if self.side is None and len(rest) == 1 and hasattr(rest[0][0], "trajectory"):
-                blk, ins, out = rest[0]
-                self._open = (blk, ins, (out,) if isinstance(out, int) else out)
-        return self._open
+        rest = [p for p in self._plan if not isinstance(p[0], TimeSeries)]
+        if self.side is None and len(rest) == 1 and hasattr(rest[0][0], "trajectory"):
+            blk, ins, out = rest[0]
+            return blk, ins, (out,) if isinstance(out, int) else out
+        return None
 
     def _record_open_loop(self, idx, n_ticks, shape) -> np.ndarray:
         """:meth:`record` for an open-loop engine: the driven series at every tick at
@@ -275,25 +274,26 @@ class Engine:
         ``n_ticks`` steps."""
         blk, ins, outs = self._open
         t = (self.tick + np.arange(n_ticks)) / self.spec.rate_hz
-        series = {p[2]: p[0].at(t) for p in self._plan if isinstance(p[0], TimeSeries)}
+        drivers = [p for p in self._plan if isinstance(p[0], TimeSeries)]
+        series = {out: ts.at(t) for ts, _, out in drivers}
         inputs = [series[i] if i in series else np.broadcast_to(self.signals[i], shape[1:])
                   for i in ins]
         track = blk.trajectory(inputs)
-        for i, col in series.items():
-            self.signals[i] = col[-1] if col.ndim == 2 else self._constant(col[-1])
+        for ts, _, out in drivers:  # what the last tick's outputs left
+            self.signals[out] = ts.output(t[-1], ())[0]
         for j, i in enumerate(outs):
             self.signals[i] = track[j, -1]
         self.tick += n_ticks
         rec = np.empty(shape)
         where = {i: j for j, i in enumerate(outs)}
         for j, i in enumerate(idx):
-            rec[j] = track[where[i]] if i in where else (
-                series[i][:, None] if self.batch is not None and series[i].ndim == 1
-                else series[i]) if i in series else self.signals[i]
+            if i in where:
+                rec[j] = track[where[i]]
+            elif i in series:  # one series for every vehicle: a column
+                rec[j] = series[i].reshape(n_ticks, *(1,) * (rec[j].ndim - 1))
+            else:
+                rec[j] = self.signals[i]
         return rec
-
-    def _constant(self, value):
-        return float(value) if self.batch is None else np.full(self.batch, float(value))
 
     def value(self, signal: str):
         """Current value of a signal (after the last tick's outputs)."""
