@@ -16,14 +16,16 @@ side by side in one invocation by
 
 Each figure is runs per second over the whole campaign (results files and
 report excluded: the report would be the same for all); the batch and Dask
-figures are medians of ``--repeat`` campaigns (the local ones, slow, run once).
-At ``--duration 1`` a 2000-run campaign is about 0.15 s of work on the batch
-path, less than a cluster's fixed cost of sending and gathering (about 0.2 s
-here): the ratio then measures Dask's overhead, not its scaling. ``speedup_*`` are
-ratios to ``local_1``, ``dask_2_over_batch`` the Dask cluster's rate over the
-single-process batch path's (goal: at least 1.6), all measured in the same
-invocation. ``identical_*`` says whether every run's metrics equal
-``local_1``'s bit for bit. ``dask_fixed_s`` and ``dask_work_s`` fit the two
+figures are medians of ``--repeat`` campaigns, run in turn (batch, dask_1,
+dask_2, and again), so that a drift of the machine's load hits all three alike
+(the local ones, slow, run once). ``speedup_*`` are ratios to ``local_1``;
+``dask_2_over_batch`` is the median over the repeats of the Dask cluster's rate
+over the batch path's in the same repeat (goal: at least 1.6), with its
+``_min`` and ``_max``. At ``--duration 1`` a 2000-run campaign is about 0.1 s of
+work on the batch path, near a cluster's fixed cost of sending and gathering
+(about 0.05 s here): the ratio then measures Dask's overhead, not its scaling.
+``identical_*`` says whether every run's metrics equal ``local_1``'s bit for
+bit (the batch path's with ``--no-local``). ``dask_fixed_s`` and ``dask_work_s`` fit the two
 Dask walls as ``fixed + work / workers`` (what does not shrink with more
 workers: connecting, sending chunks, gathering; and what does), and
 ``dask_N_projected_runs_per_s`` extrapolate that to more workers of this speed.
@@ -33,11 +35,12 @@ run`` (a fresh process each, medians of ``--repeat``) for a small campaign, 12
 runs of 3 s of the pool test, on one local process and on the batch path.
 
     python benchmarks/campaign_scale.py [--runs 2000] [--duration 10] [--repeat 3]
-        [--no-dask] [--json FILE|-]
+        [--no-dask] [--no-local] [--json FILE|-]
 """
 
 from __future__ import annotations
 
+import contextlib
 import statistics
 import subprocess
 import sys
@@ -126,14 +129,12 @@ def small_command_s(tmp: Path, option: str, repeat: int) -> float:
     return statistics.median(walls)
 
 
-def median_of(repeat: int, executor, jobs, log_dir: Path) -> tuple[float, list[dict]]:
-    runs = [timed(executor, jobs, log_dir) for _ in range(max(1, repeat))]
-    return statistics.median(r for r, _ in runs), runs[-1][1]
-
-
 def main(argv=None) -> int:
     ap = parser(__doc__, runs=2000, duration=10.0, repeat=3)
     ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster figures")
+    ap.add_argument("--no-local", action="store_true",
+                    help="skip the (slow) local executors: results are then checked "
+                         "against the batch path's, and speedups are not printed")
     a = ap.parse_args(argv)
     camp = parse_campaign(CAMPAIGN.format(runs=a.runs, duration=a.duration), "scale.toml")
     jobs = jobs_for(camp, camp.cases)
@@ -141,33 +142,50 @@ def main(argv=None) -> int:
     out: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        fig["local_1_runs_per_s"], out["local_1"] = timed(LocalExecutor(1), jobs, tmp / "l1")
-        fig["local_2_runs_per_s"], out["local_2"] = timed(LocalExecutor(2), jobs, tmp / "l2")
-        fig["batch_runs_per_s"], out["batch"] = median_of(a.repeat, BatchExecutor(), jobs,
-                                                          tmp / "b")
-        if not a.no_dask:
-            from distributed import LocalCluster
+        if not a.no_local:
+            fig["local_1_runs_per_s"], out["local_1"] = timed(LocalExecutor(1), jobs,
+                                                              tmp / "l1")
+            fig["local_2_runs_per_s"], out["local_2"] = timed(LocalExecutor(2), jobs,
+                                                              tmp / "l2")
+        # batch, dask_1 and dask_2 in turn, repeat after repeat: a drift of the
+        # machine's load hits all three alike, and each repeat gives its own ratio
+        execs = {"batch": BatchExecutor()}
+        with contextlib.ExitStack() as stack:
+            if not a.no_dask:
+                from distributed import LocalCluster
 
-            for n in (1, 2):
-                with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  scheduler_port=0) as cluster:
-                    ex = DaskExecutor(cluster.scheduler_address)
+                for n in (1, 2):
+                    cluster = stack.enter_context(LocalCluster(
+                        n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address=None, scheduler_port=0))
+                    execs[f"dask_{n}"] = ex = DaskExecutor(cluster.scheduler_address)
                     timed(ex, jobs[:50], tmp / f"warm{n}")  # workers import and compile
-                    fig[f"dask_{n}_runs_per_s"], out[f"dask_{n}"] = median_of(
-                        a.repeat, ex, jobs, tmp / f"d{n}")
+            rates: dict[str, list[float]] = {k: [] for k in execs}
+            for _ in range(max(1, a.repeat)):
+                for name, ex in execs.items():
+                    rate, out[name] = timed(ex, jobs, tmp / name)
+                    rates[name].append(rate)
+        for name, r in rates.items():
+            fig[f"{name}_runs_per_s"] = statistics.median(r)
+        if "dask_2" in rates:
+            fig["dask_2_over_batch"] = statistics.median(
+                d / b for d, b in zip(rates["dask_2"], rates["batch"], strict=True))
+            fig["dask_2_over_batch_min"] = min(
+                d / b for d, b in zip(rates["dask_2"], rates["batch"], strict=True))
+            fig["dask_2_over_batch_max"] = max(
+                d / b for d, b in zip(rates["dask_2"], rates["batch"], strict=True))
         fig["small_local_1_s"] = small_command_s(tmp, "--workers 1", a.repeat)
         fig["small_batch_s"] = small_command_s(tmp, "--batch", a.repeat)
-    ref = {r["key"]: (r["status"], r["metrics"]) for r in out["local_1"]}
+    first = "batch" if a.no_local else "local_1"
+    ref = {r["key"]: (r["status"], r["metrics"]) for r in out[first]}
     for name, results in out.items():
-        if name != "local_1":
+        if name != first:
             fig[f"identical_{name}"] = all(ref[r["key"]] == (r["status"], r["metrics"])
                                            for r in results)
     for k in ("local_2", "batch", "dask_1", "dask_2"):
-        if f"{k}_runs_per_s" in fig:
+        if f"{k}_runs_per_s" in fig and "local_1_runs_per_s" in fig:
             fig[f"speedup_{k}"] = fig[f"{k}_runs_per_s"] / fig["local_1_runs_per_s"]
     if "dask_2_runs_per_s" in fig:
-        fig["dask_2_over_batch"] = fig["dask_2_runs_per_s"] / fig["batch_runs_per_s"]
         w1, w2 = a.runs / fig["dask_1_runs_per_s"], a.runs / fig["dask_2_runs_per_s"]
         work = max(2.0 * (w1 - w2), 1e-9)        # wall(N) = fixed + work / N
         fixed = max(w1 - work, 0.0)

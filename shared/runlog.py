@@ -135,30 +135,47 @@ def capture_from_record(data: bytes) -> Capture:
 LOG_DIGITS = 12
 
 
-def as_logged(x) -> np.ndarray:
+#: 10**k for k = 0..22: every one exact in a double
+_POW10 = 10.0 ** np.arange(23)
+
+
+def as_logged(x, block: int = 8192) -> np.ndarray:
     """The values a run log gives back for ``x`` (``"%.12g"`` written, parsed again),
     exactly, for a whole array at once: how a run scored in memory (the batch path)
-    sees what a run scored from its log sees. NaN and infinities as they are."""
+    sees what a run scored from its log sees. NaN and infinities as they are.
+
+    Worked through in blocks of ``block`` values: the temporaries stay in cache and
+    below malloc's mmap threshold (a Dask worker's nanny sets a trim threshold, which
+    turns every large temporary into fresh pages to fault in)."""
     x = np.asarray(x, dtype=float)
-    out = x.copy()
-    ok = np.isfinite(x) & (x != 0.0)
-    a = np.abs(x[ok])
-    k = (LOG_DIGITS - 1) - np.floor(np.log10(a)).astype(int)  # digits after the point
-    kk = np.clip(k, 0, 22)                                      # 10**kk is exact
-    scaled = x[ok] * 10.0 ** kk
-    m = np.rint(scaled)
-    frac = np.abs(scaled - np.trunc(scaled))
-    # m / 10**k is then the correctly rounded value of the written decimal; where the
-    # product's own rounding could matter (a near tie, a digit count off by one at a
-    # power of ten, a number too large or small for an exact 10**k), the slow way.
-    sure = (np.abs(frac - 0.5) > 1e-3) & (k == kk) & (np.abs(m) >= 10.0 ** (LOG_DIGITS - 1)) \
-        & (np.abs(m) < 10.0 ** LOG_DIGITS)
-    vals = np.where(sure, m / 10.0 ** kk, 0.0)
-    slow = np.flatnonzero(~sure)
-    if slow.size:
-        src = x[ok][slow]
-        vals[slow] = [float("%.12g" % v) for v in src]
-    out[ok] = vals
+    out = np.empty(x.shape)                      # C order: dst is a view of it
+    src, dst = np.ascontiguousarray(x).reshape(-1), out.reshape(-1)
+    slow: list[np.ndarray] = []
+    with np.errstate(all="ignore"):
+        for i in range(0, src.size, block):
+            v = src[i:i + block]
+            plain = ~np.isfinite(v) | (v == 0.0)   # written and read back as they are
+            a = np.abs(v)
+            a[plain] = 1.0
+            k = (LOG_DIGITS - 1) - np.floor(np.log10(a))  # digits after the point
+            kk = np.clip(k, 0, 22)                         # 10**kk is exact
+            p = _POW10[kk.astype(np.intp)]
+            scaled = v * p
+            m = np.rint(scaled)
+            am = np.abs(m)
+            # m / 10**k is then the correctly rounded value of the written decimal;
+            # where the product's own rounding could matter (a near tie, a digit count
+            # off by one at a power of ten, a number too large or small for an exact
+            # 10**k), the slow way.
+            sure = (k == kk) & (am >= 10.0 ** (LOG_DIGITS - 1)) & (am < 10.0 ** LOG_DIGITS) \
+                & (np.abs(np.abs(scaled - np.trunc(scaled)) - 0.5) > 1e-3)
+            vals = m / p
+            vals[plain] = v[plain]
+            dst[i:i + block] = vals
+            if not (sure | plain).all():
+                slow.append(i + np.flatnonzero(~(sure | plain)))
+    for idx in slow:
+        dst[idx] = [float("%.12g" % v) for v in src[idx]]
     return out
 
 
@@ -215,6 +232,58 @@ class _TickWriter(Writer):
                                   log_time, publish_time))
         buf.write(data)
         self._Writer__maybe_finalize_chunk()
+
+
+    def add_messages(self, messages: list[tuple[int, int, bytes, int]]) -> None:
+        """``(channel_id, log_time, data, sequence)`` messages in order, publish time =
+        log time: the bytes, chunks and statistics of as many :meth:`add_message`
+        calls, with one write to the chunk per chunk (a block of ticks at a time)."""
+        st = self._Writer__statistics
+        counts = st.channel_message_counts
+        head = self._HEAD.pack
+        limit = self._Writer__chunk_size
+        i, n = 0, len(messages)
+        while i < n:
+            cb = self._Writer__chunk_builder
+            if cb is None:  # an unchunked writer: mcap's own path
+                for ch, t, data, seq in messages[i:]:
+                    super().add_message(ch, t, data, t, seq)
+                return
+            buf = cb.record_writer._buffer
+            pos = buf.tell()
+            indices = cb.message_indices
+            parts = []
+            first = i
+            while i < n:
+                ch, t, data, seq = messages[i]
+                i += 1
+                index = indices.get(ch)
+                if index is None:
+                    index = indices[ch] = _PackedIndex(channel_id=ch, records=[])
+                index.records.append((t, pos))
+                counts[ch] += 1
+                parts.append(head(Opcode.MESSAGE, 22 + len(data), ch, seq, t, t))
+                parts.append(data)
+                pos += 31 + len(data)
+                if pos > limit:  # where add_message would close the chunk
+                    break
+            times = [m[1] for m in messages[first:i]]
+            lo, hi = min(times), max(times)
+            if st.message_count == 0 or lo < st.message_start_time:
+                st.message_start_time = lo
+            if hi > st.message_end_time:
+                st.message_end_time = hi
+            st.message_count += i - first
+            if cb.num_messages == 0 or lo < cb.message_start_time:
+                cb.message_start_time = lo
+            if hi > cb.message_end_time:
+                cb.message_end_time = hi
+            cb.num_messages += i - first
+            buf.write(b"".join(parts))
+            self._Writer__maybe_finalize_chunk()
+
+
+_TIMING_FMT = '{"tick":%d,"tet_us":%.1f,"wake_latency_us":%.1f}'
 
 
 def _num(v) -> str:
@@ -329,6 +398,53 @@ class RunLogWriter:
         self.signals(tick, t_ns, values)
         self.timing(tick, t_ns, tet_us, wake_latency_us)
 
+    def ticks(self, block: np.ndarray) -> None:
+        """Log a block of ticks, one row each: ``tick, t_ns, tet_us, wake_latency_us``
+        then the signal values (the writer process's records). The same messages, in
+        the same order and bytes, as :meth:`tick` row by row, at about half its cost:
+        each topic's JSON for the whole block in one format operation, the messages
+        added to the chunk together."""
+        if self._scene_due or not np.isfinite(block[:, 4:]).all():
+            for row in block.tolist():   # the first tick, a NaN or infinity: rare
+                self.tick(int(row[0]), int(row[1]), row[4:], row[2], row[3])
+            return
+        n = len(block)
+        run_ns = block[:, 1].astype(np.int64)
+        t_ns = (run_ns + self._base_ns).tolist()   # log times
+        # one flat argument list a topic: "%d" takes the tick as a float, "%s" the
+        # run time as the Python float that tick() formats
+        flat = np.column_stack((block[:, 0], run_ns * 1e-9, block[:, 4:])).ravel().tolist()
+        sig = ("\n".join([self._sig_fmt] * n) % tuple(flat)).encode().split(b"\n")
+        flat = block[:, :4][:, [0, 2, 3]].ravel().tolist()
+        tim = ("\n".join([_TIMING_FMT] * n) % tuple(flat)).encode().split(b"\n")
+        seq = self._seq
+        ch_sig, ch_tim = self._ch[SIGNALS_TOPIC], self._ch[TIMING_TOPIC]
+        s_sig, s_tim = seq[SIGNALS_TOPIC], seq[TIMING_TOPIC]
+        seq[SIGNALS_TOPIC], seq[TIMING_TOPIC] = s_sig + n, s_tim + n
+        pose = self._pose_idx
+        if pose is None:
+            messages = [m for j in range(n) for m in ((ch_sig, t_ns[j], sig[j], s_sig + j),
+                                                        (ch_tim, t_ns[j], tim[j], s_tim + j))]
+        else:
+            first = (-self._n_logged) % self._pose_every   # the block's first /tf row
+            due = range(first, n, self._pose_every)
+            xyz = block[due][:, [4 + i for i in pose]].tolist()
+            ch_tf, s_tf = self._ch[TF_TOPIC], seq[TF_TOPIC]
+            seq[TF_TOPIC] = s_tf + len(due)
+            self._n_logged += n
+            tf = dict(zip(due, (wk.frame_transform_json(t_ns[j], *p)
+                                for j, p in zip(due, xyz, strict=True)), strict=True))
+            messages = []
+            add = messages.append
+            for j in range(n):
+                t = t_ns[j]
+                if j in tf:
+                    add((ch_tf, t, tf[j], s_tf))
+                    s_tf += 1
+                add((ch_sig, t, sig[j], s_sig + j))
+                add((ch_tim, t, tim[j], s_tim + j))
+        self._w.add_messages(messages)
+
     def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None:
         """Log parameter values that took effect on ``tick``."""
         plain = {}
@@ -348,9 +464,7 @@ class RunLogWriter:
         self._add(LOG_TOPIC, t_ns, wk.encode(line))
 
     def timing(self, tick: int, t_ns: int, tet_us: float, wake_latency_us: float) -> None:
-        data = '{"tick":%d,"tet_us":%.1f,"wake_latency_us":%.1f}' % (tick, tet_us,
-                                                                    wake_latency_us)
-        self._add(TIMING_TOPIC, t_ns, data.encode())
+        self._add(TIMING_TOPIC, t_ns, (_TIMING_FMT % (tick, tet_us, wake_latency_us)).encode())
 
     def capture(self, c: Capture) -> None:
         """Log a scope capture, timed at its trigger tick."""

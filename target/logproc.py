@@ -23,6 +23,7 @@ import contextlib
 import multiprocessing as mp
 import os
 import pickle
+import struct
 import threading
 import time
 from multiprocessing.connection import wait
@@ -35,6 +36,7 @@ from auvrig.shared.errors import LogError
 from auvrig.shared.runlog import RunLogWriter, capture_record
 
 _SIGNALS, _PARAMS, _EVENT, _CLOSE, _TIME_BASE = 0, 1, 2, 3, 4
+_HEAD = struct.Struct("<qq")  # a block of signals: its kind, then its number of rows
 FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
 
 
@@ -89,11 +91,10 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
                 last_flush = time.monotonic()
             kind = msg[0]
             if kind == _SIGNALS:
-                meta = np.frombuffer(msg, dtype=np.int64, count=1, offset=8)[0]
-                block = np.frombuffer(msg, dtype=np.float64, offset=16).reshape(
-                    int(meta), n_signals + 4)
-                for row in block.tolist():
-                    writer.tick(int(row[0]), int(row[1]), row[4:], row[2], row[3])
+                _, n_rows = _HEAD.unpack_from(msg)
+                block = np.frombuffer(msg, dtype=np.float64, offset=_HEAD.size).reshape(
+                    n_rows, n_signals + 4)
+                writer.ticks(block)
             elif kind == _CLOSE:
                 close_meta = pickle.loads(msg[1:])
                 drain_side()  # captures sent before the close are in the file
@@ -139,7 +140,12 @@ class LogProcess:
         self._side_lock = threading.Lock()
         self.n = len(signals)
         self.batch = batch
-        self._rows: list[tuple] = []
+        # Each tick packed straight into the block that goes down the pipe: one C call
+        # a tick (a list of tuples made into an array cost the loop twice as much).
+        self._row = struct.Struct(f"<{self.n + 4}d")
+        self._block = bytearray(_HEAD.size + self._row.size * batch)
+        self._count = 0
+        self._first_ns = 0
         # A real-time run hands ticks over at least every handover_s of run time;
         # an offline run (None) only in full batches.
         self._handover_ns = 1 << 62 if handover_s is None else int(handover_s * 1e9)
@@ -161,18 +167,23 @@ class LogProcess:
 
     def tick(self, tick: int, t_ns: int, values: tuple, tet_us: float,
              wake_latency_us: float) -> None:
-        """Queue one tick's values (a tuple, in the order given at open) and timing."""
-        rows = self._rows
-        rows.append((tick, t_ns, tet_us, wake_latency_us, *values))
-        if len(rows) == self.batch or t_ns - rows[0][1] >= self._handover_ns:
+        """Queue one tick's values (a tuple of numbers, in the order given at open) and
+        timing: a row of ``tick, t_ns, tet_us, wake_latency_us, values...`` as float64."""
+        n = self._count
+        if n == 0:
+            self._first_ns = t_ns
+        self._row.pack_into(self._block, _HEAD.size + n * self._row.size, tick, t_ns, tet_us,
+                            wake_latency_us, *values)
+        self._count = n = n + 1
+        if n == self.batch or t_ns - self._first_ns >= self._handover_ns:
             self._flush_signals()
 
     def _flush_signals(self) -> None:
-        if self._rows:
-            block = np.array(self._rows, dtype=np.float64)  # one conversion per batch
-            head = np.array([_SIGNALS, len(self._rows)], dtype=np.int64).tobytes()
-            self._send(head + block.tobytes())
-            self._rows = []
+        n = self._count
+        if n:
+            _HEAD.pack_into(self._block, 0, _SIGNALS, n)
+            self._send(memoryview(self._block)[:_HEAD.size + n * self._row.size])
+            self._count = 0
 
     def _send(self, data: bytes) -> None:
         try:

@@ -223,6 +223,27 @@ def test_a_failing_run_in_a_batch_fails_alone(tmp_path, executor):
     assert all(r["status"] == "passed" for r in results.values() if r["key"] != bad)
 
 
+@given(st.lists(st.integers(1, 1000), min_size=1, max_size=12), st.integers(1, 64))
+@settings(max_examples=200, deadline=None)
+def test_dask_chunks_cover_every_run_once_one_a_thread_where_the_groups_allow(sizes, threads):
+    from auvrig.host.campaign.execute import dask_chunks
+
+    groups, n = [], 0
+    for size in sizes:
+        groups.append(list(range(n, n + size)))
+        n += size
+    chunks = dask_chunks(groups, threads)
+    assert sorted(i for c in chunks for i in c) == list(range(n))     # each run once
+    of = {i: g for g, grp in enumerate(groups) for i in grp}
+    assert all(len({of[i] for i in c}) == 1 for c in chunks)        # a chunk is of one group
+    assert [len(c) for c in chunks] == sorted((len(c) for c in chunks), reverse=True)
+    if len(groups) == 1 and n >= 32 * threads:
+        assert len(chunks) == threads                               # one a thread
+        assert max(map(len, chunks)) - min(map(len, chunks)) <= 1   # and even
+    if n <= 32:
+        assert len(chunks) == len(groups)                           # no chunk below 32 runs
+
+
 def test_live_targets_give_the_same_metrics(local_reference, daemon, tmp_path):
     camp, ref = local_reference
     a = daemon(name="auvA")
@@ -467,6 +488,51 @@ def test_interrupt_then_rerun_resumes(tmp_path):
     r = run_cli("campaign", "run", str(path), "--out", str(out), "--json", "-")
     doc = json.loads(r.stdout[r.stdout.index("{"):])
     assert r.returncode == 0 and doc["skipped"] == done and doc["ran"] == 10 - done
+
+
+def test_interrupt_on_dask_then_rerun_resumes(tmp_path):
+    # --dask local:2, interrupted once some chunks are in the record: exit 130, the
+    # cluster shut down with the command, and the rerun makes only the runs not made.
+    pytest.importorskip("distributed")
+    import signal
+    import subprocess
+    import sys
+    import time as _time
+    from pathlib import Path
+
+    text = SMALL.format(sse_max=5.0).replace(
+        '"select.select" = ["smc", "pid"]',
+        '"select.select" = ["smc", "pid", "lqr"]\n"disturbance.enabled" = [true, false]')
+    text = text.replace("duration_s = 1.5", "duration_s = 120.0")  # six chunks of ~1 s
+    path = _write(tmp_path, text)
+    out = tmp_path / "out"
+    exe = Path(sys.executable).with_name("auvrig")
+    proc = subprocess.Popen([str(exe), "campaign", "run", str(path), "--out", str(out),
+                             "--dask", "local:2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    record = out / "runs.jsonl"
+    deadline = _time.monotonic() + 120
+    try:
+        while not (record.exists() and record.read_text().count("\n") >= 2):
+            assert _time.monotonic() < deadline and proc.poll() is None, proc.stderr.read()
+            _time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    done = record.read_text().count("\n")
+    assert 2 <= done < 12
+    rows = [json.loads(line) for line in record.read_text().splitlines()]
+    assert {r["executor"] for r in rows} == {"dask"} and all(r["status"] == "passed"
+                                                            for r in rows)
+    r = run_cli("campaign", "run", str(path), "--out", str(out), "--dask", "local:2",
+                "--json", "-")
+    doc = json.loads(r.stdout[r.stdout.index("{"):])
+    assert r.returncode == 0, r.stderr
+    assert doc["skipped"] == done and doc["ran"] == 12 - done
 
 
 def test_a_batch_that_raises_fails_its_runs_not_the_campaign(tmp_path, monkeypatch):

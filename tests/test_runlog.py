@@ -203,3 +203,88 @@ def test_the_lean_message_path_writes_mcaps_own_bytes(tmp_path, monkeypatch):
     write(tmp_path / "mcap.mcap")
     lean, own = (tmp_path / "lean.mcap").read_bytes(), (tmp_path / "mcap.mcap").read_bytes()
     assert len(lean) > 50_000 and lean == own
+
+
+
+@pytest.mark.parametrize("base_ns", [0, 1_765_000_000_123_456_789])
+def test_a_block_of_ticks_writes_what_tick_by_tick_writes(tmp_path, base_ns):
+    # The writer process hands the log blocks of ticks; RunLogWriter.ticks must write
+    # the bytes RunLogWriter.tick writes row by row, and those must be mcap's own:
+    # chunks closed mid-block, /tf every 5th tick across block edges, a NaN row, an
+    # overflowing sum, events between blocks, a wall-clock time base.
+    import mcap.writer
+
+    from auvrig.shared import runlog
+
+    spec = load_model("paper-pool")
+    names = list(spec.log_signals)
+    rng = np.random.default_rng(5)
+    rows = np.zeros((2500, 4 + len(names)))
+    rows[:, 0] = np.arange(2500)
+    rows[:, 1] = np.arange(2500) * 10_000_000
+    rows[:, 2], rows[:, 3] = rng.uniform(0, 40, 2500), rng.uniform(-5, 5, 2500)
+    rows[:, 4:] = rng.normal(size=(2500, len(names))) * 10.0 ** rng.integers(-6, 6, size=(
+        2500, len(names)))
+    rows[700, 6] = math.nan
+    rows[1401, 5:7] = 1.7e308          # finite values whose sum is not
+    edges = [0, 1, 256, 300, 700, 701, 1024, 1401, 1402, 2000, 2500]
+
+    def write(path, by_block):
+        w = runlog.RunLogWriter(path, names, spec.signal_units, spec.source_text,
+                                {"auvrig.run": {"run_id": "x"}}, chunk_size=16 * 1024,
+                                logged_hz=100.0)
+        if base_ns:
+            w.set_time_base(base_ns)
+        for a, b in zip(edges, edges[1:], strict=False):
+            if by_block:
+                w.ticks(rows[a:b])
+            else:
+                for row in rows[a:b].tolist():
+                    w.tick(int(row[0]), int(row[1]), row[4:], row[2], row[3])
+            w.event(b - 1, int(rows[b - 1, 1]), "warning", detail=str(b))
+        w.close({"auvrig.result": {"ticks": 2500}})
+
+    write(tmp_path / "block.mcap", True)
+    write(tmp_path / "rows.mcap", False)
+    block, by_row = (tmp_path / "block.mcap").read_bytes(), (tmp_path / "rows.mcap").read_bytes()
+    assert len(block) > 100_000 and block == by_row
+    import unittest.mock
+
+    with unittest.mock.patch.object(runlog._TickWriter, "add_message",
+                                    mcap.writer.Writer.add_message):
+        write(tmp_path / "own.mcap", False)
+    assert (tmp_path / "own.mcap").read_bytes() == block
+    log = read_run(tmp_path / "block.mcap")
+    assert len(log.tick) == 2500 and np.isnan(log.signal(names[2])[700])
+
+_EDGES = [0.0, -0.0, math.nan, math.inf, -math.inf, 5e-324, -2.2250738585072014e-308,
+          1.7976931348623157e308, 1e22, 1e23, 1e-5, 9.999999999995, 0.5, 123456789012.5,
+          999999999999.5, 1e12, 1e11, 0.30000000000000004, 2.5e-12]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=40),
+       st.integers(1, 7))
+def test_as_logged_is_what_the_log_gives_back_for_any_float(values, block):
+    """The batch path's in-memory 12-digit rounding equals writing "%.12g" and
+    parsing it again, value for value, NaN and infinities too, at any block size."""
+    from auvrig.shared.runlog import as_logged
+
+    x = np.array(values + _EDGES)
+    want = np.array([float("%.12g" % v) for v in x])
+    got = as_logged(x.reshape(1, -1), block=block).ravel()
+    assert np.array_equal(got, want, equal_nan=True)
+    num = ~np.isnan(want)   # a zero keeps its sign (a NaN's is nothing a log keeps)
+    assert np.array_equal(np.signbit(got[num]), np.signbit(want[num]))
+
+
+def test_as_logged_keeps_shape_and_leaves_its_input():
+    from auvrig.shared.runlog import as_logged
+
+    x = np.random.default_rng(3).normal(size=(3, 50, 7)) * 1e3
+    before = x.copy()
+    for view in (x[:, ::2, :], x.transpose(2, 0, 1), np.asfortranarray(x)):
+        y = as_logged(view)
+        assert y.shape == view.shape
+        assert np.array_equal(y, np.vectorize(lambda v: float("%.12g" % v))(view))
+    assert np.array_equal(x, before)

@@ -24,6 +24,7 @@ import functools
 import json
 import math
 import os
+import pickle
 import queue
 import tempfile
 import threading
@@ -246,12 +247,12 @@ class DaskExecutor:
             self.check_workers(client)
             threads = sum(client.nthreads().values())
             chunks = dask_chunks(batch_groups(jobs, self.max_batch), threads)
-            futures = [client.submit(run_batch, chunk, "dask", pure=False,
-                                     key=f"auvrig-batch-{chunk[0].key}-{i}")
+            futures = [client.submit(run_packed_batch, pickle.dumps(chunk, protocol=5),
+                                     pure=False, key=f"auvrig-batch-{chunk[0].key}-{i}")
                        for i, chunk in enumerate(chunks)]
             try:
                 for fut in as_completed(futures):
-                    for res in fut.result():
+                    for res in pickle.loads(fut.result()):
                         on_done(res)
             except BaseException:
                 client.cancel(futures)
@@ -262,19 +263,32 @@ class DaskExecutor:
                 cluster.close()
 
 
+def run_packed_batch(chunk: bytes) -> bytes:
+    """:func:`run_batch` on a Dask worker, its chunk and its results each one pickle.
+
+    Dask walks a task's list arguments and results item by item (looking for keys
+    and futures to substitute); a chunk of 1000 jobs as a list cost 60-140 ms a round
+    trip on the 2-core machine, as one ``bytes`` 10-20 ms. The cluster's client and
+    workers trust each other already: Dask itself pickles every task."""
+    return pickle.dumps(run_batch(pickle.loads(chunk), "dask"), protocol=5)
+
+
 def dask_chunks(groups: list[list[Job]], threads: int,
-                per_thread: int = 2, least: int = 32) -> list[list[Job]]:
+                per_thread: int = 1, least: int = 32) -> list[list[Job]]:
     """Split batch groups into chunks for ``threads`` worker threads: about
-    ``per_thread`` chunks a thread over the whole campaign (so a slow one does not
-    leave the others idle at the end), none smaller than ``least`` runs where the
-    group allows (a chunk pays a batch's fixed cost once), largest first."""
+    ``per_thread`` chunks a thread over the whole campaign, none smaller than
+    ``least`` runs where the group allows, largest first.
+
+    One a thread by default: much of a batch's cost is per tick, not per vehicle
+    (on the fin loop a 50-run batch costs a third of a 1000-run one), so every
+    extra chunk pays that again; a campaign larger than ``threads`` groups (each at
+    most the batch size) has many chunks anyway, and those even out between threads."""
     total = sum(len(g) for g in groups)
     size = max(least, math.ceil(total / max(1, threads * per_thread)))
     out = []
     for g in groups:
-        n = max(1, round(len(g) / size))
-        step = math.ceil(len(g) / n)
-        out += [g[i:i + step] for i in range(0, len(g), step)]
+        n = max(1, round(len(g) / size))   # n chunks as even as can be
+        out += [g[i * len(g) // n:(i + 1) * len(g) // n] for i in range(n)]
     return sorted(out, key=len, reverse=True)
 
 

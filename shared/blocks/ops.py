@@ -67,7 +67,6 @@ class ArrayOps:
     exp = staticmethod(np.exp)
     floor = staticmethod(np.floor)
     atan2 = staticmethod(np.arctan2)
-    clip = staticmethod(np.clip)
     where = staticmethod(np.where)
     sign = staticmethod(np.sign)
     minimum = staticmethod(np.minimum)
@@ -77,11 +76,19 @@ class ArrayOps:
     def __init__(self, n: int):
         self.n = n
 
+    # The ufunc np.clip calls, without np.clip's Python wrapper (several microseconds
+    # a call, a large part of a batch tick): the same results, NaN and -0.0 as they are.
+    clip = staticmethod(getattr(getattr(np, "_core", None), "umath", np).clip)
+
     @staticmethod
     def round(x):
         return np.floor(x + 0.5)
 
     def full(self, value):
+        if isinstance(value, float | int):  # the common case, without broadcasting
+            out = np.empty(self.n)
+            out.fill(value)
+            return out
         return np.array(np.broadcast_to(np.asarray(value, dtype=float), (self.n,)))
 
 
