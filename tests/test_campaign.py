@@ -492,7 +492,8 @@ def test_interrupt_then_rerun_resumes(tmp_path):
 
 def test_interrupt_on_dask_then_rerun_resumes(tmp_path):
     # --dask local:2, interrupted once some chunks are in the record: exit 130, the
-    # cluster shut down with the command, and the rerun makes only the runs not made.
+    # cluster shut down with the command, and the rerun (on the batch path, which gives
+    # the same metrics: no second cluster to start) makes only the runs not made.
     pytest.importorskip("distributed")
     import signal
     import subprocess
@@ -503,7 +504,7 @@ def test_interrupt_on_dask_then_rerun_resumes(tmp_path):
     text = SMALL.format(sse_max=5.0).replace(
         '"select.select" = ["smc", "pid"]',
         '"select.select" = ["smc", "pid", "lqr"]\n"disturbance.enabled" = [true, false]')
-    text = text.replace("duration_s = 1.5", "duration_s = 120.0")  # six chunks of ~1 s
+    text = text.replace("duration_s = 1.5", "duration_s = 60.0")  # six chunks of ~0.5 s
     path = _write(tmp_path, text)
     out = tmp_path / "out"
     exe = Path(sys.executable).with_name("auvrig")
@@ -528,8 +529,7 @@ def test_interrupt_on_dask_then_rerun_resumes(tmp_path):
     rows = [json.loads(line) for line in record.read_text().splitlines()]
     assert {r["executor"] for r in rows} == {"dask"} and all(r["status"] == "passed"
                                                             for r in rows)
-    r = run_cli("campaign", "run", str(path), "--out", str(out), "--dask", "local:2",
-                "--json", "-")
+    r = run_cli("campaign", "run", str(path), "--out", str(out), "--batch", "--json", "-")
     doc = json.loads(r.stdout[r.stdout.index("{"):])
     assert r.returncode == 0, r.stderr
     assert doc["skipped"] == done and doc["ran"] == 12 - done
