@@ -10,6 +10,9 @@ side by side in one invocation by
 - ``local_2``: two local worker processes, the same;
 - ``batch``: the batch path in this process (one group, stepped together,
   scored in memory on what each log would hold);
+- ``plain_2``: two plain processes (no Dask), each stepping half the batch
+  groups: the most this machine's two cores give the batch path, the ceiling
+  of the Dask ratio (``plain_2_over_batch``);
 - ``dask_1``, ``dask_2``: a ``distributed.LocalCluster`` of 1 and 2 worker
   processes on loopback (started before the clock starts, as a user's cluster
   is), the runs sent as chunks of the batch path.
@@ -41,17 +44,25 @@ runs of 3 s of the pool test, on one local process and on the batch path.
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from _report import emit, parser
 
 from auvrig.host.campaign import parse_campaign
-from auvrig.host.campaign.execute import BatchExecutor, DaskExecutor, LocalExecutor
+from auvrig.host.campaign.execute import (
+    BatchExecutor,
+    DaskExecutor,
+    LocalExecutor,
+    batch_groups,
+    run_batch,
+)
 from auvrig.host.campaign.runner import jobs_for
 
 CAMPAIGN = """
@@ -129,6 +140,26 @@ def small_command_s(tmp: Path, option: str, repeat: int) -> float:
     return statistics.median(walls)
 
 
+class PlainPair:
+    """Two plain worker processes (no Dask), each stepping half the campaign's batch
+    groups: what this machine's two cores give the batch path at best, the ceiling
+    of ``dask_2_over_batch``."""
+
+    def __init__(self, pool):
+        self.pool = pool
+
+    def run(self, jobs, log_dir, on_done) -> None:
+        groups = batch_groups(jobs, 1000)
+        halves = [[j for g in groups[k::2] for j in g] for k in (0, 1)]
+        for fut in [self.pool.submit(run_batch_groups, h) for h in halves if h]:
+            for res in fut.result():
+                on_done(res)
+
+
+def run_batch_groups(jobs) -> list[dict]:
+    return [r for g in batch_groups(jobs, 1000) for r in run_batch(g)]
+
+
 def main(argv=None) -> int:
     ap = parser(__doc__, runs=2000, duration=10.0, repeat=3)
     ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster figures")
@@ -151,13 +182,17 @@ def main(argv=None) -> int:
         # machine's load hits all three alike, and each repeat gives its own ratio
         execs = {"batch": BatchExecutor()}
         with contextlib.ExitStack() as stack:
+            pool = stack.enter_context(ProcessPoolExecutor(
+                2, mp_context=multiprocessing.get_context("spawn")))
+            execs["plain_2"] = PlainPair(pool)
+            timed(execs["plain_2"], jobs[:100], tmp / "warm0")  # import and compile
             if not a.no_dask:
                 from distributed import LocalCluster
 
                 for n in (1, 2):
                     cluster = stack.enter_context(LocalCluster(
                         n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, scheduler_port=0))
+                        dashboard_address="127.0.0.1:0", scheduler_port=0))
                     execs[f"dask_{n}"] = ex = DaskExecutor(cluster.scheduler_address)
                     timed(ex, jobs[:50], tmp / f"warm{n}")  # workers import and compile
             rates: dict[str, list[float]] = {k: [] for k in execs}
@@ -167,13 +202,12 @@ def main(argv=None) -> int:
                     rates[name].append(rate)
         for name, r in rates.items():
             fig[f"{name}_runs_per_s"] = statistics.median(r)
-        if "dask_2" in rates:
-            fig["dask_2_over_batch"] = statistics.median(
-                d / b for d, b in zip(rates["dask_2"], rates["batch"], strict=True))
-            fig["dask_2_over_batch_min"] = min(
-                d / b for d, b in zip(rates["dask_2"], rates["batch"], strict=True))
-            fig["dask_2_over_batch_max"] = max(
-                d / b for d, b in zip(rates["dask_2"], rates["batch"], strict=True))
+        for name in ("plain_2", "dask_2"):
+            if name in rates:
+                ratios = [d / b for d, b in zip(rates[name], rates["batch"], strict=True)]
+                fig[f"{name}_over_batch"] = statistics.median(ratios)
+                fig[f"{name}_over_batch_min"] = min(ratios)
+                fig[f"{name}_over_batch_max"] = max(ratios)
         fig["small_local_1_s"] = small_command_s(tmp, "--workers 1", a.repeat)
         fig["small_batch_s"] = small_command_s(tmp, "--batch", a.repeat)
     first = "batch" if a.no_local else "local_1"

@@ -190,9 +190,11 @@ class DaskExecutor:
 
         cluster = None
         if self.local_workers is not None:
+            # The scheduler's HTTP server (health, metrics) on a free loopback port: with
+            # no address it takes 8787, a user's own Dask dashboard's, and warns.
             cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1,
-                                   processes=True, host="127.0.0.1", dashboard_address=None,
-                                   scheduler_port=0)
+                                   processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0", scheduler_port=0)
             return Client(cluster), cluster
         try:
             return Client(self.address, timeout="10s"), None
