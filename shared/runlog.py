@@ -401,9 +401,10 @@ class RunLogWriter:
     def ticks(self, block: np.ndarray) -> None:
         """Log a block of ticks, one row each: ``tick, t_ns, tet_us, wake_latency_us``
         then the signal values (the writer process's records). The same messages, in
-        the same order and bytes, as :meth:`tick` row by row, at about half its cost:
-        each topic's JSON for the whole block in one format operation, the messages
-        added to the chunk together."""
+        the same order and bytes, as :meth:`tick` row by row, at three quarters of its
+        cost (13.8 against 18.3 us a tick for the pool test's 19 signals): each topic's
+        JSON for the whole block in one format operation, the messages added to the
+        chunk together."""
         if self._scene_due or not np.isfinite(block[:, 4:]).all():
             for row in block.tolist():   # the first tick, a NaN or infinity: rare
                 self.tick(int(row[0]), int(row[1]), row[4:], row[2], row[3])
