@@ -150,14 +150,14 @@ class PlainPair:
 
     def run(self, jobs, log_dir, on_done) -> None:
         groups = batch_groups(jobs, 1000)
-        halves = [[j for g in groups[k::2] for j in g] for k in (0, 1)]
-        for fut in [self.pool.submit(run_batch_groups, h) for h in halves if h]:
+        for fut in [self.pool.submit(run_groups, groups[k::2]) for k in (0, 1) if groups[k:]]:
             for res in fut.result():
                 on_done(res)
 
 
-def run_batch_groups(jobs) -> list[dict]:
-    return [r for g in batch_groups(jobs, 1000) for r in run_batch(g)]
+def run_groups(groups) -> list[dict]:
+    """The batch path on ``groups`` (:func:`batch_groups`' groups), one after another."""
+    return [r for g in groups for r in run_batch(g)]
 
 
 def main(argv=None) -> int:

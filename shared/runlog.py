@@ -172,8 +172,9 @@ def as_logged(x, block: int = 8192) -> np.ndarray:
             vals = m / p
             vals[plain] = v[plain]
             dst[i:i + block] = vals
-            if not (sure | plain).all():
-                slow.append(i + np.flatnonzero(~(sure | plain)))
+            done = sure | plain
+            if not done.all():
+                slow.append(i + np.flatnonzero(~done))
     for idx in slow:
         dst[idx] = [float("%.12g" % v) for v in src[idx]]
     return out
@@ -233,11 +234,13 @@ class _TickWriter(Writer):
         buf.write(data)
         self._Writer__maybe_finalize_chunk()
 
-
-    def add_messages(self, messages: list[tuple[int, int, bytes, int]]) -> None:
-        """``(channel_id, log_time, data, sequence)`` messages in order, publish time =
+    def add_messages(self, messages) -> None:
+        """A sequence of ``(channel_id, log_time, data, sequence)`` messages in order,
+        publish time =
         log time: the bytes, chunks and statistics of as many :meth:`add_message`
-        calls, with one write to the chunk per chunk (a block of ticks at a time)."""
+        calls, with one write to the chunk per chunk (a block of ticks at a time). The
+        single-message :meth:`add_message` stays its own: one tick at a time (the
+        inline log of short campaign runs) it is a quarter cheaper than this."""
         st = self._Writer__statistics
         counts = st.channel_message_counts
         head = self._HEAD.pack
@@ -422,28 +425,24 @@ class RunLogWriter:
         ch_sig, ch_tim = self._ch[SIGNALS_TOPIC], self._ch[TIMING_TOPIC]
         s_sig, s_tim = seq[SIGNALS_TOPIC], seq[TIMING_TOPIC]
         seq[SIGNALS_TOPIC], seq[TIMING_TOPIC] = s_sig + n, s_tim + n
+        tf: dict[int, bytes] = {}   # row -> its /tf message, every _pose_every-th tick
         pose = self._pose_idx
-        if pose is None:
-            messages = [m for j in range(n) for m in ((ch_sig, t_ns[j], sig[j], s_sig + j),
-                                                        (ch_tim, t_ns[j], tim[j], s_tim + j))]
-        else:
-            first = (-self._n_logged) % self._pose_every   # the block's first /tf row
-            due = range(first, n, self._pose_every)
+        if pose is not None:
+            due = range((-self._n_logged) % self._pose_every, n, self._pose_every)
+            self._n_logged += n
             xyz = block[due][:, [4 + i for i in pose]].tolist()
+            tf = {j: wk.frame_transform_json(t_ns[j], *p) for j, p in zip(due, xyz, strict=True)}
             ch_tf, s_tf = self._ch[TF_TOPIC], seq[TF_TOPIC]
             seq[TF_TOPIC] = s_tf + len(due)
-            self._n_logged += n
-            tf = dict(zip(due, (wk.frame_transform_json(t_ns[j], *p)
-                                for j, p in zip(due, xyz, strict=True)), strict=True))
-            messages = []
-            add = messages.append
-            for j in range(n):
-                t = t_ns[j]
-                if j in tf:
-                    add((ch_tf, t, tf[j], s_tf))
-                    s_tf += 1
-                add((ch_sig, t, sig[j], s_sig + j))
-                add((ch_tim, t, tim[j], s_tim + j))
+        messages = []
+        add = messages.append
+        for j in range(n):
+            t = t_ns[j]
+            if j in tf:
+                add((ch_tf, t, tf[j], s_tf))
+                s_tf += 1
+            add((ch_sig, t, sig[j], s_sig + j))
+            add((ch_tim, t, tim[j], s_tim + j))
         self._w.add_messages(messages)
 
     def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None:
