@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from auvrig.host.sysid.added_mass import added_mass
@@ -78,6 +78,7 @@ def test_bad_damping_tables_are_one_line_errors(tmp_path):
 @settings(max_examples=100, deadline=None)
 @given(speed=st.lists(st.floats(-5, 5), min_size=0, max_size=8),
        force=st.lists(st.floats(-50, 50), min_size=0, max_size=8))
+@example(speed=[1.0, 1.0, 1.1367660079910398e-12], force=[0.0, 0.0, 0.0])  # u ~ u|u|
 def test_damping_never_crashes_on_odd_tables(speed, force):
     n = min(len(speed), len(force))
     try:

@@ -32,14 +32,19 @@ AXES = {"surge": ("X_u", "X_uu"), "sway": ("Y_v", "Y_vv"), "yaw": ("N_r", "N_rr"
 
 
 def _fit(A: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """Least squares: coefficients, their 95 % half-widths, residual sum, dof."""
+    """Least squares: coefficients, their 95 % half-widths, residual sum, dof.
+
+    The half-widths are infinite where the data do not determine the coefficients:
+    no degree of freedom left, or columns that are (to 1e-10) a combination of each
+    other (speeds that barely leave zero make ``u`` and ``u|u|`` alike)."""
     coef, *_ = np.linalg.lstsq(A, y, rcond=None)
     resid = y - A @ coef
     rss = float(resid @ resid)
     dof = len(y) - A.shape[1]
-    if dof <= 0:
+    sv, vt = np.linalg.svd(A, full_matrices=False)[1:]
+    if dof <= 0 or sv[-1] <= 1e-10 * sv[0]:
         return coef, np.full(len(coef), math.inf), rss, dof
-    cov = (rss / dof) * np.linalg.inv(A.T @ A)
+    cov = (rss / dof) * (vt.T / sv**2) @ vt   # (A^T A)^-1 from A's own SVD
     half = stats.t.ppf(0.975, dof) * np.sqrt(np.diag(cov))
     return coef, half, rss, dof
 
