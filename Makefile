@@ -27,9 +27,17 @@ $(NODE_STAMP): tests/node/package-lock.json
 	cd tests/node && npm ci --no-audit --no-fund --loglevel=error
 	touch $(NODE_STAMP)
 
+# The suite in two parts: every test but the real-time ones on TEST_WORKERS
+# processes (a test file stays on one worker, so its module fixtures are built
+# once), then the real-time ones alone, so a neighbour's work does not count as
+# the loop's. Both parts run; either failing fails the target.
+TEST_WORKERS ?= 2
 test: $(STAMP) $(NODE_STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	@status=0; \
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not realtime" || status=$$?; \
+	$(BIN)/python -m pytest -q -m realtime || status=$$?; \
+	exit $$status
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -78,6 +78,7 @@ def hil_run(tmp_path, seconds, during=None, overrides=None, spec=None):
     return spec, read_run(path), events, loop
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("preset", ["paper-pool", "paper-pool-hil"])
 def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path, preset):
     # Started 5.8 m nearer the wall than the preset (x0 20 m, not 14.2 m): the same
