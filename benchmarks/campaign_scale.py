@@ -61,6 +61,7 @@ from auvrig.host.campaign.execute import (
     DaskExecutor,
     LocalExecutor,
     batch_groups,
+    one_blas_thread_in_children,
     run_batch,
 )
 from auvrig.host.campaign.runner import jobs_for
@@ -182,6 +183,7 @@ def main(argv=None) -> int:
         # machine's load hits all three alike, and each repeat gives its own ratio
         execs = {"batch": BatchExecutor()}
         with contextlib.ExitStack() as stack:
+            one_blas_thread_in_children()  # as Dask's workers and the local executor's
             pool = stack.enter_context(ProcessPoolExecutor(
                 2, mp_context=multiprocessing.get_context("spawn")))
             execs["plain_2"] = PlainPair(pool)

@@ -126,6 +126,17 @@ def run_offline_job(job: Job, log_dir: str | None = None) -> dict[str, Any]:
             os.rmdir(tmp)
 
 
+def one_blas_thread_in_children() -> None:
+    """Worker processes started from now on load their BLAS with one thread (unless the
+    user set otherwise), as Dask's nanny does for its workers. OpenBLAS's idle threads
+    spin for about 0.1 s after every call (the LQR block's Riccati solve at each
+    engine build): N workers with N threads each take that from one another, which
+    slowed every run ~3x on a 2-core machine. This process's own BLAS, loaded
+    already, is unchanged."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 class LocalExecutor:
     """Offline runs in ``workers`` local processes (1: in this process)."""
 
@@ -143,11 +154,7 @@ class LocalExecutor:
             return
         import multiprocessing as mp
 
-        # One BLAS thread per worker: OpenBLAS's idle threads spin, and N workers
-        # with N threads each slow every run ~3x on a 2-core machine (as Dask's
-        # nanny does for its workers). Inherited by the fork server at its start.
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
+        one_blas_thread_in_children()  # inherited by the fork server at its start
         # forkserver: workers start clean (no threads, no Zenoh session inherited).
         with ProcessPoolExecutor(self.workers, mp_context=mp.get_context("forkserver")) as pool:
             pending = [pool.submit(run_offline_job, job, str(log_dir)) for job in jobs]
