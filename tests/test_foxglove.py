@@ -10,7 +10,6 @@ import math
 import shutil
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -75,9 +74,6 @@ def test_foxglove_client_watches_and_tunes_a_live_target_through_the_bridge(daem
             t.scope_add("look", "u_mps", "manual", pre=10, post=20)
             t.start(duration_s=0)
             bridge = BridgeProcess(d.endpoint)
-            # A capture taken while the client watches comes out on /scopes.
-            trigger = threading.Timer(1.0, lambda: t.scope_trigger("look"))
-            trigger.start()
             plan = {"watch_ms": 2000,
                     "set": {"name": "mission.turn_fin_deg", "value": 12.0},
                     "bad": {"name": "mission.turn_fin_deg", "value": 60.0},
@@ -86,10 +82,14 @@ def test_foxglove_client_watches_and_tunes_a_live_target_through_the_bridge(daem
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                     cwd=NODE_DIR)
             line = proc.stdout.readline()
+            assert line.strip() == "WATCHING", (line, proc.stderr.read())
+            # A capture taken while the client watches (subscribed, for 2 s; the
+            # capture ends 0.2 s after its trigger) comes out on /scopes.
+            t.scope_trigger("look")
+            line = proc.stdout.readline()
             assert line.strip() == "EXTERNAL fin_ctrl.K", (line, proc.stderr.read())
             t.set_params({"fin_ctrl.K": 1.7})  # from elsewhere: the panel must show it
             out, err = proc.communicate(timeout=60)
-            trigger.join()
             look = t.scope_get("look")
             rep = json.loads(out.strip().splitlines()[-1])
             assert proc.returncode == 0 and "error" not in rep, (rep, err)

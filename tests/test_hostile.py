@@ -251,21 +251,23 @@ def test_model_validation_is_linear_and_the_block_count_bounded():
     from auvrig.shared.model import parse_model
     from auvrig.shared.model.spec import MAX_BLOCKS
 
+    # CPU seconds of this process: the work parsing costs, not a neighbour's (the
+    # suite runs on two workers).
     def seconds(n):
         text = _chain_model(n, reverse=True)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         parse_model(text, "chain.toml")
-        return time.perf_counter() - t0
+        return time.process_time() - t0
 
     small = min(seconds(MAX_BLOCKS // 4) for _ in range(3))
     large = min(seconds(MAX_BLOCKS) for _ in range(3))
     assert large < 2.0 and large / small < 10.0, (small, large)  # 4x the blocks
     text = _chain_model(15_938).replace('type = "gain"\n', 'type="gain"\n')
     assert len(text) < 1 << 20  # under the size limit: the count refuses it
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     with pytest.raises(ModelError, match=f"15938 blocks; a model may have at most {MAX_BLOCKS}"):
         parse_model(text, "big.toml")
-    assert time.perf_counter() - t0 < 1.0
+    assert time.process_time() - t0 < 1.0
 
 
 def test_standalone_runs_end_at_their_duration_and_are_listed_closed(daemon, tmp_path):

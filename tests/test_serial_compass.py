@@ -16,6 +16,7 @@ from auvrig.shared.errors import ParamError
 RATE_DPS = 30.0  # the virtual vehicle turns at 30 deg/s
 
 
+@pytest.mark.realtime  # the lag of bytes on a real pseudo-terminal, against the clock
 @pytest.mark.parametrize("baud", [9600, 19200])
 @pytest.mark.parametrize("sentence", ["HDT", "plain"])
 def test_reported_heading_lags_by_at_most_a_sentence_period_plus_transmission(baud, sentence):

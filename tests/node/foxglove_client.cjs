@@ -8,8 +8,10 @@
 //   node foxglove_client.cjs sets URL NAME N LO HI  (N timed parameter sets)
 //   node foxglove_client.cjs hold URL SECONDS       (subscribed to everything)
 //
-// In live mode the script prints "EXTERNAL <name>" on stdout when it waits for a
-// parameter change made elsewhere, and goes on when it sees it in the panel's feed.
+// In live mode the script prints "WATCHING" on stdout once it is subscribed (what
+// happens on the target from then on, for PLAN.watch_ms, is in its report), and
+// "EXTERNAL <name>" when it waits for a parameter change made elsewhere, and goes
+// on when it sees it in the panel's feed.
 "use strict";
 
 const { FoxgloveClient } = require("@foxglove/ws-protocol");
@@ -105,6 +107,7 @@ async function live(url, plan) {
                                                             schemaName: c.schemaName }));
   subscribeAll(a, topics);
   subscribeAll(b, ["/signals"]);
+  process.stdout.write("WATCHING\n");
   const t0 = Date.now();
   await sleep(plan.watch_ms);
   report.watch_s = (Date.now() - t0) / 1000;
