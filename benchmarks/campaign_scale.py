@@ -11,8 +11,9 @@ side by side in one invocation by
 - ``batch``: the batch path in this process (one group, stepped together,
   scored in memory on what each log would hold);
 - ``plain_2``: two plain processes (no Dask), each stepping half the batch
-  groups: the most this machine's two cores give the batch path, the ceiling
-  of the Dask ratio (``plain_2_over_batch``);
+  groups, with one BLAS thread each as Dask's workers have: the most this
+  machine's two cores give the batch path, the ceiling of the Dask ratio
+  (``plain_2_over_batch``);
 - ``dask_1``, ``dask_2``: a ``distributed.LocalCluster`` of 1 and 2 worker
   processes on loopback (started before the clock starts, as a user's cluster
   is), the runs sent as chunks of the batch path.
