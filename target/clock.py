@@ -16,7 +16,10 @@ class LogicalClock:
         self.tick = 0
 
     def tick_time_ns(self, tick: int) -> int:
-        """The run time of ``tick`` in ns; exact integer arithmetic, no drift."""
+        """The run time of ``tick`` in ns, computed from the tick each time (no drift):
+        the integer nearest ``tick * 1e9 / rate_hz`` for the first 9.0e6 ticks of a run
+        (2^53 / 1e9: 25 h at 100 Hz, 2.5 h at 1 kHz) and its first 26 days; within
+        1 ns after (floating point)."""
         return round(tick * 1_000_000_000 / self.rate_hz)
 
     def wait_for(self, tick: int) -> float:
