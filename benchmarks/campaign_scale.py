@@ -58,6 +58,7 @@ from _report import emit, parser
 
 from auvrig.host.campaign import parse_campaign
 from auvrig.host.campaign.execute import (
+    MAX_BATCH,
     BatchExecutor,
     DaskExecutor,
     LocalExecutor,
@@ -151,7 +152,7 @@ class PlainPair:
         self.pool = pool
 
     def run(self, jobs, log_dir, on_done) -> None:
-        groups = batch_groups(jobs, 1000)
+        groups = batch_groups(jobs, MAX_BATCH)
         for fut in [self.pool.submit(run_groups, groups[k::2]) for k in (0, 1) if groups[k:]]:
             for res in fut.result():
                 on_done(res)

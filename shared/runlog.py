@@ -419,7 +419,7 @@ class RunLogWriter:
         # run time as the Python float that tick() formats
         flat = np.column_stack((block[:, 0], run_ns * 1e-9, block[:, 4:])).ravel().tolist()
         sig = ("\n".join([self._sig_fmt] * n) % tuple(flat)).encode().split(b"\n")
-        flat = block[:, :4][:, [0, 2, 3]].ravel().tolist()
+        flat = block[:, [0, 2, 3]].ravel().tolist()   # tick, tet_us, wake_latency_us
         tim = ("\n".join([_TIMING_FMT] * n) % tuple(flat)).encode().split(b"\n")
         seq = self._seq
         ch_sig, ch_tim = self._ch[SIGNALS_TOPIC], self._ch[TIMING_TOPIC]

@@ -205,7 +205,6 @@ def test_the_lean_message_path_writes_mcaps_own_bytes(tmp_path, monkeypatch):
     assert len(lean) > 50_000 and lean == own
 
 
-
 @pytest.mark.parametrize("base_ns", [0, 1_765_000_000_123_456_789])
 def test_a_block_of_ticks_writes_what_tick_by_tick_writes(tmp_path, base_ns):
     # The writer process hands the log blocks of ticks; RunLogWriter.ticks must write

@@ -126,6 +126,10 @@ def run_offline_job(job: Job, log_dir: str | None = None) -> dict[str, Any]:
             os.rmdir(tmp)
 
 
+#: most vehicles a batch steps together (the batch path's and Dask's groups)
+MAX_BATCH = 1000
+
+
 def one_blas_thread_in_children() -> None:
     """Worker processes started from now on load their BLAS with one thread (unless the
     user set otherwise), as Dask's nanny does for its workers. OpenBLAS's idle threads
@@ -182,7 +186,7 @@ class DaskExecutor:
 
     name = "dask"
 
-    def __init__(self, address: str, max_batch: int = 1000):
+    def __init__(self, address: str, max_batch: int = MAX_BATCH):
         self.address = address
         self.max_batch = max_batch
         self.local_workers: int | None = None
@@ -445,7 +449,7 @@ class BatchExecutor:
 
     name = "batch"
 
-    def __init__(self, max_batch: int = 1000):
+    def __init__(self, max_batch: int = MAX_BATCH):
         self.max_batch = max_batch
 
     def run(self, jobs: list[Job], log_dir: Path, on_done: OnDone) -> None:
