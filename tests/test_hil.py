@@ -152,6 +152,7 @@ def test_bad_channel_bindings_are_refused():
         DriverIO(spec, ctrl, cfg["driver"], bad)
 
 
+@pytest.mark.realtime  # bounds the real daemon's overruns
 def test_the_daemon_runs_the_pool_test_against_simulated_drivers(daemon, tmp_path):
     d = daemon("--config", "sim-pool", "--autostart", "paper-pool")
     with d.client() as t:
