@@ -30,12 +30,14 @@ $(NODE_STAMP): tests/node/package-lock.json
 # The suite in two parts: every test but the real-time ones on TEST_WORKERS
 # processes (a test file stays on one worker, so its module fixtures are built
 # once), then the real-time ones alone, so a neighbour's work does not count as
-# the loop's. Both parts run; either failing fails the target.
+# the loop's. Both parts run; either failing fails the target. A Foxglove test
+# whose npm client is missing fails here (AUVRIG_REQUIRE_NODE) rather than skips.
 TEST_WORKERS ?= 2
 test: $(STAMP) $(NODE_STAMP)
 	$(BIN)/ruff check .
 	@status=0; \
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not realtime" || status=$$?; \
+	AUVRIG_REQUIRE_NODE=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile \
+		-m "not realtime" || status=$$?; \
 	$(BIN)/python -m pytest -q -m realtime || status=$$?; \
 	exit $$status
 

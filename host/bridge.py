@@ -17,15 +17,35 @@ a tick edge. A refused set leaves every value as it was and says why in a
 status message. Sets made elsewhere (CLI, MAVLink) reach the panel through the
 target's ``params`` events. The bridge follows the target through a new
 model, a restart, or an absence, polling its status once a second.
+
+Who may connect: the SDK's server listens on a private loopback port behind a
+small front end (:mod:`.wsfront`) that refuses a handshake from a web page
+whose Origin is not Foxglove's own app (or one given with ``--allow-origin``),
+so a page open in the operator's browser cannot retune the vehicle. Programs
+(node, Python) send no Origin and are let in.
+
+Sets are bounded per client: the sets of one client are applied one after
+another by one worker, never on the SDK's threads; a set of the same parameters
+as the one still waiting replaces its values (a slider dragged sends hundreds),
+at most :data:`MAX_PENDING_SETS` wait per client (more are refused and said), and
+a client's waiting sets are dropped when it disconnects. A client's set
+waits for the target (up to :data:`SET_REPLY_WAIT_S`) so its reply carries the
+values applied; in a burst (sets less than :data:`BURST_GAP_S` apart) the reply
+is the values as they are, and the values applied follow as parameter updates.
+``read_only``: every set is refused.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import threading
 import time
+from collections import deque
+from dataclasses import dataclass, field
 from typing import Any
+from urllib.parse import quote
 
 from auvrig.shared import codec
 from auvrig.shared import topics as T
@@ -37,6 +57,31 @@ from .client import Target
 
 #: how often the bridge asks the target's status, and repeats the scene (s)
 POLL_S = 1.0
+#: sets of one client waiting to be applied; one more is refused
+MAX_PENDING_SETS = 16
+#: how long a set waits for the target when its client has none waiting (s)
+SET_REPLY_WAIT_S = 2.0
+#: a set this soon after the client's previous one is part of a burst: it is queued
+#: (and merged) and answered at once, so the client's stream does not wait on it (s)
+BURST_GAP_S = 0.25
+# The request id of the getParameters the front end sends for each connection, so the
+# bridge knows which SDK client a connection is (and drops its sets when it closes).
+CONNECTION_TAG = "auvrig-connection:"
+
+
+@dataclass
+class _Pending:
+    """One atomic set waiting for the worker; later sets of the same names merge in."""
+    values: dict[str, Any]
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+@dataclass
+class _ClientSets:
+    queue: deque = field(default_factory=deque)
+    busy: bool = False
+    gone: bool = False
+    last_at: float = -1e9  # monotonic time of the client's last set
 
 
 def _signals_schema(signals: list[dict[str, Any]]) -> bytes:
@@ -62,9 +107,15 @@ class Bridge:
     """One target behind one Foxglove WebSocket server (``start`` .. ``stop``)."""
 
     def __init__(self, target: Target, host: str = "127.0.0.1", port: int = 8765,
-                 name: str | None = None):
+                 name: str | None = None, allow_origins: tuple[str, ...] = (),
+                 read_only: bool = False):
+        from .wsfront import check_allowed_origin
+
         self.target = target
         self.host, self.port = host, port
+        self.allow_origins = tuple(check_allowed_origin(o) for o in allow_origins)
+        self.read_only = read_only
+        self.front = None
         self.name = name or f"auvrig {target.name}"
         self.server = None
         self._ctx = None
@@ -76,8 +127,13 @@ class Bridge:
         self._scene: dict[str, Any] = {"length_m": 0.6, "pool": None}
         self._channels: dict[str, Any] = {}
         self._subs: list = []
-        self.stats = {"telemetry": 0, "events": 0, "sets": 0, "refused": 0}
+        self.stats = {"telemetry": 0, "events": 0, "sets": 0, "refused": 0,
+                      "coalesced": 0, "dropped": 0}
         self.state = "starting"
+        self._sets: dict[Any, _ClientSets] = {}
+        self._sets_cond = threading.Condition()
+        self._conn_ids = itertools.count(1)
+        self._client_of_conn: dict[int, Any] = {}
 
     # --- lifecycle ---------------------------------------------------------------
     def start(self) -> Bridge:
@@ -97,11 +153,23 @@ class Bridge:
             def on_set_parameters(self, client, parameters, request_id=None):
                 return bridge.on_set_parameters(client, parameters, request_id)
 
+        from .wsfront import WsFront
+
         self.server = foxglove.start_server(
-            name=self.name, host=self.host, port=self.port, context=self._ctx,
+            name=self.name, host="127.0.0.1", port=0, context=self._ctx,
             capabilities=[foxglove.Capability.Parameters], server_listener=Listener(),
             supported_encodings=["json"])
-        self.port = self.server.port
+        try:
+            self.front = WsFront(self.host, self.port, self.server.port,
+                                 allowed=self.allow_origins, opened=self._conn_opened,
+                                 closed=self._conn_closed).start()
+        except AuvrigError:
+            self.server.stop()
+            raise
+        self.port = self.front.port
+        self._set_worker = threading.Thread(target=self._sets_main, name="bridge-sets",
+                                            daemon=True)
+        self._set_worker.start()
         for topic, schema_name, data in (
                 ("/log", wk.LOG, wk.schema(wk.LOG)),
                 ("/scene", wk.SCENE_UPDATE, wk.schema(wk.SCENE_UPDATE)),
@@ -131,13 +199,18 @@ class Bridge:
 
     def app_url(self) -> str:
         """Foxglove's web app opened on this bridge."""
-        return self.server.app_url() or self.url
+        return f"https://app.foxglove.dev?ds=foxglove-websocket&ds.url={quote(self.url, '')}"
 
     def stop(self) -> None:
         self._stop.set()
+        with self._sets_cond:
+            self._sets_cond.notify_all()
         for sub in self._subs:
             with contextlib.suppress(Exception):  # the session may be gone already
                 sub.undeclare()
+        if self.front is not None:
+            self.front.stop()
+            self.front = None
         if self.server is not None:
             self.server.stop()
             self.server = None
@@ -265,38 +338,132 @@ class Bridge:
 
     def on_get_parameters(self, client, param_names: list[str], request_id=None) -> list:
         """The tunable parameters (all of them, or those named), with their values."""
+        if isinstance(request_id, str) and request_id.startswith(CONNECTION_TAG):
+            # The front end naming this client's connection: it sends this before any
+            # frame of the client's, so a client repeating it later changes nothing.
+            with self._sets_cond, contextlib.suppress(ValueError, AttributeError):
+                key = int(request_id[len(CONNECTION_TAG):])
+                if key not in self._client_of_conn and \
+                        client.id not in self._client_of_conn.values():
+                    self._client_of_conn[key] = client.id
+            return []
         with self._lock:
             names = param_names or list(self._rows)
         return self._parameters(names)
 
+    # --- which connection is which client (the front end's thread) -----------------
+    def _conn_opened(self) -> tuple[int, bytes]:
+        from .wsfront import masked_text_frame
+
+        key = next(self._conn_ids)
+        hello = {"op": "getParameters", "parameterNames": [],
+                 "id": f"{CONNECTION_TAG}{key}"}
+        return key, masked_text_frame(json.dumps(hello).encode())
+
+    def _conn_closed(self, key: int) -> None:
+        """A connection ended: its client's waiting sets are dropped, never applied."""
+        with self._sets_cond:
+            cid = self._client_of_conn.pop(key, None)
+            cs = self._sets.get(cid) if cid is not None else None
+            if cs is not None:
+                cs.gone = True
+                self.stats["dropped"] += len(cs.queue)
+                for p in cs.queue:
+                    p.done.set()
+                cs.queue.clear()
+                if not cs.busy:
+                    del self._sets[cid]
+
+    # --- sets ------------------------------------------------------------------------
+    def _refuse(self, why: str) -> None:
+        self.stats["refused"] += 1
+        if self.server is not None:
+            self.server.publish_status(f"parameter set refused, nothing changed: {why}",
+                                       self._fg.StatusLevel.Error)
+        self._log_line(time.time_ns(), f"set from Foxglove refused: {why}", wk.ERROR)
+
     def on_set_parameters(self, client, parameters: list, request_id=None) -> list:
-        """One atomic set to the target; refused whole, nothing changes and the client
-        hears why. Returns the values as they now are."""
-        values = {p.name: p.get_value() for p in parameters}
+        """Queue one atomic set for the worker (see the module doc); refused whole when
+        a name is not a tunable parameter, the bridge is read-only or the client has too
+        many waiting, and the client hears why. Returns the values as they now are."""
+        try:
+            values = {p.name: p.get_value() for p in parameters}
+        except Exception as exc:  # noqa: BLE001 (a value the SDK cannot give back)
+            self._refuse(f"a value that cannot be read: {exc}")
+            return []
         names = list(values)
         self.stats["sets"] += 1
+        with self._lock:
+            bad = [n for n in names if n not in self._rows or not self._rows[n].get("tunable")]
+        if self.read_only:
+            self._refuse("this bridge is read-only (started with --read-only)")
+            return self._parameters(names)
+        if bad or not names:
+            self._refuse("not a tunable parameter of the model: "
+                         + (", ".join(repr(n) for n in bad) or "(none named)"))
+            return self._parameters(names)
+        cid = getattr(client, "id", None)
+        with self._sets_cond:
+            cs = self._sets.setdefault(cid, _ClientSets())
+            if cs.gone:
+                return []
+            now = time.monotonic()
+            idle = not cs.queue and not cs.busy and now - cs.last_at > BURST_GAP_S
+            cs.last_at = now
+            if cs.queue and cs.queue[-1].values.keys() == values.keys():
+                cs.queue[-1].values.update(values)  # the same parameters again: merge
+                self.stats["coalesced"] += 1
+                pending = None
+            elif len(cs.queue) >= MAX_PENDING_SETS:
+                pending = False
+            else:
+                pending = _Pending(dict(values))
+                cs.queue.append(pending)
+                self._sets_cond.notify_all()
+        if pending is False:
+            self._refuse(f"more than {MAX_PENDING_SETS} sets from this client are waiting")
+        elif pending is not None and idle:
+            pending.done.wait(SET_REPLY_WAIT_S)
+        return self._parameters(names)
+
+    def _sets_main(self) -> None:
+        """The worker: the clients' waiting sets, one at a time, in turn."""
+        while not self._stop.is_set():
+            with self._sets_cond:
+                ready = [(cid, cs) for cid, cs in self._sets.items() if cs.queue]
+                if not ready:
+                    self._sets_cond.wait(0.5)
+                    continue
+                cid, cs = ready[0]
+                pending = cs.queue.popleft()
+                cs.busy = True
+                self._sets.pop(cid)  # to the back of the line: the next client goes first
+                self._sets[cid] = cs
+            try:
+                self._apply(dict(pending.values))
+            finally:
+                with self._sets_cond:
+                    cs.busy = False
+                    if cs.gone and self._sets.get(cid) is cs:
+                        del self._sets[cid]
+                pending.done.set()
+
+    def _apply(self, values: dict[str, Any]) -> None:
+        """One atomic set to the target (the worker's thread)."""
         try:
             with self._lock:
-                unknown = [n for n in names if n not in self._rows]
-                read_only = [n for n in names if n in self._rows
-                             and not self._rows[n].get("tunable")]
-            if unknown or read_only:
-                raise AuvrigError(f"not a tunable parameter of the model: "
-                                  f"{', '.join(unknown + read_only)}")
-            kinds = {n: self._rows[n].get("type") for n in names}
-            sent = {n: (int(v) if kinds[n] == "int" and isinstance(v, float)
+                kinds = {n: self._rows[n].get("type") for n in values if n in self._rows}
+            sent = {n: (int(v) if kinds.get(n) == "int" and isinstance(v, float)
                         and v.is_integer() else v) for n, v in values.items()}
             reply = self.target.request("q/params/set", {"values": sent})
             tick = reply["tick"]
             with self._lock:  # the values as the target coerced and applied them
                 for n, v in reply["values"].items():
-                    self._rows[n] = {**self._rows[n], "value": v}
+                    if n in self._rows:
+                        self._rows[n] = {**self._rows[n], "value": v}
             self._log_line(time.time_ns(), f"set from Foxglove at tick {tick}: "
                            + ", ".join(f"{k} = {v}" for k, v in sent.items()))
-        except (AuvrigError, ValueError, TypeError) as exc:
-            self.stats["refused"] += 1
             if self.server is not None:
-                self.server.publish_status(f"parameter set refused, nothing changed: {exc}",
-                                           self._fg.StatusLevel.Error)
-            self._log_line(time.time_ns(), f"set from Foxglove refused: {exc}", wk.ERROR)
-        return self._parameters(names)
+                self.server.publish_parameter_values(self._parameters(list(values)))
+        except (AuvrigError, ValueError, TypeError, KeyError) as exc:
+            self._refuse(str(exc))

@@ -40,13 +40,50 @@ def session_config(mode: str = "peer", listen: list[str] | None = None,
         settings["listen/endpoints"] = list(listen)
     if connect:
         settings["connect/endpoints"] = list(connect)
-    settings.update(extra or {})
+    # A table is set leaf by leaf: inserting it whole would replace that part of the
+    # configuration (a [zenoh.transport...] table would drop the lease set above).
+    settings.update(_paths(extra or {}))
     for path, value in settings.items():
         try:
             cfg.insert_json5(path, json.dumps(value))
         except Exception as exc:  # zenoh.ZError: unknown key or bad value
             raise AuvrigError(f"zenoh setting '{path}' = {value!r} refused: {exc}") from None
     return cfg
+
+
+def authenticates(cfg) -> bool:
+    """Whether a ``zenoh.Config``, as Zenoh will read it, makes peers prove who they are
+    (user/password, public keys, or mutual TLS), however the settings were spelled: paths
+    (``"transport/auth/usrpwd/user"``), nested tables (``[zenoh.transport.auth.usrpwd]``)
+    or one table at ``"transport/auth"``. Called once at start-up."""
+    def given(path: str) -> bool:
+        try:
+            value = json.loads(cfg.get_json(path))
+        except Exception:  # a path this Zenoh does not have
+            return False
+        return any(v not in (None, "", False, [], {}) for v in _leaves(value))
+
+    return given("transport/auth") or given("transport/link/tls/enable_mtls")
+
+
+def _paths(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b/c": 1}}`` -> ``{"a/b/c": 1}``: nested tables as Zenoh paths."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        path = f"{prefix}{str(key).strip('/')}"
+        if isinstance(value, dict) and value:
+            out.update(_paths(value, path + "/"))
+        else:
+            out[path] = value
+    return out
+
+
+def _leaves(value: Any):
+    if isinstance(value, dict):
+        for v in value.values():
+            yield from _leaves(v)
+    else:
+        yield value
 
 
 def open_session(cfg):

@@ -15,6 +15,7 @@ import gc
 import json
 import os
 import signal
+import stat
 import sys
 import threading
 import time
@@ -33,6 +34,7 @@ from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import AuvrigError, LogError
 from auvrig.shared.model import Engine, ModelSpec, load_model, parse_model
 from auvrig.shared.model.spec import MAX_MODEL_BYTES
+from auvrig.shared.safefile import open_regular
 from auvrig.shared.tomlio import TomlChecker, read_toml
 from auvrig.shared.wellknown import scene_of_params
 from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
@@ -41,7 +43,15 @@ from .clock import MonotonicClock
 from .io import Channel, DriverIO, Watchdog, check_driver_tables
 from .logproc import LogProcess
 from .loop import Loop, OverrunPolicy
-from .manifest import closed, recover_open_runs, write_manifest
+from .manifest import (
+    MANIFEST_NAME,
+    check_log_file,
+    closed,
+    manifest_names,
+    read_manifest,
+    recover_open_runs,
+    write_manifest,
+)
 from .offline import ticks_for
 from .paramstore import ParamStore
 from .scopes import ScopeSet
@@ -71,6 +81,9 @@ TARGET_SETTINGS = (
     # run goes on under the normal scheduler and logs a warning.
     P("realtime_priority", 50, "", "SCHED_FIFO priority of the loop (0: normal)", min=0,
       max=99),
+    # A run whose log cannot be written (disk full) is refused; false: it runs without one
+    # and says so (a vehicle that must move whatever the disk holds).
+    P("log_required", True, "", "refuse a run whose log cannot be written"),
 )
 _SCALARS = {s.name for s in TARGET_SETTINGS}
 TARGET_KEYS = _SCALARS | {"listen", "connect", "autostart", "autostart_duration_s"}
@@ -98,6 +111,7 @@ class DaemonConfig:
     seed: int = _DEFAULT["seed"]
     switch_interval_us: float = _DEFAULT["switch_interval_us"]
     realtime_priority: int = _DEFAULT["realtime_priority"]
+    log_required: bool = _DEFAULT["log_required"]
     zenoh: dict[str, Any] = field(default_factory=dict)
     # [mavlink] table (see auvrig.target.mavlink); no "url": no MAVLink endpoint.
     mavlink: dict[str, Any] = field(default_factory=dict)
@@ -144,6 +158,11 @@ class DaemonConfig:
             Channel.from_table(c, chk)
         cfg.check()
         return cfg
+
+    def zenoh_config(self):
+        """The ``zenoh.Config`` this target's session opens with, assembled from the
+        defaults, listen/connect and the ``[zenoh]`` table (one-line AuvrigError)."""
+        return session_config(self.mode, self.listen, self.connect, self.zenoh)
 
     def check(self) -> None:
         """Every setting against its schema (flags and config alike): one-line AuvrigError."""
@@ -216,16 +235,28 @@ class Run:
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
         }
+        #: why this run has no log (its writer could not start and log_required is false)
+        self.no_log: str | None = None
         try:
-            self.log = LogProcess(self.log_path, log_signals, spec.signal_units,
-                                  spec.source_text, meta, start_method="forkserver",
-                                  scene=scene_of_params(running.parameters.defaults),
-                                  logged_hz=spec.rate_hz / spec.log_decimation)
+            self.log: LogProcess | None = LogProcess(
+                self.log_path, log_signals, spec.signal_units, spec.source_text, meta,
+                start_method="forkserver", scene=scene_of_params(running.parameters.defaults),
+                logged_hz=spec.rate_hz / spec.log_decimation)
+        except LogError as exc:
+            if cfg.log_required:
+                if self.io is not None:  # release the devices opened above
+                    self.io.close()
+                raise LogError(f"{exc}; nothing started (with [target] log_required = false "
+                               "a run goes on without a log)") from None
+            self.log, self.no_log = None, str(exc)
         except Exception:
-            if self.io is not None:  # release the devices opened above
+            if self.io is not None:
                 self.io.close()
             raise
-        write_manifest(self.manifest_path, self._manifest())
+        self._hold = daemon.hold_manifest
+        if not write_manifest(self.manifest_path, self._manifest()):
+            daemon.note(f"manifest of run {self.run_id} not written (log disk full); "
+                        "the run goes on")
         tel_sigs = log_signals
         idx = self.engine.indices(tel_sigs)
         gather = itemgetter(*idx) if len(idx) > 1 else (lambda s, i=idx[0]: (s[i],))
@@ -248,6 +279,8 @@ class Run:
                                               cfg.overrun_action),
                          on_event=daemon.publish_event, telemetry=telemetry,
                          telemetry_every=every, io=self.io, scopes=self.scopes)
+        if self.no_log:
+            self.loop.log_failed = f"running without a log: {self.no_log}"
         if self.io is not None:
             self.io.on_event = lambda k, t, kind, d: self.loop.event(k, t, kind, **d)
         self.thread = threading.Thread(target=self._main, name=f"loop-{spec.name}",
@@ -277,8 +310,9 @@ class Run:
         try:
             if self.io is not None:
                 self.io.start()
-            with contextlib.suppress(LogError):  # a dead writer is found at the first tick
-                self.log.set_time_base(time.time_ns())  # log times on the wall clock
+            if self.log is not None:
+                with contextlib.suppress(LogError):  # a dead writer is found at the 1st tick
+                    self.log.set_time_base(time.time_ns())  # log times on the wall clock
             loop.start()
             loop.run(self.n_ticks, stop=self.stop_flag)
             if loop.halted:
@@ -332,10 +366,13 @@ class Run:
         except LogError as exc:
             self.loop.log_failed = str(exc)
         reason = self.stop_reason
-        if self.loop.log_failed:
+        if self.no_log:
+            reason += f" (ran without a log: {self.no_log})"
+        elif self.loop.log_failed:
             reason += f" (logging had stopped: {self.loop.log_failed})"
-        write_manifest(self.manifest_path,
-                       closed(self._manifest(), self.log_path, reason, self.loop.tick))
+        manifest = closed(self._manifest(), self.log_path, reason, self.loop.tick)
+        if not write_manifest(self.manifest_path, manifest):
+            self._hold(self.manifest_path, manifest)  # listed closed; written when room
 
     def _manifest(self) -> dict[str, Any]:
         """The open manifest: what this run is; ``stop`` null."""
@@ -365,8 +402,17 @@ class Daemon:
         self.cfg = cfg
         Path(cfg.log_dir).mkdir(parents=True, exist_ok=True)
         self.log_dir = Path(cfg.log_dir).resolve()
+        recovery = recover_open_runs(self.log_dir)
         #: runs a previous daemon left open (killed, or its disk full), closed at start
-        self.recovered = recover_open_runs(self.log_dir)
+        self.recovered = recovery.closed
+        #: one line per run boot could not read and moved to damaged/
+        self.damaged = recovery.damaged
+        #: closed manifests the disk refused (full): run id -> (path, manifest); listed as
+        #: they are and written as soon as there is room
+        self._unwritten: dict[str, tuple[Path, dict[str, Any]]] = {}
+        self._unwritten_lock = threading.Lock()
+        #: why the last start was refused for want of a log (status says it while idle)
+        self.start_log_error: str | None = None
         self.spec: ModelSpec | None = None
         self.store: ParamStore | None = None
         #: the loaded model's scopes (definitions, state, kept captures)
@@ -392,7 +438,11 @@ class Daemon:
         import zenoh
 
         cfg = self.cfg
-        zc = session_config(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh)
+        zc = cfg.zenoh_config()
+        if cfg.mavlink.get("url"):  # refused before anything is started
+            from .mavlink import MavlinkConfig, check_security
+
+            check_security(MavlinkConfig.from_dict(cfg.mavlink), zc)
         self.session = open_session(zc)
         s = self.session
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
@@ -419,16 +469,18 @@ class Daemon:
             spec = load_model(cfg.autostart)
             with self._lock:
                 self._load(spec)
-            self._start(duration_s=cfg.autostart_duration_s)
+            try:
+                self._start(duration_s=cfg.autostart_duration_s)
+            except LogError as exc:  # the disk is full: boot anyway, to be reached and freed
+                self.note(f"autostart of {spec.name} refused: {exc}")
         self.queryables = [s.declare_queryable(T.key(cfg.name, topic), self._serve(topic, fn))
                            for topic, fn in handlers.items()]
         for topic, fn in (("q/logs/read", self.read_log), ("q/scopes/get", self.q_scopes_get)):
             self.queryables.append(s.declare_queryable(T.key(cfg.name, topic),
                                                        self._serve(topic, fn, blob=True)))
         if cfg.mavlink.get("url"):
-            from .mavlink import MavlinkConfig, MavlinkEndpoint, check_security
+            from .mavlink import MavlinkEndpoint
 
-            check_security(MavlinkConfig.from_dict(cfg.mavlink), cfg.zenoh)
             self.mavlink = MavlinkEndpoint(self, cfg.mavlink)
             self.mavlink.start()
         # Last: a host that sees the token finds every endpoint up (MAVLink's socket too).
@@ -446,6 +498,8 @@ class Daemon:
         for m in self.recovered:
             print(f"recovered run {m['run']}: {m['stop_reason']}, {m['ticks']} ticks, "
                   f"{m['size']} bytes", flush=True)
+        for line in self.damaged:
+            print(f"auvrig: {line}", file=sys.stderr, flush=True)
         self.note = lambda text: print(f"auvrig: {text}", flush=True)
         self.open()
         print(f"auvrig target '{self.cfg.name}' serving on {', '.join(self.cfg.listen)}; "
@@ -466,6 +520,7 @@ class Daemon:
             self.publisher.join(2.0)
             self.session.close()
             self.session = None
+        self.write_held_manifests()
 
     # --- request plumbing ----------------------------------------------------
     def _serve(self, topic: str, fn, blob: bool = False):
@@ -572,6 +627,10 @@ class Daemon:
                                # loop threads alive: 1 while running, 0 once a stop is done
                                "loop_threads": sum(t.name.startswith("loop-")
                                                    for t in threading.enumerate())}
+        if self.damaged:  # what boot moved aside: the first lines, and how many
+            out["damaged_logs"] = {"count": len(self.damaged), "first": self.damaged[:5]}
+        if shown is None and self.start_log_error:
+            out["log_error"] = self.start_log_error
         if shown is not None:
             out.update(shown.loop.timing())
             out["log_file"] = str(shown.log_path)
@@ -646,16 +705,22 @@ class Daemon:
         try:
             run = Run(self, spec, store, seed, duration_s)
             run.start()
+        except LogError as exc:
+            self.start_log_error = str(exc)
+            raise
         finally:
             with self._lock:
                 self._starting = False
         with self._lock:
             self.run, self.last_run = run, None
+            self.start_log_error = None
         length = f"for {run.duration_s:g} s" if run.duration_s else "until stopped"
         self.note(f"started run {run.run_id} of {spec.name} at {spec.rate_hz:g} Hz {length}, "
                   f"seed {run.seed}; log {run.log_path}")
         for name, drv in (run.io.drivers.items() if run.io is not None else ()):
             self.note(f"  driver {name}: {drv.describe()}")
+        if run.no_log:
+            self.note(f"run {run.run_id} runs without a log: {run.no_log}")
         return run
 
     def q_stop(self, req):
@@ -771,22 +836,42 @@ class Daemon:
         return {"ok": True, **head}, data
 
     def q_logs_list(self, req):
+        self.write_held_manifests()  # room may have been made since
         runs = self.runs()
         for r in runs:  # a running log's size changes: report it as it is now
-            log = self.log_dir / f"{r.get('run')}.mcap"
-            if r.get("stop") is None and log.exists():
-                r["size"] = log.stat().st_size
+            with contextlib.suppress(OSError):
+                st = os.lstat(self.log_dir / f"{r['run']}.mcap")
+                if r.get("stop") is None and stat.S_ISREG(st.st_mode):
+                    r["size"] = st.st_size
         return {"runs": runs}
 
     def runs(self) -> list[dict[str, Any]]:
-        """The manifests in the log directory, oldest first."""
-        runs = []
-        for m in sorted(self.log_dir.glob("*.json")):
-            try:
-                runs.append(json.loads(m.read_text()))
-            except (OSError, json.JSONDecodeError):
-                continue
-        return sorted(runs, key=lambda r: str(r.get("start")))
+        """The manifests in the log directory, oldest first; one that cannot be read as a
+        manifest (damaged after boot) is left out, and a closed one the disk refused is
+        listed as it is held."""
+        runs = {}
+        for run_id in manifest_names(self.log_dir):
+            with contextlib.suppress(LogError):
+                runs[run_id] = read_manifest(self.log_dir / f"{run_id}.json")
+        with self._unwritten_lock:
+            for run_id, (_, manifest) in self._unwritten.items():
+                runs[run_id] = dict(manifest)
+        return sorted(runs.values(), key=lambda r: str(r.get("start")))
+
+    def hold_manifest(self, path: Path, manifest: dict[str, Any]) -> None:
+        """Keep a closed manifest the disk refused (full): listed from now on, written by
+        :meth:`write_held_manifests` as soon as there is room (each later list tries)."""
+        with self._unwritten_lock:
+            self._unwritten[manifest["run"]] = (path, manifest)
+        self.note(f"run {manifest['run']} closed; its manifest waits for room on the log "
+                  "disk (log disk full)")
+
+    def write_held_manifests(self) -> None:
+        """Write every held closed manifest the disk now takes (any thread)."""
+        with self._unwritten_lock:
+            for run_id, (path, manifest) in list(self._unwritten.items()):
+                if write_manifest(path, manifest):
+                    del self._unwritten[run_id]
 
     def closed_runs(self) -> list[dict[str, Any]]:
         """Runs whose log is complete (stopped, SHA-256 known), oldest first."""
@@ -805,20 +890,27 @@ class Daemon:
                 continue
             with contextlib.suppress(OSError):
                 path.unlink()
-                path.with_suffix(".json").unlink()
+                with self._unwritten_lock:
+                    self._unwritten.pop(r["run"], None)
+                with contextlib.suppress(FileNotFoundError):
+                    path.with_suffix(".json").unlink()
                 n += 1
         return n
 
     def _log_file(self, run_id) -> tuple[Path, dict]:
+        """A run's log path and manifest (AuvrigError, one line: a bad id, no such run, or
+        files that are not a regular log and manifest)."""
         if not isinstance(run_id, str) or not T.RUN_ID.fullmatch(run_id):
-            raise AuvrigError(f"bad run id {run_id!r}")
-        manifest = (self.log_dir / f"{run_id}.json").resolve()
-        path = (self.log_dir / f"{run_id}.mcap").resolve()
-        if path.parent != self.log_dir or manifest.parent != self.log_dir:
-            raise AuvrigError(f"bad run id {run_id!r}")
-        if not manifest.exists() or not path.exists():
+            raise AuvrigError(f"bad run id {str(run_id)[:120]!r}")
+        path = self.log_dir / f"{run_id}.mcap"
+        with self._unwritten_lock:
+            held = self._unwritten.get(run_id)
+        mpath = self.log_dir / f"{run_id}.json"
+        if not MANIFEST_NAME.fullmatch(mpath.name) or not os.path.lexists(path) \
+                or held is None and not os.path.lexists(mpath):
             raise AuvrigError(f"no run '{run_id}'")
-        return path, json.loads(manifest.read_text())
+        check_log_file(path)
+        return path, dict(held[1]) if held else read_manifest(mpath)
 
     def read_log(self, req) -> tuple[dict, bytes]:
         offset, length = req.get("offset", 0), req.get("length", 1 << 20)
@@ -827,10 +919,9 @@ class Daemon:
             raise AuvrigError(f"offset must be 0..{MAX_LOG_OFFSET} and length "
                               f"1..{MAX_READ_BYTES}")
         path, manifest = self._log_file(req.get("run"))
-        with open(path, "rb") as fh:
-            fh.seek(offset)
-            data = fh.read(length)
-        size = path.stat().st_size
+        with open_regular(path, "rb") as fh:
+            data = os.pread(fh.fileno(), length, offset)
+            size = os.fstat(fh.fileno()).st_size
         return {"ok": True, "run": manifest["run"], "offset": offset, "size": size,
                 "closed": manifest.get("stop") is not None,
                 "sha256": manifest.get("sha256")}, data

@@ -38,6 +38,7 @@ from auvrig.shared.runlog import RunLogWriter, capture_record
 _SIGNALS, _PARAMS, _EVENT, _CLOSE, _TIME_BASE = 0, 1, 2, 3, 4
 _HEAD = struct.Struct("<qq")  # a block of signals: its kind, then its number of rows
 FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
+START_S = 30.0  # longest a writer may take to open its file and say so
 
 
 def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
@@ -51,6 +52,12 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
         writer = RunLogWriter(**args)
     except LogError as exc:
         conn.send_bytes(pickle.dumps(("error", str(exc))))
+        return
+    except OSError as exc:  # created, but its first records did not fit (disk full)
+        with contextlib.suppress(OSError):
+            os.unlink(args["path"])  # a file with no run in it: nothing to keep
+        conn.send_bytes(pickle.dumps(("error", f"cannot start the log {Path(args['path']).name}"
+                                      f": {in_words(exc.strerror)}")))
         return
     conn.send_bytes(pickle.dumps(("ready", None)))
     close_meta = None
@@ -121,9 +128,9 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
 
 def in_words(strerror: str | None) -> str:
     """A writer's OS error as a person says it (the error's own text in brackets)."""
-    said = {"No space left on device": "the disk is full",
+    said = {"No space left on device": "log disk full",
             "File too large": "the log reached the file-size limit",
-            "Disk quota exceeded": "the disk quota is used up"}.get(strerror or "")
+            "Disk quota exceeded": "log disk full: the disk quota is used up"}.get(strerror or "")
     return f"{said} ({strerror})" if said else (strerror or "the writer failed")
 
 
@@ -158,12 +165,26 @@ class LogProcess:
         self._proc.start()
         child.close()
         side_child.close()
-        status, detail = pickle.loads(self._conn.recv_bytes())
+        status, detail = self._first_word(Path(path).name)
         if status == "error":
-            self._proc.join()
+            self._proc.join(START_S)
+            self._conn.close()
+            self._side.close()
             raise LogError(detail)
         self.path = Path(path)
         self.closed = False
+
+    def _first_word(self, name: str) -> tuple[str, str | None]:
+        """The writer's first message (``ready``, or ``error`` and why), within START_S; a
+        writer that died or hung without a word is an ``error`` too."""
+        with contextlib.suppress(EOFError, OSError, pickle.UnpicklingError):
+            if self._conn.poll(START_S):
+                return pickle.loads(self._conn.recv_bytes())
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._proc.join(START_S)
+        return "error", (f"the log writer for {name} did not start (exit code "
+                         f"{self._proc.exitcode})")
 
     def tick(self, tick: int, t_ns: int, values: tuple, tet_us: float,
              wake_latency_us: float) -> None:

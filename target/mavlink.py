@@ -13,8 +13,10 @@ Configured by the target config's ``[mavlink]`` table or ``--mavlink URL``::
     component_id = 1
 
 ``udpout:HOST:PORT`` sends to a ground station listening there (MAVProxy
-``--master udpin:...``, QGroundControl's default 14550); ``udpin:HOST:PORT``
-listens and answers whoever spoke last.
+``--master udpin:...``, QGroundControl's default 14550) and hears only it;
+``udpin:HOST:PORT`` listens and answers the first station that speaks (with
+signing, the first that signs), until it has been silent for 5 s
+(:mod:`.mavlink_link`: signing is checked there, before any handler).
 
 What is sent (rate in Hz), from the model's logged signals where it has them:
 
@@ -49,15 +51,24 @@ from __future__ import annotations
 
 import hashlib
 import math
-import socket
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.mavmap import PwmMap, from_wire, param_ids, to_wire, wire_able
+
+from .mavlink_link import (
+    SigningFilter,
+    UdpLink,
+    frame_signature,
+    parse_url,
+    signing_now,
+    split_frames,
+)
 
 LOG_CHUNK = 90
 #: a read-only parameter, 1 (ArduPilot's "all checks"): a start is always checked (a model
@@ -83,6 +94,8 @@ MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 50.0
 RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
             "distance": 5.0, "servo": 5.0, "global": 5.0, "home": 0.2, "hud": 4.0}
 EARTH_RADIUS_M = 6371000.0
+# The signing streams kept across restarts, beside the logs (see mavlink_link).
+SIGNING_STATE = "mavlink-signing.json"
 
 
 @dataclass(frozen=True)
@@ -153,73 +166,16 @@ class MavlinkConfig:
         return hashlib.sha256(self.signing_passphrase.encode()).digest()
 
 
-def check_security(cfg: MavlinkConfig, zenoh: dict[str, Any]) -> None:
+def check_security(cfg: MavlinkConfig, zenoh_cfg) -> None:
     """A target that asks Zenoh peers for credentials asks MAVLink for signatures: refuse
-    an unsigned endpoint that could change state, unless it is declared read-only."""
-    needs_auth = any(str(k).startswith("transport/auth/") for k in zenoh)
-    if needs_auth and cfg.signing_key is None and not cfg.read_only:
+    an unsigned endpoint that could change state, unless it is declared read-only.
+    ``zenoh_cfg`` is the assembled ``zenoh.Config`` the target's session opens with."""
+    from auvrig.shared.zconfig import authenticates
+
+    if authenticates(zenoh_cfg) and cfg.signing_key is None and not cfg.read_only:
         raise AuvrigError("[mavlink]: this target's Zenoh sessions need credentials, so "
                           "MAVLink must be signed (signing_passphrase) or declared "
                           "telemetry-only (read_only = true)")
-
-
-def parse_url(url: str) -> tuple[str, str, int]:
-    """``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` -> (mode, host, port)."""
-    mode, _, rest = str(url).partition(":")
-    host, _, port = rest.rpartition(":")
-    if mode not in ("udpin", "udpout") or not host or not port.isdigit() \
-            or not 0 < int(port) < 65536:
-        raise AuvrigError(f"--mavlink {url!r}: expected udpin:HOST:PORT or udpout:HOST:PORT")
-    return mode, host, int(port)
-
-
-def _signing_timestamp() -> int:
-    """MAVLink 2 signing time: 10 us units since 2015-01-01 (it must only grow)."""
-    return int((time.time() - 1420070400) * 1e5)
-
-
-class _UdpLink:
-    """A UDP socket as the file object pymavlink's MAVLink class writes to."""
-
-    def __init__(self, url: str):
-        self.mode, host, port = parse_url(url)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
-        if self.mode == "udpin":
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                self.sock.bind((host, port))
-            except OSError as exc:
-                raise AuvrigError(f"--mavlink {url}: cannot listen: {exc.strerror}") from None
-            self.peer: tuple[str, int] | None = None
-        else:
-            self.peer = (host, port)
-        self.sock.setblocking(False)
-
-    def write(self, buf: bytes) -> None:
-        if self.peer is None:
-            return  # udpin: nobody has spoken yet
-        try:
-            self.sock.sendto(buf, self.peer)
-        except (BlockingIOError, ConnectionRefusedError):
-            pass  # a full buffer or no listener: MAVLink is lossy by design
-        except OSError:
-            pass
-
-    def read(self) -> list[tuple[bytes, tuple[str, int]]]:
-        """The datagrams waiting, each with its sender."""
-        out = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, ConnectionRefusedError):
-                return out
-            except OSError:
-                return out
-            out.append((data, addr))
-
-    def close(self) -> None:
-        self.sock.close()
 
 
 class MavlinkEndpoint:
@@ -231,20 +187,26 @@ class MavlinkEndpoint:
         self.cfg = MavlinkConfig.from_dict(settings)
         self.daemon = daemon
         self.m = mavlink2
-        self.link = _UdpLink(self.cfg.url)
+        self.link = UdpLink(self.cfg.url)
         self.mav = mavlink2.MAVLink(self.link, srcSystem=self.cfg.system_id,
                                     srcComponent=self.cfg.component_id)
-        self.mav.robust_parsing = True
+        # Frames are decoded by a parser without the key: signatures are the link
+        # layer's (SigningFilter), checked before decoding; pymavlink's own check
+        # would store a forged frame's timestamp.
+        self.parser = mavlink2.MAVLink(None)
         key = self.cfg.signing_key
+        self.signing: SigningFilter | None = None
         if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = 0
-            self.mav.signing.timestamp = _signing_timestamp()
+            self.mav.signing.timestamp = signing_now()
             # Unsigned, only what neither changes anything nor reads a log.
             unsigned_ok = {getattr(mavlink2, f"MAVLINK_MSG_ID_{n}") for n in UNSIGNED_OK}
-            self.mav.signing.allow_unsigned_callback = \
-                lambda _mav, msg_id: msg_id in unsigned_ok
+            self.signing = SigningFilter(key, unsigned_ok,
+                                         state_path=Path(daemon.log_dir) / SIGNING_STATE)
+            if self.signing.load_note:
+                print(f"auvrig mavlink: {self.signing.load_note}", flush=True)
         self.pwm = PwmMap(thruster_full_v=self.cfg.thruster_full_v,
                           fin_full_deg=self.cfg.fin_full_deg)
         self.t0 = time.monotonic()
@@ -252,19 +214,21 @@ class MavlinkEndpoint:
         self._next: dict[str, float] = {}
         self._download = None  # (log id, file, next offset, end offset)
         self._thread = threading.Thread(target=self._main, name="mavlink", daemon=True)
-        self._signed_now = False
         self.rates = dict(RATES_HZ)  # SET_MESSAGE_INTERVAL changes them
         # A stable id of this target (AUTOPILOT_VERSION.uid): from its name.
         self.uid = int.from_bytes(hashlib.sha256(daemon.cfg.name.encode()).digest()[:8],
                                   "little")
         self.stats = {"rx": 0, "tx_log_bytes": 0, "bad_frames": 0, "foreign_datagrams": 0,
-                      "refused_read_only": 0}
+                      "refused_read_only": 0, "peer_changes": 0}
+        # The signing streams the peer has sent from its address (udpin: a frame of one
+        # of them from elsewhere, newer than any seen, takes the peer back).
+        self._peer_streams: set[tuple[int, int, int]] = set()
 
     def counts(self) -> dict[str, int]:
         """What the endpoint received and refused (status shows it)."""
-        sig = self.mav.signing
-        return {**self.stats, "unsigned_rejected": sig.reject_count,
-                "bad_signatures": sig.badsig_count, "signed": sig.goodsig_count}
+        refused = dict.fromkeys(("signed", "unsigned_rejected", "bad_signatures",
+                                 "old_timestamps", "future_timestamps"), 0)
+        return {**self.stats, **(self.signing.counts if self.signing else refused)}
 
     def start(self) -> None:
         self._thread.start()
@@ -276,49 +240,84 @@ class MavlinkEndpoint:
         self.link.close()
 
     # --- the thread -----------------------------------------------------------------
-    def _parse_datagram(self, data: bytes) -> list:
-        """The frames of one datagram. A datagram holds whole frames: what is left of one
-        (a torn or hostile frame) is dropped, never taken as the start of the next."""
-        good = self.mav.signing.goodsig_count
-        try:
-            msgs = self.mav.parse_buffer(data) or []
-        finally:
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
-            self.mav.expected_length = self.m.HEADER_LEN_V1 + 2
-        bad = [m for m in msgs if m.get_type() == "BAD_DATA"]
-        self.stats["bad_frames"] += len(bad)
-        self._signed_now = self.mav.signing.goodsig_count > good
-        return [m for m in msgs if m.get_type() != "BAD_DATA"]
+    def _crc_extra(self, msg_id: int) -> int | None:
+        cls = self.m.mavlink_map.get(msg_id)
+        return None if cls is None else cls.crc_extra
 
-    def _accept_peer(self, addr) -> bool:
-        """udpin: the stream goes to the first peer (the first that signed, with signing),
-        and stays there; udpout: to the configured one."""
+    def _admitted(self, data: bytes) -> tuple[list, set]:
+        """The messages of one datagram that pass the link layer, decoded, and the signing
+        streams of those signed with the key. Frames are split and CRC-checked first;
+        with signing on, each passes :class:`SigningFilter` before it is decoded."""
+        frames, junk = split_frames(data, self._crc_extra)
+        if junk:
+            self.stats["bad_frames"] += 1
+        msgs, streams = [], set()
+        for frame in frames:
+            if self.signing is not None:
+                verdict = self.signing.admit(frame)
+                if verdict not in ("signed", "unsigned"):
+                    continue
+                if verdict == "signed":
+                    streams.add(frame_signature(frame)[0])
+            try:
+                msgs.append(self.parser.decode(bytearray(frame)))
+            except self.m.MAVError:
+                self.stats["bad_frames"] += 1
+        return msgs, streams
+
+    def _reclaims(self, data: bytes) -> bool:
+        """Whether a datagram from another address carries a frame of the peer's own
+        signing stream, signed with the key and newer than any seen on it: only the
+        station holding the key can make one, so the peer was a replayer (nothing is
+        stored by looking)."""
+        if self.signing is None or not self._peer_streams:
+            return False
+        frames, _ = split_frames(data, self._crc_extra)
+        return any(self.signing.check(f) == "signed"
+                   and frame_signature(f)[0] in self._peer_streams for f in frames)
+
+    def _receive(self, data: bytes, addr) -> list:
+        """The messages to handle from one datagram of ``addr``. The peer's are checked
+        and decoded. Another address's are not decoded while the peer holds the stream,
+        unless they reclaim it (:meth:`_reclaims`); it may take the stream (udpin) when
+        there is no peer or the peer has been silent, with a frame that passes: signed
+        with the key and newer than any seen, when signing is on."""
         link = self.link
-        if link.mode == "udpout" or link.peer == addr:
-            return True
-        if link.peer is None and (self.cfg.signing_key is None or self._signed_now):
-            link.peer = addr
-            return True
-        return False
+        if link.is_peer(addr):
+            msgs, streams = self._admitted(data)
+            if msgs:
+                link.heard(addr)
+                self._peer_streams |= streams
+            return msgs
+        if not (link.may_take(addr) or (link.mode == "udpin" and self._reclaims(data))):
+            self.stats["foreign_datagrams"] += 1
+            return []
+        msgs, streams = self._admitted(data)
+        if not (streams if self.signing else msgs):
+            self.stats["foreign_datagrams"] += 1
+            return []
+        link.heard(addr)
+        self._peer_streams = streams
+        self.stats["peer_changes"] += 1
+        return msgs
 
     def _main(self) -> None:
         while not self._stop.is_set():
             try:
                 for data, addr in self.link.read():
-                    msgs = self._parse_datagram(data)
-                    if not self._accept_peer(addr):
-                        self.stats["foreign_datagrams"] += 1
-                        continue
-                    for msg in msgs:
+                    for msg in self._receive(data, addr):
                         self.stats["rx"] += 1
                         self._handle(msg)
+                if self.signing is not None:
+                    self.signing.save()
                 self._streams()
                 busy = self._pump_log()
             except Exception as exc:  # a bad packet or a vanished log: keep serving
                 self._status_text(f"auvrig mavlink: {type(exc).__name__}: {exc}", 4)
                 busy = False
             self._stop.wait(0.001 if busy else 0.005)
+        if self.signing is not None:
+            self.signing.save(force=True)
 
     def _due(self, what: str, now: float) -> bool:
         rate = self.rates[what]

@@ -246,15 +246,35 @@ name = "auv1"
 "transport/auth/usrpwd/password" = "target-secret"
 "transport/auth/usrpwd/dictionary_file" = "{dict}"
 """
+# The same credentials as Zenoh reads them from other spellings of the [zenoh] table.
+AUTH_SPELLINGS = {
+    "paths": AUTH,
+    "nested tables": """
+[target]
+name = "auv1"
+[zenoh.transport.auth.usrpwd]
+user = "auv"
+password = "target-secret"
+dictionary_file = "{dict}"
+""",
+    "one table at a path": """
+[target]
+name = "auv1"
+[zenoh]
+"transport/auth" = {{ usrpwd = {{ user = "auv", password = "target-secret", \
+dictionary_file = "{dict}" }} }}
+""",
+}
 
 
-def test_an_unauthenticated_host_gets_nothing(tmp_path):
+@pytest.mark.parametrize("spelling", list(AUTH_SPELLINGS))
+def test_an_unauthenticated_host_gets_nothing(tmp_path, spelling):
     from auvrig.host.client import Unreachable
     from conftest import DaemonProcess
 
     users = tmp_path / "users.txt"
     users.write_text("auv:target-secret\noperator:op-secret\n")
-    d = DaemonProcess(tmp_path, config=AUTH.format(dict=users))
+    d = DaemonProcess(tmp_path, config=AUTH_SPELLINGS[spelling].format(dict=users))
     try:
         good = {"transport/auth/usrpwd/user": "operator",
                 "transport/auth/usrpwd/password": "op-secret"}
@@ -531,3 +551,4 @@ post = 80
     r = run_cli("scope", "get", "step", "--log", str(path), "--json", "-")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["trigger_tick"] == 50
+

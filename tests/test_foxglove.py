@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -26,15 +27,19 @@ from conftest import DaemonProcess, free_port, run_cli
 
 NODE_DIR = Path(__file__).parent / "node"
 SCRIPT = NODE_DIR / "foxglove_client.cjs"
+# Under `make test` (AUVRIG_REQUIRE_NODE=1) a missing client fails the tests that need it;
+# elsewhere they are skipped, saying why.
 needs_node = pytest.mark.skipif(
-    shutil.which("node") is None or not (NODE_DIR / "node_modules" / "@foxglove").is_dir(),
+    (shutil.which("node") is None or not (NODE_DIR / "node_modules" / "@foxglove").is_dir())
+    and not os.environ.get("AUVRIG_REQUIRE_NODE"),
     reason="Foxglove's npm client libraries are not installed: run `make test` (or "
            "`npm ci` in tests/node)")
 
 
-def node(*args: str, timeout: float = 60.0) -> dict:
+def node(*args: str, timeout: float = 60.0, origin: str | None = None) -> dict:
+    env = {**os.environ, **({"ORIGIN": origin} if origin else {})}
     r = subprocess.run(["node", str(SCRIPT), *args], capture_output=True, text=True,
-                       timeout=timeout, cwd=NODE_DIR)
+                       timeout=timeout, cwd=NODE_DIR, env=env)
     report = json.loads(r.stdout.strip().splitlines()[-1])
     assert r.returncode == 0 and "error" not in report, (report, r.stderr)
     return report
@@ -43,18 +48,21 @@ def node(*args: str, timeout: float = 60.0) -> dict:
 class BridgeProcess:
     """``auvrig foxglove`` as a subprocess in front of a target."""
 
-    def __init__(self, endpoint: str):
+    def __init__(self, endpoint: str, *args: str):
         self.port = free_port()
         exe = Path(sys.executable).with_name("auvrig")
         self.proc = subprocess.Popen([str(exe), "--connect", endpoint, "foxglove", "--port",
-                                      str(self.port)], stdout=subprocess.PIPE,
+                                      str(self.port), *args], stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
-        first = self.proc.stdout.readline()
+        self.first = first = self.proc.stdout.readline()
         assert "foxglove bridge for target" in first, first
         self.url = f"ws://127.0.0.1:{self.port}"
 
     def stop(self) -> str:
-        self.proc.terminate()
+        """Ctrl-C, as a user stops it: what it printed, its closing line included."""
+        import signal
+
+        self.proc.send_signal(signal.SIGINT)
         try:
             out, _ = self.proc.communicate(timeout=10)
         except subprocess.TimeoutExpired:
@@ -278,3 +286,85 @@ def test_any_set_from_a_foxglove_client_is_done_whole_or_refused_and_answered(br
     if changed:  # accepted: every value of the set took effect, as the target coerced it
         assert all(name in after for name, _ in sets)
     assert t.status()["state"] == "running"
+
+
+# --- who may connect, read-only, and one client's storm ------------------------------------
+@needs_node
+def test_a_web_page_of_another_origin_cannot_connect(daemon):
+    d = daemon("--autostart", "paper-pool", "--duration", "0")
+    bridge = BridgeProcess(d.endpoint, "--allow-origin", "https://ops.example.org")
+    try:
+        for origin in ("https://evil.example.com", "null", "http://127.0.0.1:8080",
+                       "https://app.foxglove.dev.evil.example.com", "file://x"):
+            r = node("handshake", bridge.url, origin)
+            assert not r["opened"] and r["status"] == 403, (origin, r)
+            assert "origin not allowed" in r["body"]
+        for origin in ("-", "https://app.foxglove.dev", "https://ops.example.org"):
+            r = node("handshake", bridge.url, origin)
+            assert r["opened"] and r["protocol"], (origin, r)
+        # A refused page's sets never reach the target; the app's do.
+        plan_set = ["sets", bridge.url, "fin_ctrl.K", "1", "1.25", "1.25"]
+        r = subprocess.run(["node", str(SCRIPT), *plan_set], capture_output=True, text=True,
+                           timeout=30, cwd=NODE_DIR,
+                           env={**os.environ, "ORIGIN": "https://evil.example.com"})
+        assert r.returncode == 1 and "403" in r.stdout
+        with d.client() as t:
+            assert t.get("fin_ctrl.K") == 2.0
+        node(*plan_set, origin="https://app.foxglove.dev")
+        with d.client() as t:
+            assert t.get("fin_ctrl.K") == 1.25
+    finally:
+        out = bridge.stop()
+    assert "handshakes refused" in out
+
+
+def test_an_allowed_origin_must_be_an_origin():
+    for bad in ("null", "*", "evil.example.com", "https://x.org/path", ""):
+        r = run_cli("foxglove", "--allow-origin", bad, "--duration", "0")
+        assert r.returncode != 0 and r.stderr.count("\n") == 1, (bad, r.stderr)
+        assert "--allow-origin" in r.stderr
+
+
+@needs_node
+def test_a_read_only_bridge_shows_parameters_and_refuses_every_set(daemon):
+    d = daemon("--autostart", "paper-pool", "--duration", "0")
+    bridge = BridgeProcess(d.endpoint, "--read-only")
+    try:
+        r = node("sets", bridge.url, "fin_ctrl.K", "2", "1.25", "1.5")
+        assert r["n"] == 2  # answered, with the values as they are
+        with d.client() as t:
+            assert t.get("fin_ctrl.K") == 2.0
+    finally:
+        out = bridge.stop()
+    assert "(read-only)" in bridge.first and "2 sets (2 refused" in out
+
+
+@needs_node
+def test_one_client_s_set_storm_stalls_no_watcher_and_ends_when_it_leaves(daemon):
+    d = daemon("--autostart", "paper-pool", "--duration", "0")
+    bridge = BridgeProcess(d.endpoint)
+    try:
+        node("watch", bridge.url, "u_mps", "10000")  # the bridge follows the run
+        env = {**os.environ}
+        watcher = subprocess.Popen(["node", str(SCRIPT), "hold", bridge.url, "6"],
+                                   stdout=subprocess.PIPE, text=True, cwd=NODE_DIR, env=env)
+        time.sleep(1.0)
+        stormed = node("storm", bridge.url, "fin_ctrl.K", "3000", "1.5", "2.5")
+        left = time.monotonic()
+        out, _ = watcher.communicate(timeout=30)
+        held = json.loads(out.strip().splitlines()[-1])
+        # The watcher kept receiving through the storm: /signals at the target's rate
+        # (paper-pool's telemetry, 20 Hz or more) for most of its 6 s.
+        assert held["counts"].get("/signals", 0) > 0.6 * 6 * 20, (held, stormed)
+        with d.client() as t:
+            k_then = t.get("fin_ctrl.K")
+            waited = 1.0 - (time.monotonic() - left)
+            time.sleep(max(0.0, waited))
+            settled = t.get("fin_ctrl.K")
+            time.sleep(1.5)
+            assert t.get("fin_ctrl.K") == settled, "sets still applied after the client left"
+            assert k_then in (1.5, 2.5, 2.0)
+    finally:
+        out = bridge.stop()
+    merged = int(out.split(" merged")[0].rsplit(" ", 1)[-1])
+    assert merged > 1000, out  # a storm of one parameter is merged, not queued

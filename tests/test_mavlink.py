@@ -442,8 +442,10 @@ def test_with_signing_on_unsigned_messages_change_and_read_nothing(daemon):
         g.close()
 
 
-def test_authenticated_zenoh_refuses_an_unsigned_mavlink_endpoint(tmp_path):
-    from test_daemon import AUTH
+@pytest.mark.parametrize("spelling", ["paths", "nested tables", "one table at a path"])
+def test_authenticated_zenoh_refuses_an_unsigned_mavlink_endpoint(tmp_path, spelling):
+    """However the credentials are spelled, Zenoh reads them the same; so does the check."""
+    from test_daemon import AUTH_SPELLINGS
 
     from conftest import run_cli
 
@@ -451,9 +453,10 @@ def test_authenticated_zenoh_refuses_an_unsigned_mavlink_endpoint(tmp_path):
     users.write_text("auv:target-secret\n")
     port = _free_udp_port()
     cfg = tmp_path / "t.toml"
-    cfg.write_text(AUTH.format(dict=users) + f'[mavlink]\nurl = "udpout:127.0.0.1:{port}"\n')
+    auth = AUTH_SPELLINGS[spelling]
+    cfg.write_text(auth.format(dict=users) + f'[mavlink]\nurl = "udpout:127.0.0.1:{port}"\n')
     r = run_cli("target", "serve", "--config", str(cfg), "--log-dir", str(tmp_path / "l"))
-    assert r.returncode == 1 and r.stderr.count("\n") == 1
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
     assert "signing_passphrase" in r.stderr and "read_only" in r.stderr
 
 

@@ -64,7 +64,8 @@ def test_reader_returns_signals_params_and_events(fin_log):
     np.testing.assert_allclose(np.diff(log.t_s), 0.01, atol=1e-12)
     assert log.signal("fin_rad").dtype == float
     assert log.initial_params()["smc.K"] == 1.5
-    assert [e["kind"] for e in log.events] == ["start", "stop"]
+    # (an "overrun" says a tick took longer than its period: it happens on a busy machine)
+    assert [e["kind"] for e in log.events if e["kind"] != "overrun"] == ["start", "stop"]
     with pytest.raises(LogError):
         log.signal("nope")
 

@@ -260,6 +260,7 @@ def sysid_import_log(log_file, out, thruster_channel, fin_channel, center_us, ha
     from auvrig.shared.mavmap import PwmMap
 
     from ..sysid.importlog import LogMapping, import_log, write_measured_csv
+    from ..sysid.measured import metadata_path
 
     try:
         pwm = PwmMap(center_us, half_range_us, thruster_full_v, fin_full_deg)
@@ -285,13 +286,14 @@ def sysid_import_log(log_file, out, thruster_channel, fin_channel, center_us, ha
             bar.close()
     cols, report = found.columns, found.report
     out = Path(out) if out else Path(log_file).with_name(Path(log_file).stem + "-measured.csv")
-    write_measured_csv(cols, out)
+    write_measured_csv(cols, out, found.metadata)
     for line in report.lines():
         ui.say(line)
-    ui.say(f"wrote {out}")
+    ui.say(f"wrote {out} and {metadata_path(out).name} (what the log says of its vehicle)")
     t = cols["t_s"]
-    ui.json({"measured": str(out), "samples": int(t.size), "duration_s": float(t[-1]),
-             "columns": list(cols), "report": report.as_dict(),
+    ui.json({"measured": str(out), "metadata_file": str(metadata_path(out)),
+             "samples": int(t.size), "duration_s": float(t[-1]),
+             "columns": list(cols), "report": report.as_dict(), "metadata": found.metadata,
              "mapping": {"thruster_channel": thruster_channel, "fin_channel": fin_channel,
                          "center_us": center_us, "half_range_us": half_range_us,
                          "thruster_full_v": thruster_full_v, "fin_full_deg": fin_full_deg}})

@@ -35,11 +35,6 @@ def target_serve(name, listen, connect, log_dir, autostart, duration_s, config_f
     cfg = DaemonConfig.from_file(config_file) if config_file else DaemonConfig()
     if mavlink_url:
         cfg.mavlink = {**cfg.mavlink, "url": mavlink_url}
-    if cfg.mavlink:
-        from auvrig.target.mavlink import MavlinkConfig, check_security
-
-        # a bad setting, or an unsigned endpoint beside authenticated Zenoh: one line now
-        check_security(MavlinkConfig.from_dict(cfg.mavlink), cfg.zenoh)
     for attr, value in (("name", name), ("log_dir", log_dir), ("autostart", autostart)):
         if value:
             setattr(cfg, attr, value)
@@ -49,6 +44,11 @@ def target_serve(name, listen, connect, log_dir, autostart, duration_s, config_f
         cfg.listen = list(listen)
     if connect:
         cfg.connect = list(connect)
+    if cfg.mavlink:
+        from auvrig.target.mavlink import MavlinkConfig, check_security
+
+        # a bad setting, or an unsigned endpoint beside authenticated Zenoh: one line now
+        check_security(MavlinkConfig.from_dict(cfg.mavlink), cfg.zenoh_config())
     if cfg.autostart:
         from auvrig.shared.model import load_model
 

@@ -42,6 +42,43 @@ def plant_of(spec: ModelSpec):
     return plants[0]
 
 
+#: the start of a run over which its first velocity over ground is taken (s)
+START_WINDOW_S = 1.0
+
+
+def start_ground_velocity(run: MeasuredRun, psi0_deg: float) -> tuple[float, float]:
+    """A run's velocity over ground at its start in body axes (surge, sway; m/s) for a
+    true start heading ``psi0_deg``: the slope of a line through the positions of the
+    first :data:`START_WINDOW_S` (at least 3 samples), where it stands out of the
+    positions' noise (3 standard errors); else, and without positions, at rest.
+
+    (A slope within the noise is not used: on a yaw-unstable vehicle a start of a
+    centimetre a second sets the whole heading track, and the fit starts from here.)"""
+    if not run.has_position:
+        return 0.0, 0.0
+    ok = np.flatnonzero(run.position_valid)
+    t = run.t_s[ok] - run.t_s[0]
+    take = ok[: max(3, int(np.sum(t <= START_WINDOW_S)))]
+    if take.size < 3:
+        return 0.0, 0.0
+    tt = run.t_s[take] - run.t_s[take[0]]
+    spread = float(np.sum((tt - tt.mean()) ** 2))
+    if spread <= 0.0:
+        return 0.0, 0.0
+    slopes = []
+    for col in ("x_m", "y_m"):
+        (slope, icpt) = np.polyfit(tt, run.outputs[col][take], 1)
+        resid = run.outputs[col][take] - (slope * tt + icpt)
+        se = math.sqrt(float(resid @ resid) / max(1, take.size - 2) / spread)
+        slopes.append(float(slope))
+        slopes.append(se)
+    vn, se_n, ve, se_e = slopes
+    if math.hypot(vn / max(se_n, 1e-12), ve / max(se_e, 1e-12)) < 3.0:
+        return 0.0, 0.0
+    c, s = math.cos(math.radians(psi0_deg)), math.sin(math.radians(psi0_deg))
+    return vn * c + ve * s, -vn * s + ve * c
+
+
 def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold"
              ) -> dict[str, np.ndarray]:
     """The model's response to the run's inputs, sampled at the run's times."""
@@ -57,6 +94,17 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
     if run.has_position:
         x0, y0 = run.first_position()
         start |= {f"{plant.name}.x0_m": x0, f"{plant.name}.y0_m": y0}
+    # The start through the water: the run's first velocity over ground less the
+    # model's current (a vehicle held still in a current is moving through the water).
+    psi0 = math.radians(start[f"{plant.name}.psi0_deg"])
+    ug, vg = start_ground_velocity(run, math.degrees(psi0))
+    speed, beta = float(plant.params["current_mps"]), math.radians(
+        float(plant.params["current_dir_deg"]))
+    cn, ce = speed * math.cos(beta), speed * math.sin(beta)
+    u0 = ug - (cn * math.cos(psi0) + ce * math.sin(psi0))
+    v0 = vg - (-cn * math.sin(psi0) + ce * math.cos(psi0))
+    start |= {f"{plant.name}.u0_mps": min(max(u0, -5.0), 5.0),
+              f"{plant.name}.v0_mps": min(max(v0, -5.0), 5.0)}
     spec = spec.with_params(start)
     t0 = run.t_s[0]
     n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1

@@ -50,7 +50,7 @@ from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import ModelSpec
 
 from .compare import compare
-from .effects import EFFECTS, NUISANCE, model_values
+from .effects import EFFECTS, NUISANCE, RIGID_NUISANCE, model_values
 from .findings import Discovery, describe_params, determined, effect_findings, merge_round
 from .fitter import Candidate, Fitter, bic, candidate
 from .measured import MeasuredRun
@@ -144,7 +144,12 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     fitter = Fitter(replay, run, sigma, fit_mask)
     # Initial conditions the run does not give exactly: the heading always, the
     # position where positions were measured (else nothing determines it).
-    nuisance = NUISANCE if run.has_position else NUISANCE[:1]
+    # The start's velocity over ground too, where it matters: a run that starts moving,
+    # and every candidate with a current (held still over ground is moving through the
+    # water); else it is at rest (fitting it freely lets a yaw-unstable vehicle's fit
+    # wander off on centimetres a second).
+    moving = replay.ground_u0 != 0.0 or replay.ground_v0 != 0.0
+    nuisance = (NUISANCE if moving else RIGID_NUISANCE) if run.has_position else NUISANCE[:1]
     n_res = int(fit_mask.sum()) + 2 * int((fit_mask & run.position_valid).sum())
 
     def ratio_of(c: Candidate) -> float:
@@ -363,10 +368,10 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         fitted beside its own parameters, and its BIC. Over the whole run: a switch
         point is the data's, not the model's, and the held-out part's steps need
         theirs as much as the fitted part's."""
-        own = tuple(p for p in lead.params if p not in nuisance)
-        params = own + tuple(s.param() for s in replay.steps) + nuisance
-        theta = np.concatenate([lead.theta[:len(own)],
-                                [p.start for p in params[len(own):-len(nuisance)]],
+        own = tuple(p for p in lead.params if p not in NUISANCE)
+        steps = tuple(s.param() for s in replay.steps)
+        params = own + steps + lead.params[len(own):]  # a candidate's nuisance comes last
+        theta = np.concatenate([lead.theta[:len(own)], [p.start for p in steps],
                                 lead.theta[len(own):]])
         c = Candidate(lead.effects, params, theta)
         whole.fit([c], 2 * st.iterations)

@@ -83,9 +83,18 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
     Effect("munk_moment", "the Munk moment of docs/model.md, scaled",
            (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.05),)),
 )}
+# The start of a measured run, fitted beside every candidate as offsets from what
+# the run's first samples say (:class:`.replay.Replay`): heading, position, and the
+# velocity over ground in body axes (surge, sway). A run need not start at rest, and
+# one held still over ground in a current is moving through the water.
 NUISANCE = (EffectParam("psi0_deg", "vehicle.psi0_deg", -8.0, 8.0, 0.0, "deg"),
             EffectParam("x0_m", "vehicle.x0_m", -1.0, 1.0, 0.0, "m"),
-            EffectParam("y0_m", "vehicle.y0_m", -1.0, 1.0, 0.0, "m"))
+            EffectParam("y0_m", "vehicle.y0_m", -1.0, 1.0, 0.0, "m"),
+            EffectParam("ground_u0_mps", "vehicle.ground_u0", -0.5, 0.5, 0.0, "m/s"),
+            EffectParam("ground_v0_mps", "vehicle.ground_v0", -0.5, 0.5, 0.0, "m/s"))
+#: the nuisance parameters whose change moves a still-water track rigidly (shifts it,
+#: or turns it about its start): their Jacobian columns are exact (Fitter.ic_columns)
+RIGID_NUISANCE = NUISANCE[:3]
 
 
 

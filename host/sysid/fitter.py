@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .effects import EFFECTS, NUISANCE, EffectParam
+from .effects import EFFECTS, NUISANCE, RIGID_NUISANCE, EffectParam
 from .measured import MeasuredRun
 from .replay import Replay
 
@@ -64,6 +64,8 @@ class Candidate:
 
 def candidate(effects: tuple[str, ...], nuisance: tuple[EffectParam, ...] = NUISANCE
                ) -> Candidate:
+    if "current" in effects and RIGID_NUISANCE[1] in nuisance:  # positions measured
+        nuisance = nuisance + tuple(p for p in NUISANCE if p not in nuisance)
     params = tuple(p for e in effects for p in EFFECTS[e].params) + nuisance
     theta = np.array([(p.start - p.lo) / (p.hi - p.lo) for p in params])
     return Candidate(effects, params, theta)
@@ -316,7 +318,7 @@ class Fitter:
                 owners.append((c, "base", -1))
                 rigid = self.rigid(c)
                 for j, h in enumerate(c.steps()):
-                    if not c.params[j].smooth or (rigid and c.params[j] in NUISANCE):
+                    if not c.params[j].smooth or (rigid and c.params[j] in RIGID_NUISANCE):
                         continue
                     th = base.copy()
                     th[j] = th[j] + h if th[j] + h <= 1.0 else th[j] - h

@@ -14,10 +14,13 @@ estimator       EKF_STATUS_REPORT.flags        XKF4 / NKF4 / EKF4 SS
 surge speed     LOCAL_POSITION_NED vx, vy      the same EKF message's VN, VE
 range           DISTANCE_SENSOR (cm)           RFND.Dist (m), if logged
 outputs         SERVO_OUTPUT_RAW.servoN_raw    RCOU C<n> (Ch<n>, Chan<n> in older logs)
-armed           vehicle HEARTBEAT base_mode    ARM.ArmState, else EV 10 / 11
-vehicle         vehicle HEARTBEAT type, the    the firmware MSG, SERVOn_FUNCTION
-                firmware STATUSTEXT,           (RCn_FUNCTION) parameters
-                SERVOn_FUNCTION parameters
+armed           vehicle HEARTBEAT base_mode    ARM.ArmState, else EV 10 / 11 (an EV
+                                               without a time field, as in 2015 logs,
+                                               takes the preceding record's time)
+vehicle         vehicle HEARTBEAT type, the    the firmware MSG ("ArduSub V4.1.0",
+                firmware STATUSTEXT,           "APM:Copter V3.3"), "Frame: QUAD",
+                SERVOn_FUNCTION parameters     FRAME_CLASS / FRAME_CONFIG, SERVOn_FUNCTION
+                                               (RCn_FUNCTION) parameters
 ============== ============================== ===========================================
 
 Time is the autopilot's own: DataFlash ``TimeUS`` (``TimeMS``); in a ``.tlog``
@@ -34,9 +37,21 @@ Honest columns:
   keeps its positions and says so;
 - a PWM of 0 (an output not logged) or outside centre +- half range is no
   command: such samples are masked and counted;
+- rows left out (masked, or before the servo outputs were first logged) are
+  said with where they are (``left_out``), and ``t_s = 0`` is ``log_t0_s``
+  into the log: the summary never says "the whole log" of a part of it;
+- an aircraft's motor (a copter's, a plane's throttle) turns one way only: its
+  PWM is read as 0 V at the motor's minimum (``MOT_PWM_MIN``, else ``RC3_MIN``,
+  else 1000 us) to full scale at its maximum, never as a reversing thruster
+  around the centre (a quadrotor idling at 1115 us is not -9.6 V);
 - frames that fail their checksum are counted per message type (and can be
   read anyway, ``accept_bad_crc``); the reader's own chatter is captured and
   counted, never printed.
+
+What the log says of its vehicle travels with the CSV: :func:`write_measured_csv`
+writes ``RUN.csv.json`` beside it (docs/formats.md), which
+:func:`auvrig.host.sysid.measured.load_measured` reads back as
+``MeasuredRun.metadata``.
 
 The time base is the heading's samples within the window asked for (``start_s``,
 ``end_s`` on the log's clock from its first heading sample, ``armed_only``),
@@ -49,6 +64,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import math
 import os
 import re
@@ -62,7 +78,10 @@ import numpy as np
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.mavmap import PwmMap
 
+from .measured import metadata_path
+
 MAX_SERVO = 16
+METADATA_VERSION = 1
 # EKF status bits (MAVLink EKF_STATUS_FLAGS; DataFlash XKF4.SS uses the same).
 EKF_POS_HORIZ_REL, EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 8, 16, 128
 MAV_TYPE_SUBMARINE, MAV_MODE_FLAG_SAFETY_ARMED = 12, 128
@@ -70,11 +89,34 @@ MAV_TYPES = {0: "generic", 1: "fixed-wing plane", 2: "quadrotor", 3: "coaxial he
              4: "helicopter", 10: "ground rover", 11: "surface boat", 12: "submarine",
              13: "hexarotor", 14: "octorotor"}
 MOTOR_FUNCTIONS = set(range(33, 41)) | set(range(82, 86))
+THROTTLE_FUNCTIONS = {70, 73, 74}  # Throttle, ThrottleLeft, ThrottleRight
+SURFACE_FUNCTIONS = {4, 19, 21, 24, 25, 26, 77, 78, 79, 80}  # ailerons ... elevons, V-tail
 SERVO_FUNCTION_NAMES = {0: "disabled", 1: "RCPassThru", 4: "Aileron", 6: "Mount1Pan",
-                        7: "Mount1Tilt", 19: "Elevator", 21: "Rudder",
+                        7: "Mount1Tilt", 19: "Elevator", 21: "Rudder", 70: "Throttle",
                         **{33 + i: f"Motor{i + 1}" for i in range(8)},
                         **{51 + i: f"RCIN{i + 1}" for i in range(16)}}
 _CRC = re.compile(r"invalid MAVLink CRC in msgID (\d+)")
+# The firmware's banner: "ArduSub V4.1.0 (89639005)", "APM:Copter V3.3 (d6053245)".
+_FIRMWARE = re.compile(r"(Ardu\w+|APM:\w+|APMrover2) V\d")
+_FRAME = re.compile(r"Frame: (\S+)")
+#: what a firmware family is, by the banner's first word
+FIRMWARE_KINDS = {"ArduSub": "submarine", "ArduCopter": "multicopter",
+                  "APM:Copter": "multicopter", "ArduPlane": "plane", "APM:Plane": "plane",
+                  "ArduRover": "rover", "APM:Rover": "rover", "APMrover2": "rover"}
+MAV_TYPE_KINDS = {1: "plane", 2: "multicopter", 3: "helicopter", 4: "helicopter",
+                  10: "rover", 11: "boat", 12: "submarine", 13: "multicopter",
+                  14: "multicopter", 15: "multicopter"}
+#: a copter's "Frame: X" banner and FRAME_CLASS parameter, as vehicle words
+COPTER_FRAMES = {"QUAD": "quadrotor", "HEXA": "hexarotor", "OCTA": "octorotor",
+                 "OCTA_QUAD": "octo-quad", "Y6": "Y6 multicopter", "TRI": "tricopter",
+                 "HELI": "helicopter", "SINGLE": "single copter", "COAX": "coax copter"}
+COPTER_FRAME_CLASS = {1: "QUAD", 2: "HEXA", 3: "OCTA", 4: "OCTA_QUAD", 5: "Y6", 6: "HELI",
+                      7: "TRI", 8: "SINGLE", 9: "COAX"}
+SUB_FRAME_CONFIG = {0: "BlueROV1", 1: "vectored (BlueROV2)", 2: "vectored 6DOF (BlueROV2 "
+                    "Heavy)", 3: "vectored 6DOF 90deg", 4: "SimpleROV-3", 5: "SimpleROV-4",
+                    6: "SimpleROV-5", 7: "custom"}
+#: vehicles whose motors turn one way only (their PWM is not centred on zero thrust)
+ONE_WAY_KINDS = ("multicopter", "helicopter", "plane")
 
 
 @dataclass(frozen=True)
@@ -104,6 +146,15 @@ class ImportReport:
     span_s: float = 0.0
     columns: list[str] = field(default_factory=list)
     window: str = "the whole log"
+    #: the log time of the CSV's first row (s from the log's first heading sample)
+    log_t0_s: float = 0.0
+    #: rows of the log not in the CSV, with where and why (besides the window asked)
+    left_out: list[str] = field(default_factory=list)
+    frame: str | None = None
+    vehicle_kind: str | None = None
+    #: how the thruster's PWM was read, when not as the mapping says
+    thruster_pwm: str = ""
+    notes: list[str] = field(default_factory=list)
     positions: str = ""
     masked: dict[str, int] = field(default_factory=dict)
     bad_crc: dict[str, int] = field(default_factory=dict)
@@ -117,6 +168,8 @@ class ImportReport:
         out = [f"{self.source}: {self.format}{f' ({who})' if who else ''}: {self.rows} rows "
                f"over {self.span_s:.2f} s ({self.window}); columns {', '.join(self.columns)}",
                f"positions: {self.positions}"]
+        if self.left_out:
+            out.append("left out: " + "; ".join(self.left_out))
         if self.masked:
             out.append("masked: " + "; ".join(f"{n} {why}" for why, n in self.masked.items()))
         if self.bad_crc:
@@ -127,6 +180,7 @@ class ImportReport:
         if self.reader_lines:
             out.append(f"the log reader complained {self.reader_lines} times (damaged bytes "
                        "skipped)")
+        out += self.notes
         out += [f"warning: {w}" for w in self.warnings]
         return out
 
@@ -136,10 +190,12 @@ class ImportReport:
 
 @dataclass
 class ImportedLog:
-    """The measured-run columns (``t_s`` first; docs/model.md's CSV) and the report."""
+    """The measured-run columns (``t_s`` first; docs/model.md's CSV), the report, and
+    ``metadata``: what the log says of its vehicle (the sidecar of docs/formats.md)."""
 
     columns: dict[str, np.ndarray]
     report: ImportReport
+    metadata: dict[str, Any] = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -227,8 +283,15 @@ class _Collector:
         self.s = {k: _Series() for k in self.KEYS}
         self.th, self.fin = mapping.thruster_channel, mapping.fin_channel
         self.firmware: str | None = None
+        self.frame: str | None = None
         self.mav_type: int | None = None
         self.functions: dict[int, int] = {}
+        self.params: dict[str, float] = {}
+        #: DataFlash: the time of the last record that has one (s), for records without
+        self.last_t: float | None = None
+        #: arming events seen before any timed record: they take the next record's time
+        self.pending_armed: list[float] = []
+        self.untimed_events = 0
         self.bad_crc: Counter = Counter()
         self.pos_source = ""
         self.has_arm_msgs = False
@@ -237,9 +300,18 @@ class _Collector:
 
     def _parameter(self, name: str, value: float) -> None:
         """A logged parameter: the output functions say what each servo channel drives."""
+        self.params[name] = float(value)
         fn = re.fullmatch(r"(?:SERVO|RC)(\d+)_FUNCTION", name)
         if fn:
             self.functions[int(fn.group(1))] = int(value)
+
+    def _text(self, text: str) -> None:
+        """A firmware text message: the banner names the firmware, another the frame."""
+        if self.firmware is None and _FIRMWARE.match(text):
+            self.firmware = text.split(" (")[0]
+        frame = _FRAME.match(text)
+        if frame and self.frame is None:
+            self.frame = frame.group(1)
 
     # --- DataFlash ---------------------------------------------------------------------
     def dataflash(self, m) -> None:
@@ -248,16 +320,28 @@ class _Collector:
         t = t_us * 1e-6 if t_us is not None else (
             m.TimeMS * 1e-3 if getattr(m, "TimeMS", None) is not None else None)
         if typ == "MSG":
-            text = str(getattr(m, "Message", ""))
-            if self.firmware is None and re.match(r"Ardu\w+ V", text):
-                self.firmware = text.split(" (")[0]
+            self._text(str(getattr(m, "Message", "")))
             return
         if typ == "PARM":
             self._parameter(str(getattr(m, "Name", "")), m.Value)
             return
-        if t is None:
-            return
         s = self.s
+        if t is None:
+            # Older logs (ArduCopter 3.3's EV is "B", "Id") stamp no event: it happened
+            # at the preceding record's time (records are written in time order), or,
+            # before any, at the next one's.
+            if typ == "EV" and not self.has_arm_msgs and getattr(m, "Id", None) in (10, 11):
+                self.untimed_events += 1
+                if self.last_t is None:
+                    self.pending_armed.append(1.0 if m.Id == 10 else 0.0)
+                else:
+                    s["armed"].add(self.last_t, 1.0 if m.Id == 10 else 0.0)
+            return
+        self.last_t = t
+        if self.pending_armed:
+            for v in self.pending_armed:
+                s["armed"].add(t, v)
+            self.pending_armed.clear()
         if typ == "ATT":
             s["yaw_rad"].add(t, math.radians(m.Yaw))
         elif typ == "IMU" and getattr(m, "I", 0) == 0:
@@ -321,9 +405,7 @@ class _Collector:
         else:
             t = state.get("boot")  # the vehicle's last stamped message before this one
         if typ == "STATUSTEXT":
-            text = str(m.text)
-            if self.firmware is None and re.match(r"Ardu\w+ V", text):
-                self.firmware = text.split(" (")[0]
+            self._text(str(m.text))
             return
         if typ == "PARAM_VALUE":
             self._parameter(str(m.param_id), m.param_value)
@@ -406,16 +488,62 @@ def read_log(path: str | Path, mapping: LogMapping, accept_bad_crc: bool = False
     return col, fmt, chatter.lines
 
 
-def _vehicle_warnings(col: _Collector, mapping: LogMapping) -> tuple[str | None, list[str]]:
-    """What the log says the vehicle is, and why the chosen channels may be wrong."""
+def servo_role(function: int | None) -> str | None:
+    """What a ``SERVOn_FUNCTION`` value drives: ``motor``, ``throttle``, ``control
+    surface``, ``disabled``, ``other``; None when the log does not say."""
+    if function is None:
+        return None
+    if function in MOTOR_FUNCTIONS:
+        return "motor"
+    if function in THROTTLE_FUNCTIONS:
+        return "throttle"
+    if function == 0:
+        return "disabled"
+    return "control surface" if function in SURFACE_FUNCTIONS else "other"
+
+
+def _identity(col: _Collector) -> tuple[str | None, str | None, str | None]:
+    """The vehicle in words, its kind (``FIRMWARE_KINDS``' values) and its frame, from
+    the heartbeat's type, the firmware banner and the frame banner or parameters."""
+    fw_kind = FIRMWARE_KINDS.get((col.firmware or "").split(" V")[0])
+    kind = MAV_TYPE_KINDS.get(col.mav_type, fw_kind) if col.mav_type is not None \
+        else fw_kind
+    frame = col.frame
+    if frame is None and kind == "submarine" and "FRAME_CONFIG" in col.params:
+        frame = SUB_FRAME_CONFIG.get(int(col.params["FRAME_CONFIG"]))
+    if frame is None and kind in ("multicopter", "helicopter") \
+            and "FRAME_CLASS" in col.params:
+        frame = COPTER_FRAME_CLASS.get(int(col.params["FRAME_CLASS"]))
+    if kind in ("multicopter", "helicopter") and frame \
+            and frame.split("/")[0] in COPTER_FRAMES:
+        vehicle = COPTER_FRAMES[frame.split("/")[0]]
+    elif col.mav_type is not None:
+        vehicle = MAV_TYPES.get(col.mav_type, f"MAV type {col.mav_type}")
+    else:
+        vehicle = {"plane": "fixed-wing plane", "rover": "ground rover",
+                   "boat": "surface boat"}.get(kind, kind)
+    return vehicle, kind, frame
+
+
+def _one_way_range(col: _Collector) -> tuple[float, float, str]:
+    """An aircraft motor's PWM range (us): from its parameters, or the usual 1000-2000."""
+    p = col.params
+    for lo, hi in (("MOT_PWM_MIN", "MOT_PWM_MAX"), ("RC3_MIN", "RC3_MAX")):
+        if p.get(lo, 0.0) > 0 and p.get(hi, 0.0) > p[lo]:
+            return p[lo], p[hi], f"{lo} / {hi}"
+    return 1000.0, 2000.0, "the usual range: the log has no MOT_PWM_MIN / MAX"
+
+
+def _vehicle_warnings(col: _Collector, mapping: LogMapping, vehicle: str | None,
+                      kind: str | None, frame: str | None) -> list[str]:
+    """Why the log's vehicle or the chosen channels may not be the model's."""
     out = []
-    vehicle = MAV_TYPES.get(col.mav_type, f"MAV type {col.mav_type}") \
-        if col.mav_type is not None else None
     fw = col.firmware or ""
-    if (col.mav_type is not None and col.mav_type != MAV_TYPE_SUBMARINE) or (
-            fw and not fw.startswith("ArduSub")):
-        out.append(f"this log is from {fw or 'an autopilot'} on a {vehicle or 'vehicle'}, not "
-                   "a submarine: the models here are of a vehicle with one thruster and a fin")
+    if kind != "submarine" and (kind is not None or fw):
+        on = f"a {vehicle}" if vehicle else "a vehicle"
+        out.append(f"this log is from {fw or 'an autopilot'} on {on}"
+                   f"{f' (frame {frame})' if frame else ''}, not a submarine: the models "
+                   "here are of a vehicle with one thruster and a fin")
     fn = col.functions
 
     def name(ch):
@@ -424,15 +552,16 @@ def _vehicle_warnings(col: _Collector, mapping: LogMapping) -> tuple[str | None,
 
     if fn:
         th, fin = mapping.thruster_channel, mapping.fin_channel
-        if th in fn and fn[th] not in MOTOR_FUNCTIONS:
+        if th in fn and servo_role(fn[th]) not in ("motor", "throttle"):
             out.append(f"servo {th} (--thruster-channel) is {name(th)}, not a motor")
-        if fin in fn and fn[fin] in MOTOR_FUNCTIONS | {0}:
-            others = [ch for ch, f in sorted(fn.items()) if f not in MOTOR_FUNCTIONS | {0}]
+        if fin in fn and servo_role(fn[fin]) in ("motor", "throttle", "disabled"):
+            others = [ch for ch, f in sorted(fn.items())
+                      if servo_role(f) not in ("motor", "throttle", "disabled")]
             hint = ("; outputs that are not motors: " + ", ".join(
                 f"servo {ch} {name(ch)}" for ch in others)) if others else \
                 "; every output is a motor or disabled: this vehicle has no fin"
             out.append(f"servo {fin} (--fin-channel) is {name(fin)}, not a fin{hint}")
-    return vehicle, out
+    return out
 
 
 def _armed_window(series, t: np.ndarray) -> tuple[np.ndarray, str]:
@@ -458,15 +587,20 @@ def import_log(path: str | Path, mapping: LogMapping | None = None, *,
                start_s: float | None = None, end_s: float | None = None,
                armed_only: bool = False, accept_bad_crc: bool = False,
                progress=None) -> ImportedLog:
-    """A log as the measured-run columns and a report of what was found (module doc)."""
+    """A log as the measured-run columns, a report of what was found and the vehicle's
+    metadata (module doc)."""
     mapping = mapping or LogMapping()
     path = Path(path)
     col, fmt, chatter = read_log(path, mapping, accept_bad_crc, progress)
-    series = {k: v.arrays() for k, v in col.s.items() if len(v.t) >= 2}
+    # One arming event is already a state (armed from then on); other series need two.
+    series = {k: v.arrays() for k, v in col.s.items()
+              if len(v.t) >= (1 if k == "armed" else 2)}
+    vehicle, kind, frame = _identity(col)
     report = ImportReport(source=path.name, format=fmt, firmware=col.firmware,
+                          vehicle=vehicle, vehicle_kind=kind, frame=frame,
                           bad_crc=dict(col.bad_crc), bad_crc_read=accept_bad_crc,
                           reader_lines=chatter)
-    report.vehicle, report.warnings = _vehicle_warnings(col, mapping)
+    report.warnings = _vehicle_warnings(col, mapping, vehicle, kind, frame)
     need = {"yaw_rad": "heading (ATTITUDE / ATT)",
             "thruster_pwm": f"thruster output (servo {mapping.thruster_channel})",
             "fin_pwm": f"fin output (servo {mapping.fin_channel})"}
@@ -474,19 +608,25 @@ def import_log(path: str | Path, mapping: LogMapping | None = None, *,
         if key not in series:
             raise AuvrigError(f"{path}: no {what} in the log")
     t_h, yaw = series["yaw_rad"]
-    keep = (t_h >= max(series[k][0][0] for k in need)) & \
-        (t_h <= min(series[k][0][-1] for k in need))
+    # Per heading sample: why it is not in the CSV ("" for a row that is); the first
+    # reason found wins, so each row is counted once.
+    why = np.full(t_h.size, "", dtype=object)
+    for key, what in need.items():
+        ts = series[key][0]
+        why[(why == "") & (t_h < ts[0])] = f"before the first {what} record"
+        why[(why == "") & (t_h > ts[-1])] = f"after the last {what} record"
     # The window asked for, on the log's clock from its first heading sample.
     rel = t_h - t_h[0]
+    asked = {"outside the window asked", "outside the longest armed span"}
     if start_s is not None or end_s is not None:
         lo, hi = start_s or 0.0, math.inf if end_s is None else end_s
         if hi <= lo:
             raise AuvrigError(f"--end ({hi:g} s) must be after --start ({lo:g} s)")
-        keep &= (rel >= lo) & (rel <= hi)
+        why[(why == "") & ((rel < lo) | (rel > hi))] = "outside the window asked"
         report.window = f"{lo:g} s to {'the end' if hi == math.inf else f'{hi:g} s'}"
     if armed_only:
         mask, words = _armed_window(series, t_h)
-        keep &= mask
+        why[(why == "") & ~mask] = "outside the longest armed span"
         report.window = words if report.window == "the whole log" else \
             f"{report.window}, {words}"
 
@@ -495,35 +635,56 @@ def import_log(path: str | Path, mapping: LogMapping | None = None, *,
         i = np.clip(np.searchsorted(ts, at, side="right") - 1, 0, len(ts) - 1)
         return vs[i]
 
-    # PWM that is no command: 0 (an output not logged) or outside centre +- half range.
+    # PWM that is no command: 0 (an output not logged) or outside the output's range.
     pwm = mapping.pwm
+    th_ch = mapping.thruster_channel
     lo_us, hi_us = pwm.center_us - pwm.half_range_us, pwm.center_us + pwm.half_range_us
-    for key, what in (("thruster_pwm", f"thruster (servo {mapping.thruster_channel})"),
-                      ("fin_pwm", f"fin (servo {mapping.fin_channel})")):
+    th_lo, th_hi = lo_us, hi_us
+    one_way = kind in ONE_WAY_KINDS and \
+        servo_role(col.functions.get(th_ch)) in (None, "motor", "throttle")
+    if one_way:
+        th_lo, th_hi, where = _one_way_range(col)
+        report.thruster_pwm = (
+            f"servo {th_ch} is a {vehicle}'s motor, which turns one way only: read as 0 V "
+            f"at {th_lo:g} us to {pwm.thruster_full_v:g} V at {th_hi:g} us ({where}), not "
+            f"as a reversing thruster around {pwm.center_us:g} us")
+        report.warnings.append(report.thruster_pwm)
+    for key, what, lo, hi in (("thruster_pwm", f"thruster (servo {th_ch})", th_lo, th_hi),
+                              ("fin_pwm", f"fin (servo {mapping.fin_channel})", lo_us,
+                               hi_us)):
         v = held(key, t_h)
-        bad = keep & ((v == 0) | (v < lo_us) | (v > hi_us))
-        if bad.any():
-            zeros = int(np.sum(bad & (v == 0)))
-            if zeros:
-                report.masked[f"{what} samples of PWM 0 (output not logged)"] = zeros
-            if int(bad.sum()) - zeros:
-                report.masked[f"{what} samples outside {lo_us:g}-{hi_us:g} us"] = \
-                    int(bad.sum()) - zeros
-            keep &= ~bad
+        zero = (why == "") & (v == 0)
+        outside = (why == "") & (v != 0) & ((v < lo) | (v > hi))
+        if zero.any():
+            report.masked[f"{what} samples of PWM 0 (output not logged)"] = int(zero.sum())
+            why[zero] = f"{what} PWM 0 (output not logged)"
+        if outside.any():
+            report.masked[f"{what} samples outside {lo:g}-{hi:g} us"] = int(outside.sum())
+            why[outside] = f"{what} PWM outside {lo:g}-{hi:g} us"
+    keep = why == ""
     if keep.sum() < 2:
-        why = "; ".join(f"{n} {w}" for w, n in report.masked.items()) or \
+        reason = "; ".join(f"{n} {w}" for w, n in report.masked.items()) or \
             "the heading and servo records do not overlap in the window"
-        raise AuvrigError(f"{path}: fewer than two samples with a valid command ({why})")
+        raise AuvrigError(f"{path}: fewer than two samples with a valid command ({reason})")
     t = t_h[keep]
+    report.log_t0_s = float(rel[keep][0])
+    report.left_out = _left_out(rel, why, asked)
+    if report.left_out:
+        kept = f"rows from {rel[keep][0]:.1f} s to {rel[keep][-1]:.1f} s of the log's " \
+            f"{rel[-1]:.1f} s"
+        report.window = kept if report.window == "the whole log" else \
+            f"{report.window}; {kept}"
     yaw_u = np.interp(t, t_h, np.unwrap(yaw))
 
     def lin(key):
         ts, vs = series[key]
         return np.interp(t, ts, vs)
 
+    th_pwm = held("thruster_pwm", t)
     cols: dict[str, Any] = {
         "t_s": t - t[0],
-        "thruster_v": pwm.pwm_to_volts(held("thruster_pwm", t)),
+        "thruster_v": (pwm.thruster_full_v * (th_pwm - th_lo) / (th_hi - th_lo) if one_way
+                       else pwm.pwm_to_volts(th_pwm)),
         "fin_deg": pwm.pwm_to_deg(held("fin_pwm", t)),
         "heading_deg": np.degrees(yaw_u) % 360.0,
     }
@@ -537,7 +698,59 @@ def import_log(path: str | Path, mapping: LogMapping | None = None, *,
         cols["range_m"] = lin("range_m")
     report.rows, report.span_s = int(t.size), float(t[-1] - t[0])
     report.columns = list(cols)
-    return ImportedLog(cols, report)
+    if col.untimed_events:
+        report.notes.append(f"{col.untimed_events} arming events without a time field (an "
+                            "older log) took the time of the record before them")
+    return ImportedLog(cols, report, _metadata(col, mapping, report, one_way, (th_lo, th_hi)))
+
+
+def _left_out(rel: np.ndarray, why: np.ndarray, asked: set[str], most: int = 4) -> list[str]:
+    """Where and why rows are not in the CSV: the longest runs of consecutive rows left
+    out for one reason, in time order (the window asked is said elsewhere)."""
+    edges = np.flatnonzero(why[1:] != why[:-1]) + 1
+    starts = np.concatenate([[0], edges])
+    ends = np.concatenate([edges, [why.size]])
+    runs = [(a, b) for a, b in zip(starts, ends, strict=True)
+            if why[a] and why[a] not in asked]
+    if not runs:
+        return []
+    runs.sort(key=lambda r: r[0] - r[1])
+    shown, rest = sorted(runs[:most]), runs[most:]
+    # A run ends where the next row starts (the first 71.5 s, not 0-71.4 s).
+    out = [f"{rel[a]:.1f}-{rel[min(b, rel.size - 1)]:.1f} s ({b - a} "
+           f"row{'s' if b - a > 1 else ''}): {why[a]}" for a, b in shown]
+    if rest:
+        out.append(f"{sum(b - a for a, b in rest)} more rows in {len(rest)} shorter gaps")
+    return out
+
+
+def _metadata(col: _Collector, mapping: LogMapping, report: ImportReport, one_way: bool,
+              thruster_range_us: tuple[float, float]) -> dict[str, Any]:
+    """What travels with the CSV as ``RUN.csv.json`` (docs/formats.md)."""
+    pwm = mapping.pwm
+
+    def output(ch: int, scale: str) -> dict[str, Any]:
+        f = col.functions.get(ch)
+        return {"servo": ch, "function": f, "function_name":
+                None if f is None else SERVO_FUNCTION_NAMES.get(f, f"function {f}"),
+                "role": servo_role(f), "pwm": scale}
+
+    lo, hi = thruster_range_us
+    th_scale = (f"one way: 0 V at {lo:g} us to {pwm.thruster_full_v:g} V at {hi:g} us"
+                if one_way else f"{pwm.center_us:g} +- {pwm.half_range_us:g} us is 0 +- "
+                f"{pwm.thruster_full_v:g} V")
+    return {"metadata": "auvrig measured run", "version": METADATA_VERSION,
+            "made_by": "auvrig sysid import-log", "log": report.source,
+            "format": report.format, "firmware": col.firmware, "vehicle": report.vehicle,
+            "vehicle_kind": report.vehicle_kind, "frame": report.frame,
+            "mav_type": col.mav_type,
+            "outputs": {"thruster_v": output(mapping.thruster_channel, th_scale),
+                        "fin_deg": output(mapping.fin_channel,
+                                          f"{pwm.center_us:g} +- {pwm.half_range_us:g} us is "
+                                          f"0 +- {pwm.fin_full_deg:g} deg")},
+            "servo_functions": {str(ch): f for ch, f in sorted(col.functions.items())},
+            "log_t0_s": report.log_t0_s, "window": report.window,
+            "warnings": list(report.warnings)}
 
 
 def _positions(series, t: np.ndarray, cols: dict, source: str) -> str:
@@ -569,9 +782,13 @@ def _positions(series, t: np.ndarray, cols: dict, source: str) -> str:
             "reported none")
 
 
-def write_measured_csv(cols: dict[str, np.ndarray], out: str | Path) -> Path:
-    """The columns as the measured-run CSV (an empty cell where a value is missing)."""
+def write_measured_csv(cols: dict[str, np.ndarray], out: str | Path,
+                       metadata: dict[str, Any] | None = None) -> Path:
+    """The columns as the measured-run CSV (an empty cell where a value is missing) and
+    ``metadata`` as its sidecar ``RUN.csv.json`` (docs/formats.md); without metadata a
+    sidecar left by an earlier import is removed, so it never describes another run."""
     out = Path(out)
+    side = metadata_path(out)
     names = list(cols)
     data = np.column_stack([cols[n] for n in names])
     try:
@@ -580,7 +797,10 @@ def write_measured_csv(cols: dict[str, np.ndarray], out: str | Path) -> Path:
             for row in data:
                 fh.write(",".join("" if not math.isfinite(v) else f"{v:.9g}" for v in row)
                          + "\n")
+        if metadata is not None:
+            side.write_text(json.dumps(metadata, indent=1) + "\n")
+        elif side.exists():
+            side.unlink()
     except OSError as exc:
-        raise AuvrigError(f"cannot write {out}: {exc.strerror}") from None
+        raise AuvrigError(f"cannot write {exc.filename or out}: {exc.strerror}") from None
     return out
-

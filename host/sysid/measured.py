@@ -7,10 +7,16 @@ both or neither; optionally ``u_mps``, ``r_dps``, ``range_m``). The vehicle
 starts at rest at ``t_s = 0`` (docs/model.md). A run without positions (a vehicle
 under water with no acoustic fix, most ArduSub logs) is compared and
 identified on its heading alone.
+
+``metadata`` is what is known of the vehicle that made the run: for a CSV, its
+sidecar ``RUN.csv.json`` (written by ``auvrig sysid import-log``: firmware,
+vehicle, frame, what each servo drives; docs/formats.md), for a project log
+the model that ran; empty when nothing is known.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +37,8 @@ class MeasuredRun:
     fin_deg: np.ndarray
     outputs: dict[str, np.ndarray] = field(default_factory=dict)
     source: str = ""
+    #: what is known of the vehicle that made the run (module doc); {} if nothing
+    metadata: dict = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -58,7 +66,10 @@ class MeasuredRun:
 def load_measured(path: str | Path) -> MeasuredRun:
     """Read a measured run; one-line errors for missing columns, bad time, NaN, short runs."""
     path = Path(path)
-    cols = _from_mcap(path) if path.suffix == ".mcap" else _from_csv(path)
+    if path.suffix == ".mcap":
+        cols, metadata = _from_mcap(path)
+    else:
+        cols, metadata = _from_csv(path), read_metadata(path)
     t = cols["t_s"]
     if t.size < MIN_SAMPLES or t[-1] - t[0] < MIN_SECONDS:
         raise AuvrigError(f"{path}: {t.size} samples over {t[-1] - t[0]:.2f} s is too short to "
@@ -77,7 +88,32 @@ def load_measured(path: str | Path) -> MeasuredRun:
         if valid.sum() < MIN_SAMPLES:  # too few to be measured positions: heading alone
             del cols["x_m"], cols["y_m"]
     outputs = {k: cols[k] for k in ("heading_deg", *OPTIONAL) if k in cols}
-    return MeasuredRun(t, cols["thruster_v"], cols["fin_deg"], outputs, str(path))
+    return MeasuredRun(t, cols["thruster_v"], cols["fin_deg"], outputs, str(path), metadata)
+
+
+def metadata_path(csv: str | Path) -> Path:
+    """The sidecar of a measured-run CSV: ``RUN.csv.json`` beside ``RUN.csv``."""
+    csv = Path(csv)
+    return csv.with_name(csv.name + ".json")
+
+
+def read_metadata(csv: str | Path) -> dict:
+    """The CSV's sidecar as a dict ({} without one); a damaged one is a one-line error."""
+    side = metadata_path(csv)
+    try:
+        text = side.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AuvrigError(f"{side}: cannot read: {getattr(exc, 'strerror', None) or exc}"
+                          ) from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise AuvrigError(f"{side}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(doc, dict):
+        raise AuvrigError(f"{side}: must hold a JSON object, not {type(doc).__name__}")
+    return doc
 
 
 def _from_csv(path: Path) -> dict[str, np.ndarray]:
@@ -86,7 +122,7 @@ def _from_csv(path: Path) -> dict[str, np.ndarray]:
     return read_columns(path, REQUIRED, optional=OPTIONAL, may_be_empty=OPTIONAL)
 
 
-def _from_mcap(path: Path) -> dict[str, np.ndarray]:
+def _from_mcap(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     from auvrig.shared.runlog import read_run
 
     log = read_run(path)
@@ -106,4 +142,6 @@ def _from_mcap(path: Path) -> dict[str, np.ndarray]:
         cols["r_dps"] = np.degrees(s["r_radps"])
     if "range_m" in s:
         cols["range_m"] = s["range_m"]
-    return cols
+    model = log.metadata.get("auvrig.model", {})
+    return cols, {"metadata": "auvrig measured run", "made_by": "auvrig run log",
+                  "model": model.get("name")}

@@ -16,7 +16,7 @@ import numpy as np
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import Engine, ModelSpec
 
-from .compare import plant_of, replay_inputs
+from .compare import plant_of, replay_inputs, start_ground_velocity
 from .effects import WaterCurrent
 from .measured import MeasuredRun
 from .timing import Step, find_steps, stepped_inputs
@@ -77,6 +77,10 @@ class Replay:
         self.x0, self.y0 = (run.first_position() if run.has_position
                             else (float(self.plant.params["x0_m"]),
                                   float(self.plant.params["y0_m"])))
+        #: the velocity over ground at the start, body axes (surge, sway; m/s): from
+        #: the first second of positions; without them, at rest over ground
+        self.ground_u0, self.ground_v0 = start_ground_velocity(run, self.psi0
+                                                               - self.compass_bias)
 
     def set_switch_points(self, points: dict[Step, float]) -> None:
         """Replay every later simulation with these steps at these points of their
@@ -147,8 +151,19 @@ class Replay:
         if np.any(fitted.north_mps != 0.0) or np.any(fitted.east_mps != 0.0):
             # over the model's own current, if any
             vp |= (WaterCurrent.of_plant(self.plant.params) + fitted).plant_params(veh)
-        vp[f"{veh}.psi0_deg"] = (np.array([self.psi0 + m.get("vehicle.psi0_deg", 0.0)
-                                           for m in members]) - bias) % 360.0
+        psi0 = (np.array([self.psi0 + m.get("vehicle.psi0_deg", 0.0)
+                          for m in members]) - bias) % 360.0
+        vp[f"{veh}.psi0_deg"] = psi0
+        # The plant starts at a velocity through the water: over ground less the current.
+        water = WaterCurrent.of_plant(self.plant.params) + fitted
+        cn = np.broadcast_to(np.asarray(water.north_mps, float), (b,))
+        ce = np.broadcast_to(np.asarray(water.east_mps, float), (b,))
+        c, s_ = np.cos(np.radians(psi0)), np.sin(np.radians(psi0))
+        ug = np.array([self.ground_u0 + m.get("vehicle.ground_u0", 0.0) for m in members])
+        vg = np.array([self.ground_v0 + m.get("vehicle.ground_v0", 0.0) for m in members])
+        u0, v0 = ug - (cn * c + ce * s_), vg - (-cn * s_ + ce * c)
+        if np.any(u0 != 0.0) or np.any(v0 != 0.0):
+            vp[f"{veh}.u0_mps"], vp[f"{veh}.v0_mps"] = u0, v0
         vp[f"{veh}.x0_m"] = np.array([self.x0 + m.get("vehicle.x0_m", 0.0) for m in members])
         vp[f"{veh}.y0_m"] = np.array([self.y0 + m.get("vehicle.y0_m", 0.0) for m in members])
         wanted = [self.plant.outputs[k] for k in ("psi_rad", "x_m", "y_m")]

@@ -7,6 +7,10 @@
 //   node foxglove_client.cjs watch URL SIGNAL MS    (a /signals channel with SIGNAL)
 //   node foxglove_client.cjs sets URL NAME N LO HI  (N timed parameter sets)
 //   node foxglove_client.cjs hold URL SECONDS       (subscribed to everything)
+//   node foxglove_client.cjs handshake URL ORIGIN   (ORIGIN "-": none; opened or status)
+//   node foxglove_client.cjs storm URL NAME N LO HI (N sets at once, then gone)
+//
+// ORIGIN in the environment sets the handshake's Origin header, as a browser would.
 //
 // In live mode the script prints "WATCHING" on stdout once it is subscribed (what
 // happens on the target from then on, for PLAN.watch_ms, is in its report), and
@@ -38,7 +42,8 @@ function validate(schemaName, msg, report) {
 }
 
 function connect(url) {
-  const ws = new WebSocket(url, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
+  const opts = process.env.ORIGIN ? { origin: process.env.ORIGIN } : {};
+  const ws = new WebSocket(url, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL], opts);
   const client = new FoxgloveClient({ ws });
   const state = { ws, client, channels: new Map(), subs: new Map(), messages: {},
                   statuses: [], params: [], protocol: null };
@@ -224,6 +229,32 @@ async function hold(url, seconds) {
   return { seconds, counts };
 }
 
+function handshake(url, origin) {
+  // One handshake as a browser page of ORIGIN makes it: opened, or the HTTP status.
+  return new Promise((resolve) => {
+    const opts = origin === "-" ? {} : { origin };
+    const ws = new WebSocket(url, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL], opts);
+    ws.on("open", () => { const protocol = ws.protocol; ws.close(); resolve({ opened: true, protocol }); });
+    ws.on("unexpected-response", (req, res) => {
+      let body = "";
+      res.on("data", (d) => { body += d; });
+      res.on("end", () => resolve({ opened: false, status: res.statusCode, body }));
+    });
+    ws.on("error", (err) => resolve({ opened: false, error: String(err) }));
+  });
+}
+
+async function storm(url, name, n, lo, hi) {
+  // N sets sent at once without waiting for any reply, then the client is gone.
+  const s = connect(url);
+  await s.opened;
+  const t0 = performance.now();
+  for (let i = 0; i < n; i++) s.client.setParameters([{ name, value: i % 2 ? hi : lo }], `x${i}`);
+  await sleep(50);
+  s.client.close();
+  return { n, sent_ms: performance.now() - t0, replies: s.params.length };
+}
+
 async function logs(files) {
   const { McapIndexedReader } = require("@mcap/core");
   const { decompress } = require("fzstd");
@@ -268,7 +299,10 @@ async function logs(files) {
       : mode === "sets" ? await sets(args[0], args[1], Number(args[2]), Number(args[3]),
                                      Number(args[4]))
         : mode === "hold" ? await hold(args[0], Number(args[1]))
-          : await logs(args);
+          : mode === "handshake" ? await handshake(args[0], args[1])
+            : mode === "storm" ? await storm(args[0], args[1], Number(args[2]), Number(args[3]),
+                                             Number(args[4]))
+              : await logs(args);
   process.stdout.write(JSON.stringify(report) + "\n");
   process.exit(0);
 })().catch((err) => {
