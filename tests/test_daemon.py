@@ -552,3 +552,54 @@ post = 80
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["trigger_tick"] == 50
 
+
+# ---- a damaged log directory: boot skips, says and moves aside what it cannot read ------
+def test_each_kind_of_damaged_run_is_moved_aside_and_the_daemon_boots(daemon, tmp_path):
+    import os
+    import shutil
+
+    d = daemon("--autostart", "fin-control", "--duration", "0.5")
+    with d.client() as t:
+        deadline = time.monotonic() + 20
+        while not [r for r in t.logs() if r.get("stop")] and time.monotonic() < deadline:
+            time.sleep(0.2)
+        good = [r for r in t.logs() if r.get("stop")][0]["run"]
+    d.stop()
+    log_dir = d.log_dir
+    manifest = json.loads((log_dir / f"{good}.json").read_text())
+
+    R = "20261220T000001Z-"  # noqa: N806 (run ids as a daemon names them; other files are not runs)
+
+    def as_run(run_id: str) -> None:  # a whole, readable run under another id
+        (log_dir / f"{run_id}.json").write_text(json.dumps({**manifest, "run": run_id}))
+
+    (log_dir / (R + "bad-utf8.json")).write_bytes(b"\xff\xfe{\"run\": 1}")
+    (log_dir / (R + "stop-null.json")).write_text('{"stop": null}')
+    (log_dir / (R + "a-list.json")).write_text("[1, 2, 3]")
+    as_run(R + "log-is-dir")
+    (log_dir / (R + "log-is-dir.mcap")).mkdir()
+    as_run(R + "log-to-zero")
+    os.symlink("/dev/zero", log_dir / (R + "log-to-zero.mcap"))
+    as_run(R + "log-is-fifo")
+    os.mkfifo(log_dir / (R + "log-is-fifo.mcap"))
+    damaged = {R + k for k in ("bad-utf8", "stop-null", "a-list", "log-is-dir", "log-to-zero",
+                               "log-is-fifo")}
+    t0 = time.monotonic()
+    d2 = daemon("--log-dir", str(log_dir))
+    boot_s = time.monotonic() - t0
+    with d2.client() as t:
+        status = t.status()
+        runs = [r["run"] for r in t.logs()]
+        pulled = t.pull(good, tmp_path / "pulled")
+    assert boot_s < 20
+    assert status["damaged_logs"]["count"] == len(damaged), status["damaged_logs"]
+    assert runs == [good]  # the readable run is still served, nothing else
+    assert pulled.stat().st_size == manifest["size"]  # verified against its SHA-256
+    aside = {p.name.rsplit(".json", 1)[0].rsplit(".mcap", 1)[0]
+             for p in (log_dir / "damaged").iterdir()}
+    assert damaged <= aside, aside
+    assert not any((log_dir / f"{r}.json").exists() for r in damaged)
+    out = Path(d2.out.name).read_text()
+    lines = [ln for ln in out.splitlines() if "damaged run" in ln]
+    assert len(lines) == len(damaged), out
+    shutil.rmtree(log_dir / "damaged")
