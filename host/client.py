@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import threading
 import time
 from collections.abc import Callable
@@ -27,10 +28,19 @@ from auvrig.shared import codec
 from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import load_model
-from auvrig.shared.runlog import file_sha256
-from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
+from auvrig.shared.safefile import (
+    check_regular_or_absent,
+    kind_of,
+    open_regular,
+    sha256_of,
+    write_regular,
+)
+from auvrig.shared.zconfig import DEFAULT_ENDPOINT, clip, open_session, session_config
 
 CHUNK_BYTES = 4 << 20
+#: the largest log a pull takes, in bytes (4 GiB): hours of logging at 100 ticks/s, more
+#: than any run; a target claiming more is broken or hostile (``max_bytes`` raises it)
+MAX_PULL_BYTES = 4 << 30
 
 
 class Unreachable(AuvrigError):
@@ -95,12 +105,13 @@ class Target:
             if reply.ok is not None:
                 self._answered_at = time.monotonic()
                 return reply.ok.payload.to_bytes()
-            raise AuvrigError(f"target '{self.name}': {reply.err.payload.to_bytes()!r}")
+            raise AuvrigError(f"target '{self.name}': "
+                              f"{clip(repr(reply.err.payload.to_bytes()))}")
         raise self._unreachable(timeout)
 
     def _unreachable(self, timeout: float) -> Unreachable:
         """Which of the two it is: nothing at the endpoint, or no target of this name."""
-        where = ", ".join(self.endpoints) or "the network"
+        where = clip(", ".join(map(str, self.endpoints))) or "the network"
         head = f"target '{self.name}' did not answer within {timeout:g} s"
         try:
             names = self.targets(0.5)
@@ -345,65 +356,99 @@ class Target:
                                                            "length": length}, None))
 
     def pull(self, run: str, out_dir: str | Path = ".", progress=None,
-             chunk_bytes: int = CHUNK_BYTES) -> Path:
-        """Download a closed run's log into ``out_dir/<run>.mcap``.
+             chunk_bytes: int = CHUNK_BYTES, max_bytes: int = MAX_PULL_BYTES) -> Path:
+        """Download a closed run's log into ``out_dir/<run>.mcap``, its manifest beside it
+        (``<run>.json``).
 
         Resumes a ``.part`` file left by an interrupted pull, verifies the
         SHA-256 from the manifest, and renames to the final name only then.
+        The size the target states is checked first: over ``max_bytes`` (bytes) or over
+        the output folder's free space, nothing is pulled; a target that sends more than
+        it stated is refused. The log, its ``.part`` and its manifest are written only as
+        regular files, never through a symbolic link (checked before a byte is fetched).
         ``progress(done_bytes, total_bytes)`` is called after each chunk.
         """
         if not isinstance(run, str) or not T.RUN_ID.fullmatch(run) or ".." in run:
-            raise AuvrigError(f"bad run id {run!r}: a run id is a plain file name")
-        entry = next((r for r in self.logs() if r.get("run") == run), None)
+            raise AuvrigError(f"bad run id {clip(repr(run))}: a run id is a plain file name")
+        entry = next((r for r in self.logs() if isinstance(r, dict) and r.get("run") == run),
+                     None)
         if entry is None:
             raise AuvrigError(f"target '{self.name}' has no run '{run}'")
         if entry.get("stop") is None or not entry.get("sha256"):
             raise AuvrigError(f"run '{run}' is still being written; stop it first")
+        size = entry.get("size")
+        if not isinstance(size, int) or isinstance(size, bool) or size < 0:
+            raise AuvrigError(f"run '{run}': the target states its size as "
+                              f"{clip(repr(size), 40)}, not a number of bytes")
+        if size > max_bytes:
+            raise AuvrigError(f"run '{run}': the target states {size:,d} bytes, over the "
+                              f"pull limit of {max_bytes:,d} bytes; nothing pulled")
         out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # a file where the folder (or one above it) should be
+            try:
+                why = f"it is {kind_of(os.stat(out_dir).st_mode)}, not a folder"
+            except OSError:
+                why = exc.strerror
+            raise AuvrigError(f"cannot pull into {out_dir}: {why}") from None
         final = out_dir / f"{run}.mcap"
         part = final.with_name(final.name + ".part")
-        size = int(entry["size"])
         manifest = final.with_suffix(".json")
-        if final.is_file() and not final.is_symlink() and file_sha256(final) == entry["sha256"]:
-            self.skipped = True  # already here and verified
-            if not manifest.exists():
-                manifest.write_text(json.dumps(entry, indent=1))
-            return final
+        # Each path refused now if it is a link, a folder or a FIFO: before a long download,
+        # not after it (open_regular checks each again when it is opened).
+        here = check_regular_or_absent(final)
+        check_regular_or_absent(manifest)
+        done = os.lstat(part).st_size if check_regular_or_absent(part) else 0
+        text = json.dumps(entry, indent=1).encode()
+        if here:
+            with open_regular(final, "rb") as fh:
+                same = os.fstat(fh.fileno()).st_size == size and sha256_of(fh) == entry["sha256"]
+            if same:
+                self.skipped = True  # already here and verified
+                if not manifest.exists():
+                    write_regular(manifest, text)
+                return final
         self.skipped = False
-        if part.is_symlink() or final.is_symlink():
-            # Appending through a link would write the log into whatever it points at.
-            raise AuvrigError(f"{part if part.is_symlink() else final} is a symbolic link; "
-                              "refusing to write through it")
-        done = part.stat().st_size if part.exists() else 0
         if done > size:
-            part.unlink()
-            done = 0
-        try:  # O_NOFOLLOW: a link put in place since the check is refused, not followed
-            fd = os.open(part, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o644)
-        except OSError as exc:
-            raise AuvrigError(f"cannot write {part}: {exc.strerror}") from None
-        with os.fdopen(fd, "ab") as fh:
+            done = 0  # longer than the log, so not a start of it: truncated when opened
+        free = shutil.disk_usage(out_dir).free
+        if size - done > free:
+            raise AuvrigError(f"run '{run}': {size - done:,d} bytes to pull, {out_dir} has "
+                              f"{free:,d} bytes free; nothing pulled")
+        with open_regular(part, "a+b", truncate=done == 0) as fh:
+            done = os.fstat(fh.fileno()).st_size  # as opened (it may have changed)
             while done < size:
-                meta, data = self.read_chunk(run, done, min(chunk_bytes, size - done))
-                if meta.get("offset") != done or not data:
+                want = min(chunk_bytes, size - done)
+                meta, data = self.read_chunk(run, done, want)
+                if not isinstance(meta, dict) or meta.get("offset") != done or not data:
                     raise AuvrigError(f"run '{run}': bad chunk at offset {done}")
+                if len(data) > want:  # past what it stated: refused, never written
+                    raise AuvrigError(f"run '{run}': the target sent {len(data):,d} bytes at "
+                                      f"offset {done:,d} where {want:,d} were asked for, "
+                                      f"beyond the {size:,d} it stated; refusing")
                 fh.write(data)
                 done += len(data)
                 if progress is not None:
                     progress(done, size)
             fh.flush()
             os.fsync(fh.fileno())
-        if file_sha256(part) != entry["sha256"]:
+            good = sha256_of(fh) == entry["sha256"]
+        if not good:
             part.unlink()
             raise AuvrigError(f"run '{run}': SHA-256 mismatch after download (removed); "
                               "pull again")
-        part.replace(final)
+        check_regular_or_absent(final)  # a link or folder put there meanwhile
+        try:
+            part.replace(final)  # rename(2) replaces a name, never writes through a link
+        except OSError as exc:
+            raise AuvrigError(f"cannot rename {part} to {final}: {exc.strerror}") from None
         # The manifest comes with the log: what it is, and its SHA-256 to check it again.
-        manifest.write_text(json.dumps(entry, indent=1))
+        write_regular(manifest, text)
         return final
 
     def closed_runs(self) -> list[dict[str, Any]]:
         """The target's runs whose logs are complete, oldest first."""
-        return [r for r in self.logs() if r.get("stop") is not None and r.get("sha256")]
+        return [r for r in self.logs()
+                if isinstance(r, dict) and r.get("stop") is not None and r.get("sha256")]
 

@@ -29,7 +29,20 @@ import tomli_w
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.mavmap import from_wire, param_ids, to_wire, wire_able
 from auvrig.shared.params import ParamSpec
-from auvrig.shared.tomlio import read_toml
+from auvrig.shared.tomlio import parse_toml_text, read_bounded
+
+#: a parameter file's size: a dump of 10,000 parameters is about 400 kB
+MAX_PARAM_FILE_BYTES = 1 << 20
+#: values in one file: far more than a model has, few enough to diff and send at once
+MAX_PARAM_ENTRIES = 10_000
+#: tables within tables under [params] or ros__parameters: a dump nests two deep
+MAX_PARAM_DEPTH = 16
+#: a parameter's name (block.param): identifiers of 64 and 128 characters at most
+MAX_PARAM_NAME_CHARS = 256
+#: a text value (a choice such as "smc"): no parameter takes a longer one
+MAX_PARAM_TEXT_CHARS = 1024
+#: an integer value's largest magnitude: the bound the target holds one to (ParamSpec)
+MAX_PARAM_INT = 2**63
 
 FORMATS = {".toml": "toml", ".parm": "parm", ".param": "parm", ".yaml": "yaml",
            ".yml": "yaml"}
@@ -75,17 +88,24 @@ def render(rows: list[dict], kind: str, node: str = "auvrig") -> str:
 
 
 def read_file(path: str | Path, rows: list[dict]) -> dict[str, Any]:
-    """``{"block.param": value}`` from a parameter file of any of the formats."""
+    """``{"block.param": value}`` from a parameter file of any of the formats.
+
+    Bounded whatever the file holds: its size, the number of values, how deep its
+    tables nest, YAML aliases (none), and each value a number, true/false or text;
+    anything else is one AuvrigError line naming the file and the fault.
+    """
     kind = file_format(path)
+    data = read_bounded(path, "parameter file", MAX_PARAM_FILE_BYTES)
     if kind == "toml":
-        table = read_toml(path, "parameter file").get("params")
+        _, doc = parse_toml_text(data, str(path), "parameter file", MAX_PARAM_FILE_BYTES)
+        table = doc.get("params")
         if not isinstance(table, dict):
             raise AuvrigError(f"{path}: needs a [params] table of \"block.param\" = value")
-        return table
+        return _flat(path, table)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise AuvrigError(f"cannot read parameter file {path}: {exc}") from None
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise AuvrigError(f"{path}: parameter file is not UTF-8 text") from None
     return _read_parm(path, text, rows) if kind == "parm" else _read_yaml(path, text)
 
 
@@ -102,41 +122,131 @@ def _read_parm(path, text: str, rows: list[dict]) -> dict[str, Any]:
             raise AuvrigError(f"{path}:{n}: expected 'ID VALUE', got {line[:40]!r}")
         name = by_id.get(parts[0].upper())
         if name is None:
-            raise AuvrigError(f"{path}:{n}: no parameter with the MAVLink id {parts[0]!r}")
+            raise AuvrigError(f"{path}:{n}: no parameter with the MAVLink id "
+                              f"{_cut(parts[0])!r}")
         try:
             wire = float(parts[1])
             spec, choices = specs[name]
             out[name] = from_wire(spec, wire, choices)
         except ValueError as exc:
-            raise AuvrigError(f"{path}:{n}: {parts[0]}: {exc}") from None
+            raise AuvrigError(f"{path}:{n}: {parts[0]}: {_cut(str(exc), 200)}") from None
     return out
+
+
+def _check_yaml_events(yaml, loader, text: str, path) -> None:
+    """Refuse, before anything is built, what would make building it costly: an alias
+    (``*name``: one can stand for a billion values, and a ROS 2 dump never writes one),
+    tables nested deeper than :data:`MAX_PARAM_DEPTH` under the node, more values than
+    :data:`MAX_PARAM_ENTRIES`. Reads the parser's events only, and stops at the first."""
+    depth = scalars = 0
+    for event in yaml.parse(text, Loader=loader):
+        if isinstance(event, yaml.AliasEvent):
+            line = event.start_mark.line + 1
+            raise AuvrigError(f"{path}:{line}: a YAML alias (*{_cut(str(event.anchor), 40)}); "
+                              "parameter files may not use aliases")
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_PARAM_DEPTH + 3:  # + the document, the node, ros__parameters
+                line = event.start_mark.line + 1
+                raise AuvrigError(f"{path}:{line}: tables nested deeper than "
+                                  f"{MAX_PARAM_DEPTH} levels")
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+        elif isinstance(event, yaml.ScalarEvent):
+            scalars += 1
+            if scalars > 2 * MAX_PARAM_ENTRIES + 2:  # a name and a value each
+                raise AuvrigError(f"{path}: more than {MAX_PARAM_ENTRIES} values in one "
+                                  "parameter file")
 
 
 def _read_yaml(path, text: str) -> dict[str, Any]:
     import yaml
 
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's, when built with it
     try:
-        doc = yaml.safe_load(text)
+        _check_yaml_events(yaml, loader, text, path)
+        doc = yaml.load(text, Loader=loader)  # noqa: S506 (a safe loader, bounded above)
     except yaml.YAMLError as exc:
-        raise AuvrigError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+        first = " ".join(str(exc).split())  # the problem and its line, on one line
+        raise AuvrigError(f"{path}: not valid YAML: {_cut(first, 300)}") from None
+    except ValueError as exc:  # an integer of more digits than Python converts (4300)
+        raise AuvrigError(f"{path}: parameter file holds a number too long to read "
+                          f"({str(exc).split(':')[0][:100]})") from None
     if not isinstance(doc, dict) or len(doc) != 1:
         raise AuvrigError(f"{path}: a ROS 2 parameter file has one node: "
                           "'<node>: ros__parameters: ...'")
     params = next(iter(doc.values()))
     if not isinstance(params, dict) or not isinstance(params.get("ros__parameters"), dict):
         raise AuvrigError(f"{path}: no 'ros__parameters' table under the node")
+    return _flat(path, params["ros__parameters"])
+
+
+def _flat(path, table: dict) -> dict[str, Any]:
+    """Nested tables (``smc: {K: 1.5}``, TOML's ``smc.K = 1.5``) as ``{"smc.K": 1.5}`` in
+    the file's order, each value checked (:func:`_value`); bounded in depth and entries,
+    walked without recursion."""
     out: dict[str, Any] = {}
-
-    def walk(prefix: str, table: dict) -> None:
-        for k, v in table.items():
-            name = f"{prefix}.{k}" if prefix else str(k)
-            if isinstance(v, dict):
-                walk(name, v)
-            else:
-                out[name] = v
-
-    walk("", params["ros__parameters"])
+    stack = [("", iter(table.items()))]
+    while stack:
+        prefix, items = stack[-1]
+        item = next(items, None)
+        if item is None:
+            stack.pop()
+            continue
+        k, v = item
+        name = f"{prefix}.{k}" if prefix else str(k)
+        if len(name) > MAX_PARAM_NAME_CHARS:
+            raise AuvrigError(f"{path}: parameter name '{_cut(name)}' is longer than "
+                              f"{MAX_PARAM_NAME_CHARS} characters")
+        if isinstance(v, dict):
+            if len(stack) > MAX_PARAM_DEPTH:  # the tables above this one, [params] too
+                raise AuvrigError(f"{path}: tables nested deeper than {MAX_PARAM_DEPTH} "
+                                  f"levels at '{_cut(name)}'")
+            stack.append((name, iter(v.items())))
+            continue
+        if len(out) >= MAX_PARAM_ENTRIES:
+            raise AuvrigError(f"{path}: more than {MAX_PARAM_ENTRIES} values in one "
+                              "parameter file")
+        out[name] = _value(path, name, v)
     return out
+
+
+#: what a value the files may hold but a parameter cannot be is, in words
+_NOT_VALUES = {"date": "a date", "datetime": "a date and time", "time": "a time of day",
+               "bytes": "binary data", "list": "a list", "tuple": "a list",
+               "NoneType": "no value (null)", "set": "a set"}
+
+
+def _value(path, name: str, v: Any) -> Any:
+    """``v`` if a parameter can be it: true/false, short text, an integer within
+    :data:`MAX_PARAM_INT`, a finite number; else AuvrigError saying what it is."""
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, str):
+        if len(v) > MAX_PARAM_TEXT_CHARS:
+            raise _bad(path, name, f"text of {len(v)} characters is longer than "
+                       f"{MAX_PARAM_TEXT_CHARS}")
+        return v
+    if isinstance(v, int):
+        if abs(v) > MAX_PARAM_INT:
+            raise _bad(path, name, f"an integer of {v.bit_length()} bits is too large "
+                       "(at most 2^63)")
+        return v
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise _bad(path, name, f"{v!r} is not a finite number")
+        return v
+    what = _NOT_VALUES.get(type(v).__name__, f"a {type(v).__name__}")
+    raise _bad(path, name, f"{what} is not a parameter value (a number, true/false or text)")
+
+
+def _bad(path, name: str, msg: str) -> AuvrigError:
+    return AuvrigError(f"{path}: '{_cut(name)}': {msg}")
+
+
+def _cut(text: str, limit: int = 60) -> str:
+    """``text`` for an error line: at most ``limit`` characters of it."""
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def resolve(rows: list[dict], name: str) -> str:

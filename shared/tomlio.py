@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -20,6 +22,42 @@ def read_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
         raise AuvrigError(f"{path}: {what} is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise AuvrigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def path_exists(path: str | Path) -> bool:
+    """Whether ``path`` names something; True for a name the system cannot look up (too
+    long), so that reading it says why in one line."""
+    try:
+        return Path(path).exists()
+    except OSError:
+        return True
+    except ValueError:  # an embedded NUL: nothing is named so
+        return False
+
+
+def read_bounded(path: str | Path, what: str, max_bytes: int,
+                 error: type[AuvrigError] = AuvrigError) -> bytes:
+    """The bytes of the regular file ``path``, at most ``max_bytes``; ``error`` (one line)
+    for a missing, unreadable, oversized or non-regular file (a folder, a FIFO,
+    ``/dev/zero``: none is opened for long or read without end)."""
+    try:  # O_NONBLOCK: a FIFO opens at once (then is refused) instead of waiting for a writer
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror}") from None
+    except ValueError as exc:  # an embedded NUL
+        raise error(f"cannot read {what} {path!r}: {exc}") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise error(f"{path}: {what} is not a regular file")
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+    if len(data) > max_bytes:
+        raise error(f"{path}: {what} larger than {max_bytes} bytes")
+    return data
 
 
 def parse_toml_text(text: str | bytes, source: str, what: str, max_bytes: int,
@@ -41,6 +79,9 @@ def parse_toml_text(text: str | bytes, source: str, what: str, max_bytes: int,
         return text, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{source}: not valid TOML: {exc}") from None
+    except ValueError as exc:  # an integer of more digits than Python converts (4300)
+        raise error(f"{source}: {what} holds a number too long to read "
+                    f"({str(exc).split(':')[0][:100]})") from None
     except RecursionError:
         raise error(f"{source}: {what} is nested too deeply") from None
 
@@ -100,7 +141,8 @@ class TomlChecker:
         if positive and value <= 0:
             raise self.err(where, f"must be positive, got {value:g}", needle)
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            span = f"{'-inf' if lo is None else f'{lo:g}'} to {'inf' if hi is None else f'{hi:g}'}"
+            low = f"{lo:g}" if lo is not None else "above 0" if positive else "-inf"
+            span = f"{low} to {'inf' if hi is None else f'{hi:g}'}"
             raise self.err(where, f"{value:g} is out of range ({span})", needle)
         return value
 

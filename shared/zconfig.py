@@ -18,6 +18,13 @@ from .errors import AuvrigError
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LEASE_MS = 1000
 KEEP_ALIVE = 4  # keep-alives per lease
+#: characters of a setting (or of Zenoh's complaint, which repeats it) an error line
+#: quotes: a 50 MB value in a config file must not come back as a 50 MB line
+QUOTE_CHARS = 200
+#: the longest setting handed to Zenoh (characters of its JSON): Zenoh's parser takes
+#: about 80 bytes of memory per character (a 50 MB value: 4 GB), and no real setting
+#: (an endpoint list, a certificate path, an ACL) is near this
+MAX_SETTING_CHARS = 64 * 1024
 
 
 def session_config(mode: str = "peer", listen: list[str] | None = None,
@@ -44,11 +51,23 @@ def session_config(mode: str = "peer", listen: list[str] | None = None,
     # configuration (a [zenoh.transport...] table would drop the lease set above).
     settings.update(_paths(extra or {}))
     for path, value in settings.items():
+        text = json.dumps(value)
+        if len(text) > MAX_SETTING_CHARS:
+            raise AuvrigError(f"zenoh setting '{clip(path)}': {len(text):,d} characters, "
+                              f"more than any setting has (at most {MAX_SETTING_CHARS:,d})")
         try:
-            cfg.insert_json5(path, json.dumps(value))
+            cfg.insert_json5(path, text)
         except Exception as exc:  # zenoh.ZError: unknown key or bad value
-            raise AuvrigError(f"zenoh setting '{path}' = {value!r} refused: {exc}") from None
+            raise AuvrigError(f"zenoh setting '{clip(path)}' = {clip(repr(value))} refused: "
+                              f"{clip(str(exc))}") from None
     return cfg
+
+
+def clip(text: str, limit: int = QUOTE_CHARS) -> str:
+    """``text`` on one line, cut to ``limit`` characters (saying how long it was): for a
+    configuration value quoted in an error line."""
+    text = " ".join(text.splitlines())
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text):,d} characters)"
 
 
 def authenticates(cfg) -> bool:
@@ -92,4 +111,4 @@ def open_session(cfg):
     try:
         return zenoh.open(cfg)
     except Exception as exc:
-        raise AuvrigError(f"cannot open a Zenoh session: {exc}") from None
+        raise AuvrigError(f"cannot open a Zenoh session: {clip(str(exc))}") from None

@@ -81,6 +81,12 @@ FTP_ERR_UNKNOWN_COMMAND = 7
 # Bytes of LOG_DATA sent per pass of the loop, and the pause between passes:
 # a burst a local socket buffer holds; lost packets are re-requested by clients.
 LOG_BURST_PACKETS = 24
+# LOG_REQUEST_DATA ranges queued for the one download (the endpoint serves one peer), at
+# most: a client asks for a handful of missing ranges at once, and an unsigned peer
+# sending requests faster than they are served must not grow memory without bound. A
+# request over the bound pushes out the oldest queued: the newest is what the client now
+# waits for, and a client re-requests what it still misses.
+MAX_LOG_RANGES = 64
 # What a message may do without a signature when signing is on, and what a read-only
 # endpoint refuses (sets, commands, and the log protocol, which reads and erases logs).
 UNSIGNED_OK = ("HEARTBEAT", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST",
@@ -519,7 +525,8 @@ class MavlinkEndpoint:
 
     def _log_data(self, msg) -> None:
         """Queue a range (clients ask for several missing ranges at once); a request
-        for another log replaces what is queued."""
+        for another log replaces what is queued, and past :data:`MAX_LOG_RANGES` queued
+        the oldest is dropped for the newest."""
         runs = self.daemon.closed_runs()
         if not 1 <= msg.id <= len(runs):
             self.mav.log_data_send(msg.id, msg.ofs, 0, [0] * LOG_CHUNK)
@@ -529,7 +536,8 @@ class MavlinkEndpoint:
             self._end_download()
             path = self.daemon.log_path(runs[msg.id - 1]["run"])
             d = self._download = {"id": msg.id, "fh": open(path, "rb"),  # noqa: SIM115
-                                  "size": path.stat().st_size, "ranges": deque()}
+                                  "size": path.stat().st_size,
+                                  "ranges": deque(maxlen=MAX_LOG_RANGES)}
         size = d["size"]
         end = size if msg.count == 0xFFFFFFFF else min(size, msg.ofs + msg.count)
         d["ranges"].append([min(msg.ofs, size), end, False])

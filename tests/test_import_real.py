@@ -169,3 +169,60 @@ def test_checksum_failures_are_counted_per_type_and_can_be_read(tmp_path):
 
 def test_the_real_logs_carry_their_notice():
     assert "MIT License" in (REAL / "NOTICE.md").read_text()
+
+
+def test_the_disarmed_bluerov2_log_decides_nothing_and_names_nothing(tmp_path):
+    """Its inputs are PWM jitter of a disarmed vehicle, with no positions: discover says
+    `insufficient`, names what is missing, and claims no effect."""
+    csv = tmp_path / "small.csv"
+    r = run_cli("sysid", "import-log", str(REAL / "small.BIN"), "--out", str(csv))
+    assert r.returncode == 0, r.stderr
+    r = run_cli("sysid", "discover", "--model", "paper", "--measured", str(csv), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["verdict"] == "insufficient" and rep["effects"] == [], rep["summary"]
+    assert "the thrust is never on" in rep["summary"]
+    assert "no positions" in rep["summary"]
+    assert len(rep["undecided"]) == 10  # every effect of the library, each with why
+    assert all(u["needs"] for u in rep["undecided"])
+
+
+def test_discover_says_when_the_run_is_not_the_model_s_vehicle(tmp_path):
+    """The sidecar import-log writes travels with the CSV: discover still answers, and says
+    first that a BlueROV2 (six motors, its "fin" a motor) is not the paper's vehicle; a run
+    with no sidecar, or of the model's own kind of vehicle, gets no such words."""
+    from auvrig.host.sysid.discover import discover
+    from auvrig.host.sysid.importlog import write_measured_csv
+    from auvrig.host.sysid.measured import load_measured
+    from auvrig.shared.model import load_model
+
+    found = import_log(REAL / "small.BIN")
+    run = load_measured(write_measured_csv(found.columns, tmp_path / "bin.csv",
+                                           found.metadata))
+    rep = discover(load_model("paper"), run).report
+    assert rep["summary"].startswith("not the vehicle the model describes:"), rep["summary"]
+    assert "Motor2: a motor, not a fin" in rep["summary"]
+    assert any("motors; the model has one thruster" in d for d in rep["vehicle"]["differences"])
+    assert rep["verdict"] in ("unexplained", "partial", "effects", "insufficient", "none")
+    # The same columns without the sidecar: nothing is known, nothing said.
+    run.metadata = {}
+    rep = discover(load_model("paper"), run).report
+    assert rep["vehicle"] == {"differences": [], "known": False}
+    assert not rep["summary"].startswith("not the vehicle")
+
+
+def test_the_vehicle_check_on_sidecars_of_other_vehicles():
+    from auvrig.host.sysid.vehicle import differences
+
+    ours = {"vehicle_kind": "submarine", "vehicle": "submarine",
+            "outputs": {"fin_deg": {"servo": 2, "function": 21, "function_name": "Rudder",
+                                    "role": "control surface"}},
+            "servo_functions": {"1": 33, "2": 21}}
+    assert differences(ours) == [] and differences({}) == []
+    quad = {"vehicle_kind": "multicopter", "vehicle": "quadrotor", "firmware": "APM:Copter V3.3",
+            "outputs": {"fin_deg": {"servo": 2, "function": 34, "function_name": "Motor2",
+                                    "role": "motor"}},
+            "servo_functions": {"1": 33, "2": 34, "3": 35, "4": 36}}
+    said = differences(quad)
+    assert said[0] == "the run is from a quadrotor (APM:Copter V3.3), not an underwater vehicle"
+    assert "a motor, not a fin" in said[1] and "4 motors" in said[2]

@@ -412,3 +412,20 @@ def test_credentials_are_seen_however_spelled_and_a_table_keeps_the_rest(extra):
     # A [zenoh.transport...] table sets its leaves; the project's lease stays.
     assert json.loads(cfg.get_json("transport/link/tx/lease")) == LEASE_MS
     assert not authenticates(session_config(extra={"transport": {"link": {"tx": {}}}}))
+
+
+def test_a_huge_zenoh_setting_is_refused_before_zenoh_parses_it():
+    import time as _time
+
+    from auvrig.shared.errors import AuvrigError
+    from auvrig.shared.zconfig import MAX_SETTING_CHARS, session_config
+
+    t0 = _time.monotonic()
+    with pytest.raises(AuvrigError) as err:
+        session_config(extra={"connect/endpoints": ["tcp/127.0.0.1:7447"] * 100_000})
+    assert _time.monotonic() - t0 < 1.0
+    assert "characters" in str(err.value) and len(str(err.value)) < 300
+    assert "\n" not in str(err.value)
+    ok = session_config(extra={"connect/endpoints": ["tcp/127.0.0.1:7447"] * 10})
+    assert json.loads(ok.get_json("connect/endpoints"))[0] == "tcp/127.0.0.1:7447"
+    assert MAX_SETTING_CHARS >= 1024

@@ -53,3 +53,99 @@ def test_a_run_that_starts_moving_with_no_effect_names_none():
     run = simulate(int(rng.integers(1 << 30)), 90.0, start_ground_mps=start)
     rep = discover(load_model("paper"), run).report
     assert rep["verdict"] == "none" and rep["effects"] == [], (start, rep["effects"])
+
+
+# --- an effect with parts that are truly zero ----------------------------------------------
+def test_linear_damping_in_surge_alone_is_named_with_its_other_parts_zero():
+    rng = np.random.default_rng([2026, 200])
+    x_u = float(rng.uniform(1.0, 5.0))
+    run = simulate(int(rng.integers(1 << 30)), 90.0, rate_hz=float(rng.choice([10, 20])),
+                   X_u=x_u)
+    rep = discover(load_model("paper"), run).report
+    assert rep["verdict"] == "effects", (x_u, rep["summary"])
+    (e,) = rep["effects"]
+    assert e["name"] == "linear_damping"
+    assert abs(e["params"]["X_u"] - x_u) <= 0.05 * x_u, (x_u, e["params"])
+    assert {"Y_v", "N_r"} <= set(e["zero_parts"]), e
+    assert "X_u" not in e["zero_parts"]
+    assert "zero" in rep["summary"]
+
+
+# --- compass glitches ----------------------------------------------------------------------
+@pytest.mark.parametrize("k", range(2))
+def test_compass_glitches_are_set_aside_counted_and_not_blamed_on_the_model(k):
+    rng = np.random.default_rng([2026, 300, k])
+    effect = ["thrust_lag", "fin_offset"][k]
+    kw = ({"lag_s": float(rng.uniform(0.4, 1.5))} if effect == "thrust_lag"
+          else {"fin_offset_deg": float(rng.uniform(0.8, 3.0)) * rng.choice([-1, 1])})
+    share = 0.01
+    run = simulate(int(rng.integers(1 << 30)), 90.0, outlier_share=share, **kw)
+    rep = discover(load_model("paper"), run).report
+    assert rep["verdict"] == "effects", (kw, rep["summary"])
+    assert [e["name"] for e in rep["effects"]] == [effect], (kw, rep["effects"])
+    want = next(iter(kw.values()))
+    got = next(iter(rep["effects"][0]["params"].values()))
+    assert abs(got - want) <= 0.05 * abs(want), (kw, got)
+    expected = share * run.t_s.size
+    # (a glitch that lands within a few degrees of the truth is no glitch to find)
+    assert 0.6 * expected <= rep["set_aside"]["heading"] <= 1.5 * expected + 3, rep["set_aside"]
+    assert "set aside" in rep["summary"]
+
+
+def test_glitches_on_a_run_with_no_effect_leave_none():
+    rng = np.random.default_rng([2026, 301])
+    run = simulate(int(rng.integers(1 << 30)), 90.0, outlier_share=0.02)
+    rep = discover(load_model("paper"), run).report
+    assert rep["verdict"] == "none" and rep["effects"] == [], rep["summary"]
+    assert rep["set_aside"]["heading"] > 0
+
+
+# --- three effects at once -----------------------------------------------------------------
+TRIPLES = [("current", "thruster_deadband", "heading_bias"),
+           ("fin_offset", "current", "thrust_lag")]
+
+
+@pytest.mark.parametrize("names", TRIPLES, ids=["+".join(t) for t in TRIPLES])
+def test_three_effects_at_once_are_all_named(names):
+    from own_sim import effect_kwargs, random_effects
+
+    rng = np.random.default_rng([2026, 400, len(names[0])])
+    truth = random_effects(rng, names)
+    if "current" in truth:  # the common case for a small vehicle, not the hardest
+        truth["current"]["speed"] = float(rng.uniform(0.08, 0.2))
+    run = simulate(int(rng.integers(1 << 30)), 90.0, **effect_kwargs(truth))
+    rep = discover(load_model("paper"), run).report
+    assert rep["verdict"] == "effects", (truth, rep["summary"])
+    assert {e["name"] for e in rep["effects"]} == set(names), (truth, rep["effects"])
+    for e in rep["effects"]:
+        for par, want in truth[e["name"]].items():
+            got = e["params"][par]
+            if par == "direction_deg":
+                assert abs((got - want + 180) % 360 - 180) <= 5.0, (e, truth)
+            else:
+                assert abs(got - want) <= 0.15 * abs(want), (par, got, want)
+
+
+# --- what the run can decide ---------------------------------------------------------------
+def test_a_vehicle_that_never_moves_is_insufficient_and_names_nothing():
+    rng = np.random.default_rng([2026, 500])
+    run = simulate(int(rng.integers(1 << 30)), 60.0, inputs="still", positions=False,
+                   fin_offset_deg=float(rng.uniform(0.5, 3.0)))
+    rep = discover(load_model("paper"), run).report
+    assert rep["verdict"] == "insufficient" and rep["effects"] == [], rep["summary"]
+    assert "the fin never moves" in rep["summary"] and "never on" in rep["summary"]
+
+
+def test_one_fin_and_one_thrust_level_still_decide_a_current_and_say_what_they_cannot():
+    rng = np.random.default_rng([2026, 501])
+    speed, direction = float(rng.uniform(0.08, 0.15)), float(rng.uniform(0, 360))
+    run = simulate(int(rng.integers(1 << 30)), 90.0, inputs="constant",
+                   current_mps=speed, current_dir_deg=direction)
+    rep = discover(load_model("paper"), run).report
+    assert rep["verdict"] == "effects", rep["summary"]
+    assert [e["name"] for e in rep["effects"]] == ["current"], rep["effects"]
+    got = rep["effects"][0]["params"]
+    assert abs(got["speed"] - speed) <= 0.05 * speed, (got, speed)
+    undecided = {u["name"] for u in rep["undecided"]}
+    assert {"thruster_deadband", "thrust_saturation"} <= undecided
+    assert "cannot decide" in rep["summary"] and "two levels" in rep["summary"]

@@ -104,12 +104,15 @@ def test_on_heading_alone_a_fin_offset_and_a_thrust_yaw_moment_are_aliases(found
 
 
 def test_a_compass_bias_without_positions_is_unidentifiable_not_invented(found):
-    # The bias hides in the initial heading, a nuisance parameter: no fit can see it.
+    # The bias hides in the initial heading, a nuisance parameter: no fit can see it, and
+    # without a track over ground to compare the compass with, it is not even searched
+    # for; the report says so.
     r = found["heading_bias_heading_only"]
     assert r["verdict"] == "none" and r["effects"] == []
-    (bias,) = [c for c in r["candidates"] if c["name"] == "heading_bias"]
-    (p,) = bias["params"]
-    assert p["name"] == "bias_deg" and p["identifiable"] is False and p["interval"] is None
+    assert not [c for c in r["candidates"] if c["name"] == "heading_bias"]
+    (why,) = [u["needs"] for u in r["undecided"] if u["name"] == "heading_bias"]
+    assert "no positions" in why
+    assert "cannot decide:" in r["summary"] and "heading_bias (no positions" in r["summary"]
 
 
 def test_cli_writes_a_model_that_compare_scores_as_gap_after(tmp_path):

@@ -64,12 +64,15 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError, ParamError
 from auvrig.shared.model import ModelSpec, load_model
-from auvrig.shared.tomlio import TomlChecker, parse_toml_text
+from auvrig.shared.model.spec import MAX_DURATION_S
+from auvrig.shared.tomlio import TomlChecker, parse_toml_text, path_exists, read_bounded
 
 from .metrics import MetricSpec
 
 MAX_CAMPAIGN_BYTES = 1 << 20
-MAX_RUNS = 1_000_000
+#: runs in one campaign: days of one machine's work at a second a run; checking expands
+#: every run (about 2 s for this many), a grid beyond it is refused before it is built
+MAX_RUNS = 100_000
 SCALE_PREFIX = "scale:"
 SHIPPED = Path(__file__).with_name("shipped")
 CAMPAIGN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -170,7 +173,7 @@ def load_campaign(name_or_path: str | Path, overrides: dict[str, Any] | None = N
                   ) -> Campaign:
     """Read a campaign file, or a shipped campaign by name (``paper-fig13``)."""
     path = Path(name_or_path)
-    if not path.exists() and not path.suffix:
+    if not path_exists(path) and not path.suffix:
         shipped = SHIPPED / f"{name_or_path}.toml"
         if shipped.exists():
             path = shipped
@@ -178,10 +181,7 @@ def load_campaign(name_or_path: str | Path, overrides: dict[str, Any] | None = N
             names = ", ".join(shipped_campaigns())
             raise CampaignError(f"no campaign file '{name_or_path}' and no shipped campaign of "
                                 f"that name (shipped: {names})")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise CampaignError(f"cannot read campaign {path}: {exc.strerror}") from None
+    raw = read_bounded(path, "campaign file", MAX_CAMPAIGN_BYTES, CampaignError)
     return parse_campaign(raw, str(path), base_dir=path.parent, overrides=overrides)
 
 
@@ -282,7 +282,10 @@ class _Parser(TomlChecker):
 
     def model(self, ref: str) -> ModelSpec:
         candidate = self.base_dir / ref
-        target = candidate if (candidate.exists() and candidate.is_file()) else ref
+        try:
+            target = candidate if candidate.is_file() else ref
+        except OSError:  # a name too long to look up: load_model says so
+            target = ref
         try:
             return load_model(target)
         except AuvrigError as exc:
@@ -427,7 +430,7 @@ class _Parser(TomlChecker):
                 raise self.err(where, f"two scenarios named '{name}'", name)
             seen.add(name)
             dur = self.number(s.get("duration_s", model.duration_s), f"{where} duration_s",
-                              "duration_s", positive=True)
+                              "duration_s", positive=True, hi=MAX_DURATION_S)
             sets = s.get("set", {})
             if not isinstance(sets, dict):
                 raise self.err(f"{where} set", "must be a table of NAME = value", "set")
@@ -481,6 +484,9 @@ class _Parser(TomlChecker):
                              for ex in camp.exclude)]
         if not combos:
             raise self.err("[[grid.exclude]]", "leaves no run")
+        for scen in camp.scenarios:
+            for combo in combos:
+                self.check_choices(camp, scen, dict(zip(keys, combo, strict=True)))
         cases = []
         for scen in camp.scenarios:
             for combo in combos:
@@ -511,6 +517,23 @@ class _Parser(TomlChecker):
                                              values=values, scales=scales, labels=labels,
                                              draw=d))
         return cases
+
+    def check_choices(self, camp: Campaign, scen: Scenario, combo: dict[str, Any]) -> None:
+        """Each text value of a run (a grid's, a scenario's, a --set's) one of the choices
+        its parameter has given the run's other values (a selector's options): a choice
+        that does not exist is refused here, not found by every run it is in."""
+        table = camp.model.parameters
+        values = {**scen.values, **{k: v for k, v in combo.items()
+                                     if not k.startswith(SCALE_PREFIX)}}
+        for name, value in values.items():
+            if not isinstance(value, str):
+                continue
+            choices = table.choices(name, values)
+            if choices and value not in choices:
+                where = (f"--set {name}" if name in self.overrides
+                         else f"[grid] '{name}'" if name in combo
+                         else f"scenario '{scen.name}' set")
+                raise self.err(where, f"{value!r} is not one of {', '.join(choices)}", name)
 
     def checked_draw(self, model, dr: Draw, x: float) -> float:
         try:

@@ -18,6 +18,9 @@ def campaign():
 
 
 EXIT_RUNS_FAILED = 3
+#: runs `campaign check --list` draws as a table (a table of 100,000 takes 40 s to lay
+#: out); --json lists every one
+MAX_LISTED_RUNS = 1000
 
 
 _set_option = click.option(
@@ -146,8 +149,12 @@ def campaign_check(campaign_ref, show_runs, sets, json_out):
     if show_runs:
         ui.table([(r["run"], r["scenario"], r["seed"],
                    ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                             for k, v in r["overrides"].items()) or "-") for r in runs],
+                             for k, v in r["overrides"].items()) or "-")
+                  for r in runs[:MAX_LISTED_RUNS]],
                  ("RUN", "SCENARIO", "SEED", "VALUES"), right=(0, 2))
+        if len(runs) > MAX_LISTED_RUNS:
+            ui.show(f"... and {len(runs) - MAX_LISTED_RUNS} more runs (--json FILE lists "
+                    "every one)")
     ui.json({"campaign": camp.name, "model": camp.model.name, "runs": len(camp.cases),
              "metrics": [m.as_dict() for m in camp.metrics], "group_by": camp.group_by,
              **({"expanded": runs} if show_runs else {})})

@@ -8,6 +8,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from .durations import Seconds
 from .output import Output, json_option
 from .root import cli
 
@@ -16,7 +17,7 @@ from .root import cli
 @click.option("--out", "out_dir", default="demo-out", show_default=True,
               help="Folder for the log and the report.")
 @click.option("--offline", is_flag=True, help="Run in logical time, no target daemon.")
-@click.option("--seconds", "run_s", type=float, default=40.0, show_default=True,
+@click.option("--seconds", "run_s", type=Seconds(), default=40.0, show_default=True,
               help="How long the real-time run lasts.")
 @click.option("--remote", is_flag=True,
               help="Use the target named by --target/--connect instead of starting one.")

@@ -6,6 +6,7 @@ import time
 
 import click
 
+from .durations import Seconds
 from .output import Output, json_option
 from .root import cli, target_client
 
@@ -21,7 +22,7 @@ from .root import cli, target_client
               help="WebSocket port (0: any free one).")
 @click.option("--layout", "layout_file", metavar="FILE", default=None,
               help="Write the shipped Foxglove layout to FILE and exit.")
-@click.option("--duration", "duration_s", type=click.FloatRange(0, 1e7), default=None,
+@click.option("--duration", "duration_s", type=Seconds(), default=None,
               help="Serve this many seconds, then stop [default: until Ctrl-C].")
 @click.option("--allow-origin", "allow_origins", multiple=True, metavar="ORIGIN",
               help="Also let in web pages from ORIGIN (scheme://host[:port]; repeat for "

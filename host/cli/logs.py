@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import click
 
 from auvrig.shared.errors import AuvrigError
@@ -25,30 +27,56 @@ def logs_list(t, ui):
     ui.json(runs)
 
 
+_SIZE_UNITS = {"": 1, "B": 1, "K": 1 << 10, "KIB": 1 << 10, "M": 1 << 20, "MIB": 1 << 20,
+               "G": 1 << 30, "GIB": 1 << 30, "T": 1 << 40, "TIB": 1 << 40}
+
+
+class ByteSize(click.ParamType):
+    """A size in bytes: ``4096``, ``500M``, ``4GiB`` (K, M, G, T: powers of 1024)."""
+
+    name = "SIZE"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int):
+            return value
+        m = re.fullmatch(r"\s*(\d{1,15})\s*([A-Za-z]{0,3})\s*", str(value))
+        unit = m and _SIZE_UNITS.get(m.group(2).upper())
+        if not unit:
+            self.fail(f"{str(value)[:40]!r} is not a size (bytes, or with K, M, G, T: "
+                      "4096, 500M, 4GiB)", param, ctx)
+        return int(m.group(1)) * unit
+
+
 @target_command(logs, "pull")
 @click.argument("run", required=False)
 @click.option("--all", "every", is_flag=True,
               help="Every closed run (those already here and verified are skipped).")
 @click.option("--out", "out_dir", default=".", show_default=True, help="Folder to write to.")
-def logs_pull(t, ui, run, every, out_dir):
+@click.option("--max-size", "max_bytes", type=ByteSize(), default=None, metavar="SIZE",
+              help="Refuse a run whose log the target states is larger than SIZE (bytes, or "
+                   "with K, M, G, T: 500M, 4GiB)  [default: 4GiB]")
+def logs_pull(t, ui, run, every, out_dir, max_bytes):
     """Download RUN's log ('latest': the newest closed run), or --all; resumable, SHA-256
-    verified, with its manifest (<run>.json) beside it."""
+    verified, with its manifest (<run>.json) beside it. With --all a run that cannot be
+    pulled is skipped with a line saying why, and the exit status is 1 at the end."""
     from tqdm import tqdm
+
+    from auvrig.host.client import MAX_PULL_BYTES, Unreachable
 
     if bool(run) == every:
         raise click.UsageError("give a RUN (or 'latest'), or --all")
     closed = t.closed_runs()
     if every:
-        wanted = [r["run"] for r in closed]
+        wanted = [r.get("run") for r in closed]
     elif run == "latest":
         if not closed:
             raise AuvrigError(f"target '{t.name}' has no closed run yet")
-        wanted = [closed[-1]["run"]]
+        wanted = [closed[-1].get("run")]
     else:
         wanted = [run]
-    pulled = []
+    pulled, skipped = [], []
     for name in wanted:
-        bar = tqdm(total=0, unit="B", unit_scale=True, desc=name[:24], leave=False,
+        bar = tqdm(total=0, unit="B", unit_scale=True, desc=str(name)[:24], leave=False,
                    disable=ui.json_on_stdout or None)
 
         def progress(done, total, bar=bar):
@@ -56,10 +84,27 @@ def logs_pull(t, ui, run, every, out_dir):
             bar.update(done - bar.n)
 
         try:
-            path = t.pull(name, out_dir, progress)
+            path = t.pull(name, out_dir, progress,
+                          max_bytes=MAX_PULL_BYTES if max_bytes is None else max_bytes)
+        except Unreachable:
+            raise  # the target is gone: the rest would fail the same way
+        except AuvrigError as exc:
+            if not every:
+                raise
+            # One bad run (a hostile name, a size over the limit, a link in the way) must
+            # not keep the others from being pulled.
+            skipped.append({"run": str(name)[:200], "error": str(exc)})
+            click.echo(f"auvrig: skipped run {str(name)[:80]!r}: {exc}", err=True)
+            continue
         finally:
             bar.close()
         pulled.append({"run": name, "path": str(path), "size": path.stat().st_size,
                        "skipped": t.skipped})
         ui.say(f"{'already here' if t.skipped else 'pulled'} {path}")
-    ui.json(pulled[0] if len(pulled) == 1 and not every else pulled)
+    if not every:
+        ui.json(pulled[0])
+        return
+    ui.json(pulled + skipped)  # a skipped run: {"run", "error"}, no "path"
+    if skipped:
+        raise AuvrigError(f"{len(skipped)} of {len(wanted)} runs skipped (each said why "
+                          "above)")

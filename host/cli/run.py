@@ -8,6 +8,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from .durations import Seconds
 from .output import json_option
 from .root import cli, target_command
 
@@ -66,7 +67,7 @@ def load_cmd(t, ui, model_ref):
 
 
 @target_command(cli, "start")
-@click.option("--duration", "duration_s", type=click.FloatRange(0, 1e7),
+@click.option("--duration", "duration_s", type=Seconds(),
               help="Run length in seconds (default: the model's; 0: until stopped).")
 @click.option("--seed", type=click.IntRange(0, 2**63 - 1), help="Noise seed of the run.")
 def start_cmd(t, ui, duration_s, seed):
@@ -85,7 +86,7 @@ def stop_cmd(t, ui):
 
 @target_command(cli)
 @click.argument("signals", nargs=-1, required=True)
-@click.option("--duration", "duration_s", type=float, help="Stop after this many seconds.")
+@click.option("--duration", "duration_s", type=Seconds(), help="Stop after this many seconds.")
 @click.option("--rate", "rate_hz", type=float, default=5.0, show_default=True,
               help="Screen refreshes per second.")
 def watch(t, ui, signals, duration_s, rate_hz):

@@ -204,7 +204,8 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
                              + (f" [{p['interval'][0]:.3g}, {p['interval'][1]:.3g}]"
                                 if p["interval"] else
                                 " (on its search bound)" if p.get("at_bound") else
-                                " (not determined by this run)")
+                                " (zero: absent)" if p["name"] in e.get("zero_parts", ())
+                                else " (not determined by this run)")
                              for p in e["detail"])
             alias = f"; cannot be told from {', '.join(e['aliases'])}" if e["aliases"] \
                 else ""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from .durations import Seconds
 from .root import cli
 
 
@@ -20,7 +21,7 @@ def target():
               help="Zenoh endpoint to connect to (a router).")
 @click.option("--log-dir", help="Where run logs go (default ./auvrig-logs).")
 @click.option("--autostart", metavar="MODEL", help="Load and start MODEL at boot.")
-@click.option("--duration", "duration_s", type=click.FloatRange(0, 1e7),
+@click.option("--duration", "duration_s", type=Seconds(),
               help="Length of the autostarted run in seconds (default: the model's; 0: until "
                    "stopped); at the end its log closes and is listed.")
 @click.option("--config", "config_file", metavar="FILE", help="Target config (TOML).")

@@ -51,10 +51,13 @@ from auvrig.shared.model import ModelSpec
 
 from .compare import compare
 from .effects import EFFECTS, NUISANCE, RIGID_NUISANCE, model_values
+from .excitation import excitation
 from .findings import Discovery, describe_params, determined, effect_findings, merge_round
 from .fitter import Candidate, Fitter, bic, candidate
 from .measured import MeasuredRun
+from .outliers import set_aside_outliers
 from .replay import INPUTS, Replay, noise_levels
+from .vehicle import differences as vehicle_differences
 
 __all__ = ["EFFECTS", "Discovery", "Settings", "discover"]
 
@@ -92,6 +95,9 @@ class Settings:
 
 #: candidates within this factor of the best cost are timed each with its own switch points
 TIMING_CONTENDERS = 3.0
+#: effects named at most: beyond four, the library's effects stand in for each other
+#: (a current, a bias and an offset all turn a track) more than the data can tell apart
+MAX_EFFECTS = 4
 
 VERDICTS = {
     "none": "nothing to explain: the model matches the run within the noise",
@@ -99,17 +105,23 @@ VERDICTS = {
     "partial": "the named effects explain part of the gap; the rest is above the noise, "
                "and the model lacks something the effect library does not hold",
     "unexplained": "no effect of the library explains the gap, which is above the noise",
+    "insufficient": "the run does not excite what any effect of the library needs, so it "
+                    "decides none of them",
 }
 
 
 def summary_words(verdict: str, shrink: float, residual: dict[str, Any],
-                  tentative: list[dict[str, Any]] = ()) -> str:
-    """The verdict in words first, with the share of the gap explained and where the
-    rest is."""
+                  tentative: list[dict[str, Any]] = (),
+                  effects: list[dict[str, Any]] = ()) -> str:
+    """The verdict in words first, with the share of the gap explained, the parts of
+    the named effects that are zero, and where the rest is."""
     noise = residual["times_noise"][residual["channel"]] or 0.0
     text = f"{verdict}: {VERDICTS[verdict]}"
     if verdict in ("effects", "partial"):
         text += f"; {100 * max(0.0, shrink):.0f} % of the gap explained"
+        for e in effects:
+            if e.get("zero_parts"):
+                text += f"; {e['name']} with {' and '.join(e['zero_parts'])} zero"
     if tentative:
         names = ", ".join(e["name"] for e in tentative)
         text += (f"; {names} would explain {100 * max(0.0, shrink):.0f} % of it, too little "
@@ -134,8 +146,13 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     rate = spec.rate_hz if st.sim_rate_hz is None else float(st.sim_rate_hz)
     if not 1.0 <= rate <= spec.rate_hz:
         raise AuvrigError(f"sim_rate_hz must be 1..{spec.rate_hz:g} (the model's rate)")
+    sigma = noise_levels(run)  # robust: the glitches do not move it
+    run, set_aside = set_aside_outliers(run, sigma[0])
+    # Only what the run can decide is searched for; the rest is said, with why.
+    excited = excitation(run)
+    undecided = excited.undecidable(st.effects)
+    st = replace(st, effects=tuple(e for e in st.effects if e not in undecided))
     replay = Replay(replace(spec, rate_hz=rate) if rate != spec.rate_hz else spec, run)
-    sigma = noise_levels(run)
     t = replay.t
     fit_mask = t <= st.fit_share * t[-1]
     hold = ~fit_mask
@@ -358,6 +375,51 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
             return steps
         return [first_step, (partner, aliases_of(partner, ranked3))]
 
+    def look_ahead(first: Candidate, ranked2: list[Candidate]) -> list:
+        """No second effect explains most of what ``first`` left, but one passes every
+        other gate and explains a fair share (:attr:`Settings.min_gap_shrink`): with two
+        more effects hidden, each explains only part of the rest. It is taken on trial
+        for a third round; a third that, with it, explains most of what ``first`` left
+        (the second round's own gate) makes both steps; else nothing."""
+        if not above_floor(first):
+            return []
+        trial = next((c for c in ranked2[:3] if "gap_score" in c.result
+                      and c.result["gap_score"]
+                      <= (1.0 - st.min_gap_shrink) * first.result["gap_score"]), None)
+        if trial is None:
+            return []
+        ranked3, third = timed_round([trial], trial, 2, first.result["gap_score"])
+        record(ranked3, 2)
+        if third is None:
+            return []
+        return [(trial, aliases_of(trial, ranked2)), (third, aliases_of(third, ranked3))]
+
+    def prune(final: Candidate) -> Candidate:
+        """``final`` less the effects that do not earn their place with the others in
+        (see the caller), each removal refitted from ``final``'s values; the model that
+        results, its findings and gap computed."""
+        model = final
+        while len(model.effects) >= 3:
+            reduced = [seeded(tuple(e for e in model.effects if e != drop), model)
+                       for drop in model.effects]
+            fitter.fit(reduced, st.iterations)
+            if any(not all(p.smooth for p in c.params) for c in reduced):
+                fitter.profile([c for c in reduced if not all(p.smooth for p in c.params)],
+                               max(4, st.iterations // 2), first_level=2)
+            bic_model = bic(model.cost, n_res, len(model.params))
+            weakest = min(reduced, key=lambda c: bic(c.cost, n_res, len(c.params)))
+            loss = bic(weakest.cost, n_res, len(weakest.params)) - bic_model
+            if progress:
+                dropped = set(model.effects) - set(weakest.effects)
+                progress(f"  check: without {', '.join(dropped)} BIC +{loss:.1f}")
+            if loss > st.bic_margin:
+                break
+            fitter.hold_out([weakest])
+            score([weakest], base)
+            weakest.result["gap_score"] = gap_of(weakest)
+            model = weakest
+        return model
+
     whole = Fitter(replay, run, sigma, np.ones_like(fit_mask))
     # fit-part cost and held-out mean square of each model timed with its own steps
     own_timing: dict[tuple[str, ...], tuple[float, float]] = {}
@@ -441,13 +503,18 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     candidates_out: list[dict[str, Any]] = []
     # The effects accepted, in order: (fitted candidate, its aliases).
     steps: list[tuple[Candidate, list[str]]] = []
-    ranked1, first = timed_round([base], base, 0, before["score"])
+    if not st.effects:  # nothing to search: the model as it is, its start fitted
+        fitter.fit([base], st.iterations)
+        ranked1, first = [], None
+    else:
+        ranked1, first = timed_round([base], base, 0, before["score"])
     record(ranked1, 0)
     # No effect alone passes, but the gap is above the noise: two effects may each
     # explain too little alone. The best one is taken on trial; a pair found with it
     # chooses its partner again, and whatever results must stand against the model
     # as it was, every effect's parameters determined.
-    on_trial = first is None and ranked1[0].cost < base.cost and above_floor(base)
+    on_trial = first is None and bool(ranked1) and ranked1[0].cost < base.cost \
+        and above_floor(base)
     if on_trial:
         first = ranked1[0]
         first.result["gap_score"] = gap_of(first)
@@ -464,22 +531,46 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                 on_trial or (c in ranked1[:3] and c.cost <= TIMING_CONTENDERS * first.cost))]
             ranked2, second = timed_round(bases, first, 1, first.result["gap_score"])
             record(ranked2, 1)
+            ahead = [] if second is not None or on_trial else look_ahead(first, ranked2)
             if second is not None:
                 steps.append((second, aliases_of(second, ranked2)))
                 if on_trial or not set(first.effects) <= set(second.effects) \
                         or second.cost * st.rechoose_ratio < first.cost:
                     steps = rechoose(second, ranked2, steps)
+            elif ahead:
+                steps += ahead
             elif not on_trial:
                 lower = min(ranked2, key=lambda c: c.cost)
                 if lower.cost * st.rechoose_ratio < first.cost:
                     steps = [(refit_from(first, lower), steps[0][1])]
         if on_trial and not stands(steps[-1][0]):
             steps = []
+        # More effects, a round each, while what the model so far leaves is above the
+        # noise floor and a new effect passes the same gates (a current, a dead band
+        # and a compass bias at once).
+        while (len(steps) >= 2 and len(steps[-1][0].effects) < MAX_EFFECTS
+               and above_floor(steps[-1][0])):
+            last = steps[-1][0]
+            ranked_k, nxt = timed_round([last], last, len(last.effects),
+                                        last.result["gap_score"])
+            record(ranked_k, len(last.effects))
+            if nxt is None:
+                break
+            steps.append((nxt, aliases_of(nxt, ranked_k)))
+    # Each effect of three or more must still earn its place with the others in (a
+    # current can absorb a heading bias found before it): the weakest is left out while
+    # the model without it is not worse by the BIC margin.
+    pruned = prune(steps[-1][0]) if steps and len(steps[-1][0].effects) >= 3 else None
 
     chosen_effects: list[dict[str, Any]] = []
     for c, aliases in steps:
         chosen_effects = merge_round(chosen_effects, c.result["_effects"], aliases)
     current = steps[-1][0] if steps else base
+    if pruned is not None and pruned is not current:
+        aliases_by_name = {e["name"]: e["aliases"] for e in chosen_effects}
+        chosen_effects = [dict(e, aliases=aliases_by_name.get(e["name"], []))
+                          for e in pruned.result["_effects"]]
+        current = pruned
     verdict = "effects" if steps else "none"
     new_values = model_values(spec, chosen_effects, replay.roles) if chosen_effects else {}
     new_spec = spec.with_params(new_values) if new_values else spec
@@ -522,10 +613,15 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
             above, residual = remaining(base, before)
     elif verdict == "none" and above:
         verdict = "unexplained"
+    if not st.effects:  # the run decides no effect of the library: nothing is claimed
+        verdict, tentative = "insufficient", []
     report = {"model": spec.name, "measured": run.source, "samples": int(t.size),
               "duration_s": float(t[-1]), "inputs": INPUTS, "verdict": verdict,
-              "summary": summary_words(verdict, shrink, residual, tentative),
+              "summary": summary_words(verdict, shrink, residual, tentative,
+                                       chosen_effects),
               "tentative": tentative,
+              "set_aside": set_aside,
+              "undecided": [{"name": e, "needs": why} for e, why in undecided.items()],
               "residual": residual,
               "effects": chosen_effects if verdict in ("effects", "partial") else [],
               "gap_before": gap(before), "gap_after": gap(after),
@@ -535,4 +631,20 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
               "model_values": new_values, "simulations": fitter.sims,
               "input_steps": timing,
               "wall_s": time.perf_counter() - t0}
+    # Not the model's vehicle: said first, and the answer still given.
+    report["vehicle"] = {"differences": vehicle_differences(run.metadata),
+                         "known": bool(run.metadata)}
+    if verdict == "insufficient":
+        report["summary"] = (f"insufficient: {VERDICTS['insufficient']}: "
+                             + "; ".join(excited.missing()))
+    elif undecided:
+        report["summary"] += "; this run cannot decide: " + ", ".join(
+            f"{e} ({why})" for e, why in undecided.items())
+    if set_aside["heading"]:
+        report["summary"] += (f"; {set_aside['heading']} heading samples set aside "
+                              f"({set_aside['why']})")
+    if report["vehicle"]["differences"]:
+        report["summary"] = ("not the vehicle the model describes: "
+                             + "; ".join(report["vehicle"]["differences"])
+                             + ". " + report["summary"])
     return Discovery(report, new_spec, before, after)

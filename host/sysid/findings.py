@@ -74,7 +74,9 @@ def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[s
                     "identifiable": bool(ident), "at_bound": bool(at_bound),
                     "interval": [v - half, v + half] if ident else None,
                     "excludes_neutral": bool(ident and not (v - half <= p.neutral
-                                                            <= v + half))})
+                                                            <= v + half)),
+                    # at the value meaning "absent" (within what means anything)
+                    "absent": bool(abs(v - p.neutral) <= p.least)})
     return out
 
 
@@ -83,10 +85,21 @@ BOUND_SHARE = 0.01
 
 
 def determined(params: list[dict[str, Any]]) -> bool:
-    """Whether an effect's fitted parameters say it is there: each one identifiable and
-    off its bounds, and at least one clearly away from the value meaning "absent"."""
-    return bool(params) and all(p["identifiable"] for p in params) \
-        and any(p["excludes_neutral"] for p in params)
+    """Whether an effect's fitted parameters say it is there: at least one identifiable
+    and clearly away from the value meaning "absent", and each of the others either
+    identifiable and off its bounds, or at its absent value (a part that is truly zero,
+    linear damping in surge alone, is an estimate, not a failure: the effect is named
+    by its determined parts, :func:`zero_parts` says which are zero)."""
+    return bool(params) and any(p["excludes_neutral"] and not p.get("absent")
+                                for p in params) \
+        and all(p["identifiable"] or (p.get("absent") and not p["at_bound"])
+                for p in params)
+
+
+def zero_parts(params: list[dict[str, Any]]) -> list[str]:
+    """The parts of an effect at their absent value: within the smallest departure that
+    means anything physically (see :func:`determined`); the others are determined."""
+    return [p["name"] for p in params if p.get("absent") and len(params) > 1]
 
 
 def effect_findings(c: Candidate, n_res: int, ratio: float) -> list[dict[str, Any]]:
@@ -107,8 +120,9 @@ def effect_findings(c: Candidate, n_res: int, ratio: float) -> list[dict[str, An
                      "value": float(cur.direction_deg),
                      "units": "deg", "identifiable": n_["identifiable"] and e_["identifiable"]
                      and speed > 0.01, "interval": _polar_interval(n_, e_, "dir")}]
+        zeros = zero_parts(mine) if e != "current" else []
         out.append({"name": e, "params": {p["name"]: p["value"] for p in mine},
-                    "detail": mine, "aliases": [],
+                    "detail": mine, "aliases": [], "zero_parts": zeros,
                     **({"components": components} if e == "current" else {})})
     return out
 

@@ -51,15 +51,18 @@ from ..blocks.base import VEHICLE_KINDS, Block
 from ..errors import AuvrigError, ModelError, ParamError
 from ..params import ParamSpec
 from ..scopes import ScopeDef, ScopeError, check_scope, check_scope_set
-from ..tomlio import TomlChecker, parse_toml_text
+from ..tomlio import TomlChecker, parse_toml_text, path_exists, read_bounded
 from .paramtable import ParamTable
 
+#: a model file's size: thousands of blocks fit in far less
 MAX_MODEL_BYTES = 1 << 20
 MAX_RATE_HZ = 10_000.0
 #: blocks in one model: far more than a vehicle needs, few enough to validate at once
 MAX_BLOCKS = 2000
 #: slower than this is no real-time model (a 10 s tick); 1e-300 Hz would overflow later
 MIN_RATE_HZ = 0.1
+#: longest run (s), 11.6 days: longer than any vehicle's battery; 1e300 s would never end
+MAX_DURATION_S = 1e6
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
 _SIGNAL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,127}")
 _TOP_KEYS = {"model", "block", "log", "scale", "scope"}
@@ -176,16 +179,12 @@ class ModelSpec:
 def load_model(ref: str | Path) -> ModelSpec:
     """Load a model from a file path or a shipped preset name (``paper``, ``paper-pool`` ...)."""
     path = Path(ref)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
+    exists = path_exists(path)
+    if path.suffix == ".toml" or exists:
+        if not exists:
             raise ModelError(f"{ref}: no such model file")
-        if path.stat().st_size > MAX_MODEL_BYTES:
-            raise ModelError(f"{ref}: model file larger than {MAX_MODEL_BYTES} bytes")
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ModelError(f"{ref}: cannot read model file: {exc}") from None
-        return parse_model(text, str(ref))
+        return parse_model(read_bounded(path, "model file", MAX_MODEL_BYTES, ModelError),
+                           str(ref))
     name = str(ref)
     if name not in preset_names():
         raise ModelError(f"'{name}' is neither a model file nor a preset "
@@ -229,7 +228,7 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
         raise chk.err("[model] rate_hz", f"{rate:g} Hz is outside {MIN_RATE_HZ:g} to "
                       f"{MAX_RATE_HZ:g} Hz", "rate_hz")
     duration = float(chk.number(m.get("duration_s", 60.0), "[model] duration_s", "duration_s",
-                                positive=True))
+                                positive=True, hi=MAX_DURATION_S))
     desc = m.get("description", "")
     if not isinstance(desc, str):
         raise chk.err("[model] description", "must be a string", "description")
@@ -254,6 +253,9 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
         raise chk.err("[log] signals", "must be a list of signal names", "signals")
     if sigs == ["*"]:
         sigs = list(signal_units)
+    if not sigs:  # a run logs at least one signal; an empty log has no columns to write
+        raise chk.err("[log] signals", "names no signal (list at least one, or \"*\")",
+                      "signals")
     for s in sigs:
         if s not in signal_units:
             raise chk.err("[log] signals", f"no block writes signal '{s}'", s)

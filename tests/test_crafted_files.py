@@ -1,0 +1,410 @@
+"""Crafted files and flags against the real CLI (issue 23, points 10 and 11): each is
+refused within a second or two, with one line on standard error saying what is wrong,
+never "internal error"; the ordinary files beside them are still accepted.
+
+Parameter files go to ``param diff`` and ``param load`` of a real daemon on loopback;
+models and campaigns to ``model check``, ``sim`` and ``campaign check``/``run``.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import time
+
+import pytest
+import tomli_w
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from auvrig.host.paramfiles import read_file
+from auvrig.shared.errors import AuvrigError
+from auvrig.shared.model import parse_model
+from conftest import DaemonProcess, run_cli
+
+#: how long a refusal may take, the CLI's start and the target's parameter list included:
+#: `campaign run` starts in 0.8 s on an idle 2-core machine and 2.1 s beside the suite's
+#: other worker; what a crafted file could cost without its bound is minutes
+REFUSED_WITHIN_S = 3.0
+
+MODEL = """
+[model]
+name = "tiny"
+rate_hz = 100.0
+duration_s = 1.0
+
+[[block]]
+name = "cmd"
+type = "constant"
+params = { value = 1.0 }
+outputs = { y = "volts" }
+
+[log]
+signals = ["volts"]
+"""
+
+CAMPAIGN = """
+[campaign]
+name = "crafted"
+model = "fin-control"
+
+[grid]
+"select.select" = ["smc", "pid"]
+
+[[scenario]]
+name = "step"
+duration_s = 1.0
+
+[[metric]]
+name = "overshoot_pct"
+kind = "overshoot"
+signal = "fin_rad"
+reference = "fin_cmd_rad"
+"""
+
+
+def refused(*args: str, says: str = "") -> str:
+    """Run the CLI; assert it fails fast with one line on stderr (containing ``says``)."""
+    t0 = time.monotonic()
+    r = run_cli(*args, timeout=5 * REFUSED_WITHIN_S)
+    took = time.monotonic() - t0
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode != 0, (args, r.stdout[-300:])
+    assert len(lines) == 1, (args, r.stderr[-2000:])
+    assert "internal error" not in lines[0], lines[0]
+    assert says.lower() in lines[0].lower(), lines[0]
+    assert took < REFUSED_WITHIN_S, (args, f"{took:.2f} s", lines[0])
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def target(tmp_path_factory):
+    """fin-control running until stopped on a real daemon: its endpoint."""
+    d = DaemonProcess(tmp_path_factory.mktemp("crafted"), "--autostart", "fin-control",
+                      "--duration", "0")
+    try:
+        d.wait_ready()
+        yield d.endpoint
+    finally:
+        d.stop()
+
+
+def _ros2(params_yaml: str) -> str:
+    return "auvrig:\n  ros__parameters:\n" + params_yaml
+
+
+def _laughs() -> str:
+    """The billion laughs: ten levels of nine aliases each, 10^9 strings from 1 kB."""
+    lines = ['    a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for i in range(1, 10):
+        lines.append(f"    a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]")
+    return _ros2("\n".join(lines) + "\n")
+
+
+def _toml_entries(n: int) -> str:
+    return "[params]\n" + "".join(f'"b{i}.p" = {i}\n' for i in range(n))
+
+
+# Each crafted parameter file: (name, text, what the line says).
+CRAFTED_PARAMS = [
+    ("laughs.yaml", _laughs(), "alias"),
+    ("one-alias.yaml", _ros2("    smc:\n      K: &k 1.5\n      K_d: *k\n"), "alias"),
+    ("entries-200k.toml", _toml_entries(200_000), "larger than"),
+    ("entries-10001.toml", _toml_entries(10_001), "more than 10000 values"),
+    ("entries-10001.yaml", _ros2("".join(f"    b{i}: {i}\n" for i in range(10_001))),
+     "more than 10000 values"),
+    ("padded.toml", "[params]\n" + "#" * (2 << 20) + "\n", "larger than"),
+    ("date.toml", '[params]\n"smc.K" = 1979-05-27\n', "a date"),
+    ("datetime.toml", '[params]\n"smc.K" = 1979-05-27T07:32:00Z\n', "a date and time"),
+    ("date.yaml", _ros2("    smc:\n      K: 2001-12-14\n"), "a date"),
+    ("bytes.yaml", _ros2("    smc:\n      K: !!binary aGVsbG8=\n"), "binary data"),
+    ("int4300.toml", '[params]\n"smc.K" = ' + "9" * 4300 + "\n", "too large"),
+    ("int4300.yaml", _ros2("    smc:\n      K: " + "9" * 4300 + "\n"), "too large"),
+    ("int4301.toml", '[params]\n"smc.K" = ' + "9" * 4301 + "\n", "too long"),
+    ("int4301.yaml", _ros2("    smc:\n      K: " + "9" * 4301 + "\n"), "too long"),
+    ("nan.toml", '[params]\n"smc.K" = nan\n', "finite"),
+    ("inf.yaml", _ros2("    smc:\n      K: .inf\n"), "finite"),
+    ("list.toml", '[params]\n"smc.K" = [1.0, 2.0]\n', "a list"),
+    ("null.yaml", _ros2("    smc:\n      K: null\n"), "no value"),
+    ("deep-arrays.toml", '[params]\n"smc.K" = ' + "[" * 5000 + "]" * 5000 + "\n", "nest"),
+    ("deep-tables.toml", '[params]\n"smc.K" = ' + "{a = " * 400 + "1" + "}" * 400 + "\n",
+     "nest"),
+    ("deep-flow.yaml", _ros2("    x: " + "[" * 5000 + "]" * 5000 + "\n"), "nest"),
+    ("deep-maps.yaml", _ros2("    x: " + "{a: " * 3000 + "1" + "}" * 3000 + "\n"), "nest"),
+    ("deep-blocks.yaml", _ros2("".join("    " + "  " * i + f"k{i}:\n" for i in range(40))
+                               + "    " + "  " * 40 + "v: 1\n"), "nest"),
+    ("long-name.toml", '[params]\n"' + "x" * 100_000 + '" = 1\n', "longer than"),
+    ("long-text.toml", '[params]\n"select.select" = "' + "x" * 100_000 + '"\n', "longer than"),
+    ("not-utf8.yaml", None, "not UTF-8"),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "says"), CRAFTED_PARAMS,
+                         ids=[c[0] for c in CRAFTED_PARAMS])
+def test_a_crafted_parameter_file_is_refused_fast_in_one_line(target, tmp_path, name, text,
+                                                               says):
+    path = tmp_path / name
+    if text is None:
+        path.write_bytes(b"auvrig:\n  ros__parameters:\n    smc:\n      K: \xff\xfe\n")
+    else:
+        path.write_text(text)
+    for verb in ("diff", "load"):
+        line = refused("--connect", target, "param", verb, str(path), says=says)
+        assert len(line) < 500, line
+
+
+def test_special_files_as_parameter_files_are_refused(target, tmp_path):
+    zero = tmp_path / "zero.toml"
+    zero.symlink_to("/dev/zero")
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    folder = tmp_path / "folder.toml"
+    folder.mkdir()
+    for path in (zero, fifo, folder):
+        refused("--connect", target, "param", "load", str(path), says="not a regular file")
+    refused("--connect", target, "param", "diff", str(tmp_path / ("n" * 300 + ".toml")),
+            says="File name too long")
+
+
+def test_ordinary_parameter_files_still_load_and_diff(target, tmp_path):
+    dump = tmp_path / "p.toml"
+    r = run_cli("--connect", target, "param", "dump", str(dump))
+    assert r.returncode == 0, r.stderr
+    r = run_cli("--connect", target, "param", "diff", str(dump))
+    assert r.returncode == 0 and "no differences" in r.stdout, r.stderr
+    ros2 = tmp_path / "p.yaml"
+    assert run_cli("--connect", target, "param", "dump", str(ros2)).returncode == 0
+    assert run_cli("--connect", target, "param", "diff", str(ros2)).returncode == 0
+    # TOML's dotted keys nest; they are the same names as the quoted ones.
+    dotted = tmp_path / "dotted.toml"
+    dotted.write_text('[params]\nsmc.K = 1.25\n"smc.K_d" = 0.75\n')
+    r = run_cli("--connect", target, "param", "diff", str(dotted), "--json", "-")
+    assert r.returncode == 1 and {d["name"] for d in json.loads(r.stdout)} == {"smc.K",
+                                                                               "smc.K_d"}
+    r = run_cli("--connect", target, "param", "load", str(dotted), "--json", "-")
+    assert r.returncode == 0 and json.loads(r.stdout)["applied"] == {"smc.K": 1.25,
+                                                                     "smc.K_d": 0.75}
+    # a YAML anchor nobody refers to is harmless; back to the dump's values
+    anchored = tmp_path / "anchored.yaml"
+    anchored.write_text(_ros2("    smc:\n      K: &k 2.0\n      K_d: 0.5\n"))
+    r = run_cli("--connect", target, "param", "load", str(anchored), "--json", "-")
+    assert r.returncode == 0 and json.loads(r.stdout)["applied"] == {"smc.K": 2.0,
+                                                                     "smc.K_d": 0.5}
+    assert run_cli("--connect", target, "param", "diff", str(dump)).returncode == 0
+
+
+# --- the same rules in-process, over families of values ----------------------------------
+_NOT_VALUES = st.one_of(
+    st.dates(), st.datetimes(), st.times(),
+    st.integers(min_value=2**63 + 1), st.integers(max_value=-(2**63) - 1), st.just(10**4299),
+    st.sampled_from([math.nan, math.inf, -math.inf]),
+    st.lists(st.integers(0, 9), max_size=3),
+    st.text(min_size=1025, max_size=1100),
+)
+_VALUES = st.one_of(st.booleans(), st.integers(-(2**63), 2**63),
+                    st.floats(allow_nan=False, allow_infinity=False),
+                    st.text(max_size=50))
+
+
+def _toml_file(tmp_path, value, name="smc.K"):
+    path = tmp_path / "f.toml"
+    path.write_text(tomli_w.dumps({"params": {name: value}}))
+    return path
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(value=_NOT_VALUES, as_yaml=st.booleans())
+def test_no_value_a_parameter_cannot_be_gets_through(tmp_path, value, as_yaml):
+    if as_yaml:
+        if isinstance(value, datetime.time):  # YAML has no time of day: a list stands in
+            value = [1]
+        path = tmp_path / "f.yaml"
+        path.write_text(yaml.safe_dump({"auvrig": {"ros__parameters": {"smc.K": value}}}))
+    else:
+        path = _toml_file(tmp_path, value)
+    with pytest.raises(AuvrigError) as exc:
+        read_file(path, [])
+    assert "\n" not in str(exc.value) and "'smc.K'" in str(exc.value)
+    assert len(str(exc.value)) < 300
+
+
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(value=_VALUES, as_yaml=st.booleans())
+def test_every_value_a_parameter_can_be_is_read_as_written(tmp_path, value, as_yaml):
+    if as_yaml:
+        path = tmp_path / "f.yaml"
+        path.write_text(yaml.safe_dump({"auvrig": {"ros__parameters": {"smc": {"K": value}}}}))
+    else:
+        path = _toml_file(tmp_path, value)
+    assert read_file(path, []) == {"smc.K": value}
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(depth=st.integers(1, 3000), as_yaml=st.booleans())
+def test_nesting_is_read_to_sixteen_tables_and_refused_beyond(tmp_path, depth, as_yaml):
+    table: dict = {"v": 1.0}
+    for i in range(depth - 1):
+        table = {f"k{i}": table}
+    if as_yaml:
+        path = tmp_path / "f.yaml"
+        # flow style: no recursion in the writer's output, one line per level
+        body = "".join(f"{{k{i}: " for i in reversed(range(depth - 1))) + "{v: 1.0}" \
+            + "}" * (depth - 1)
+        path.write_text(_ros2(f"    top: {body}\n"))
+    else:
+        path = tmp_path / "f.toml"
+        body = "".join(f"{{k{i} = " for i in reversed(range(depth - 1))) + "{v = 1.0}" \
+            + "}" * (depth - 1)
+        path.write_text(f"[params]\ntop = {body}\n")
+    if depth <= 16:  # the tables "top.k...v" is in, as many as its dots
+        (name, value), = read_file(path, []).items()
+        assert value == 1.0 and name.count(".") == depth
+    else:
+        t0 = time.monotonic()
+        with pytest.raises(AuvrigError, match="nest"):
+            read_file(path, [])
+        assert time.monotonic() - t0 < 1.0
+
+
+# --- models -------------------------------------------------------------------------------
+@pytest.mark.parametrize(("change", "says"), [
+    (("duration_s = 1.0", "duration_s = 1e300"), "out of range"),
+    (("duration_s = 1.0", "duration_s = 1000001.0"), "out of range"),
+    (("duration_s = 1.0", "duration_s = inf"), "finite"),
+    (("duration_s = 1.0", "duration_s = nan"), "finite"),
+    (('signals = ["volts"]', "signals = []"), "names no signal"),
+])
+def test_a_model_no_run_could_finish_is_refused_at_check(target, tmp_path, change, says):
+    path = tmp_path / "m.toml"
+    path.write_text(MODEL.replace(*change))
+    refused("model", "check", str(path), says=says)
+    refused("sim", str(path), says=says)
+    refused("--connect", target, "load", str(path), says=says)
+
+
+@settings(max_examples=200, deadline=None)
+@given(duration=st.floats(min_value=1e-3, max_value=1e6) | st.floats(min_value=1e6,
+                                                                       exclude_min=True)
+       | st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -1.0]))
+def test_model_durations_up_to_a_million_seconds_and_no_further(duration):
+    text = MODEL.replace("duration_s = 1.0", f"duration_s = {duration!r}")
+    if 0 < duration <= 1e6:
+        assert parse_model(text).duration_s == duration
+    else:
+        with pytest.raises(AuvrigError, match="duration_s"):
+            parse_model(text)
+
+
+def test_ordinary_models_still_check_and_run(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(MODEL)
+    r = run_cli("model", "check", str(path))
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    r = run_cli("sim", str(path), "--duration", "0.5")
+    assert r.returncode == 0 and "51 ticks" in r.stdout, r.stderr
+    path.write_text(MODEL.replace('signals = ["volts"]', 'signals = ["*"]')
+                    .replace("duration_s = 1.0", "duration_s = 1e6"))
+    assert run_cli("model", "check", str(path)).returncode == 0
+
+
+# --- campaigns ----------------------------------------------------------------------------
+def _grid_of(keys: int, values: int) -> str:
+    names = ["smc.K", "smc.K_d", "smc.lambda_per_s", "command.final", "command.t0_s",
+             "command.initial"][:keys]
+    grid = "".join(f'"{k}" = [' + ", ".join(f"{0.1 + 0.01 * n:.2f}" for n in range(values))
+                   + "]\n" for k in names)
+    return CAMPAIGN.replace('"select.select" = ["smc", "pid"]\n', grid)
+
+
+CRAFTED_CAMPAIGNS = [
+    ("million-grid", _grid_of(6, 10), "1000000 runs"),
+    ("million-draws", CAMPAIGN.replace(
+        '[grid]\n"select.select" = ["smc", "pid"]\n',
+        '[montecarlo]\nruns = 1000000\n[montecarlo.draw]\n'
+        '"smc.K" = { dist = "uniform", low = 1.0, high = 2.0 }\n'),
+     "runs: at most 100000"),
+    ("grid-over-limit", _grid_of(5, 10).replace("0.19]", "0.19, 0.20]", 1),  # 110,000 runs
+     "110000 runs (at most 100000)"),
+    ("endless-scenario", CAMPAIGN.replace("duration_s = 1.0", "duration_s = 1e300"),
+     "out of range"),
+    ("nan-scenario", CAMPAIGN.replace("duration_s = 1.0", "duration_s = nan"), "finite"),
+    ("no-such-choice", CAMPAIGN.replace('["smc", "pid"]', '["smc", "nosuch"]'),
+     "'nosuch' is not one of smc, pid, lqr"),
+    ("no-such-choice-set", CAMPAIGN.replace('duration_s = 1.0',
+                                            'duration_s = 1.0\nset = { "select.select" = "x" }')
+     .replace('"select.select" = ["smc", "pid"]\n', '"smc.K" = [1.0, 2.0]\n'),
+     "'x' is not one of"),
+    ("int4301", CAMPAIGN.replace('["smc", "pid"]', '["smc"]\n"smc.K" = [' + "9" * 4301 + "]"),
+     "too long"),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "says"), CRAFTED_CAMPAIGNS,
+                         ids=[c[0] for c in CRAFTED_CAMPAIGNS])
+def test_a_crafted_campaign_is_refused_at_check_fast(tmp_path, name, text, says):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    refused("campaign", "check", "--list", str(path), says=says)
+    refused("campaign", "run", str(path), "--out", str(tmp_path / "out"), says=says)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_campaign_of_an_endless_model_is_refused(tmp_path):
+    (tmp_path / "m.toml").write_text(MODEL.replace("duration_s = 1.0", "duration_s = 1e300"))
+    path = tmp_path / "c.toml"
+    path.write_text(CAMPAIGN.replace('model = "fin-control"', 'model = "m.toml"'))
+    refused("campaign", "check", str(path), says="duration_s")
+
+
+def test_a_choice_that_does_not_exist_is_refused_from_set_too(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(CAMPAIGN)
+    refused("campaign", "check", str(path), "--set", "select.select=nosuch", says="nosuch")
+
+
+def test_special_files_as_models_and_campaigns_are_refused(tmp_path):
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    for path in ("/dev/zero", str(tmp_path), str(fifo)):
+        refused("campaign", "check", path, says="not a regular file")
+        refused("model", "check", path, says="not a regular file")
+    refused("model", "check", str(tmp_path / ("n" * 300 + ".toml")), says="too long")
+
+
+def test_ordinary_campaigns_still_check_and_a_long_list_is_cut(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(CAMPAIGN)
+    r = run_cli("campaign", "check", "--list", str(path))
+    assert r.returncode == 0 and "2 runs" in r.stdout, r.stderr
+    assert "select.select=pid" in r.stdout
+    r = run_cli("campaign", "check", str(path), "--set", "select.select=lqr")
+    assert r.returncode == 0 and "1 runs" in r.stdout, r.stderr
+    big = tmp_path / "big.toml"
+    big.write_text(_grid_of(4, 10))  # 10,000 runs: checked, the table cut at 1000
+    t0 = time.monotonic()
+    r = run_cli("campaign", "check", "--list", str(big))
+    assert r.returncode == 0 and "10000 runs" in r.stdout, r.stderr
+    assert "and 9000 more runs" in r.stdout and time.monotonic() - t0 < 20
+    r = run_cli("campaign", "check", "--list", str(big), "--json", "-")
+    assert len(json.loads(r.stdout)["expanded"]) == 10_000
+
+
+# --- durations on the command line ---------------------------------------------------------
+@pytest.mark.parametrize("text", ["nan", "NaN", "-nan", "inf"])
+def test_a_duration_that_is_no_number_of_seconds_is_refused_everywhere(target, tmp_path,
+                                                                       text):
+    path = tmp_path / "m.toml"
+    path.write_text(MODEL)
+    for args in (["--connect", target, "start", "--duration", text],
+                 ["--connect", target, "watch", "fin_rad", "--duration", text],
+                 ["sim", str(path), "--duration", text],
+                 ["target", "serve", "--duration", text],
+                 ["foxglove", "--duration", text],
+                 ["demo", "--seconds", text]):
+        refused(*args, says="--" + args[-2].lstrip("-"))
