@@ -59,6 +59,8 @@ from .scopes import ScopeSet
 MAX_READ_BYTES = 8 << 20
 #: no log is larger than this (1 TiB): an offset past it is a bad request
 MAX_LOG_OFFSET = 1 << 40
+#: how often closed manifests the disk refused are tried again (s), with no host asking
+HELD_RETRY_S = 2.0
 
 
 # The [target] settings that are plain values, with their types, bounds and meaning.
@@ -81,9 +83,11 @@ TARGET_SETTINGS = (
     # run goes on under the normal scheduler and logs a warning.
     P("realtime_priority", 50, "", "SCHED_FIFO priority of the loop (0: normal)", min=0,
       max=99),
-    # A run whose log cannot be written (disk full) is refused; false: it runs without one
-    # and says so (a vehicle that must move whatever the disk holds).
-    P("log_required", True, "", "refuse a run whose log cannot be written"),
+    # A run whose log cannot be started (log disk full) is refused; "run_without_log": it
+    # runs without one and says so (a vehicle that must move whatever the disk holds). A
+    # log that fills up mid-run stops logging either way: control never stops for a disk.
+    P("log_full", "refuse", "", "what a start does when its log cannot be written (disk "
+      "full): refuse it, or run without a log", choices=("refuse", "run_without_log")),
 )
 _SCALARS = {s.name for s in TARGET_SETTINGS}
 TARGET_KEYS = _SCALARS | {"listen", "connect", "autostart", "autostart_duration_s"}
@@ -111,7 +115,7 @@ class DaemonConfig:
     seed: int = _DEFAULT["seed"]
     switch_interval_us: float = _DEFAULT["switch_interval_us"]
     realtime_priority: int = _DEFAULT["realtime_priority"]
-    log_required: bool = _DEFAULT["log_required"]
+    log_full: str = _DEFAULT["log_full"]
     zenoh: dict[str, Any] = field(default_factory=dict)
     # [mavlink] table (see auvrig.target.mavlink); no "url": no MAVLink endpoint.
     mavlink: dict[str, Any] = field(default_factory=dict)
@@ -235,7 +239,7 @@ class Run:
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
         }
-        #: why this run has no log (its writer could not start and log_required is false)
+        #: why this run has no log (its writer could not start; log_full = "run_without_log")
         self.no_log: str | None = None
         try:
             self.log: LogProcess | None = LogProcess(
@@ -243,11 +247,11 @@ class Run:
                 start_method="forkserver", scene=scene_of_params(running.parameters.defaults),
                 logged_hz=spec.rate_hz / spec.log_decimation)
         except LogError as exc:
-            if cfg.log_required:
+            if cfg.log_full == "refuse":
                 if self.io is not None:  # release the devices opened above
                     self.io.close()
-                raise LogError(f"{exc}; nothing started (with [target] log_required = false "
-                               "a run goes on without a log)") from None
+                raise LogError(f"{exc}; nothing started (with [target] log_full = "
+                               '"run_without_log" a run goes on without a log)') from None
             self.log, self.no_log = None, str(exc)
         except Exception:
             if self.io is not None:
@@ -280,7 +284,7 @@ class Run:
                          on_event=daemon.publish_event, telemetry=telemetry,
                          telemetry_every=every, io=self.io, scopes=self.scopes)
         if self.no_log:
-            self.loop.log_failed = f"running without a log: {self.no_log}"
+            self.loop.log_failed = self.no_log
         if self.io is not None:
             self.io.on_event = lambda k, t, kind, d: self.loop.event(k, t, kind, **d)
         self.thread = threading.Thread(target=self._main, name=f"loop-{spec.name}",
@@ -313,6 +317,8 @@ class Run:
             if self.log is not None:
                 with contextlib.suppress(LogError):  # a dead writer is found at the 1st tick
                     self.log.set_time_base(time.time_ns())  # log times on the wall clock
+            else:  # said on the events topic too, for a host that only watches events
+                loop.event(0, 0, "warning", message=f"running without a log: {self.no_log}")
             loop.start()
             loop.run(self.n_ticks, stop=self.stop_flag)
             if loop.halted:
@@ -333,9 +339,11 @@ class Run:
                 with contextlib.suppress(Exception):
                     self.io.stop()  # outputs to their safe values
                     self.io.close()
-            loop.stop(self.stop_reason)
-            self._close_log()
-            self.ended.set()
+            try:
+                loop.stop(self.stop_reason)
+                self._close_log()
+            finally:  # whatever failed above, the run is over: a stop request answers
+                self.ended.set()
             self._note(f"run {self.run_id} ended after {loop.tick} ticks "
                        f"({loop.overruns} overruns): {self.stop_reason}")
 
@@ -363,6 +371,8 @@ class Run:
                 self.log.close({"auvrig.result": {"ticks": self.loop.tick,
                                                   "overruns": self.loop.overruns,
                                                   "stop_reason": self.stop_reason}})
+            elif self.log is not None:  # its writer failed mid-run (disk full): reap it
+                self.log.abandon()
         except LogError as exc:
             self.loop.log_failed = str(exc)
         reason = self.stop_reason
@@ -389,6 +399,13 @@ class Run:
         """Request the stop and wait for the run to end (log closed); whether it did."""
         self.request_stop()
         return self.ended.wait(timeout_s)
+
+
+def say(text: str) -> None:
+    """A line for the console; a console that is a file on the full log disk takes no more
+    lines, and that must not stop the thread that says it (a run closing, say)."""
+    with contextlib.suppress(OSError):
+        print(f"auvrig: {text}", flush=True)
 
 
 class Daemon:
@@ -500,7 +517,7 @@ class Daemon:
                   f"{m['size']} bytes", flush=True)
         for line in self.damaged:
             print(f"auvrig: {line}", file=sys.stderr, flush=True)
-        self.note = lambda text: print(f"auvrig: {text}", flush=True)
+        self.note = say
         self.open()
         print(f"auvrig target '{self.cfg.name}' serving on {', '.join(self.cfg.listen)}; "
               f"logs in {self.log_dir}", flush=True)
@@ -569,6 +586,7 @@ class Daemon:
 
     def _publish_main(self) -> None:
         next_status = 0.0
+        next_held = 0.0
         dog: Watchdog | None = None
         while not self._closing.is_set():
             try:
@@ -594,6 +612,9 @@ class Daemon:
                 if now >= next_status:
                     self.pub_status.put(codec.encode(self.status()))
                     next_status = now + 1.0
+                if self._unwritten and now >= next_held:  # room may have been made since
+                    self.write_held_manifests()
+                    next_held = now + HELD_RETRY_S
             except Exception:  # the session closing under us, or a transient fault
                 if self._closing.is_set():
                     return
@@ -637,7 +658,8 @@ class Daemon:
             out["run"] = shown.run_id
             out["logging"] = shown.loop.log is not None
             if shown.loop.log_failed:
-                out["log_error"] = shown.loop.log_failed
+                out["log_error"] = (f"running without a log: {shown.loop.log_failed}"
+                                    if run is not None else shown.loop.log_failed)
             out["stop_reason"] = None if run is not None else shown.stop_reason
             if shown.io is not None:  # sensor signals stale behind their drivers now
                 out["stale"] = sorted(shown.io.stale)
@@ -872,6 +894,7 @@ class Daemon:
             for run_id, (path, manifest) in list(self._unwritten.items()):
                 if write_manifest(path, manifest):
                     del self._unwritten[run_id]
+                    self.note(f"manifest of run {run_id} written (the log disk had room)")
 
     def closed_runs(self) -> list[dict[str, Any]]:
         """Runs whose log is complete (stopped, SHA-256 known), oldest first."""

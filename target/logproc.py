@@ -39,6 +39,7 @@ _SIGNALS, _PARAMS, _EVENT, _CLOSE, _TIME_BASE = 0, 1, 2, 3, 4
 _HEAD = struct.Struct("<qq")  # a block of signals: its kind, then its number of rows
 FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
 START_S = 30.0  # longest a writer may take to open its file and say so
+ABANDON_S = 5.0  # longest a failed writer may take to finish its file once dropped
 
 
 def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
@@ -53,11 +54,15 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
     except LogError as exc:
         conn.send_bytes(pickle.dumps(("error", str(exc))))
         return
-    except OSError as exc:  # created, but its first records did not fit (disk full)
+    except Exception as exc:  # noqa: BLE001 (created, but its first records did not fit:
+        # disk full; or any other fault) said in one line, never a traceback from here
         with contextlib.suppress(OSError):
             os.unlink(args["path"])  # a file with no run in it: nothing to keep
-        conn.send_bytes(pickle.dumps(("error", f"cannot start the log {Path(args['path']).name}"
-                                      f": {in_words(exc.strerror)}")))
+        why = in_words(exc.strerror) if isinstance(exc, OSError) else (
+            f"{type(exc).__name__}: {exc}")
+        with contextlib.suppress(OSError):
+            conn.send_bytes(pickle.dumps(("error", f"cannot start the log "
+                                          f"{Path(args['path']).name}: {why}")))
         return
     conn.send_bytes(pickle.dumps(("ready", None)))
     close_meta = None
@@ -117,6 +122,8 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
                     writer.event(tick, t_ns, ev_kind, **detail)
     except OSError as exc:  # disk full, device gone: stop; the loop hears of it
         failed = exc.strerror or str(exc)
+    except Exception as exc:  # noqa: BLE001 (a damaged record: stop in one line, no traceback)
+        failed = f"{type(exc).__name__}: {exc}"
     with contextlib.suppress(OSError):
         writer.close(close_meta)
     with contextlib.suppress(BrokenPipeError, OSError):
@@ -128,8 +135,9 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
 
 def in_words(strerror: str | None) -> str:
     """A writer's OS error as a person says it (the error's own text in brackets)."""
+    # The file-size limit (RLIMIT_FSIZE) is a full disk to the run: no more log fits.
     said = {"No space left on device": "log disk full",
-            "File too large": "the log reached the file-size limit",
+            "File too large": "log disk full: the log reached the file-size limit",
             "Disk quota exceeded": "log disk full: the disk quota is used up"}.get(strerror or "")
     return f"{said} ({strerror})" if said else (strerror or "the writer failed")
 
@@ -162,7 +170,14 @@ class LogProcess:
         self._proc = ctx.Process(target=_writer_main,
                                  args=(child, self._conn, side_child, self._side, args, self.n),
                                  daemon=True, name="auvrig-log-writer")
-        self._proc.start()
+        try:
+            self._proc.start()
+        except (EOFError, OSError) as exc:  # the forkserver could not start it (disk full)
+            for end in (child, side_child, self._conn, self._side):
+                end.close()
+            why = in_words(exc.strerror) if isinstance(exc, OSError) else (
+                "the process server went away")
+            raise LogError(f"cannot start the log writer for {Path(path).name}: {why}") from None
         child.close()
         side_child.close()
         status, detail = self._first_word(Path(path).name)
@@ -219,7 +234,7 @@ class LogProcess:
             if self._conn.poll(0.5):
                 status, detail = pickle.loads(self._conn.recv_bytes())
                 if status == "failed":
-                    return f"logging stopped: {in_words(detail)}"
+                    return in_words(detail)
         return None
 
     def _record(self, kind: int, record) -> None:
@@ -250,18 +265,41 @@ class LogProcess:
     def flush(self) -> None:
         self._flush_signals()
 
+    def abandon(self) -> None:
+        """After the writer failed (the loop dropped this log): reap the writer and close
+        the pipes, so nothing of the run stays open; what it wrote stays as it is."""
+        with self._side_lock:
+            if self.closed:
+                return
+            self.closed = True
+        for end in (self._conn, self._side):
+            end.close()  # a writer still alive sees EOF and finishes its file
+        self._proc.join(ABANDON_S)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(ABANDON_S)
+
     def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
         """Hand over what is left, let the writer finish the file, wait for it."""
         with self._side_lock:  # no capture is half-sent when the close goes out
             if self.closed:
                 return
             self.closed = True
-        self._flush_signals()
-        self._send(bytes([_CLOSE]) + pickle.dumps(metadata))
-        with contextlib.suppress(EOFError, OSError):
-            pickle.loads(self._conn.recv_bytes())
-        self._proc.join(timeout=60)
-        self._conn.close()
-        self._side.close()
+        said = None
+        try:
+            self._flush_signals()
+            self._send(bytes([_CLOSE]) + pickle.dumps(metadata))
+            with contextlib.suppress(EOFError, OSError, pickle.UnpicklingError):
+                said = pickle.loads(self._conn.recv_bytes())
+            self._proc.join(timeout=60)
+        finally:  # a writer that failed is reaped and its pipes closed all the same
+            self._conn.close()
+            self._side.close()
+            self._proc.join(ABANDON_S)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(ABANDON_S)
+        if isinstance(said, tuple) and said[0] == "failed":
+            raise LogError(in_words(said[1]))
         if self._proc.exitcode not in (0, None):
             raise LogError(f"log writer for {self.path} failed (exit {self._proc.exitcode})")

@@ -301,6 +301,27 @@ json_values = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
                         st.text(max_size=6), st.lists(st.integers(), max_size=2))
 
 
+# The other half of the property: a set the schema allows is accepted, every time (a
+# target that refused everything would pass the test below).
+VALID = {"smc.K": (0.0, 1000.0), "smc.K_d": (0.0, 1000.0), "pid.kp": (-1e6, 1e6),
+         "amplifier.gain": (-1000.0, 1000.0), "disturbance.amplitude": (0.0, 1e9)}
+
+
+@settings(max_examples=30, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(values=st.dictionaries(
+    st.sampled_from(sorted(VALID)),
+    st.floats(allow_nan=False, allow_infinity=False, width=32), min_size=1, max_size=3))
+def test_every_set_within_the_schema_is_accepted_and_applied(live_target, values):
+    values = {k: min(max(v, VALID[k][0]), VALID[k][1]) for k, v in values.items()}
+    t = live_target
+    tick = t.set_params(values)
+    assert isinstance(tick, int)
+    after = {r["name"]: r["value"] for r in t.params()}
+    for name, value in values.items():
+        assert after[name] == pytest.approx(value, rel=1e-12, abs=1e-12), (name, value)
+
+
 @settings(max_examples=60, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(values=st.dictionaries(st.sampled_from(PARAM_NAMES), json_values, max_size=4))

@@ -182,13 +182,15 @@ def test_inputs_that_were_internal_errors_are_one_line_each(daemon, tmp_path):
     # Over Zenoh, where JSON carries the integer whole.
     d = daemon("--autostart", "fin-control", "--duration", "0")
     with d.client() as t:
-        for name in ("smc.K", "vehicle.substeps", "select.select"):
-            try:
+        from auvrig.shared.errors import AuvrigError
+
+        names = {r["name"] for r in t.params()}
+        for name in ("smc.K", "fin_encoder.resolution", "select.select"):
+            assert name in names, name  # a parameter the model has: the refusal is of the value
+            with pytest.raises(AuvrigError) as refused:
                 t.set_params({name: int(huge)})
-                raise AssertionError(f"{name} = {huge} was accepted")
-            except Exception as exc:  # noqa: BLE001 (the refusal is the point)
-                msg = str(exc)
-                assert "internal error" not in msg and "\n" not in msg, msg
+            msg = str(refused.value)
+            assert "internal error" not in msg and "\n" not in msg, msg
         assert t.get("smc.K") == 2.0
 
 

@@ -226,3 +226,48 @@ def test_the_vehicle_check_on_sidecars_of_other_vehicles():
     said = differences(quad)
     assert said[0] == "the run is from a quadrotor (APM:Copter V3.3), not an underwater vehicle"
     assert "a motor, not a fin" in said[1] and "4 motors" in said[2]
+
+
+OLD_COPTER = {
+    "ATT": (129, "IccccCCCC", "TimeMS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw"),
+    "RCOU": (130, "IHHHHHHHH", "TimeMS," + ",".join(f"Ch{i}" for i in range(1, 9))),
+    "MSG": (134, "Z", "Message"),
+    "EV": (135, "B", "Id"),  # ArduCopter 3.3's event: an id, no time field
+}
+
+
+def test_a_2015_arducopter_log_is_said_to_be_a_quadrotor_with_its_arming_kept(tmp_path):
+    """A DataFlash log as APM:Copter V3.3 wrote it: its banner, frame QUAD, EV arming
+    events with no time of their own, quad motor PWM (one way), the thruster output
+    first logged 5 s in."""
+    from auvrig.host.sysid.vehicle import differences
+
+    path = tmp_path / "2015.bin"
+    w = DataFlashWriter(path, OLD_COPTER)
+    w.write("MSG", b"APM:Copter V3.3 (d6053245)")
+    w.write("MSG", b"Frame: QUAD")
+    for k in range(600):
+        ms, yaw = 1000 + 50 * k, (10.0 + 0.2 * k) % 360
+        if k in (200, 500):
+            w.write("EV", 10 if k == 200 else 11)  # armed at 10 s, disarmed at 25 s
+        w.write("ATT", ms, 0, 0, 0, 0, int(yaw * 100), int(yaw * 100), 0, 0)
+        pwm = 1500 if 200 <= k < 500 else 1116  # a quad's idle, and half throttle
+        if k >= 100:
+            w.write("RCOU", ms, pwm, pwm, pwm, pwm, 0, 0, 0, 0)
+    w.close()
+    found = import_log(path)
+    rep = found.report
+    assert rep.vehicle_kind == "multicopter" and "QUAD" in (rep.frame or "")
+    assert any("not a submarine" in w for w in rep.warnings), rep.warnings
+    assert any("one way only" in w for w in rep.warnings), rep.warnings
+    # A motor idling at 1116 us is a small forward thrust, not -9.6 V of reverse.
+    v = found.columns["thruster_v"]
+    assert v.min() >= 0.0 and v.max() == pytest.approx(5.0)
+    # The rows before the thruster's first record are left out, and said.
+    assert rep.window != "the whole log" and "5.0 s" in rep.window
+    # Its arming events, though they carry no time, give the armed span.
+    armed = import_log(path, armed_only=True)
+    assert "armed only: 15.0 s" in armed.report.window
+    assert armed.columns["t_s"][-1] == pytest.approx(14.95)
+    # discover will say so first (the sidecar travels with the CSV).
+    assert differences(found.metadata)[0].startswith("the run is from a quadrotor")

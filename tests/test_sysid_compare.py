@@ -116,3 +116,49 @@ def test_a_run_without_positions_is_compared_on_its_heading(tmp_path):
     assert data["score"] == pytest.approx(data["heading_rms_deg"] / 10.0, rel=1e-6)
     assert set(data["regime_share"]) == {"accelerating", "cruising", "turning", "stopped"}
     assert (tmp_path / "h.png").stat().st_size > 5000
+
+
+def test_a_steady_heading_drift_is_told_as_a_rate_not_as_a_wrap():
+    """A yaw moment the model lacks (a tether's pull, own_sim's independent vehicle)
+    turns the heading away steadily: compare gives the drift's rate and sign, and the
+    largest error followed through the turns (beyond 180 deg), not the wrap point."""
+    import sys as _sys
+    from pathlib import Path as _Path
+
+    _sys.path.insert(0, str(_Path(__file__).parent))
+    import numpy as np
+
+    from own_sim import simulate
+
+    rng = np.random.default_rng([2026, 600])
+    for sign in (1, -1):
+        moment = sign * float(rng.uniform(0.015, 0.03))
+        run = simulate(int(rng.integers(1 << 30)), 90.0, yaw_moment_nm=moment,
+                       inputs="constant_fin")
+        r = compare(load_model("paper"), run, inputs="linear").report
+        c = r["channels"]["heading_deg"]
+        d = c["drift"]
+        assert d is not None and d["explains"] > 0.9, c
+        # The moment alone would turn the vehicle at sqrt(N / N_rr) (quadratic yaw
+        # damping, docs/model.md); the fin's own turning, in both, moves it somewhat.
+        steady_dps = np.degrees(np.sqrt(abs(moment) / 1.04))
+        assert np.sign(d["rate_per_s"]) == sign, d
+        assert 0.3 * steady_dps < abs(d["rate_per_s"]) < 2.0 * steady_dps, (d, steady_dps)
+        assert d["follows"] is None  # a moment of its own: no input drives it
+        assert c["max_abs"] > 180.0  # followed through the turns
+        per_time = r["gap_per_time_by_regime"]
+        assert all(v is None or v >= 0 for v in per_time.values())
+        assert set(r["residuals"]["heading_deg"]["xcorr"]["fin_deg"]) >= {"at_edge",
+                                                                           "searched_s"}
+
+
+def test_a_model_that_matches_reports_no_drift():
+    import sys as _sys
+    from pathlib import Path as _Path
+
+    _sys.path.insert(0, str(_Path(__file__).parent))
+    from own_sim import simulate
+
+    run = simulate(11, 60.0)
+    c = compare(load_model("paper"), run, inputs="linear").report["channels"]["heading_deg"]
+    assert c["drift"] is None and c["max_abs"] < 5.0, c

@@ -134,6 +134,15 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
             click.echo(f"{name:12s} rms {c['rms']:8.3f} {c['units']:5s} fit {fit:>8s}  "
                        f"max {c['max_abs']:.3f} at {c['t_at_max_s']:.1f} s  "
                        f"residual {white}, p = {p_white:.2g}")
+            d = c.get("drift")
+            if d:
+                click.echo(f"  drifting: {d['rate_per_s']:+.3g} {c['units']}/s from "
+                           f"{d['from_s']:.1f} s ({100 * d['explains']:.0f} % of the error)"
+                           + (f", following {d['follows']}" if d["follows"] else ""))
+            for inp, xc in r["residuals"][name]["xcorr"].items():
+                if xc["at_edge"] and xc["max_abs"] >= 0.3:
+                    click.echo(f"  follows {inp} at a lag of {xc['lag_s']:+.2f} s, the edge "
+                               f"of the +-{xc['searched_s']:.2f} s searched: it may be longer")
         click.echo(f"position rms {_metres(r['position_rms_m'])}, heading rms "
                    f"{r['heading_rms_deg']:.2f} deg; gap score {r['score']:.3f} (RMS of "
                    "position in m and heading in tens of degrees, per sample; 0 is a "
@@ -141,6 +150,10 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
         for w in r["windows"][:3]:
             click.echo(f"  {100 * w['share']:4.0f} % of the gap in {w['t0_s']:.1f}-"
                        f"{w['t1_s']:.1f} s ({w['regime']})")
+        per_time = {k: v for k, v in r["gap_per_time_by_regime"].items() if v is not None}
+        if per_time:
+            click.echo("  gap per share of time: " + ", ".join(
+                f"{k} {v:.2g}x" for k, v in sorted(per_time.items(), key=lambda kv: -kv[1])))
     if plot:
         from ..figures import compare_figure
 

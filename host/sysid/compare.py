@@ -202,17 +202,63 @@ def ljung_box(e: np.ndarray, lags: int) -> tuple[float, float]:
     return q, float(stats.chi2.sf(q, lags))
 
 
-def xcorr(e: np.ndarray, x: np.ndarray, max_lag: int, dt: float) -> dict[str, float]:
+def xcorr(e: np.ndarray, x: np.ndarray, max_lag: int, dt: float) -> dict[str, Any]:
+    """The largest normalised cross-correlation of the residual ``e`` with an input
+    ``x`` over lags of +-``max_lag`` samples, its lag (s), and whether that lag is at the
+    edge of the range searched (then the true lag may be longer: ``searched_s``)."""
     e, x = e - e.mean(), x - x.mean()
     norm = math.sqrt(float(e @ e) * float(x @ x))
     if norm == 0.0:
-        return {"max_abs": 0.0, "lag_s": 0.0}
+        return {"max_abs": 0.0, "lag_s": 0.0, "at_edge": False, "searched_s": max_lag * dt}
     best, lag_best = 0.0, 0
     for lag in range(-max_lag, max_lag + 1):
         c = float(e[lag:] @ x[:e.size - lag]) if lag >= 0 else float(e[:lag] @ x[-lag:])
         if abs(c) > abs(best):
             best, lag_best = c, lag
-    return {"max_abs": abs(best) / norm, "lag_s": lag_best * dt}
+    return {"max_abs": abs(best) / norm, "lag_s": lag_best * dt,
+            "at_edge": abs(lag_best) == max_lag, "searched_s": max_lag * dt}
+
+
+#: a drift is reported when a line from its start explains this share of the error
+DRIFT_EXPLAINS = 0.8
+#: ... and said to follow an input when its slope correlates with it at least this well
+#: (a steady yaw moment's drift correlates 0.3 with an unrelated fin by chance)
+FOLLOWS_CORRELATION = 0.5
+
+
+def drift(t_s: np.ndarray, error: np.ndarray, inputs: dict[str, np.ndarray]
+          ) -> dict[str, Any] | None:
+    """A steadily growing error (deg, followed through the turns): its rate (per s),
+    where it starts (the break of a hinge: zero, then a line), and the input whose
+    changes its slope follows best; None when no such line explains
+    :data:`DRIFT_EXPLAINS` of the error (it is not a drift)."""
+    total = float(error @ error)
+    if error.size < 20 or total == 0.0:
+        return None
+    best = None
+    for tb in np.linspace(t_s[0], t_s[-1] - 0.2 * (t_s[-1] - t_s[0]), 41):
+        h = np.maximum(t_s - tb, 0.0)
+        denom = float(h @ h)
+        if denom == 0.0:
+            continue
+        rate = float(h @ error) / denom
+        sse = float(((error - rate * h) ** 2).sum())
+        if best is None or sse < best[0]:
+            best = (sse, tb, rate)
+    if best is None or 1.0 - best[0] / total < DRIFT_EXPLAINS:
+        return None
+    sse, tb, rate = best
+    # Which input it follows: the correlation of the error's local slope with each input.
+    slope = np.gradient(error, t_s)
+    follows, strongest = None, 0.0
+    for name, x in inputs.items():
+        if np.std(x) > 0 and np.std(slope) > 0:
+            c = abs(float(np.corrcoef(slope, x)[0, 1]))
+            if c > strongest:
+                follows, strongest = name, c
+    return {"rate_per_s": rate, "from_s": float(tb), "explains": 1.0 - sse / total,
+            "follows": follows if strongest >= FOLLOWS_CORRELATION else None,
+            "follows_correlation": strongest}
 
 
 @dataclass(frozen=True)
@@ -244,11 +290,18 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
         e = _residual(name, meas[ok], sim[name][ok])
         spread = float(np.linalg.norm(meas[ok] - meas[ok].mean()))
         fit = 100.0 * (1.0 - float(np.linalg.norm(e)) / spread) if spread > 0 else None
-        i = int(np.argmax(np.abs(e)))
+        # A heading error is wrapped to +-180 deg for the RMS; its largest value is that of
+        # the error followed through the turns (a model that turns the other way is
+        # more than 180 deg off, not "179.9").
+        whole = np.degrees(np.unwrap(np.radians(e))) if name == "heading_deg" else e
+        i = int(np.argmax(np.abs(whole)))
         channels[name] = {"rms": float(np.sqrt(np.mean(e * e))), "fit_percent": fit,
-                          "max_abs": float(abs(e[i])), "t_at_max_s": float(t[ok][i]),
+                          "max_abs": float(abs(whole[i])), "t_at_max_s": float(t[ok][i]),
                           "units": UNITS.get(name, ""),
                           **({} if ok.all() else {"samples": int(ok.sum())})}
+        if name == "heading_deg":
+            channels[name]["drift"] = drift(t[ok], whole, {
+                "thruster_v": run.thruster_v[ok], "fin_deg": run.fin_deg[ok]})
         lags = max(1, min(20, e.size // 5))
         q, p = ljung_box(e, lags)
         residuals[name] = {"ljung_box_q": q, "p_white": p, "lags": lags,
@@ -288,5 +341,11 @@ def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hol
                              ("accelerating", "cruising", "turning", "stopped")},
             # where the gap is: its share in each regime's samples
             "gap_by_regime": {k: float(combined[labels == k].sum()) / total for k in
-                              ("accelerating", "cruising", "turning", "stopped")}},
+                              ("accelerating", "cruising", "turning", "stopped")},
+            # ... and against the regime's share of the time: 1 is as much gap as time,
+            # 3 three times its share (None: the run never is in that regime)
+            "gap_per_time_by_regime": {
+                k: (float(combined[labels == k].sum()) / total / float(np.mean(labels == k))
+                    if np.any(labels == k) else None)
+                for k in ("accelerating", "cruising", "turning", "stopped")}},
                       sim)

@@ -43,7 +43,17 @@ def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[s
     diag = np.full(k, np.inf)
     try:
         if np.linalg.cond(jtj) < 1e12:
-            diag[free] = np.diag(np.linalg.inv(jtj) * s2)
+            inv = np.linalg.inv(jtj)
+            # The larger of the white-noise covariance (samples counted as the residual's
+            # colour allows) and a sandwich that takes the residual's autocorrelation as
+            # it is (:func:`hac_meat`): a residual that is not white makes the first too
+            # narrow, most of all on a closed-loop run.
+            classical = np.diag(inv) * s2
+            if c.resid is not None and c.resid.size == jac.shape[0]:
+                meat = hac_meat(jac[:, free], c.resid)
+                diag[free] = np.maximum(classical, np.diag(inv @ meat @ inv))
+            else:
+                diag[free] = classical
     except np.linalg.LinAlgError:
         pass
     vals = c.values(c.theta)
@@ -78,6 +88,36 @@ def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[s
                     # at the value meaning "absent" (within what means anything)
                     "absent": bool(abs(v - p.neutral) <= p.least)})
     return out
+
+
+def hac_meat(jac: np.ndarray, resid: np.ndarray, channels: int | None = None) -> np.ndarray:
+    """The heteroscedasticity-and-autocorrelation-consistent "meat" of a sandwich
+    covariance (Newey-West, Bartlett weights) of a least-squares fit: ``jac`` (n, k)
+    d(model)/d(theta), ``resid`` (n) the residuals, ``channels`` time series of equal
+    length concatenated (heading, x, y: 3; found from n when None). The lag window
+    grows with the residual's own lag-1 autocorrelation rho, as 3 (1 + rho) / (1 - rho)
+    samples (an AR(1) residual's correlation time, thrice), at most a quarter of a
+    channel."""
+    n, k = jac.shape
+    m = channels or (3 if n % 3 == 0 and n >= 30 else 1)
+    size = n // m
+    g = jac * resid[:, None]
+    meat = np.zeros((k, k))
+    rhos = []
+    for b in range(m):
+        r = resid[b * size:(b + 1) * size]
+        r = r - r.mean()
+        if r.size > 3 and float(r @ r) > 0:
+            rhos.append(float(r[1:] @ r[:-1]) / float(r @ r))
+    rho = min(max(float(np.mean(rhos)) if rhos else 0.0, 0.0), 0.999)
+    lags = int(min(size // 4, math.ceil(3.0 * (1.0 + rho) / (1.0 - rho))))
+    for b in range(m):
+        gb = g[b * size:(b + 1) * size]
+        meat += gb.T @ gb
+        for lag in range(1, lags + 1):
+            cross = gb[lag:].T @ gb[:-lag]
+            meat += (1.0 - lag / (lags + 1.0)) * (cross + cross.T)
+    return meat
 
 
 #: a value within this share of its range from a search bound is on it
