@@ -408,3 +408,26 @@ def test_a_duration_that_is_no_number_of_seconds_is_refused_everywhere(target, t
                  ["foxglove", "--duration", text],
                  ["demo", "--seconds", text]):
         refused(*args, says="--" + args[-2].lstrip("-"))
+
+
+def test_json_output_is_never_written_through_a_link_or_into_a_fifo(tmp_path):
+    """``--json FILE``: a link at FILE (to a file that exists, or dangling) is refused and
+    nothing is written through it; a FIFO is refused at once; a regular file is written."""
+    import os
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me\n")
+    link = tmp_path / "out.json"
+    os.symlink(victim, link)
+    refused("model", "check", "paper", "--json", str(link), says="symbolic link")
+    assert victim.read_text() == "keep me\n"
+    dangling = tmp_path / "dangling.json"
+    os.symlink(tmp_path / "created-through-link.json", dangling)
+    refused("model", "check", "paper", "--json", str(dangling), says="symbolic link")
+    assert not (tmp_path / "created-through-link.json").exists()
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    refused("model", "check", "paper", "--json", str(fifo), says="FIFO")
+    ok = tmp_path / "ok.json"
+    r = run_cli("model", "check", "paper", "--json", str(ok))
+    assert r.returncode == 0 and json.loads(ok.read_text())["name"] == "paper", r.stderr

@@ -11,12 +11,9 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import click
-
-from auvrig.shared.errors import AuvrigError
 
 
 def emit_json(dest: str | None, data: Any) -> None:
@@ -26,11 +23,10 @@ def emit_json(dest: str | None, data: Any) -> None:
     text = json.dumps(data, indent=2, default=_json_default) + "\n"
     if dest == "-":
         click.echo(text, nl=False)
-    else:
-        try:
-            Path(dest).write_text(text)
-        except OSError as exc:
-            raise AuvrigError(f"cannot write {dest}: {exc.strerror}") from None
+    else:  # a regular file only, never through a link (a FIFO or device is refused)
+        from auvrig.shared.safefile import write_regular
+
+        write_regular(dest, text.encode())
 
 
 def _json_default(o):
