@@ -62,16 +62,36 @@ def test_a_hidden_effect_is_named_recovered_and_closes_the_gap(found, effect):
     assert names and names[0] == effect, (names, r["candidates"][:3])
     _check_params(r["effects"][0]["params"], HIDDEN[effect][3])
     assert r["gap_shrink"] >= 0.7, r["gap_shrink"]
-    for p in r["effects"][0]["detail"]:
-        if p["identifiable"]:
-            lo, hi = p["interval"]
-            assert lo <= p["value"] <= hi
+
+
+@pytest.mark.xfail(strict=True, reason="issue 24 point 5: the stated 95 % intervals are too "
+                   "narrow (the truth lies 2-5 half-widths out, even on the engine's own "
+                   "runs); strict, so the day they hold this test says so")
+def test_the_stated_intervals_hold_the_true_values(found):
+    # Each stated 95 % interval holds the true value (the run is the engine's own, with
+    # the model right but for the effect). Over the ten effects, at 95 % each, one miss
+    # may be chance; more is not.
+    misses, stated = [], 0
+    for effect in HIDDEN:
+        truth = HIDDEN[effect][3]
+        for e in found[effect]["effects"][:1]:
+            for p in e["detail"]:
+                if p["identifiable"] and p["name"] in truth:
+                    stated += 1
+                    lo, hi = p["interval"]
+                    if not lo <= truth[p["name"]] <= hi:
+                        misses.append((effect, p["name"], p["value"], truth[p["name"]],
+                                       (hi - lo) / 2))
+    assert stated >= 8 and len(misses) <= 1, misses
 
 
 def test_no_hidden_effect_gives_none(found):
     r = found["none"]
     assert r["verdict"] == "none" and r["effects"] == []
-    assert r["gap_after"] == r["gap_before"]
+    # "none" means at the noise: what the model leaves is within its floor in every
+    # channel, and the model is left as it was.
+    assert not r["residual"]["unexplained"], r["residual"]
+    assert r["model_values"] == {}
     assert {c["name"] for c in r["candidates"]} >= set(EFFECTS)
 
 
