@@ -858,8 +858,7 @@ class Daemon:
         return {"ok": True, **head}, data
 
     def q_logs_list(self, req):
-        self.write_held_manifests()  # room may have been made since
-        runs = self.runs()
+        runs = self.runs()  # held manifests as held: the status publisher writes them
         for r in runs:  # a running log's size changes: report it as it is now
             with contextlib.suppress(OSError):
                 st = os.lstat(self.log_dir / f"{r['run']}.mcap")
@@ -882,7 +881,8 @@ class Daemon:
 
     def hold_manifest(self, path: Path, manifest: dict[str, Any]) -> None:
         """Keep a closed manifest the disk refused (full): listed from now on, written by
-        :meth:`write_held_manifests` as soon as there is room (each later list tries)."""
+        :meth:`write_held_manifests` as soon as there is room (the status publisher tries
+        every :data:`HELD_RETRY_S`)."""
         with self._unwritten_lock:
             self._unwritten[manifest["run"]] = (path, manifest)
         self.note(f"run {manifest['run']} closed; its manifest waits for room on the log "

@@ -34,6 +34,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from auvrig.shared.errors import AuvrigError
+from auvrig.shared.safefile import open_regular, read_regular
 
 V1_MAGIC, V2_MAGIC = 0xFE, 0xFD
 V1_HEADER, V2_HEADER = 6, 10
@@ -59,6 +60,8 @@ PEER_HOLD_S = 5.0
 # The stream table on disk is rewritten at most this often (s) for frames that change
 # nothing, and at once for one that may (a set, a command, a log request).
 SAVE_EVERY_S = 1.0
+#: the stream table on disk is a few kB (64 streams); a larger file is not one
+MAX_STATE_BYTES = 1 << 20
 
 
 def signing_now(clock_s: Callable[[], float] = time.time) -> int:
@@ -207,16 +210,13 @@ class SigningFilter:
             return
         rows = [[*k, ts] for k, ts in self.streams.items()]
         tmp = self.state_path.with_name(self.state_path.name + ".tmp")
-        try:
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
-            with os.fdopen(fd, "w") as fh:
-                json.dump({"streams": rows}, fh)
+        try:  # a link planted at the .tmp is refused, never written through
+            with open_regular(tmp, "wb", perms=0o600) as fh:
+                fh.write(json.dumps({"streams": rows}).encode())
             os.replace(tmp, self.state_path)
-        except OSError as exc:
+        except (OSError, AuvrigError) as exc:
             print(f"auvrig mavlink: cannot keep the signing streams in {self.state_path}: "
-                  f"{exc.strerror}", file=sys.stderr, flush=True)
+                  f"{getattr(exc, 'strerror', None) or exc}", file=sys.stderr, flush=True)
         self._saved_at, self._dirty = now, False
 
     def _load(self) -> str:
@@ -226,11 +226,7 @@ class SigningFilter:
         if path is None or not path.exists():
             return ""
         try:
-            fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
-            with os.fdopen(fd, "rb") as fh:
-                if not os.path.isfile(path) or os.fstat(fh.fileno()).st_size > 1 << 20:
-                    raise ValueError("not a small regular file")
-                rows = json.loads(fh.read())["streams"]
+            rows = json.loads(read_regular(path, MAX_STATE_BYTES))["streams"]
             for row in rows[-self.max_streams:]:
                 link, sysid, comp, ts = (int(x) for x in row)
                 if not (0 <= link < 256 and 0 <= sysid < 256 and 0 <= comp < 256
@@ -238,7 +234,7 @@ class SigningFilter:
                     raise ValueError("a value out of range")
                 self.streams[(link, sysid, comp)] = ts
                 self._heard[(link, sysid, comp)] = -1.0
-        except (OSError, ValueError, TypeError, KeyError) as exc:
+        except (OSError, AuvrigError, ValueError, TypeError, KeyError) as exc:
             self.streams.clear()
             self._heard.clear()
             return f"signing streams in {path} unreadable ({exc}); starting without them"

@@ -27,6 +27,7 @@ from scipy import stats
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import Engine, ModelSpec
 
+from .effects import WaterCurrent
 from .measured import MeasuredRun
 
 UNITS = {"heading_deg": "deg", "x_m": "m", "y_m": "m", "u_mps": "m/s", "r_dps": "deg/s"}
@@ -96,15 +97,11 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
         start |= {f"{plant.name}.x0_m": x0, f"{plant.name}.y0_m": y0}
     # The start through the water: the run's first velocity over ground less the
     # model's current (a vehicle held still in a current is moving through the water).
-    psi0 = math.radians(start[f"{plant.name}.psi0_deg"])
-    ug, vg = start_ground_velocity(run, math.degrees(psi0))
-    speed, beta = float(plant.params["current_mps"]), math.radians(
-        float(plant.params["current_dir_deg"]))
-    cn, ce = speed * math.cos(beta), speed * math.sin(beta)
-    u0 = ug - (cn * math.cos(psi0) + ce * math.sin(psi0))
-    v0 = vg - (-cn * math.sin(psi0) + ce * math.cos(psi0))
-    start |= {f"{plant.name}.u0_mps": min(max(u0, -5.0), 5.0),
-              f"{plant.name}.v0_mps": min(max(v0, -5.0), 5.0)}
+    psi0_deg = start[f"{plant.name}.psi0_deg"]
+    u0, v0 = WaterCurrent.of_plant(plant.params).through_water(
+        *start_ground_velocity(run, psi0_deg), math.radians(psi0_deg))
+    start |= {f"{plant.name}.u0_mps": min(max(float(u0), -5.0), 5.0),
+              f"{plant.name}.v0_mps": min(max(float(v0), -5.0), 5.0)}
     spec = spec.with_params(start)
     t0 = run.t_s[0]
     n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1

@@ -130,6 +130,13 @@ class WaterCurrent:
         """Where it flows toward, from north, clockwise, 0-360."""
         return np.degrees(np.arctan2(self.east_mps, self.north_mps)) % 360.0
 
+    def through_water(self, ground_u, ground_v, psi_rad):
+        """A velocity over ground in body axes (surge, sway; m/s) at heading ``psi_rad``
+        less this current: the velocity through the water the plant starts with."""
+        c, s = np.cos(psi_rad), np.sin(psi_rad)
+        return (ground_u - (self.north_mps * c + self.east_mps * s),
+                ground_v - (-self.north_mps * s + self.east_mps * c))
+
     def plant_params(self, plant: str) -> dict[str, Any]:
         """The plant's parameters for this current (direction in -180..180)."""
         d = (self.direction_deg + 180.0) % 360.0 - 180.0

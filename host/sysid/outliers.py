@@ -36,6 +36,11 @@ def _wrap(a):
     return (a + 180.0) % 360.0 - 180.0
 
 
+def outlier_limit_deg(sigma_deg: float) -> float:
+    """How far (deg) from its neighbours a heading sample is a glitch."""
+    return max(OUTLIER_SIGMAS * sigma_deg, OUTLIER_MIN_DEG)
+
+
 def heading_outliers(heading_deg: np.ndarray, sigma_deg: float) -> np.ndarray:
     """Per sample: whether the heading (deg, 0-360) is a glitch (see the module doc)."""
     h = np.asarray(heading_deg, float)
@@ -54,8 +59,7 @@ def heading_outliers(heading_deg: np.ndarray, sigma_deg: float) -> np.ndarray:
                 d[shift:] = np.nan
             diffs.append(d)
     dev = np.nanmedian(np.stack(diffs), axis=0)
-    limit = max(OUTLIER_SIGMAS * sigma_deg, OUTLIER_MIN_DEG)
-    return np.abs(dev) > limit
+    return np.abs(dev) > outlier_limit_deg(sigma_deg)
 
 
 def set_aside_outliers(run: MeasuredRun, sigma_deg: float) -> tuple[MeasuredRun, dict[str, Any]]:
@@ -65,9 +69,8 @@ def set_aside_outliers(run: MeasuredRun, sigma_deg: float) -> tuple[MeasuredRun,
     bad = heading_outliers(run.outputs["heading_deg"], sigma_deg)
     bad[0] = False  # the start (heading, position) is taken from the first row
     count = int(bad.sum())
-    limit = max(OUTLIER_SIGMAS * sigma_deg, OUTLIER_MIN_DEG)
-    why = (f"compass glitches: more than {limit:.3g} deg from the median of the "
-           f"{NEIGHBOURS} samples on each side")
+    why = (f"compass glitches: more than {outlier_limit_deg(sigma_deg):.3g} deg from the "
+           f"median of the {NEIGHBOURS} samples on each side")
     if count == 0 or count > MAX_SHARE * bad.size:
         return run, {"heading": 0, "share": 0.0, "why": why,
                      **({"not_set_aside": count} if count else {})}

@@ -148,20 +148,16 @@ class Replay:
                               for m in members])
         fitted = WaterCurrent(np.array([m.get("vehicle.current_n", 0.0) for m in members]),
                               np.array([m.get("vehicle.current_e", 0.0) for m in members]))
+        water = WaterCurrent.of_plant(self.plant.params) + fitted  # over the model's own
         if np.any(fitted.north_mps != 0.0) or np.any(fitted.east_mps != 0.0):
-            # over the model's own current, if any
-            vp |= (WaterCurrent.of_plant(self.plant.params) + fitted).plant_params(veh)
+            vp |= water.plant_params(veh)
         psi0 = (np.array([self.psi0 + m.get("vehicle.psi0_deg", 0.0)
                           for m in members]) - bias) % 360.0
         vp[f"{veh}.psi0_deg"] = psi0
         # The plant starts at a velocity through the water: over ground less the current.
-        water = WaterCurrent.of_plant(self.plant.params) + fitted
-        cn = np.broadcast_to(np.asarray(water.north_mps, float), (b,))
-        ce = np.broadcast_to(np.asarray(water.east_mps, float), (b,))
-        c, s_ = np.cos(np.radians(psi0)), np.sin(np.radians(psi0))
         ug = np.array([self.ground_u0 + m.get("vehicle.ground_u0", 0.0) for m in members])
         vg = np.array([self.ground_v0 + m.get("vehicle.ground_v0", 0.0) for m in members])
-        u0, v0 = ug - (cn * c + ce * s_), vg - (-cn * s_ + ce * c)
+        u0, v0 = water.through_water(ug, vg, np.radians(psi0))
         if np.any(u0 != 0.0) or np.any(v0 != 0.0):
             vp[f"{veh}.u0_mps"], vp[f"{veh}.v0_mps"] = u0, v0
         vp[f"{veh}.x0_m"] = np.array([self.x0 + m.get("vehicle.x0_m", 0.0) for m in members])
