@@ -2,9 +2,10 @@
 
 Each case is drawn from ``--seed`` (a case's own seed, rate, noise, effects): every
 library effect alone, random pairs and triples, runs with no effect, compass
-glitches, high noise, weak excitation, closed-loop runs, dropped rows, 5-50 Hz,
-and disturbances and model errors no library effect describes. The simulator is
-tests/own_sim.py, written from docs/model.md, not from the engine discover uses.
+glitches, high noise, a fin logged with noise, weak excitation, closed-loop runs,
+dropped rows, 5-50 Hz, and disturbances and model errors no library effect
+describes. The simulator is tests/own_sim.py, written from docs/model.md, not from
+the engine discover uses.
 
 Per class and overall it prints:
 - ``right``: the effects named are the hidden ones, their key parameters within 15 %
@@ -40,7 +41,7 @@ from auvrig.shared.model import load_model  # noqa: E402
 from own_sim import RANGES, effect_kwargs, random_effects, simulate  # noqa: E402
 
 CLASSES = ("single", "pair", "triple", "none", "glitches", "high_noise", "weak",
-           "closed_loop", "disturbance", "model_error")
+           "closed_loop", "disturbance", "model_error", "noisy_fin")
 #: key parameters judged (the others of an effect are reported, not judged)
 TOLERANCE, DIRECTION_DEG = 0.15, 15.0
 
@@ -58,11 +59,12 @@ def draw(rng: np.random.Generator, klass: str) -> tuple[dict, dict]:
         hidden = [str(n) for n in rng.choice(names, 2, replace=False)]
     elif klass == "triple":
         hidden = [str(n) for n in rng.choice(names, 3, replace=False)]
-    elif klass in ("glitches", "high_noise", "closed_loop"):
+    elif klass in ("glitches", "high_noise", "closed_loop", "noisy_fin"):
         hidden = [str(rng.choice(names))]
         kw |= {"glitches": {"outlier_share": 0.01},
                "high_noise": {"heading_noise_deg": 1.0, "position_noise_m": 0.1},
-               "closed_loop": {"closed_loop": True}}[klass]
+               "closed_loop": {"closed_loop": True},
+               "noisy_fin": {"fin_noise_deg": float(rng.uniform(0.1, 0.4))}}[klass]
     elif klass == "weak":
         kw["inputs"] = str(rng.choice(["constant_fin", "one_thrust", "constant"]))
         hidden = [str(rng.choice(["current", "fin_offset", "thrust_lag"]))]

@@ -94,10 +94,13 @@ def test_pool_test_through_the_drivers_matches_the_offline_run(tmp_path, preset)
     assert not m["touched"]
     assert abs(m["detect_t_s"] - m_off["detect_t_s"]) <= 0.2
     assert not [e for e in events if e[1] == "stale"], events
-    # The loop's own work is a small part of its 10 ms period; a stock kernel on a
-    # shared 2-core machine still misses a deadline now and then (the scheduler
-    # preempting, not the loop), so overruns are bounded, not forbidden.
-    assert loop.tet.summary()["p99"] < 0.2 * 1e6 / spec.rate_hz, loop.tet.summary()
+    # The loop's own work is a small part of its 10 ms period. The TET is wall time,
+    # so on a shared 2-core machine the scheduler's preemptions land in its tail (CI
+    # saw a p99 of 2.8 ms beside a 0.3 ms median): the median bounds the loop's work,
+    # the p99 and the overrun count bound the deadline, which is what a run needs.
+    tet = loop.tet.summary()
+    period_us = 1e6 / spec.rate_hz
+    assert tet["p50"] < 0.1 * period_us and tet["p99"] < 0.5 * period_us, tet
     assert loop.overruns <= 0.01 * loop.tick, loop.overruns
     # Before the wall the loop is quiet: the DAQ's 12-bit outputs and the compass's
     # 0.1 deg sentences are all that differ.

@@ -149,3 +149,64 @@ def test_one_fin_and_one_thrust_level_still_decide_a_current_and_say_what_they_c
     undecided = {u["name"] for u in rep["undecided"]}
     assert {"thruster_deadband", "thrust_saturation"} <= undecided
     assert "cannot decide" in rep["summary"] and "two levels" in rep["summary"]
+
+
+# --- every library effect alone, and the stated intervals (issue 24 points 5, 12) -----------
+@pytest.fixture(scope="module")
+def each_effect():
+    """Every library effect alone, each on a run at a random rate (5-50 Hz, some rows
+    dropped), strength and seed: effect -> (truth, simulator keywords, report)."""
+    from own_sim import RANGES, effect_kwargs, random_effects
+
+    rng = np.random.default_rng([2026, 500])
+    out = {}
+    for name in RANGES:
+        truth = random_effects(rng, [name])
+        kw = {"rate_hz": float(rng.choice([5, 10, 20, 50])),
+              "drop_share": float(rng.choice([0.0, 0.05]))}
+        run = simulate(int(rng.integers(1 << 30)), 90.0, **kw, **effect_kwargs(truth))
+        out[name] = (truth, kw, discover(load_model("paper"), run).report)
+    return out
+
+
+@pytest.mark.parametrize("effect", ["current", "linear_damping", "thruster_deadband",
+                                    "thrust_delay", "thrust_lag", "thrust_saturation",
+                                    "heading_bias", "fin_offset", "thrust_yaw_moment",
+                                    "munk_moment"])
+def test_each_library_effect_alone_is_named_with_its_values(each_effect, effect):
+    # The benchmark's "named right" (benchmarks/identify_blind.py): the effect alone,
+    # its key parameters within 15 % (a current's direction within 15 deg), the gap
+    # shrunk by at least 70 % with it added.
+    truth, kw, rep = each_effect[effect]
+    assert rep["verdict"] == "effects", (kw, truth, rep["summary"])
+    assert [e["name"] for e in rep["effects"]] == [effect], (kw, truth, rep["summary"])
+    got = rep["effects"][0]["params"]
+    for par, want in truth[effect].items():
+        if par == "direction_deg":
+            assert abs((got[par] - want + 180) % 360 - 180) <= 15.0, (kw, truth, got)
+        elif want != 0.0:
+            assert abs(got[par] - want) <= 0.15 * abs(want), (kw, truth, got)
+    assert rep["gap_shrink"] >= 0.7, (kw, rep["gap_shrink"])
+
+
+def test_the_stated_intervals_hold_the_truth_at_about_their_level(each_effect):
+    # The stated 95 % intervals of the hidden parameters hold the true value in most
+    # cases (over about a dozen intervals at 95 %, two misses may be chance, more are
+    # intervals too narrow) and are not made to by being wide: their median
+    # half-width is a few percent of the value.
+    held, halves, stated = [], [], []
+    for name, (truth, kw, rep) in each_effect.items():
+        for e in rep["effects"]:
+            for p in e["detail"]:
+                want = truth.get(e["name"], {}).get(p["name"])
+                if want is None or not p.get("interval") or want == 0.0:
+                    continue
+                lo, hi = p["interval"]
+                stated.append((name, p["name"], p["value"], want, lo, hi, kw))
+                held.append(lo <= want <= hi)
+                if p["name"] != "direction_deg":
+                    halves.append((hi - lo) / 2 / abs(want))
+    assert len(stated) >= 8, stated
+    misses = [s for s, ok in zip(stated, held, strict=True) if not ok]
+    assert len(misses) <= 2, misses
+    assert float(np.median(halves)) <= 0.05, sorted(halves)

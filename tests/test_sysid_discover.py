@@ -64,9 +64,6 @@ def test_a_hidden_effect_is_named_recovered_and_closes_the_gap(found, effect):
     assert r["gap_shrink"] >= 0.7, r["gap_shrink"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24 point 5: the stated 95 % intervals are too "
-                   "narrow (the truth lies 2-5 half-widths out, even on the engine's own "
-                   "runs); strict, so the day they hold this test says so")
 def test_the_stated_intervals_hold_the_true_values(found):
     # Each stated 95 % interval holds the true value (the run is the engine's own, with
     # the model right but for the effect). Over the ten effects, at 95 % each, one miss
@@ -149,12 +146,15 @@ def test_cli_writes_a_model_that_compare_scores_as_gap_after(tmp_path):
     for g in ("gap_before", "gap_after"):
         assert {"heading_rms_deg", "position_rms_m", "score"} <= set(doc[g])
     assert len(doc["candidates"]) >= 3 and all("score" in c for c in doc["candidates"])
-    # The written model, compared on the same run, reproduces gap_after.
+    # The written model, compared on the same run, reproduces gap_plain's "after" (the
+    # gaps themselves replay each model with its fitted start and the steps timed).
+    plain = doc["gap_plain"]["after"]["score"]
     again = compare(load_model(model), load_measured(csv), inputs=doc["inputs"])
-    assert again["score"] == pytest.approx(doc["gap_after"]["score"], rel=1e-9)
+    assert again["score"] == pytest.approx(plain, rel=1e-9)
     r = run_cli("sysid", "compare", "--model", str(model), "--measured", str(csv),
                 "--inputs", "linear", "--json", "-")
-    assert json.loads(r.stdout)["score"] == pytest.approx(doc["gap_after"]["score"], rel=1e-9)
+    assert json.loads(r.stdout)["score"] == pytest.approx(plain, rel=1e-9)
+    assert doc["gap_after"]["score"] < doc["gap_before"]["score"]
     for fig in ("overlay.png", "residuals.png"):
         assert (tmp_path / "rep" / fig).stat().st_size > 10_000
 

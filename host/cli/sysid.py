@@ -227,7 +227,9 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
         click.echo(f"gap before: heading {b['heading_rms_deg']:.2f} deg, position "
                    f"{_metres(b['position_rms_m'])}, score {b['score']:.3f}; after: heading "
                    f"{a['heading_rms_deg']:.2f} deg, position {_metres(a['position_rms_m'])}, "
-                   f"score {a['score']:.3f} ({100 * r['gap_shrink']:.0f} % smaller)")
+                   f"score {a['score']:.3f} ({100 * r['gap_shrink']:.0f} % smaller; each "
+                   "model from its fitted start"
+                   + (", the steps timed)" if r.get("gap_steps_timed") else ")"))
     ui.json(r)
 
 

@@ -80,9 +80,14 @@ def start_ground_velocity(run: MeasuredRun, psi0_deg: float) -> tuple[float, flo
     return vn * c + ve * s, -vn * s + ve * c
 
 
-def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold"
-             ) -> dict[str, np.ndarray]:
-    """The model's response to the run's inputs, sampled at the run's times."""
+def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold",
+             tick_inputs: tuple[np.ndarray, np.ndarray] | None = None,
+             start: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+    """The model's response to the run's inputs, sampled at the run's times;
+    ``tick_inputs`` (V, deg per tick of the model's rate from the run's start) replace
+    the run's own, and ``start`` (plant parameter -> value) the start read from the
+    run's first samples (``sysid discover`` gives the steps as it timed them and
+    each model's fitted start)."""
     plant = plant_of(spec)
     writers = {sig for b in spec.blocks for sig in b.outputs.values()}
     for sig in ("thruster_v", "fin_deg"):
@@ -90,6 +95,7 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
             raise AuvrigError(f"model '{spec.name}' has no signal '{sig}' to drive with the "
                               "measured input (the paper preset has both)")
     out = run.outputs
+    given = start
     bias = compass_bias_deg(spec)
     start = {f"{plant.name}.psi0_deg": (float(out["heading_deg"][0]) - bias) % 360.0}
     if run.has_position:
@@ -102,11 +108,13 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
         *start_ground_velocity(run, psi0_deg), math.radians(psi0_deg))
     start |= {f"{plant.name}.u0_mps": min(max(float(u0), -5.0), 5.0),
               f"{plant.name}.v0_mps": min(max(float(v0), -5.0), 5.0)}
-    spec = spec.with_params(start)
+    spec = spec.with_params(start | (given or {}))
     t0 = run.t_s[0]
     n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1
     t_tick = np.arange(n) / spec.rate_hz
     volts, fin = replay_inputs(run, t_tick, inputs)
+    if tick_inputs is not None and all(np.size(x) == n for x in tick_inputs):
+        volts, fin = tick_inputs
     engine = Engine(spec, seed=seed, drive={"thruster_v": (t_tick, volts),
                                             "fin_deg": (t_tick, fin)})
     names = [plant.outputs[p] for p in ("x_m", "y_m", "psi_rad", "u_mps", "r_radps")]
@@ -271,10 +279,12 @@ class Comparison:
         return self.report[key]
 
 
-def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold"
-            ) -> Comparison:
-    """The gap report of the module doc; ``inputs`` as :func:`replay_inputs`."""
-    sim = simulate(spec, run, seed, inputs)
+def compare(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "hold",
+            tick_inputs: tuple[np.ndarray, np.ndarray] | None = None,
+            start: dict[str, float] | None = None) -> Comparison:
+    """The gap report of the module doc; ``inputs`` as :func:`replay_inputs`,
+    ``tick_inputs`` and ``start`` as :func:`simulate`."""
+    sim = simulate(spec, run, seed, inputs, tick_inputs, start)
     t = run.t_s - run.t_s[0]
     dt = float(np.median(np.diff(t)))
     channels, residuals = {}, {}

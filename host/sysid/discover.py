@@ -50,6 +50,7 @@ from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import ModelSpec
 
 from .compare import compare
+from .denoise import denoise_inputs
 from .effects import EFFECTS, NUISANCE, RIGID_NUISANCE, model_values
 from .excitation import excitation
 from .findings import Discovery, describe_params, determined, effect_findings, merge_round
@@ -148,6 +149,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         raise AuvrigError(f"sim_rate_hz must be 1..{spec.rate_hz:g} (the model's rate)")
     sigma = noise_levels(run)  # robust: the glitches do not move it
     run, set_aside = set_aside_outliers(run, sigma[0])
+    run, inputs_seen, input_errors = denoise_inputs(run)
     # Only what the run can decide is searched for; the rest is said, with why.
     excited = excitation(run)
     undecided = excited.undecidable(st.effects)
@@ -158,7 +160,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     hold = ~fit_mask
     if hold.sum() < 10 or fit_mask.sum() < 20:
         raise AuvrigError(f"{run.source}: too few samples to fit and hold out part of the run")
-    fitter = Fitter(replay, run, sigma, fit_mask)
+    fitter = Fitter(replay, run, sigma, fit_mask, input_errors)
     # Initial conditions the run does not give exactly: the heading always, the
     # position where positions were measured (else nothing determines it).
     # The start's velocity over ground too, where it matters: a run that starts moving,
@@ -320,7 +322,8 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
 
     def gap_of(c: Candidate) -> float:
         """compare's gap score (the whole run, the model's rate) of ``c``'s model."""
-        c.result["_effects"] = effect_findings(c, n_res, ratio_of(c))
+        c.result["_effects"] = effect_findings(c, n_res, ratio_of(c),
+                                             fitter.input_unknowns(c))
         return compare(spec.with_params(model_values(spec, c.result["_effects"],
                                                      replay.roles)), run)["score"]
 
@@ -420,7 +423,7 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
             model = weakest
         return model
 
-    whole = Fitter(replay, run, sigma, np.ones_like(fit_mask))
+    whole = Fitter(replay, run, sigma, np.ones_like(fit_mask), input_errors)
     # fit-part cost and held-out mean square of each model timed with its own steps
     own_timing: dict[tuple[str, ...], tuple[float, float]] = {}
     n_whole = int(t.size) + 2 * int(run.position_valid.sum())
@@ -575,6 +578,21 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     new_values = model_values(spec, chosen_effects, replay.roles) if chosen_effects else {}
     new_spec = spec.with_params(new_values) if new_values else spec
     after = compare(new_spec, run, inputs=INPUTS) if new_values else before
+    # The gaps before and after as each model replays the run at its best: the run's
+    # steps as the search timed them (the data's, not a model's) and each model's own
+    # fitted start, so that what the named effects explain is not lost in the spread
+    # of steps over their intervals or in a start read from one noisy sample.
+    plain = (before, after)  # as `sysid compare --inputs linear` gives them
+    timed_in = (replay.volts, replay.fin_deg) if rate == spec.rate_hz else None
+    as_was = candidate((), nuisance)
+    fitter.fit([as_was], st.iterations)
+    before = compare(spec, run, inputs=INPUTS, tick_inputs=timed_in,
+                     start=replay.start_of(as_was.values(as_was.theta)))
+    if new_values:
+        after = compare(new_spec, run, inputs=INPUTS, tick_inputs=timed_in,
+                        start=replay.start_of(current.values(current.theta)))
+    else:
+        after = before
 
     def gap(r):
         return {"heading_rms_deg": r["heading_rms_deg"], "position_rms_m": r["position_rms_m"],
@@ -621,10 +639,16 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                                        chosen_effects),
               "tentative": tentative,
               "set_aside": set_aside,
+              "input_noise": inputs_seen,
               "undecided": [{"name": e, "needs": why} for e, why in undecided.items()],
               "residual": residual,
               "effects": chosen_effects if verdict in ("effects", "partial") else [],
               "gap_before": gap(before), "gap_after": gap(after),
+              # both replayed with the run's steps as the search timed them (if it
+              # did) and each model's fitted start
+              "gap_steps_timed": bool(replay.switch and timed_in is not None),
+              # and as `sysid compare --inputs linear` scores the models
+              "gap_plain": {"before": gap(plain[0]), "after": gap(plain[1])},
               "gap_shrink": 1.0 - after["score"] / before["score"] if before["score"] else 0.0,
               "candidates": candidates_out, "noise": {"heading_deg": sigma[0],
                                                       "position_m": sigma[1]},
@@ -643,6 +667,10 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
     if set_aside["heading"]:
         report["summary"] += (f"; {set_aside['heading']} heading samples set aside "
                               f"({set_aside['why']})")
+    for ch, seen in inputs_seen.items():
+        if seen["denoised"]:
+            report["summary"] += (f"; the measured {ch} carries noise of {seen['noise_sd']:.2g}"
+                                  f" and was replayed as its {seen['levels']} levels")
     if report["vehicle"]["differences"]:
         report["summary"] = ("not the vehicle the model describes: "
                              + "; ".join(report["vehicle"]["differences"])

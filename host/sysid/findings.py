@@ -14,7 +14,7 @@ from auvrig.shared.model import ModelSpec
 
 from .compare import Comparison
 from .effects import EFFECTS, NUISANCE, WaterCurrent
-from .fitter import GRID_FINE, Candidate
+from .fitter import GRID_FINE, Candidate, InputUnknowns
 
 
 @dataclass(frozen=True)
@@ -32,14 +32,34 @@ class Discovery:
         return self.report[key]
 
 
-def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[str, Any]]:
-    """Fitted effect parameters with 95 % intervals, or flagged unidentifiable."""
+def describe_params(c: Candidate, n_res: int, n_eff_ratio: float,
+                    unknowns: InputUnknowns | None = None) -> list[dict[str, Any]]:
+    """Fitted effect parameters with 95 % intervals, or flagged unidentifiable.
+
+    ``unknowns`` (:meth:`.fitter.Fitter.input_unknowns`): what the run leaves unknown
+    of its inputs. The switch points fitted join the covariance as nuisance
+    parameters (each known beforehand to lie in its interval: a prior of a uniform's
+    variance, 1/12), and each shift moves the fit by a parameter shift added as an
+    independent error: errors no amount of sensor data averages away."""
     out = []
     k = len(c.params)
     jac = c.jac if c.jac is not None else np.zeros((1, k))
     s2 = c.cost / max(1, n_res - k) / max(n_eff_ratio, 1e-3)
-    free = np.array([p.smooth for p in c.params])
-    jtj = (jac.T @ jac)[np.ix_(free, free)]
+    # the parameters in the covariance: those fitted by gradient, and a grid-searched
+    # one (a delay) whose Jacobian column ``unknowns`` gives (a difference over ticks)
+    grid = unknowns.grid if unknowns is not None else {}
+    rows = jac.shape[0]
+    idx = [i for i, p in enumerate(c.params)
+           if p.smooth or (i in grid and grid[i].size == rows)]
+    nf = len(idx)
+    cols = np.stack([jac[:, i] if c.params[i].smooth else grid[i] for i in idx], axis=1) \
+        if idx else np.zeros((rows, 0))
+    extra = 0
+    if unknowns is not None and unknowns.columns.shape[0] == jac.shape[0]:
+        extra = unknowns.columns.shape[1]
+        cols = np.hstack([cols, unknowns.columns])
+    prior = np.concatenate([np.zeros(nf), np.full(extra, 12.0 * s2)])
+    jtj = cols.T @ cols + np.diag(prior)
     diag = np.full(k, np.inf)
     try:
         if np.linalg.cond(jtj) < 1e12:
@@ -48,12 +68,13 @@ def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[s
             # colour allows) and a sandwich that takes the residual's autocorrelation as
             # it is (:func:`hac_meat`): a residual that is not white makes the first too
             # narrow, most of all on a closed-loop run.
-            classical = np.diag(inv) * s2
+            var = np.diag(inv) * s2
             if c.resid is not None and c.resid.size == jac.shape[0]:
-                meat = hac_meat(jac[:, free], c.resid)
-                diag[free] = np.maximum(classical, np.diag(inv @ meat @ inv))
-            else:
-                diag[free] = classical
+                var = np.maximum(var, np.diag(inv @ hac_meat(cols, c.resid) @ inv))
+            for b in (unknowns.shifts if unknowns is not None else ()):
+                if b.size == jac.shape[0]:
+                    var = var + (inv @ (cols.T @ b)) ** 2
+            diag[idx] = var[:nf]
     except np.linalg.LinAlgError:
         pass
     vals = c.values(c.theta)
@@ -61,9 +82,12 @@ def describe_params(c: Candidate, n_res: int, n_eff_ratio: float) -> list[dict[s
         if p in NUISANCE:
             continue
         v = vals[p.target]
-        if not p.smooth:  # grid-searched: the fine grid's spacing bounds it
+        if not p.smooth:  # grid-searched: at least the fine grid's spacing
             g = GRID_FINE * (p.hi - p.lo)
-            on_bound = min(v - p.lo, p.hi - v) <= g and abs(v - p.neutral) > p.least
+            if math.isfinite(diag[i]) and diag[i] >= 0:
+                g = max(g, 1.96 * math.sqrt(diag[i]) * (p.hi - p.lo))
+            on_bound = (min(v - p.lo, p.hi - v) <= GRID_FINE * (p.hi - p.lo)
+                        and abs(v - p.neutral) > p.least)
             out.append({"name": p.name, "value": v, "units": p.units, "target": p.target,
                         "identifiable": not on_bound, "at_bound": bool(on_bound),
                         "interval": None if on_bound else [v - g, v + g],
@@ -142,8 +166,9 @@ def zero_parts(params: list[dict[str, Any]]) -> list[str]:
     return [p["name"] for p in params if p.get("absent") and len(params) > 1]
 
 
-def effect_findings(c: Candidate, n_res: int, ratio: float) -> list[dict[str, Any]]:
-    params = describe_params(c, n_res, ratio)
+def effect_findings(c: Candidate, n_res: int, ratio: float,
+                    unknowns: InputUnknowns | None = None) -> list[dict[str, Any]]:
+    params = describe_params(c, n_res, ratio, unknowns)
     out = []
     for e in c.effects:
         mine = [p for p in params if p["target"] in {q.target for q in EFFECTS[e].params}]

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .denoise import InputError, input_noise_sd
 from .effects import EFFECTS, NUISANCE, RIGID_NUISANCE, EffectParam
 from .measured import MeasuredRun
 from .replay import Replay
@@ -71,12 +72,45 @@ def candidate(effects: tuple[str, ...], nuisance: tuple[EffectParam, ...] = NUIS
     return Candidate(effects, params, theta)
 
 
+#: the measured inputs, as :class:`.measured.MeasuredRun` names them
+INPUT_CHANNELS = ("thruster_v", "fin_deg")
+#: a denoised input's levels are moved one at a time up to this many; beyond, and for
+#: noise on every sample, this many random draws (:meth:`Fitter._input_error_draws`)
+MAX_LEVEL_DRAWS, WHITE_DRAWS = 48, 8
+#: the step of a fitted switch point (a share of its interval) for its Jacobian column
+SWITCH_H = 0.1
+#: a grid-searched parameter's column is a difference over this many ticks each way:
+#: enough to see the staircase's slope, not its steps
+GRID_TICKS = 3
+
+
+@dataclass(frozen=True)
+class InputUnknowns:
+    """What a run leaves unknown of its inputs (:meth:`Fitter.input_unknowns`), in a
+    candidate's residual layout: ``columns`` (rows, switch points fitted) their
+    Jacobian, per unit of their interval; ``shifts`` residual moves of one standard
+    deviation each, independent (an untimed step, the inputs' noise)."""
+
+    columns: np.ndarray
+    shifts: list[np.ndarray]
+    #: a grid-searched parameter's (index in the candidate) Jacobian column, per unit
+    #: of its normalised range: a difference over a few ticks of the staircase
+    grid: dict[int, np.ndarray] = field(default_factory=dict)
+
+
 class Fitter:
     """Levenberg-Marquardt for many candidates at once, one batch simulation per iteration."""
 
     def __init__(self, replay: Replay, run: MeasuredRun, sigma: tuple[float, float],
-                 fit_mask: np.ndarray):
+                 fit_mask: np.ndarray, input_errors: dict[str, InputError] | None = None):
         self.replay, self.run, self.sigma, self.mask = replay, run, sigma, fit_mask
+        #: what is unknown of the measured inputs (:func:`.denoise.denoise_inputs`;
+        #: None: each input's own noise, as estimated, per sample)
+        if input_errors is None:
+            input_errors = {ch: InputError(np.full(run.t_s.size, sd))
+                            for ch in INPUT_CHANNELS
+                            if (sd := input_noise_sd(getattr(run, ch))) > 0.0}
+        self.input_errors = input_errors
         out = run.outputs
         self.h_meas = out["heading_deg"]
         self.x_meas, self.y_meas = out.get("x_m"), out.get("y_m")
@@ -135,20 +169,105 @@ class Fitter:
 
     def replay_floor(self, c: Candidate) -> dict[str, float | None]:
         """What a perfect model would still leave, per channel, in noise units: the noise
-        itself, and how much the track depends on when, between two logged samples, a
-        command changed (the replay with commands held, against it with them
-        interpolated). Combined as independent errors."""
+        itself, how much the track depends on when, between two logged samples, a
+        command changed (the replay with commands held from the sample before, against
+        it held from its own), and how far the measured inputs' own errors steer it
+        (:meth:`_input_error_draws`). Combined as independent errors."""
         spec, run = self.replay.spec, self.replay.run
+        values = [c.values(c.theta)]
         # A logged command took effect somewhere between its sample and the one before:
         # the tracks with it held from the one before and from its own sample bound it.
         early = replace(run, thruster_v=np.append(run.thruster_v[1:], run.thruster_v[-1]),
                         fin_deg=np.append(run.fin_deg[1:], run.fin_deg[-1]))
-        values = [c.values(c.theta)]
         h0, x0, y0 = Replay(spec, run, inputs="hold").run_members(values)
         h1, x1, y1 = Replay(spec, early, inputs="hold").run_members(values)
-        apart = self.times_noise(c, (h0[0], x0[0], y0[0]), (h1[0], x1[0], y1[0]))
-        return {k: (None if v is None else float(np.sqrt(1.0 + v * v)))
-                for k, v in apart.items()}
+        parts = [self.times_noise(c, (h0[0], x0[0], y0[0]), (h1[0], x1[0], y1[0]))]
+        draws = self._input_error_draws()
+        if draws:
+            rp = self.replay
+            ins = [(rp.volts, rp.fin_deg)] + [rp.tick_inputs(v, f) for v, f in draws]
+            h, x, y = rp.run_members(values * len(ins), inputs=ins)
+            parts += [self.times_noise(c, (h[0], x[0], y[0]), (h[k], x[k], y[k]))
+                      for k in range(1, len(ins))]
+        return {k: (None if parts[0][k] is None else
+                    float(np.sqrt(1.0 + sum(d[k] ** 2 for d in parts))))
+                for k in parts[0]}
+
+    def input_unknowns(self, c: Candidate) -> InputUnknowns:
+        """What the run leaves unknown of its inputs, as it moves the fit part's residual
+        (:meth:`residuals`' layout, as ``c.resid``) at ``c``'s fitted values: the
+        columns of the switch points fitted (:mod:`.timing`), and a residual shift per
+        step whose switch point is not fitted (anywhere in its interval: the shift
+        from one end to the other over sqrt(12), a uniform's standard deviation) and
+        per shift of the measured inputs by their errors (:meth:`_input_error_draws`).
+        One batch simulation, and one more for noisy inputs."""
+        rp = self.replay
+        vals = c.values(c.theta)
+        until = float(rp.t[self.mask][-1])
+        timed = [s for s in rp.steps if s in rp.switch]
+        untimed = [s for s in rp.steps if s not in rp.switch] + rp.untimed_steps
+        members, spans = [vals], []
+        for s in timed:
+            f = float(rp.switch[s])
+            hi, lo = min(f + SWITCH_H, 1.0), max(f - SWITCH_H, 0.0)
+            members += [vals | {s.target: hi}, vals | {s.target: lo}]
+            spans.append(hi - lo)
+        for s in untimed:
+            members += [vals | {s.target: 1.0}, vals | {s.target: 0.0}]
+        staircase = []
+        for i, p in enumerate(c.params):
+            if not p.smooth:  # a delay: GRID_TICKS ticks each way
+                h = GRID_TICKS / rp.spec.rate_hz
+                hi, lo = min(vals[p.target] + h, p.hi), max(vals[p.target] - h, p.lo)
+                if hi > lo:
+                    members += [vals | {p.target: hi}, vals | {p.target: lo}]
+                    staircase.append((i, (hi - lo) / (p.hi - p.lo)))
+        self.sims += 1
+        r = np.nan_to_num(self.residuals(*rp.run_members(members, until)))
+        pairs = [r[1 + 2 * k] - r[2 + 2 * k] for k in range(len(timed) + len(untimed))]
+        first = 1 + 2 * (len(timed) + len(untimed))
+        grid = {i: (r[first + 2 * k] - r[first + 2 * k + 1]) / span
+                for k, (i, span) in enumerate(staircase)}
+        columns = (np.stack([p / h for p, h in zip(pairs, spans, strict=False)], axis=1)
+                   if timed else np.zeros((r.shape[1], 0)))
+        shifts = [p / math.sqrt(12.0) for p in pairs[len(timed):]]
+        draws = self._input_error_draws()
+        if draws:
+            self.sims += 1
+            ins = [(rp.volts, rp.fin_deg)] + [rp.tick_inputs(v, f) for v, f in draws]
+            rn = np.nan_to_num(self.residuals(*rp.run_members([vals] * len(ins), until,
+                                                              inputs=ins)))
+            shifts += [rn[k] - rn[0] for k in range(1, len(ins))]
+        return InputUnknowns(columns, shifts, grid)
+
+
+    def _input_error_draws(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The measured inputs (V, deg per sample) moved by their errors
+        (:attr:`input_errors`), as independent shifts of one standard deviation each,
+        whose effects add in squares: a denoised input's levels one at a time (each by
+        its own error), or, for noise on every sample (or too many levels),
+        :data:`WHITE_DRAWS` random draws each scaled by 1/sqrt(WHITE_DRAWS). A
+        vehicle's track can depend on one level far more than on the others (at rest,
+        or where the fin is near 0), so a single random draw can miss it."""
+        run = self.replay.run
+        rng = np.random.default_rng(0)
+        out = []
+        for ch, err in self.input_errors.items():
+            if err.sd.size != run.t_s.size:
+                continue
+
+            def moved(delta, ch=ch):
+                x = {c: np.asarray(getattr(run, c), dtype=float) for c in INPUT_CHANNELS}
+                x[ch] = x[ch] + delta
+                return x["thruster_v"], x["fin_deg"]
+
+            if err.level is not None and int(err.level.max()) < MAX_LEVEL_DRAWS:
+                out += [moved(np.where(err.level == j, err.sd, 0.0))
+                        for j in range(int(err.level.max()) + 1)]
+            else:
+                out += [moved(err.draw(rng) / math.sqrt(WHITE_DRAWS))
+                        for _ in range(WHITE_DRAWS)]
+        return out
 
     def starts(self, cands: list[Candidate], stages=("coarse", "fine")) -> None:
         """Coarse search before Levenberg-Marquardt: a grid over a one-parameter

@@ -10,6 +10,7 @@ signals' noise, which scales every residual.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from auvrig.shared.model import Engine, ModelSpec
 from .compare import plant_of, replay_inputs, start_ground_velocity
 from .effects import WaterCurrent
 from .measured import MeasuredRun
-from .timing import Step, find_steps, stepped_inputs
+from .timing import UNTIMED, Step, find_steps, stepped_inputs
 
 # Measured inputs are interpolated linearly for the replay and for the gaps reported
 # (`auvrig sysid compare --inputs linear` reproduces them): a logger samples a
@@ -39,6 +40,7 @@ class Replay:
     def __init__(self, spec: ModelSpec, run: MeasuredRun, inputs: str = INPUTS):
         self.spec = spec
         self.run = run
+        self.inputs = inputs
         self.plant = plant_of(spec)
         writers = {sig: b for b in spec.blocks for sig in b.outputs.values()}
         thrusters = [b for b in spec.blocks if b.type == "thruster"]
@@ -69,7 +71,10 @@ class Replay:
         self._base = {"thruster_v": volts, "fin_deg": fin_deg}
         #: the run's stepped commands (:mod:`.timing`), whose switch points a fit may set
         self.steps = find_steps(run)
-        self._by_target = {s.target: s for s in self.steps}
+        #: the stepped commands not timed: their switch points stay unknown, and a
+        #: member may still set one (to see what it would change)
+        self.untimed_steps = find_steps(run, UNTIMED)
+        self._by_target = {s.target: s for s in self.steps + self.untimed_steps}
         self.set_switch_points({})
         out = run.outputs
         self.psi0 = float(out["heading_deg"][0])
@@ -116,16 +121,52 @@ class Replay:
         self._thrust_cache[key] = out
         return out
 
-    def run_members(self, members: list[dict[str, float]], until_s: float | None = None
+    def start_of(self, member: dict[str, float]) -> dict[str, float]:
+        """The plant's start (its parameter -> value: heading, position, velocity through
+        the water) that a member's initial conditions give, as :meth:`run_members`
+        starts it."""
+        fitted = WaterCurrent(member.get("vehicle.current_n", 0.0),
+                              member.get("vehicle.current_e", 0.0))
+        water = WaterCurrent.of_plant(self.plant.params) + fitted
+        bias = np.array([member.get("compass.bias_deg", self.compass_bias)])
+        return {f"{self.plant.name}.{k}": float(v[0])
+                for k, v in self._start([member], bias, water).items()}
+
+    def _start(self, members: list[dict[str, float]], bias: np.ndarray, water: WaterCurrent
+               ) -> dict[str, np.ndarray]:
+        psi0 = (np.array([self.psi0 + m.get("vehicle.psi0_deg", 0.0)
+                          for m in members]) - bias) % 360.0
+        # The plant starts at a velocity through the water: over ground less the current.
+        ug = np.array([self.ground_u0 + m.get("vehicle.ground_u0", 0.0) for m in members])
+        vg = np.array([self.ground_v0 + m.get("vehicle.ground_v0", 0.0) for m in members])
+        u0, v0 = water.through_water(ug, vg, np.radians(psi0))
+        return {"psi0_deg": psi0, "u0_mps": np.asarray(u0, dtype=float),
+                "v0_mps": np.asarray(v0, dtype=float),
+                "x0_m": np.array([self.x0 + m.get("vehicle.x0_m", 0.0) for m in members]),
+                "y0_m": np.array([self.y0 + m.get("vehicle.y0_m", 0.0) for m in members])}
+
+    def tick_inputs(self, volts: np.ndarray, fin_deg: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Other measured inputs (V, deg per sample of the run) as this replay feeds its
+        own to the plant: per tick, in its input mode, with its switch points."""
+        other = replace(self.run, thruster_v=volts, fin_deg=fin_deg)
+        v, f = replay_inputs(other, self.t_tick, self.inputs)
+        inputs = stepped_inputs(other, self.t_tick, {"thruster_v": v, "fin_deg": f},
+                                self.switch)
+        return inputs["thruster_v"], inputs["fin_deg"]
+
+    def run_members(self, members: list[dict[str, float]], until_s: float | None = None,
+                    inputs: list[tuple[np.ndarray, np.ndarray]] | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Simulate ``members`` together; with ``until_s`` only that much of the run
-        (samples after it are NaN)."""
+        (samples after it are NaN); with ``inputs``, each member driven by its own
+        (V, deg per tick, as :meth:`tick_inputs` gives them) instead of the run's."""
         b = len(members)
         n = self.n if until_s is None else min(self.n, int(math.ceil(
             until_s * self.spec.rate_hz)) + 2)
         offs = np.array([m.get("fin.offset", 0.0) for m in members])
-        if any(k in self._by_target for m in members for k in m):  # switch points fitted
-            own = [self._inputs_of(m) for m in members]
+        if inputs is not None or any(k in self._by_target for m in members for k in m):
+            own = inputs if inputs is not None else [self._inputs_of(m) for m in members]
             thrust = np.stack([self.thrust(m, volts) for m, (volts, _) in
                                zip(members, own, strict=True)], axis=1)
             fin = np.radians(np.stack([f for _, f in own], axis=1) + offs[None, :])
@@ -151,17 +192,10 @@ class Replay:
         water = WaterCurrent.of_plant(self.plant.params) + fitted  # over the model's own
         if np.any(fitted.north_mps != 0.0) or np.any(fitted.east_mps != 0.0):
             vp |= water.plant_params(veh)
-        psi0 = (np.array([self.psi0 + m.get("vehicle.psi0_deg", 0.0)
-                          for m in members]) - bias) % 360.0
-        vp[f"{veh}.psi0_deg"] = psi0
-        # The plant starts at a velocity through the water: over ground less the current.
-        ug = np.array([self.ground_u0 + m.get("vehicle.ground_u0", 0.0) for m in members])
-        vg = np.array([self.ground_v0 + m.get("vehicle.ground_v0", 0.0) for m in members])
-        u0, v0 = water.through_water(ug, vg, np.radians(psi0))
-        if np.any(u0 != 0.0) or np.any(v0 != 0.0):
-            vp[f"{veh}.u0_mps"], vp[f"{veh}.v0_mps"] = u0, v0
-        vp[f"{veh}.x0_m"] = np.array([self.x0 + m.get("vehicle.x0_m", 0.0) for m in members])
-        vp[f"{veh}.y0_m"] = np.array([self.y0 + m.get("vehicle.y0_m", 0.0) for m in members])
+        start = self._start(members, bias, water)
+        if not (np.any(start["u0_mps"] != 0.0) or np.any(start["v0_mps"] != 0.0)):
+            del start["u0_mps"], start["v0_mps"]
+        vp |= {f"{veh}.{k}": v for k, v in start.items()}
         wanted = [self.plant.outputs[k] for k in ("psi_rad", "x_m", "y_m")]
         eng = Engine(self.spec, batch=b, batch_params=vp,
                      drive={self.thrust_sig: (self.t_tick, thrust),

@@ -31,6 +31,10 @@ from .measured import MeasuredRun
 #: (moving every thrust step earlier is a shorter delay), so timing thrust steps
 #: would blur exactly what the fit is after; the fin acts at once.
 CHANNELS = {"fin_deg": 0.2}
+#: the stepped commands not timed (see above), whose switch points stay unknown: their
+#: uncertainty widens the fitted parameters' intervals instead
+#: (:meth:`~.fitter.Fitter.input_unknowns`)
+UNTIMED = {"thruster_v": 0.02}
 #: at most this many steps are timed (the largest), to bound the work of a fit
 MAX_STEPS = 48
 #: a step is isolated if the command moves by at most this share of it in the
@@ -56,11 +60,12 @@ class Step:
                            step=0.02)
 
 
-def find_steps(run: MeasuredRun) -> list[Step]:
-    """The isolated steps of the run's commands, in time order (at most
-    :data:`MAX_STEPS`, the largest relative to their channel's)."""
+def find_steps(run: MeasuredRun, channels: dict[str, float] = CHANNELS) -> list[Step]:
+    """The isolated steps of the run's commands in ``channels`` (name -> the smallest
+    change that counts), in time order (at most :data:`MAX_STEPS`, the largest
+    relative to their channel's)."""
     found: list[tuple[float, Step]] = []
-    for channel, least in CHANNELS.items():
+    for channel, least in channels.items():
         x = np.asarray(getattr(run, channel), dtype=float)
         if x.size < 4:
             continue
