@@ -22,6 +22,7 @@ with none, a disturbance or a model error; coverage 85-99 %; median under 10 s f
 90 s run at 20 Hz on 2 cores.
 
     python benchmarks/identify_blind.py [--cases 40] [--seed 1] [--seconds 90] [--json FILE|-]
+        [--setting NAME=VALUE ...]   (a discover constant changed: its sensitivity)
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from __future__ import annotations
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +38,7 @@ from _report import emit, parser
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from auvrig.host.sysid.discover import discover  # noqa: E402
+from auvrig.host.sysid.discover import Settings, discover  # noqa: E402
 from auvrig.shared.model import load_model  # noqa: E402
 from own_sim import RANGES, effect_kwargs, random_effects, simulate  # noqa: E402
 
@@ -112,7 +114,17 @@ def judge(truth: dict, rep: dict, klass: str) -> tuple[str, list[bool]]:
 
 def main(argv=None) -> int:
     ap = parser(__doc__, cases=40, seed=1, seconds=90.0)
+    ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
+                    help="a discover Settings constant changed (sensitivity); repeatable")
     args = ap.parse_args(argv)
+    settings = Settings()
+    for item in args.setting:
+        name, _, value = item.partition("=")
+        if name not in Settings.__dataclass_fields__ or name == "effects":
+            ap.error(f"--setting: no constant {name!r} (known: "
+                     + ", ".join(k for k in Settings.__dataclass_fields__ if k != "effects")
+                     + ")")
+        settings = replace(settings, **{name: type(getattr(settings, name) or 0.0)(value)})
     spec = load_model("paper")
     rng = np.random.default_rng(args.seed)
     rows = []
@@ -121,7 +133,7 @@ def main(argv=None) -> int:
         truth, kw = draw(rng, klass)
         run = simulate(int(rng.integers(1 << 30)), args.seconds, **kw)
         t0 = time.perf_counter()
-        rep = discover(spec, run).report
+        rep = discover(spec, run, settings).report
         wall = time.perf_counter() - t0
         outcome, covered = judge(truth, rep, klass)
         rows.append({"class": klass, "outcome": outcome, "covered": covered, "wall_s": wall,

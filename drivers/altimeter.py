@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import math
 
-from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
+from auvrig.shared.params import P
 
 from .base import Driver, DriverError, PortReader, Reading
 

@@ -14,7 +14,7 @@ import contextlib
 import threading
 import time
 
-from auvrig.shared.blocks.base import P
+from auvrig.shared.params import P
 
 from .base import Driver, DriverError, Reading
 from .calibration import CompassCalibration

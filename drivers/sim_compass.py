@@ -9,7 +9,7 @@ bytes cross a real serial line discipline.
 
 from __future__ import annotations
 
-from auvrig.shared.blocks.base import P
+from auvrig.shared.params import P
 
 from .compass import LINE_CONFIG, SerialCompass
 from .sim_compass_device import SimulatedCompassDevice

@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
+from auvrig.shared.params import P
 from auvrig.shared.tomlio import TomlChecker
 
 from .base import Driver, Reading

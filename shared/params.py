@@ -140,6 +140,18 @@ class ParamSpec:
         }
 
 
+def P(name: str, default: Any, units: str = "", doc: str = "", **kw) -> ParamSpec:
+    """Shorthand for a ParamSpec whose type follows its default."""
+    if "type" not in kw:
+        kw["type"] = (
+            "bool" if isinstance(default, bool)
+            else "int" if isinstance(default, int)
+            else "str" if isinstance(default, str)
+            else "float"
+        )
+    return ParamSpec(name=name, default=default, units=units, doc=doc, **kw)
+
+
 def _digits(value: int) -> str:
     """A huge integer named by its size, not printed whole."""
     return f"a {len(str(abs(value)))}-digit number"

@@ -36,9 +36,9 @@ from typing import Any
 from auvrig.drivers.base import Driver, DriverError
 from auvrig.drivers.registry import driver_type
 from auvrig.drivers.vehicle import VirtualVehicle
-from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import Engine, ModelSpec
+from auvrig.shared.params import P
 from auvrig.shared.tomlio import TomlChecker
 
 #: a [[channel]] table: every key, its type, default and bounds

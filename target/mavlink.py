@@ -1,9 +1,11 @@
 """The target's MAVLink endpoint: ground-station tools see, tune and download logs.
 
-Served by one thread beside the Zenoh services, never by the control loop: it
-reads the daemon's latest telemetry sample, its parameter store (through the
-same validated, tick-boundary :meth:`Daemon.set_params` as Zenoh) and its run
-logs. MAVLink 2 (v1 frames are understood), dialect ``common``.
+Served by one thread beside the Zenoh services, never by the control loop: a
+transport of the target service (:class:`.service.Target`), as Zenoh is. It reads
+the service's latest telemetry sample, its parameters (set through the same
+validated, tick-boundary :meth:`Target.set_params` as Zenoh's), its run logs,
+and arms and disarms with :meth:`Target.start` and :meth:`Target.stop`.
+MAVLink 2 (v1 frames are understood), dialect ``common``.
 
 Configured by the target config's ``[mavlink]`` table or ``--mavlink URL``::
 
@@ -185,13 +187,14 @@ def check_security(cfg: MavlinkConfig, zenoh_cfg) -> None:
 
 
 class MavlinkEndpoint:
-    """MAVLink beside Zenoh, for one daemon (see the module doc)."""
+    """MAVLink beside Zenoh, for one target service (see the module doc)."""
 
-    def __init__(self, daemon, settings: dict[str, Any]):
+    def __init__(self, target, settings: dict[str, Any]):
         from pymavlink.dialects.v20 import common as mavlink2
 
         self.cfg = MavlinkConfig.from_dict(settings)
-        self.daemon = daemon
+        #: the target service (:class:`.service.Target`): every request is a call of it
+        self.target = target
         self.m = mavlink2
         self.link = UdpLink(self.cfg.url)
         self.mav = mavlink2.MAVLink(self.link, srcSystem=self.cfg.system_id,
@@ -210,7 +213,7 @@ class MavlinkEndpoint:
             # Unsigned, only what neither changes anything nor reads a log.
             unsigned_ok = {getattr(mavlink2, f"MAVLINK_MSG_ID_{n}") for n in UNSIGNED_OK}
             self.signing = SigningFilter(key, unsigned_ok,
-                                         state_path=Path(daemon.log_dir) / SIGNING_STATE)
+                                         state_path=Path(target.log_dir) / SIGNING_STATE)
             if self.signing.load_note:
                 print(f"auvrig mavlink: {self.signing.load_note}", flush=True)
         self.pwm = PwmMap(thruster_full_v=self.cfg.thruster_full_v,
@@ -222,7 +225,7 @@ class MavlinkEndpoint:
         self._thread = threading.Thread(target=self._main, name="mavlink", daemon=True)
         self.rates = dict(RATES_HZ)  # SET_MESSAGE_INTERVAL changes them
         # A stable id of this target (AUTOPILOT_VERSION.uid): from its name.
-        self.uid = int.from_bytes(hashlib.sha256(daemon.cfg.name.encode()).digest()[:8],
+        self.uid = int.from_bytes(hashlib.sha256(target.cfg.name.encode()).digest()[:8],
                                   "little")
         self.stats = {"rx": 0, "tx_log_bytes": 0, "bad_frames": 0, "foreign_datagrams": 0,
                       "refused_read_only": 0, "peer_changes": 0}
@@ -340,7 +343,7 @@ class MavlinkEndpoint:
         m, mav = self.m, self.mav
         status = None
         if self._due("heartbeat", now):
-            status = self.daemon.status()
+            status = self.target.status()
             running = status["state"] == "running"
             state = {"running": m.MAV_STATE_ACTIVE, "halted": m.MAV_STATE_CRITICAL,
                      "faulted": m.MAV_STATE_CRITICAL}.get(status["state"], m.MAV_STATE_STANDBY)
@@ -348,14 +351,14 @@ class MavlinkEndpoint:
                 m.MAV_MODE_FLAG_SAFETY_ARMED if running else 0)
             mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_GENERIC, base, 0, state)
         if self._due("sys_status", now):
-            status = status or self.daemon.status()
+            status = status or self.target.status()
             rate = status.get("rate_hz") or 0.0
             load = int(min(1000, status["tet_us"]["p99"] * rate / 1000.0)) if rate else 0
             present, healthy = self._sensors(status)
             # Voltage unknown (UINT16_MAX): no signal is mapped to a battery.
             mav.sys_status_send(present, present, healthy, load, 65535, -1, -1, 0, 0, 0, 0, 0,
                                 0)
-        tel = self.daemon.latest_telemetry
+        tel = self.target.latest_telemetry
         sig = tel["signals"] if tel else {}
         psi = _heading_rad(sig)
         if psi is not None and self._due("attitude", now):
@@ -445,14 +448,13 @@ class MavlinkEndpoint:
     def _param_table(self) -> tuple[list[dict], dict[str, str]]:
         """The parameters with a MAVLink form, in store order (index = position),
         each row with its ``choices``; and their ids."""
-        store = self.daemon.store
-        if store is None:
+        table, values = self.target.param_schema()
+        if table is None:
             return [ARMING_ROW], {ARMING_CHECK: ARMING_CHECK}
-        values = store.values_now()
         rows = []
-        for r in store.table.rows(values):
-            choices = store.table.choices(r["name"], values)
-            if wire_able(store.table.spec(r["name"]), choices):
+        for r in table.rows(values):
+            choices = table.choices(r["name"], values)
+            if wire_able(table.spec(r["name"]), choices):
                 rows.append({**r, "choices": choices})
         ids = param_ids([r["name"] for r in rows])
         if ARMING_CHECK not in ids.values():
@@ -465,7 +467,7 @@ class MavlinkEndpoint:
         if r.get("synthetic"):
             value = r["value"]
         else:
-            spec = self.daemon.store.table.spec(r["name"])
+            spec = self.target.param_spec(r["name"])
             value = to_wire(spec, r["value"], r["choices"])
         self.mav.param_value_send(ids[r["name"]].encode(), value,
                                   self.m.MAV_PARAM_TYPE_REAL32, len(rows), i)
@@ -502,10 +504,10 @@ class MavlinkEndpoint:
                               "run", 4)
             self._send_param(rows, ids, i)
             return
-        spec = self.daemon.store.table.spec(name)
+        spec = self.target.param_spec(name)
         try:
             value = from_wire(spec, float(msg.param_value), rows[i]["choices"])
-            self.daemon.set_params({name: value}, "mavlink")
+            self.target.set_params({name: value}, "mavlink")
         except (ValueError, AuvrigError) as exc:
             self._status_text(f"{ids[name]} refused: {exc}", 4)
         rows, ids = self._param_table()  # the value in force now, changed or not
@@ -513,7 +515,7 @@ class MavlinkEndpoint:
 
     # logs
     def _log_list(self, msg) -> None:
-        runs = self.daemon.closed_runs()
+        runs = self.target.closed_runs()
         if not runs:
             self.mav.log_entry_send(0, 0, 0, 0, 0)
             return
@@ -527,14 +529,14 @@ class MavlinkEndpoint:
         """Queue a range (clients ask for several missing ranges at once); a request
         for another log replaces what is queued, and past :data:`MAX_LOG_RANGES` queued
         the oldest is dropped for the newest."""
-        runs = self.daemon.closed_runs()
+        runs = self.target.closed_runs()
         if not 1 <= msg.id <= len(runs):
             self.mav.log_data_send(msg.id, msg.ofs, 0, [0] * LOG_CHUNK)
             return
         d = self._download
         if d is None or d["id"] != msg.id:
             self._end_download()
-            path = self.daemon.log_path(runs[msg.id - 1]["run"])
+            path = self.target.log_path(runs[msg.id - 1]["run"])
             d = self._download = {"id": msg.id, "fh": open(path, "rb"),  # noqa: SIM115
                                   "size": path.stat().st_size,
                                   "ranges": deque(maxlen=MAX_LOG_RANGES)}
@@ -583,7 +585,7 @@ class MavlinkEndpoint:
 
     def _log_erase(self, msg) -> None:
         self._end_download()
-        n = self.daemon.erase_logs()
+        n = self.target.erase()
         self._status_text(f"erased {n} logs", 6)
 
     # the rest
@@ -601,7 +603,7 @@ class MavlinkEndpoint:
         """SYS_STATUS sensor bits: what the model has (a compass, a range sensor), and the
         health bits (0 for a present sensor that is stale behind its driver)."""
         m = self.m
-        spec = self.daemon.spec
+        spec = self.target.spec
         signals = set(spec.signal_units) if spec is not None else set()
         stale = set(status.get("stale", []))
         present, failing = 0, 0
@@ -636,9 +638,9 @@ class MavlinkEndpoint:
         if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:  # arm: start the loaded model; disarm: stop
             try:
                 if msg.param1 >= 0.5:  # armed until disarmed, as a vehicle is
-                    self.daemon.q_start({"duration_s": 0})
+                    self.target.start(duration_s=0)
                 else:
-                    self.daemon.q_stop({})
+                    self.target.stop()
             except AuvrigError as exc:
                 self._status_text(f"{'arm' if msg.param1 >= 0.5 else 'disarm'} refused: {exc}",
                                   4)

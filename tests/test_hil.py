@@ -11,9 +11,9 @@ import pytest
 
 from auvrig.drivers.base import Driver, Reading
 from auvrig.host.pool import pool_metrics
-from auvrig.shared.blocks.base import P
 from auvrig.shared.errors import ParamError
 from auvrig.shared.model import Engine, load_model, parse_model
+from auvrig.shared.params import P
 from auvrig.shared.runlog import read_run
 from auvrig.target.clock import MonotonicClock
 from auvrig.target.io import DriverIO

@@ -108,10 +108,11 @@ def test_a_stop_that_times_out_leaves_no_loop_beside_the_next_run(tmp_path, monk
 
     from auvrig.drivers import registry
     from auvrig.drivers.base import Driver, Reading
-    from auvrig.shared.blocks.base import P
     from auvrig.shared.errors import AuvrigError
     from auvrig.shared.model import load_model
-    from auvrig.target.daemon import Daemon, DaemonConfig
+    from auvrig.shared.params import P
+    from auvrig.target.config import DaemonConfig
+    from auvrig.target.service import Target
 
     release = threading.Event()
     hang = threading.Event()
@@ -134,33 +135,33 @@ def test_a_stop_that_times_out_leaves_no_loop_beside_the_next_run(tmp_path, monk
                for d in cfg["driver"]]
     dc = DaemonConfig(log_dir=str(tmp_path / "logs"), realtime_priority=0)
     dc.drivers, dc.channels = drivers, cfg["channel"]
-    daemon = Daemon(dc)
-    monkeypatch.setattr(Daemon, "STOP_WAIT_S", 0.5)
-    with daemon._lock:
-        daemon._load(load_model("paper-pool"))
-    first = daemon._start()
+    target = Target(dc)  # the service alone: no transport needed to start and stop
+    monkeypatch.setattr(Target, "STOP_WAIT_S", 0.5)
+    target.load_spec(load_model("paper-pool"))
+    first_id = target.start()["run"]
+    first = target.run
     try:
         time.sleep(0.3)
         hang.set()
         time.sleep(0.1)
         t0 = time.monotonic()
         with pytest.raises(AuvrigError, match="still stopping"):
-            daemon.q_stop({})
+            target.stop()
         assert time.monotonic() - t0 < 1.5
-        assert daemon.status()["state"] == "stopping"
+        assert target.status()["state"] == "stopping"
         with pytest.raises(AuvrigError, match="still stopping"):
-            daemon._start()
-        assert daemon.status()["loop_threads"] == 1  # the old one, alone
+            target.start()
+        assert target.status()["loop_threads"] == 1  # the old one, alone
         release.set()
         assert first.ended.wait(10.0)
-        assert daemon.status()["state"] == "loaded"
+        assert target.status()["state"] == "loaded"
         hang.clear()
-        second = daemon._start()
-        assert second.run_id != first.run_id and daemon.status()["loop_threads"] == 1
-        second.stop()
+        second_id = target.start()["run"]
+        assert second_id != first_id and target.status()["loop_threads"] == 1
+        target.stop()
     finally:
         release.set()
-        daemon.close()
+        target.close()
 
 
 def test_inputs_that_were_internal_errors_are_one_line_each(daemon, tmp_path):

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from auvrig.shared import blocks as blocks_pkg
-from auvrig.shared.blocks.base import Block, P, Port
+from auvrig.shared.blocks.base import Block, Port
 from auvrig.shared.errors import ModelError
 from auvrig.shared.model import Engine, load_model, parse_model
+from auvrig.shared.params import P
 from auvrig.shared.runlog import RunLogWriter, read_run
 from auvrig.target.clock import LogicalClock
 from auvrig.target.loop import Loop

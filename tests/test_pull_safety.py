@@ -255,7 +255,7 @@ def test_log_request_data_queues_a_bounded_number_of_ranges_newest_kept(tmp_path
     log.write_bytes(os.urandom(200_000))
     sent = []
     ep = object.__new__(mavlink.MavlinkEndpoint)  # the request handler alone, no socket
-    ep.daemon = SimpleNamespace(closed_runs=lambda: [{"run": "r"}],
+    ep.target = SimpleNamespace(closed_runs=lambda: [{"run": "r"}],
                                 log_path=lambda run_id: tmp_path / f"{run_id}.mcap")
     ep.mav = SimpleNamespace(log_data_send=lambda *a: sent.append(a))
     ep._download = None

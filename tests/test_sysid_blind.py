@@ -210,3 +210,27 @@ def test_the_stated_intervals_hold_the_truth_at_about_their_level(each_effect):
     misses = [s for s, ok in zip(stated, held, strict=True) if not ok]
     assert len(misses) <= 2, misses
     assert float(np.median(halves)) <= 0.05, sorted(halves)
+
+
+# --- one table describes an effect (issue 24 point 11) -------------------------------------
+def test_a_new_effect_is_one_entry_of_the_library(monkeypatch):
+    # An effect the library does not hold, written as one table entry and nothing else:
+    # quadratic surge damping off by a factor (a model error of the run's vehicle). The
+    # replay varies it, excitation knows what it needs, discover names and fits it.
+    from auvrig.host.sysid import effects
+    from auvrig.host.sysid.discover import Settings
+    from own_sim import XUU
+
+    entry = effects.Effect("surge_drag", "quadratic surge damping other than the model's",
+                           (effects.EffectParam("X_uu", "vehicle.X_uu", 0.1, 3.0, 0.75,
+                                                "N s^2/m^2", neutral=0.75, least=0.02),),
+                           needs=("thrust_on", "speeds"))
+    monkeypatch.setitem(effects.EFFECTS, "surge_drag", entry)
+    rng = np.random.default_rng([2026, 700])
+    scale = float(rng.choice([0.6, 1.5]))
+    run = simulate(int(rng.integers(1 << 30)), 90.0, rate_hz=20.0, plant_scale={"XUU": scale})
+    rep = discover(load_model("paper"), run,
+                   Settings(effects=("surge_drag", "thrust_lag", "current"))).report
+    assert [e["name"] for e in rep["effects"]] == ["surge_drag"], rep["summary"]
+    got = rep["effects"][0]["params"]["X_uu"]
+    assert abs(got - scale * XUU) <= 0.05 * scale * XUU, (got, scale * XUU)

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from auvrig.shared.errors import AuvrigError
-from auvrig.target.daemon import DaemonConfig
+from auvrig.target.config import DaemonConfig
 from conftest import run_cli
 
 BAD = [

@@ -65,20 +65,37 @@ __all__ = ["EFFECTS", "Discovery", "Settings", "discover"]
 
 @dataclass
 class Settings:
-    fit_share: float = 0.7         # the first 70 % fits, the rest is held out
-    bic_margin: float = 10.0       # a new effect must lower BIC by at least this
-    min_holdout_share: float = 0.3  # ... and explain this share of held-out excess error
-    second_effect_share: float = 0.1  # look for a second effect if this much of the gap
-                                      # score remains, or the residual is above the noise
+    """The constants that decide a search, each with its reason. How much each matters
+    is measured by ``benchmarks/identify_blind.py --setting NAME=VALUE`` (the share named
+    right, wrong and missed, side by side with the defaults)."""
+
+    # The first 70 % fits, the rest is held out: 27 s of a 90 s run is enough to see a
+    # wrong effect fail (a few steps of each input), and 70 % still fits every effect.
+    fit_share: float = 0.7
+    # A new effect must lower BIC by at least this: 10 is "very strong" evidence on
+    # Kass and Raftery's scale (a likelihood ratio of about 150), and the residuals are
+    # coloured, so weaker margins admit effects that fit the colour.
+    bic_margin: float = 10.0
+    # ... and explain this share of the held-out excess error: an effect that is there
+    # explains a like share of both parts; 0.3 leaves room for a held-out part that
+    # excites it less.
+    min_holdout_share: float = 0.3
+    # Look for a second effect if this much of the gap score remains, or the residual is
+    # above the noise: a tenth of the gap is more than the floor of a typical run.
+    second_effect_share: float = 0.1
     # ... and, simulated at the model's own rate by `compare`, shrink the whole
-    # run's gap score by at least this share (the final word on every acceptance).
+    # run's gap score by at least this share (the final word on every acceptance):
+    # an effect must change the whole run's replay, not only trim the fitted part.
     min_gap_shrink: float = 0.2
     # A second effect must explain most of what the first left (a lag on top of a
     # delay can always trim a little more off the replay's own error).
     second_min_gap_shrink: float = 0.6
     # When the second effect lowers the fit's cost this many times over, the first
-    # is chosen again with the second in place (it may only have stood in for it).
+    # is chosen again with the second in place (it may only have stood in for it):
+    # a tenfold drop is a different model, not a refinement of the same one.
     rechoose_ratio: float = 10.0
+    # Levenberg-Marquardt steps per fit: the effects' costs are smooth near their
+    # minimum, which 12 steps reach from the coarse search's best point.
     iterations: int = 12
     # The replay's tick rate while fitting (None: the model's). Lower is faster,
     # but a vehicle whose heading is very sensitive to the fin near zero (pure
@@ -86,12 +103,16 @@ class Settings:
     # at the model's rate, does not confirm.
     sim_rate_hz: float | None = None
     effects: tuple[str, ...] = tuple(EFFECTS)
-    # The residual is "at the noise" within this many times the sensor noise.
+    # The residual is "at the noise" within this many times its floor: the floor is
+    # estimated (one shift of the inputs' timing, their errors one draw or level at a
+    # time), and a factor of 3 on an RMS is what separates the missing effects of the
+    # tests from a right model.
     noise_floor: float = 3.0
     # With a residual above the noise left, effects are named only if they explain at
-    # least this share of the gap ("partial"); otherwise the verdict is "unexplained".
+    # least this share of the gap ("partial"); otherwise the verdict is "unexplained":
+    # a stand-in effect can explain a fair share of a disturbance's drift, so only most
+    # of the gap is taken as evidence that the named effects are there.
     partial_share: float = 0.8
-
 
 
 #: candidates within this factor of the best cost are timed each with its own switch points
@@ -135,107 +156,302 @@ def summary_words(verdict: str, shrink: float, residual: dict[str, Any],
     return text
 
 
-def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None,
-             progress=None) -> dict[str, Any]:
-    """Run the procedure of the module doc: a :class:`Discovery` (the JSON-ready
-    report, the model with the effects added, the comparisons before and after)."""
-    st = settings or Settings()
-    unknown = [e for e in st.effects if e not in EFFECTS]
-    if unknown:
-        raise AuvrigError(f"unknown effect '{unknown[0]}' (known: {', '.join(EFFECTS)})")
-    t0 = time.perf_counter()
-    rate = spec.rate_hz if st.sim_rate_hz is None else float(st.sim_rate_hz)
-    if not 1.0 <= rate <= spec.rate_hz:
-        raise AuvrigError(f"sim_rate_hz must be 1..{spec.rate_hz:g} (the model's rate)")
-    sigma = noise_levels(run)  # robust: the glitches do not move it
-    run, set_aside = set_aside_outliers(run, sigma[0])
-    run, inputs_seen, input_errors = denoise_inputs(run)
-    # Only what the run can decide is searched for; the rest is said, with why.
-    excited = excitation(run)
-    undecided = excited.undecidable(st.effects)
-    st = replace(st, effects=tuple(e for e in st.effects if e not in undecided))
-    replay = Replay(replace(spec, rate_hz=rate) if rate != spec.rate_hz else spec, run)
-    t = replay.t
-    fit_mask = t <= st.fit_share * t[-1]
-    hold = ~fit_mask
-    if hold.sum() < 10 or fit_mask.sum() < 20:
-        raise AuvrigError(f"{run.source}: too few samples to fit and hold out part of the run")
-    fitter = Fitter(replay, run, sigma, fit_mask, input_errors)
-    # Initial conditions the run does not give exactly: the heading always, the
-    # position where positions were measured (else nothing determines it).
-    # The start's velocity over ground too, where it matters: a run that starts moving,
-    # and every candidate with a current (held still over ground is moving through the
-    # water); else it is at rest (fitting it freely lets a yaw-unstable vehicle's fit
-    # wander off on centimetres a second).
-    moving = replay.ground_u0 != 0.0 or replay.ground_v0 != 0.0
-    nuisance = (NUISANCE if moving else RIGID_NUISANCE) if run.has_position else NUISANCE[:1]
-    n_res = int(fit_mask.sum()) + 2 * int((fit_mask & run.position_valid).sum())
+class Search:
+    """One identification, the procedure of the module doc: the run as cleaned (glitches
+    set aside, noisy inputs as their levels), its replay and fitters, and the steps
+    as methods: a round (:meth:`fit_round`, :meth:`score`), its gates (:meth:`gates`,
+    :meth:`choose`, :meth:`stands`), the step timing (:meth:`timed_round`,
+    :meth:`place_steps`), the floor (:meth:`against_floor`), the rounds
+    (:meth:`search`) and the verdict (:meth:`verdict`). :func:`discover` makes one and
+    asks it for its :meth:`discovery`."""
 
-    def ratio_of(c: Candidate) -> float:
+    def __init__(self, spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None,
+                 progress=None):
+        self.t0 = time.perf_counter()
+        self.spec, self.progress = spec, progress
+        st = settings or Settings()
+        unknown = [e for e in st.effects if e not in EFFECTS]
+        if unknown:
+            raise AuvrigError(f"unknown effect '{unknown[0]}' (known: {', '.join(EFFECTS)})")
+        self.rate = spec.rate_hz if st.sim_rate_hz is None else float(st.sim_rate_hz)
+        if not 1.0 <= self.rate <= spec.rate_hz:
+            raise AuvrigError(f"sim_rate_hz must be 1..{spec.rate_hz:g} (the model's rate)")
+        self.sigma = sigma = noise_levels(run)  # robust: the glitches do not move it
+        run, self.set_aside = set_aside_outliers(run, sigma[0])
+        self.run, self.inputs_seen, input_errors = denoise_inputs(run)
+        # Only what the run can decide is searched for; the rest is said, with why.
+        self.excited = excitation(self.run)
+        self.undecided = self.excited.undecidable(st.effects)
+        self.st = replace(st, effects=tuple(e for e in st.effects if e not in self.undecided))
+        self.replay = Replay(replace(spec, rate_hz=self.rate) if self.rate != spec.rate_hz
+                             else spec, self.run)
+        self.t = self.replay.t
+        self.fit_mask = self.t <= self.st.fit_share * self.t[-1]
+        self.hold = ~self.fit_mask
+        if self.hold.sum() < 10 or self.fit_mask.sum() < 20:
+            raise AuvrigError(f"{self.run.source}: too few samples to fit and hold out part "
+                              "of the run")
+        self.fitter = Fitter(self.replay, self.run, sigma, self.fit_mask, input_errors)
+        # Initial conditions the run does not give exactly: the heading always, the
+        # position where positions were measured (else nothing determines it).
+        # The start's velocity over ground too, where it matters: a run that starts moving,
+        # and every candidate with a current (held still over ground is moving through the
+        # water); else it is at rest (fitting it freely lets a yaw-unstable vehicle's fit
+        # wander off on centimetres a second).
+        moving = self.replay.ground_u0 != 0.0 or self.replay.ground_v0 != 0.0
+        self.nuisance = ((NUISANCE if moving else RIGID_NUISANCE) if self.run.has_position
+                         else NUISANCE[:1])
+        self.n_res = (int(self.fit_mask.sum())
+                      + 2 * int((self.fit_mask & self.run.position_valid).sum()))
+        self.whole = Fitter(self.replay, self.run, sigma, np.ones_like(self.fit_mask), input_errors)
+        # fit-part cost and held-out mean square of each model timed with its own steps
+        self.own_timing: dict[tuple[str, ...], tuple[float, float]] = {}
+        self.n_whole = int(self.t.size) + 2 * int(self.run.position_valid.sum())
+        self.timing: dict[str, Any] | None = None
+        self.base = candidate((), self.nuisance)
+        self.before = compare(self.spec, self.run, inputs=INPUTS)
+        self.candidates_out: list[dict[str, Any]] = []
+
+    def discovery(self) -> Discovery:
+        """The rounds, then the verdict: the :class:`Discovery`."""
+        return self.verdict(*self.search())
+
+    def search(self) -> tuple[list[tuple[Candidate, list[str]]], Candidate | None]:
+        """The rounds: a first effect, a second with it (or with a close runner-up, or,
+        with none accepted alone, every pair on trial), more while the model leaves
+        more than the floor; then, with three or more, the weakest pruned. The effects
+        accepted, in order (each candidate with its aliases), and the pruned model (or
+        None)."""
+        # The effects accepted, in order: (fitted candidate, its aliases).
+        steps: list[tuple[Candidate, list[str]]] = []
+        if not self.st.effects:  # nothing to search: the model as it is, its start fitted
+            self.fitter.fit([self.base], self.st.iterations)
+            ranked1, first = [], None
+        else:
+            ranked1, first = self.timed_round([self.base], self.base, 0, self.before["score"])
+        self.record(ranked1, 0)
+        # No effect alone passes, but the gap is above the noise: two effects may each
+        # explain too little alone. The best one is taken on trial; a pair found with it
+        # chooses its partner again, and whatever results must stand against the model
+        # as it was, every effect's parameters determined.
+        on_trial = first is None and bool(ranked1) and ranked1[0].cost < self.base.cost \
+            and self.above_floor(self.base)
+        if on_trial:
+            first = ranked1[0]
+            first.result["gap_score"] = self.gap_of(first)
+        if first is not None:
+            steps = [(first, self.aliases_of(first, ranked1))]
+            # A second effect only if a large part of the gap remains, or what remains is
+            # above the noise (a gap shrunk by 90 % can still be 40x the noise).
+            if on_trial or first.result["gap_score"] > (self.st.second_effect_share
+                                                        * self.before["score"]) \
+                    or self.above_floor(first):
+                # Pairs with the first effect, and with a close runner-up: an effect that
+                # only stood in for the right one would otherwise hide its pairs.
+                # With none accepted alone, every pair.
+                bases = [first] + [c for c in ranked1 if c is not first and (
+                    on_trial or (c in ranked1[:3] and c.cost <= TIMING_CONTENDERS * first.cost))]
+                ranked2, second = self.timed_round(bases, first, 1, first.result["gap_score"])
+                self.record(ranked2, 1)
+                ahead = [] if second is not None or on_trial else self.look_ahead(first, ranked2)
+                if second is not None:
+                    steps.append((second, self.aliases_of(second, ranked2)))
+                    if on_trial or not set(first.effects) <= set(second.effects) \
+                            or second.cost * self.st.rechoose_ratio < first.cost:
+                        steps = self.rechoose(second, ranked2, steps)
+                elif ahead:
+                    steps += ahead
+                elif not on_trial:
+                    lower = min(ranked2, key=lambda c: c.cost)
+                    if lower.cost * self.st.rechoose_ratio < first.cost:
+                        steps = [(self.refit_from(first, lower), steps[0][1])]
+            if on_trial and not self.stands(steps[-1][0]):
+                steps = []
+            # More effects, a round each, while what the model so far leaves is above the
+            # noise floor and a new effect passes the same gates (a current, a dead band
+            # and a compass bias at once).
+            while (len(steps) >= 2 and len(steps[-1][0].effects) < MAX_EFFECTS
+                   and self.above_floor(steps[-1][0])):
+                last = steps[-1][0]
+                ranked_k, nxt = self.timed_round([last], last, len(last.effects),
+                                                 last.result["gap_score"])
+                self.record(ranked_k, len(last.effects))
+                if nxt is None:
+                    break
+                steps.append((nxt, self.aliases_of(nxt, ranked_k)))
+        # Each effect of three or more must still earn its place with the others in (a
+        # current can absorb a heading bias found before it): the weakest is left out while
+        # the model without it is not worse by the BIC margin.
+        pruned = self.prune(steps[-1][0]) if steps and len(steps[-1][0].effects) >= 3 else None
+        return steps, pruned
+
+    def verdict(self, steps: list[tuple[Candidate, list[str]]], pruned: Candidate | None
+                ) -> Discovery:
+        """What the data support, in words first: the model with the accepted effects,
+        the gaps before and after, what is left against the floor, the verdict and
+        the report."""
+        chosen_effects: list[dict[str, Any]] = []
+        for c, aliases in steps:
+            chosen_effects = merge_round(chosen_effects, c.result["_effects"], aliases)
+        current = steps[-1][0] if steps else self.base
+        if pruned is not None and pruned is not current:
+            aliases_by_name = {e["name"]: e["aliases"] for e in chosen_effects}
+            chosen_effects = [dict(e, aliases=aliases_by_name.get(e["name"], []))
+                              for e in pruned.result["_effects"]]
+            current = pruned
+        verdict = "effects" if steps else "none"
+        new_values = (model_values(self.spec, chosen_effects, self.replay.roles)
+                      if chosen_effects else {})
+        new_spec = self.spec.with_params(new_values) if new_values else self.spec
+        after = compare(new_spec, self.run, inputs=INPUTS) if new_values else self.before
+        # The gaps before and after as each model replays the run at its best: the run's
+        # steps as the search timed them (the data's, not a model's) and each model's own
+        # fitted start, so that what the named effects explain is not lost in the spread
+        # of steps over their intervals or in a start read from one noisy sample.
+        plain = (self.before, after)  # as `sysid compare --inputs linear` gives them
+        timed_in = ((self.replay.volts, self.replay.fin_deg) if self.rate == self.spec.rate_hz
+                    else None)
+        as_was = candidate((), self.nuisance)
+        self.fitter.fit([as_was], self.st.iterations)
+        self.before = compare(self.spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
+                              start=self.replay.start_of(as_was.values(as_was.theta)))
+        if new_values:
+            after = compare(new_spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
+                            start=self.replay.start_of(current.values(current.theta)))
+        else:
+            after = self.before
+        above, residual = self.remaining(current, after)
+        shrink = 1.0 - after["score"] / self.before["score"] if self.before["score"] else 0.0
+        tentative: list[dict[str, Any]] = []
+        if verdict == "effects" and above:
+            if shrink >= self.st.partial_share:
+                # named, but the model still lacks what the library has not
+                verdict = "partial"
+            else:
+                # So much is left that the effect may only stand in for what is missing (a
+                # disturbance's drift looks like a fin offset): no name, only what it would
+                # be, and the model stays as it was.
+                verdict, tentative = "unexplained", chosen_effects
+                new_values, new_spec, after = {}, self.spec, self.before
+                above, residual = self.remaining(self.base, self.before)
+        elif verdict == "none" and above:
+            verdict = "unexplained"
+        # the run decides no effect of the library: nothing is claimed
+        if not self.st.effects:
+            verdict, tentative = "insufficient", []
+        report = {"model": self.spec.name, "measured": self.run.source,
+                  "samples": int(self.t.size),
+                  "duration_s": float(self.t[-1]), "inputs": INPUTS, "verdict": verdict,
+                  "summary": summary_words(verdict, shrink, residual, tentative,
+                                           chosen_effects),
+                  "tentative": tentative,
+                  "set_aside": self.set_aside,
+                  "input_noise": self.inputs_seen,
+                  "undecided": [{"name": e, "needs": why}
+                                for e, why in self.undecided.items()],
+                  "residual": residual,
+                  "effects": chosen_effects if verdict in ("effects", "partial") else [],
+                  "gap_before": self.gap(self.before), "gap_after": self.gap(after),
+                  # both replayed with the run's steps as the search timed them (if it
+                  # did) and each model's fitted start
+                  "gap_steps_timed": bool(self.replay.switch and timed_in is not None),
+                  # and as `sysid compare --inputs linear` scores the models
+                  "gap_plain": {"before": self.gap(plain[0]), "after": self.gap(plain[1])},
+                  "gap_shrink": (1.0 - after["score"] / self.before["score"]
+                                 if self.before["score"] else 0.0),
+                  "candidates": self.candidates_out,
+                  "noise": {"heading_deg": self.sigma[0], "position_m": self.sigma[1]},
+                  "model_values": new_values, "simulations": self.fitter.sims,
+                  "input_steps": self.timing,
+                  "wall_s": time.perf_counter() - self.t0}
+        # Not the model's vehicle: said first, and the answer still given.
+        report["vehicle"] = {"differences": vehicle_differences(self.run.metadata),
+                             "known": bool(self.run.metadata)}
+        if verdict == "insufficient":
+            report["summary"] = (f"insufficient: {VERDICTS['insufficient']}: "
+                                 + "; ".join(self.excited.missing()))
+        elif self.undecided:
+            report["summary"] += "; this run cannot decide: " + ", ".join(
+                f"{e} ({why})" for e, why in self.undecided.items())
+        if self.set_aside["heading"]:
+            report["summary"] += (f"; {self.set_aside['heading']} heading samples set aside "
+                                  f"({self.set_aside['why']})")
+        for ch, seen in self.inputs_seen.items():
+            if seen["denoised"]:
+                report["summary"] += (f"; the measured {ch} carries noise of "
+                                      f"{seen['noise_sd']:.2g} and was replayed as its "
+                                      f"{seen['levels']} levels")
+        if report["vehicle"]["differences"]:
+            report["summary"] = ("not the vehicle the model describes: "
+                                 + "; ".join(report["vehicle"]["differences"])
+                                 + ". " + report["summary"])
+        return Discovery(report, new_spec, self.before, after)
+
+    def ratio_of(self, c: Candidate) -> float:
         r = c.resid if c.resid is not None else np.zeros(2)
         rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if r.size > 3 and r.std() > 0 else 0.0
         return max(1e-3, (1 - rho) / (1 + rho)) if rho > 0 else 1.0
 
-    def acceptable(c: Candidate) -> bool:
+    def acceptable(self, c: Candidate) -> bool:
         """BIC margin, held-out share, physical size and parameters the data determine
         (none on a bound, an interval clear of "absent"): the gates before compare."""
-        return (c.result["delta_bic"] < -st.bic_margin
-                and c.result["delta_bic_eff"] < -st.bic_margin and c.result["significant"]
-                and c.result["holdout_share"] >= st.min_holdout_share
+        return (c.result["delta_bic"] < -self.st.bic_margin
+                and c.result["delta_bic_eff"] < -self.st.bic_margin and c.result["significant"]
+                and c.result["holdout_share"] >= self.st.min_holdout_share
                 and c.result["determined"])
 
-    def gates(c: Candidate, round_: int, current_score: float) -> bool:
+    def gates(self, c: Candidate, round_: int, current_score: float) -> bool:
         """BIC margin, held-out share, physical size; then compare's gap."""
         share = c.result["holdout_share"]
-        ok = acceptable(c)
+        ok = self.acceptable(c)
         if ok:  # the final gate: the whole run, at the model's rate, through compare
-            c.result["gap_score"] = gap_of(c)
-            need = st.min_gap_shrink if round_ == 0 else st.second_min_gap_shrink
+            c.result["gap_score"] = self.gap_of(c)
+            need = self.st.min_gap_shrink if round_ == 0 else self.st.second_min_gap_shrink
             ok = c.result["gap_score"] <= (1.0 - need) * current_score
-        if progress:
-            progress(f"round {round_ + 1}: {c.name} dBIC {c.result['delta_bic']:.1f} "
-                     f"held-out share {share:.2f}"
-                     + (f" gap {c.result['gap_score']:.3f} (was {current_score:.3f})"
-                        if "gap_score" in c.result else "")
-                     + f" -> {'accept' if ok else 'reject'}")
+        if self.progress:
+            self.progress(f"round {round_ + 1}: {c.name} dBIC {c.result['delta_bic']:.1f} "
+                          f"held-out share {share:.2f}"
+                          + (f" gap {c.result['gap_score']:.3f} (was {current_score:.3f})"
+                             if "gap_score" in c.result else "")
+                          + f" -> {'accept' if ok else 'reject'}")
         return ok
 
-    def against_floor(model: Candidate) -> tuple[dict, dict, bool]:
+    def against_floor(self, model: Candidate) -> tuple[dict, dict, bool]:
         """What ``model`` (fitted) leaves per channel and its floor, in noise units, and
         whether it is above the floor in any channel."""
-        left, floor = fitter.times_noise(model), fitter.replay_floor(model)
-        return left, floor, any(left[k] is not None and left[k] > st.noise_floor * floor[k]
+        left, floor = self.fitter.times_noise(model), self.fitter.replay_floor(model)
+        return left, floor, any(left[k] is not None and left[k] > self.st.noise_floor * floor[k]
                                 for k in left)
 
-    def above_floor(model: Candidate) -> bool:
-        return against_floor(model)[2]
+    def above_floor(self, model: Candidate) -> bool:
+        return self.against_floor(model)[2]
 
-    def seeded(effects: tuple[str, ...], source: Candidate) -> Candidate:
+    def seeded(self, effects: tuple[str, ...], source: Candidate) -> Candidate:
         """A candidate of ``effects`` starting from ``source``'s values where they share a
         parameter (the effects already fitted, the nuisance initial conditions)."""
-        c = candidate(effects, nuisance)
+        c = candidate(effects, self.nuisance)
         for i, p in enumerate(c.params):
             for j, q in enumerate(source.params):
                 if p == q:
                     c.theta[i] = source.theta[j]
         return c
 
-    def fit_round(bases: list[Candidate], control: Candidate) -> list[Candidate]:
+    def fit_round(self, bases: list[Candidate], control: Candidate) -> list[Candidate]:
         """Fit every candidate ``base.effects + (e,)`` of each of ``bases`` (seeded from
         it; the same set of effects once) beside ``control`` (the model so far, fitted
         on in the same batches, so a new effect is judged against the best the old
         model can do, not its last step) and score each against it; ranked by BIC."""
         cands, seen, delayed = [], set(), set()
         for b in bases:
-            for e in st.effects:
+            for e in self.st.effects:
                 if e not in b.effects and frozenset(b.effects + (e,)) not in seen:
                     seen.add(frozenset(b.effects + (e,)))
-                    cands.append(seeded(b.effects + (e,), b))
+                    cands.append(self.seeded(b.effects + (e,), b))
                     if any(not p.smooth for p in b.params):
                         delayed.add(id(cands[-1]))
-        fitter.starts(cands)
+        self.fitter.starts(cands)
         control.done, control.lam = False, 1e-2
-        fitter.fit(cands + [control], st.iterations)
+        self.fitter.fit(cands + [control], self.st.iterations)
         # A staircase parameter (a delay) was gridded with the initial conditions
         # as measured; grid it again around its value with the fitted ones, refit.
         # A delay fitted in an earlier round is only refined, tick by tick.
@@ -243,29 +459,31 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         for level, group in ((0, [c for c in stairs if id(c) not in delayed]),
                              (2, [c for c in stairs if id(c) in delayed])):
             if group:
-                fitter.profile(group, max(4, st.iterations // 2), first_level=level)
-        fitter.hold_out(cands + [control])
-        score(cands, control)
+                self.fitter.profile(group, max(4, self.st.iterations // 2), first_level=level)
+        self.fitter.hold_out(cands + [control])
+        self.score(cands, control)
         ranked = sorted(cands, key=lambda c: c.result["bic"])
-        if progress:
-            progress(f"  control {control.name} cost {control.cost:.1f} hold {control.hold:.2f}; "
-                     + ", ".join(f"{c.name} {c.cost:.1f}/{c.hold:.2f}" for c in ranked[:4]))
+        if self.progress:
+            self.progress(f"  control {control.name} cost {control.cost:.1f} "
+                          f"hold {control.hold:.2f}; "
+                          + ", ".join(f"{c.name} {c.cost:.1f}/{c.hold:.2f}"
+                                      for c in ranked[:4]))
         return ranked
 
-    def score(cands: list[Candidate], control: Candidate) -> None:
+    def score(self, cands: list[Candidate], control: Candidate) -> None:
         """Each candidate's evidence against ``control`` (both fitted, held out)."""
-        bic_cur = bic(control.cost, n_res, len(control.params))
+        bic_cur = bic(control.cost, self.n_res, len(control.params))
         for c in cands:
             c.result = {"name": c.effects[-1], "with": list(c.effects[:-1]),
-                        "bic": bic(c.cost, n_res, len(c.params)),
+                        "bic": bic(c.cost, self.n_res, len(c.params)),
                         "fit_cost": c.cost,
                         "improvement": (control.cost - c.cost) / control.cost}
             c.result["delta_bic"] = c.result["bic"] - bic_cur
             # The same with the samples counted as the residual's colour allows: a
             # disturbance leaves a residual of few independent samples, and a small
             # share of it fitted away is no evidence of a missing effect.
-            ratio = ratio_of(c)
-            n_eff = max(2.0, n_res * ratio)
+            ratio = self.ratio_of(c)
+            n_eff = max(2.0, self.n_res * ratio)
             c.result["delta_bic_eff"] = (
                 n_eff * math.log(max(c.cost, 1e-12) / max(control.cost, 1e-12))
                 + (len(c.params) - len(control.params)) * math.log(n_eff))
@@ -277,84 +495,84 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
             c.result["holdout_share"] = ((control.hold - c.hold) / excess
                                          if control.hold > 1.0 else 0.0)
             mine = {q.target for q in EFFECTS[c.effects[-1]].params}
-            c.result["_own_params"] = [p for p in describe_params(c, n_res, ratio)
+            c.result["_own_params"] = [p for p in describe_params(c, self.n_res, ratio)
                                        if p["target"] in mine]
             c.result["determined"] = determined(c.result["_own_params"])
 
-    def record(ranked: list[Candidate], round_: int) -> None:
+    def record(self, ranked: list[Candidate], round_: int) -> None:
         for c in ranked:
-            candidates_out.append({k: v for k, v in c.result.items()
+            self.candidates_out.append({k: v for k, v in c.result.items()
                                    if k not in ("fit_cost", "_effects", "_own_params")}
                                   | {"round": round_ + 1, "score": c.result["bic"],
                                      "params": c.result["_own_params"]})
 
-    def choose(ranked: list[Candidate], round_: int, current_score: float
+    def choose(self, ranked: list[Candidate], round_: int, current_score: float
                ) -> Candidate | None:
         """The best by BIC that passes every gate (the first three are examined: one
         that fits the fitted part best can still fail the held-out part)."""
-        return next((c for c in ranked[:3] if gates(c, round_, current_score)), None)
+        return next((c for c in ranked[:3] if self.gates(c, round_, current_score)), None)
 
-    def aliases_of(best: Candidate, ranked: list[Candidate]) -> list[str]:
+    def aliases_of(self, best: Candidate, ranked: list[Candidate]) -> list[str]:
         """Indistinguishable: an acceptable explanation by itself that the run does
         not reject in favour of the chosen one, i.e. not worse by more than the
         BIC margin on both the fitted and the held-out part (samples counted as
         the residual's colour allows: a coloured residual has fewer independent
         ones). Two effects that differ by a few percent of a term fit each part
         about equally, and the parts then disagree on which is better."""
-        n_eff = n_res * ratio_of(best)
-        n_eff_hold = n_eff * hold.sum() / fit_mask.sum()
+        n_eff = self.n_res * self.ratio_of(best)
+        n_eff_hold = n_eff * self.hold.sum() / self.fit_mask.sum()
 
         def not_worse(c_parts: tuple[float, float], best_parts: tuple[float, float]) -> bool:
             worse_fit = n_eff * math.log(max(c_parts[0], 1e-12) / max(best_parts[0], 1e-12))
             worse_hold = n_eff_hold * math.log(max(c_parts[1], 1e-12)
                                                / max(best_parts[1], 1e-12))
-            return not (worse_fit > st.bic_margin and worse_hold > st.bic_margin)
+            return not (worse_fit > self.st.bic_margin and worse_hold > self.st.bic_margin)
 
         def as_good(c: Candidate) -> bool:
             # With the run's steps timed, each model is also compared with its own
             # timing: the shared one is the chosen model's and favours it.
-            mine, theirs = own_timing.get(c.effects), own_timing.get(best.effects)
-            return acceptable(c) and (not_worse((c.cost, c.hold), (best.cost, best.hold))
+            mine, theirs = self.own_timing.get(c.effects), self.own_timing.get(best.effects)
+            return self.acceptable(c) and (not_worse((c.cost, c.hold), (best.cost, best.hold))
                                       or (mine is not None and theirs is not None
                                           and not_worse(mine, theirs)))
 
         return [c.effects[-1] for c in ranked if c is not best and as_good(c)]
 
-    def gap_of(c: Candidate) -> float:
+    def gap_of(self, c: Candidate) -> float:
         """compare's gap score (the whole run, the model's rate) of ``c``'s model."""
-        c.result["_effects"] = effect_findings(c, n_res, ratio_of(c),
-                                             fitter.input_unknowns(c))
-        return compare(spec.with_params(model_values(spec, c.result["_effects"],
-                                                     replay.roles)), run)["score"]
+        c.result["_effects"] = effect_findings(c, self.n_res, self.ratio_of(c),
+                                             self.fitter.input_unknowns(c))
+        return compare(self.spec.with_params(model_values(self.spec, c.result["_effects"],
+                                                     self.replay.roles)), self.run)["score"]
 
-    def stands(c: Candidate) -> bool:
+    def stands(self, c: Candidate) -> bool:
         """Whether ``c`` passes every gate against the model as it was, with the
         parameters of each of its effects determined (not only the last one's)."""
-        score([c], base)
-        params = describe_params(c, n_res, ratio_of(c))
+        self.score([c], self.base)
+        params = describe_params(c, self.n_res, self.ratio_of(c))
         return all(determined([p for p in params
                                if p["target"] in {q.target for q in EFFECTS[e].params}])
-                   for e in c.effects) and gates(c, 0, before["score"])
+                   for e in c.effects) and self.gates(c, 0, self.before["score"])
 
-    def refit_from(model: Candidate, lower: Candidate) -> Candidate:
+    def refit_from(self, model: Candidate, lower: Candidate) -> Candidate:
         """A candidate of a later round reached a much lower cost but was not accepted:
         its values of ``model``'s parameters may lie in a better minimum than the one
         ``model``'s own fit settled in. ``model`` fitted again from there; the refit
         if it fits better and passes the same gates, else ``model``."""
-        again = seeded(model.effects, lower)
-        fitter.fit([again], st.iterations)
+        again = self.seeded(model.effects, lower)
+        self.fitter.fit([again], self.st.iterations)
         if not all(p.smooth for p in again.params):
-            fitter.profile([again], max(4, st.iterations // 2), first_level=2)
+            self.fitter.profile([again], max(4, self.st.iterations // 2), first_level=2)
         if again.cost >= model.cost:
             return model
-        fitter.hold_out([again])
-        score([again], base)
-        if progress:
-            progress(f"  {model.name} refitted from {lower.name}'s values: cost "
-                     f"{model.cost:.1f} -> {again.cost:.1f}")
-        return again if gates(again, 0, before["score"]) else model
+        self.fitter.hold_out([again])
+        self.score([again], self.base)
+        if self.progress:
+            self.progress(f"  {model.name} refitted from {lower.name}'s values: cost "
+                          f"{model.cost:.1f} -> {again.cost:.1f}")
+        return again if self.gates(again, 0, self.before["score"]) else model
 
-    def rechoose(pair: Candidate, ranked2: list[Candidate], steps):
+    def rechoose(self, pair: Candidate, ranked2: list[Candidate], steps):
         """The first effect was chosen without the second, which then lowered the cost
         many times over: the first may only have stood in for it. With the second in
         place (fitted alone from the pair's values), choose its partner again among
@@ -362,247 +580,147 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
         against the second alone and beats the pair by the BIC margin replaces the
         first; none at all, and the second alone stands if it passes by itself."""
         second = pair.effects[-1]
-        alone = seeded((second,), pair)
-        ranked3 = fit_round([alone], alone)
-        record(ranked3, 2)
-        score([alone], base)
-        alone_ok = gates(alone, 0, before["score"])
+        alone = self.seeded((second,), pair)
+        ranked3 = self.fit_round([alone], alone)
+        self.record(ranked3, 2)
+        self.score([alone], self.base)
+        alone_ok = self.gates(alone, 0, self.before["score"])
         if "gap_score" not in alone.result:  # gates stopped before compare
-            alone.result["gap_score"] = gap_of(alone)
-        partner = choose(ranked3, 1, alone.result["gap_score"])
-        first_step = (alone, aliases_of(pair, ranked2))
+            alone.result["gap_score"] = self.gap_of(alone)
+        partner = self.choose(ranked3, 1, alone.result["gap_score"])
+        first_step = (alone, self.aliases_of(pair, ranked2))
         if partner is None:
             return [first_step] if alone_ok else steps
         if set(partner.effects) == set(pair.effects) \
-                or partner.result["bic"] > pair.result["bic"] - st.bic_margin:
+                or partner.result["bic"] > pair.result["bic"] - self.st.bic_margin:
             return steps
-        return [first_step, (partner, aliases_of(partner, ranked3))]
+        return [first_step, (partner, self.aliases_of(partner, ranked3))]
 
-    def look_ahead(first: Candidate, ranked2: list[Candidate]) -> list:
+    def look_ahead(self, first: Candidate, ranked2: list[Candidate]) -> list:
         """No second effect explains most of what ``first`` left, but one passes every
         other gate and explains a fair share (:attr:`Settings.min_gap_shrink`): with two
         more effects hidden, each explains only part of the rest. It is taken on trial
         for a third round; a third that, with it, explains most of what ``first`` left
         (the second round's own gate) makes both steps; else nothing."""
-        if not above_floor(first):
+        if not self.above_floor(first):
             return []
         trial = next((c for c in ranked2[:3] if "gap_score" in c.result
                       and c.result["gap_score"]
-                      <= (1.0 - st.min_gap_shrink) * first.result["gap_score"]), None)
+                      <= (1.0 - self.st.min_gap_shrink) * first.result["gap_score"]), None)
         if trial is None:
             return []
-        ranked3, third = timed_round([trial], trial, 2, first.result["gap_score"])
-        record(ranked3, 2)
+        ranked3, third = self.timed_round([trial], trial, 2, first.result["gap_score"])
+        self.record(ranked3, 2)
         if third is None:
             return []
-        return [(trial, aliases_of(trial, ranked2)), (third, aliases_of(third, ranked3))]
+        return [(trial, self.aliases_of(trial, ranked2)), (third, self.aliases_of(third, ranked3))]
 
-    def prune(final: Candidate) -> Candidate:
+    def prune(self, final: Candidate) -> Candidate:
         """``final`` less the effects that do not earn their place with the others in
         (see the caller), each removal refitted from ``final``'s values; the model that
         results, its findings and gap computed."""
         model = final
         while len(model.effects) >= 3:
-            reduced = [seeded(tuple(e for e in model.effects if e != drop), model)
+            reduced = [self.seeded(tuple(e for e in model.effects if e != drop), model)
                        for drop in model.effects]
-            fitter.fit(reduced, st.iterations)
+            self.fitter.fit(reduced, self.st.iterations)
             if any(not all(p.smooth for p in c.params) for c in reduced):
-                fitter.profile([c for c in reduced if not all(p.smooth for p in c.params)],
-                               max(4, st.iterations // 2), first_level=2)
-            bic_model = bic(model.cost, n_res, len(model.params))
-            weakest = min(reduced, key=lambda c: bic(c.cost, n_res, len(c.params)))
-            loss = bic(weakest.cost, n_res, len(weakest.params)) - bic_model
-            if progress:
+                self.fitter.profile([c for c in reduced if not all(p.smooth for p in c.params)],
+                               max(4, self.st.iterations // 2), first_level=2)
+            bic_model = bic(model.cost, self.n_res, len(model.params))
+            weakest = min(reduced, key=lambda c: bic(c.cost, self.n_res, len(c.params)))
+            loss = bic(weakest.cost, self.n_res, len(weakest.params)) - bic_model
+            if self.progress:
                 dropped = set(model.effects) - set(weakest.effects)
-                progress(f"  check: without {', '.join(dropped)} BIC +{loss:.1f}")
-            if loss > st.bic_margin:
+                self.progress(f"  check: without {', '.join(dropped)} BIC +{loss:.1f}")
+            if loss > self.st.bic_margin:
                 break
-            fitter.hold_out([weakest])
-            score([weakest], base)
-            weakest.result["gap_score"] = gap_of(weakest)
+            self.fitter.hold_out([weakest])
+            self.score([weakest], self.base)
+            weakest.result["gap_score"] = self.gap_of(weakest)
             model = weakest
         return model
 
-    whole = Fitter(replay, run, sigma, np.ones_like(fit_mask), input_errors)
-    # fit-part cost and held-out mean square of each model timed with its own steps
-    own_timing: dict[tuple[str, ...], tuple[float, float]] = {}
-    n_whole = int(t.size) + 2 * int(run.position_valid.sum())
-
-    def timed(lead: Candidate) -> tuple[Candidate, float]:
+    def timed(self, lead: Candidate) -> tuple[Candidate, float]:
         """``lead`` with the switch points of the run's stepped commands (:mod:`.timing`)
         fitted beside its own parameters, and its BIC. Over the whole run: a switch
         point is the data's, not the model's, and the held-out part's steps need
         theirs as much as the fitted part's."""
         own = tuple(p for p in lead.params if p not in NUISANCE)
-        steps = tuple(s.param() for s in replay.steps)
+        steps = tuple(s.param() for s in self.replay.steps)
         params = own + steps + lead.params[len(own):]  # a candidate's nuisance comes last
         theta = np.concatenate([lead.theta[:len(own)], [p.start for p in steps],
                                 lead.theta[len(own):]])
         c = Candidate(lead.effects, params, theta)
-        whole.fit([c], 2 * st.iterations)
+        self.whole.fit([c], 2 * self.st.iterations)
         if not all(p.smooth for p in own):  # a delay: found again with the new timing
-            whole.profile([c], max(4, st.iterations // 2), first_level=2)
+            self.whole.profile([c], max(4, self.st.iterations // 2), first_level=2)
         if c.resid is not None:  # its fit and held-out parts, as a round scores them
-            r = c.resid.reshape(-1, t.size)
-            own_timing[lead.effects] = (float(np.sum(r[:, fit_mask] ** 2)),
-                                        float(np.mean(r[:, ~fit_mask] ** 2)))
-        return c, bic(c.cost, n_whole, len(lead.params))
+            r = c.resid.reshape(-1, self.t.size)
+            self.own_timing[lead.effects] = (float(np.sum(r[:, self.fit_mask] ** 2)),
+                                        float(np.mean(r[:, ~self.fit_mask] ** 2)))
+        return c, bic(c.cost, self.n_whole, len(lead.params))
 
-    def place_steps(contenders: list[Candidate]) -> dict[str, Any]:
+    def place_steps(self, contenders: list[Candidate]) -> dict[str, Any]:
         """Time the steps with each contender (the round's best few), keep the switch
         points of the one that fits best with its own, and replay every later
         simulation so: each model is judged with the timing that suits it, not with
         one that suits another."""
-        fits = [timed(c) for c in contenders]
+        fits = [self.timed(c) for c in contenders]
         best, _ = min(fits, key=lambda f: f[1])
         values = best.values(best.theta)
-        replay.set_switch_points({s: values[s.target] for s in replay.steps})
-        if progress:
-            progress(f"  input steps: {len(replay.steps)} switch points fitted with "
-                     + ", ".join(f"{c.name} (whole-run BIC {b:.1f})" for c, b in fits)
-                     + f"; {best.name}'s kept")
-        return {"steps": len(replay.steps), "fitted_with": list(best.effects)}
+        self.replay.set_switch_points({s: values[s.target] for s in self.replay.steps})
+        if self.progress:
+            self.progress(f"  input steps: {len(self.replay.steps)} switch points fitted with "
+                          + ", ".join(f"{c.name} (whole-run BIC {b:.1f})" for c, b in fits)
+                          + f"; {best.name}'s kept")
+        return {"steps": len(self.replay.steps), "fitted_with": list(best.effects)}
 
-    timing: dict[str, Any] | None = None
-
-    def timed_round(bases: list[Candidate], control: Candidate, round_: int,
+    def timed_round(self, bases: list[Candidate], control: Candidate, round_: int,
                     current_score: float) -> tuple[list[Candidate], Candidate | None]:
         """:func:`fit_round` and :func:`choose`, with the run's steps timed (first by the
         best models of the first round; later only to confirm a candidate that would
         be accepted) and the round fitted again on the inputs as they were; once
         more if that changed which model is best. The ranking and the choice."""
-        nonlocal timing
         # A later round starts on the inputs interpolated: the steps timed for the
         # model so far suit it, and would hide what it lacks.
-        kept = (dict(replay.switch), timing)
-        if round_ > 0 and timing is not None:
-            replay.set_switch_points({})
-            timing = None
-        ranked = fit_round(bases, control)
-        best = choose(ranked, round_, current_score)
+        kept = (dict(self.replay.switch), self.timing)
+        if round_ > 0 and self.timing is not None:
+            self.replay.set_switch_points({})
+            self.timing = None
+        ranked = self.fit_round(bases, control)
+        best = self.choose(ranked, round_, current_score)
         if best is None and kept[1] is not None:  # nothing new: the timing as it was
-            replay.set_switch_points(kept[0])
-            timing = kept[1]
+            self.replay.set_switch_points(kept[0])
+            self.timing = kept[1]
             control.done, control.lam = False, 1e-2
-            fitter.fit([control], st.iterations)
+            self.fitter.fit([control], self.st.iterations)
             return ranked, None
         for _ in range(2):
-            if not replay.steps or (timing is not None and best is None):
+            if not self.replay.steps or (self.timing is not None and best is None):
                 break
             # The model so far is always a contender: a new effect must prove itself
             # with the timing that suits the old model too.
             pool = [c for c in sorted(ranked, key=lambda c: c.cost)[:3]
                     if c.cost <= TIMING_CONTENDERS * min(ranked[0].cost, control.cost)]
             contenders = sorted(pool + [control], key=lambda c: c.cost)
-            if timing is not None and contenders[0].effects == tuple(timing["fitted_with"]):
+            if (self.timing is not None
+                    and contenders[0].effects == tuple(self.timing["fitted_with"])):
                 break
-            timing = place_steps(contenders)
-            ranked = fit_round(bases, control)
-            best = choose(ranked, round_, current_score)
+            self.timing = self.place_steps(contenders)
+            ranked = self.fit_round(bases, control)
+            best = self.choose(ranked, round_, current_score)
         return ranked, best
 
-    base = candidate((), nuisance)
-    before = compare(spec, run, inputs=INPUTS)
-    candidates_out: list[dict[str, Any]] = []
-    # The effects accepted, in order: (fitted candidate, its aliases).
-    steps: list[tuple[Candidate, list[str]]] = []
-    if not st.effects:  # nothing to search: the model as it is, its start fitted
-        fitter.fit([base], st.iterations)
-        ranked1, first = [], None
-    else:
-        ranked1, first = timed_round([base], base, 0, before["score"])
-    record(ranked1, 0)
-    # No effect alone passes, but the gap is above the noise: two effects may each
-    # explain too little alone. The best one is taken on trial; a pair found with it
-    # chooses its partner again, and whatever results must stand against the model
-    # as it was, every effect's parameters determined.
-    on_trial = first is None and bool(ranked1) and ranked1[0].cost < base.cost \
-        and above_floor(base)
-    if on_trial:
-        first = ranked1[0]
-        first.result["gap_score"] = gap_of(first)
-    if first is not None:
-        steps = [(first, aliases_of(first, ranked1))]
-        # A second effect only if a large part of the gap remains, or what remains is
-        # above the noise (a gap shrunk by 90 % can still be 40x the noise).
-        if on_trial or first.result["gap_score"] > st.second_effect_share * before["score"] \
-                or above_floor(first):
-            # Pairs with the first effect, and with a close runner-up: an effect that
-            # only stood in for the right one would otherwise hide its pairs.
-            # With none accepted alone, every pair.
-            bases = [first] + [c for c in ranked1 if c is not first and (
-                on_trial or (c in ranked1[:3] and c.cost <= TIMING_CONTENDERS * first.cost))]
-            ranked2, second = timed_round(bases, first, 1, first.result["gap_score"])
-            record(ranked2, 1)
-            ahead = [] if second is not None or on_trial else look_ahead(first, ranked2)
-            if second is not None:
-                steps.append((second, aliases_of(second, ranked2)))
-                if on_trial or not set(first.effects) <= set(second.effects) \
-                        or second.cost * st.rechoose_ratio < first.cost:
-                    steps = rechoose(second, ranked2, steps)
-            elif ahead:
-                steps += ahead
-            elif not on_trial:
-                lower = min(ranked2, key=lambda c: c.cost)
-                if lower.cost * st.rechoose_ratio < first.cost:
-                    steps = [(refit_from(first, lower), steps[0][1])]
-        if on_trial and not stands(steps[-1][0]):
-            steps = []
-        # More effects, a round each, while what the model so far leaves is above the
-        # noise floor and a new effect passes the same gates (a current, a dead band
-        # and a compass bias at once).
-        while (len(steps) >= 2 and len(steps[-1][0].effects) < MAX_EFFECTS
-               and above_floor(steps[-1][0])):
-            last = steps[-1][0]
-            ranked_k, nxt = timed_round([last], last, len(last.effects),
-                                        last.result["gap_score"])
-            record(ranked_k, len(last.effects))
-            if nxt is None:
-                break
-            steps.append((nxt, aliases_of(nxt, ranked_k)))
-    # Each effect of three or more must still earn its place with the others in (a
-    # current can absorb a heading bias found before it): the weakest is left out while
-    # the model without it is not worse by the BIC margin.
-    pruned = prune(steps[-1][0]) if steps and len(steps[-1][0].effects) >= 3 else None
-
-    chosen_effects: list[dict[str, Any]] = []
-    for c, aliases in steps:
-        chosen_effects = merge_round(chosen_effects, c.result["_effects"], aliases)
-    current = steps[-1][0] if steps else base
-    if pruned is not None and pruned is not current:
-        aliases_by_name = {e["name"]: e["aliases"] for e in chosen_effects}
-        chosen_effects = [dict(e, aliases=aliases_by_name.get(e["name"], []))
-                          for e in pruned.result["_effects"]]
-        current = pruned
-    verdict = "effects" if steps else "none"
-    new_values = model_values(spec, chosen_effects, replay.roles) if chosen_effects else {}
-    new_spec = spec.with_params(new_values) if new_values else spec
-    after = compare(new_spec, run, inputs=INPUTS) if new_values else before
-    # The gaps before and after as each model replays the run at its best: the run's
-    # steps as the search timed them (the data's, not a model's) and each model's own
-    # fitted start, so that what the named effects explain is not lost in the spread
-    # of steps over their intervals or in a start read from one noisy sample.
-    plain = (before, after)  # as `sysid compare --inputs linear` gives them
-    timed_in = (replay.volts, replay.fin_deg) if rate == spec.rate_hz else None
-    as_was = candidate((), nuisance)
-    fitter.fit([as_was], st.iterations)
-    before = compare(spec, run, inputs=INPUTS, tick_inputs=timed_in,
-                     start=replay.start_of(as_was.values(as_was.theta)))
-    if new_values:
-        after = compare(new_spec, run, inputs=INPUTS, tick_inputs=timed_in,
-                        start=replay.start_of(current.values(current.theta)))
-    else:
-        after = before
-
-    def gap(r):
+    def gap(self, r):
         return {"heading_rms_deg": r["heading_rms_deg"], "position_rms_m": r["position_rms_m"],
                 "score": r["score"]}
 
-    def remaining(model: Candidate, comparison) -> tuple[bool, dict[str, Any]]:
+    def remaining(self, model: Candidate, comparison) -> tuple[bool, dict[str, Any]]:
         """What is left, against the sensor noise: measured on the fitted model (its
         initial conditions fitted too: a start read from one noisy sample is no model
         error), over the whole run; located by compare's windows and regimes."""
-        left, floor, above = against_floor(model)
+        left, floor, above = self.against_floor(model)
         res_h, res_p = left["heading"], left["position"]
         return above, {
             "heading_rms_deg": comparison["heading_rms_deg"],
@@ -616,63 +734,10 @@ def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None
                                                 key=lambda kv: -kv[1]) if v >= 0.05},
             "windows": comparison["windows"][:3]}
 
-    above, residual = remaining(current, after)
-    shrink = 1.0 - after["score"] / before["score"] if before["score"] else 0.0
-    tentative: list[dict[str, Any]] = []
-    if verdict == "effects" and above:
-        if shrink >= st.partial_share:
-            verdict = "partial"  # named, but the model still lacks what the library has not
-        else:
-            # So much is left that the effect may only stand in for what is missing (a
-            # disturbance's drift looks like a fin offset): no name, only what it would
-            # be, and the model stays as it was.
-            verdict, tentative = "unexplained", chosen_effects
-            new_values, new_spec, after = {}, spec, before
-            above, residual = remaining(base, before)
-    elif verdict == "none" and above:
-        verdict = "unexplained"
-    if not st.effects:  # the run decides no effect of the library: nothing is claimed
-        verdict, tentative = "insufficient", []
-    report = {"model": spec.name, "measured": run.source, "samples": int(t.size),
-              "duration_s": float(t[-1]), "inputs": INPUTS, "verdict": verdict,
-              "summary": summary_words(verdict, shrink, residual, tentative,
-                                       chosen_effects),
-              "tentative": tentative,
-              "set_aside": set_aside,
-              "input_noise": inputs_seen,
-              "undecided": [{"name": e, "needs": why} for e, why in undecided.items()],
-              "residual": residual,
-              "effects": chosen_effects if verdict in ("effects", "partial") else [],
-              "gap_before": gap(before), "gap_after": gap(after),
-              # both replayed with the run's steps as the search timed them (if it
-              # did) and each model's fitted start
-              "gap_steps_timed": bool(replay.switch and timed_in is not None),
-              # and as `sysid compare --inputs linear` scores the models
-              "gap_plain": {"before": gap(plain[0]), "after": gap(plain[1])},
-              "gap_shrink": 1.0 - after["score"] / before["score"] if before["score"] else 0.0,
-              "candidates": candidates_out, "noise": {"heading_deg": sigma[0],
-                                                      "position_m": sigma[1]},
-              "model_values": new_values, "simulations": fitter.sims,
-              "input_steps": timing,
-              "wall_s": time.perf_counter() - t0}
-    # Not the model's vehicle: said first, and the answer still given.
-    report["vehicle"] = {"differences": vehicle_differences(run.metadata),
-                         "known": bool(run.metadata)}
-    if verdict == "insufficient":
-        report["summary"] = (f"insufficient: {VERDICTS['insufficient']}: "
-                             + "; ".join(excited.missing()))
-    elif undecided:
-        report["summary"] += "; this run cannot decide: " + ", ".join(
-            f"{e} ({why})" for e, why in undecided.items())
-    if set_aside["heading"]:
-        report["summary"] += (f"; {set_aside['heading']} heading samples set aside "
-                              f"({set_aside['why']})")
-    for ch, seen in inputs_seen.items():
-        if seen["denoised"]:
-            report["summary"] += (f"; the measured {ch} carries noise of {seen['noise_sd']:.2g}"
-                                  f" and was replayed as its {seen['levels']} levels")
-    if report["vehicle"]["differences"]:
-        report["summary"] = ("not the vehicle the model describes: "
-                             + "; ".join(report["vehicle"]["differences"])
-                             + ". " + report["summary"])
-    return Discovery(report, new_spec, before, after)
+
+def discover(spec: ModelSpec, run: MeasuredRun, settings: Settings | None = None,
+             progress=None) -> Discovery:
+    """Run the procedure of the module doc: a :class:`Discovery` (the JSON-ready
+    report, the model with the effects added, the comparisons before and after).
+    ``progress`` (optional) is called with a line of text at each step."""
+    return Search(spec, run, settings, progress).discovery()

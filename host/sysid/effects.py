@@ -48,22 +48,40 @@ class EffectParam:
 
 @dataclass(frozen=True)
 class Effect:
+    """One effect of the library, all of it: adding an entry to :data:`EFFECTS` is all a
+    new effect needs, if its parameters are ones the replay varies (:func:`role_params`:
+    a plant or thruster block parameter, the fin's offset, the compass's bias)."""
+
     name: str
     doc: str
     params: tuple[EffectParam, ...]
+    #: what a run must show to decide it (facts of :class:`.excitation.Excitation`)
+    needs: tuple[str, ...] = ("thrust_on",)
+    #: its fit starts from several points of the coarse search, not its best only (a
+    #: weak current's cost has a minimum for more than one direction)
+    multistart: bool = False
+    #: a two-component effect (a current's north and east): its coarse search is a
+    #: ring of 8 directions at each of these magnitudes, not a scale of its start
+    ring: tuple[float, ...] = ()
 
 
 # The library. Bounds are what a small vehicle could plausibly show.
 EFFECTS: dict[str, Effect] = {e.name: e for e in (
     Effect("current", "water current; the dynamics see the velocity relative to the water",
            (EffectParam("north_mps", "vehicle.current_n", -0.5, 0.5, 0.0, "m/s", least=0.01),
-            EffectParam("east_mps", "vehicle.current_e", -0.5, 0.5, 0.0, "m/s", least=0.01))),
+            EffectParam("east_mps", "vehicle.current_e", -0.5, 0.5, 0.0, "m/s", least=0.01)),
+           needs=('positions',), multistart=True,
+           # 0.05 and 0.15 m/s bracket the currents a small vehicle meets (the tests
+           # draw 0.04-0.3): Levenberg-Marquardt climbs from the nearer one
+           ring=(0.05, 0.15)),
     Effect("linear_damping", "linear damping beside the quadratic terms",
            (EffectParam("X_u", "vehicle.X_u", 0.0, 20.0, 0.5, "N s/m", least=0.1),
             EffectParam("Y_v", "vehicle.Y_v", 0.0, 60.0, 1.0, "N s/m", least=0.3),
-            EffectParam("N_r", "vehicle.N_r", 0.0, 5.0, 0.05, "N m s", least=0.02))),
+            EffectParam("N_r", "vehicle.N_r", 0.0, 5.0, 0.05, "N m s", least=0.02)),
+           needs=('thrust_on', 'speeds')),
     Effect("thruster_deadband", "thruster dead band around 0 V",
-           (EffectParam("deadband_v", "thruster.deadband_v", 0.0, 2.0, 0.05, "V", least=0.02),)),
+           (EffectParam("deadband_v", "thruster.deadband_v", 0.0, 2.0, 0.05, "V", least=0.02),),
+           needs=('thrust_on', 'thrust_levels')),
     Effect("thrust_delay", "pure delay of the thrust",
            (EffectParam("delay_s", "thruster.delay_s", 0.0, 3.0, 0.2, "s", smooth=False,
                         least=0.03),)),
@@ -72,17 +90,33 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
                         step=0.02, least=0.03),)),
     Effect("thrust_saturation", "thrust limited to +-max_thrust_n",
            (EffectParam("max_thrust_n", "thruster.max_thrust_n", 0.1, 20.0, 4.0, "N",
-                        neutral=math.inf),)),
+                        neutral=math.inf),),
+           needs=('thrust_on', 'thrust_levels')),
     Effect("heading_bias", "the compass reads true heading plus a bias",
-           (EffectParam("bias_deg", "compass.bias_deg", -30.0, 30.0, 0.0, "deg", least=0.2),)),
+           (EffectParam("bias_deg", "compass.bias_deg", -30.0, 30.0, 0.0, "deg", least=0.2),),
+           needs=('positions', 'thrust_on')),
     Effect("fin_offset", "the true fin angle is the measured one plus an offset",
            (EffectParam("offset_deg", "fin.offset", -10.0, 10.0, 0.0, "deg", least=0.1),)),
     Effect("thrust_yaw_moment", "a yaw moment growing with thrust (thrust line off the "
            "centre line); on a heading-only run it looks like a fin offset",
            (EffectParam("arm_m", "vehicle.yaw_arm_m", -0.05, 0.05, 0.0, "m", least=0.001),)),
     Effect("munk_moment", "the Munk moment of docs/model.md, scaled",
-           (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.05),)),
+           (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.05),),
+           needs=('thrust_on', 'fin_moves')),
 )}
+#: an effect's targets that the replay adds as a water current, not as plant parameters
+CURRENT_TARGETS = ("vehicle.current_n", "vehicle.current_e")
+
+
+def role_params(role: str) -> tuple[str, ...]:
+    """The parameters of the block playing ``role`` (``vehicle``: the plant, varied per
+    member of a batch; ``thruster``: the thrust series' block) that the library's
+    effects set; a current's components aside (:data:`CURRENT_TARGETS`)."""
+    return tuple(dict.fromkeys(p.target.split(".", 1)[1] for e in EFFECTS.values()
+                               for p in e.params if p.target.split(".")[0] == role
+                               and p.target not in CURRENT_TARGETS))
+
+
 # The start of a measured run, fitted beside every candidate as offsets from what
 # the run's first samples say (:class:`.replay.Replay`): heading, position, and the
 # velocity over ground in body axes (surge, sway). A run need not start at rest, and

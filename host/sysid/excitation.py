@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .effects import EFFECTS
 from .measured import MeasuredRun
 
 #: a fin that moves over less than this (deg, 2nd to 98th percentile) never moves:
@@ -29,19 +30,9 @@ THRUST_ON_S = 2.0
 #: two thrust levels differ by at least this (V), each held this long (s)
 LEVEL_STEP_V, LEVEL_HOLD_S = 0.1, 1.0
 
-#: what each effect needs of a run (facts of :class:`Excitation`)
-NEEDS: dict[str, tuple[str, ...]] = {
-    "current": ("positions",),
-    "linear_damping": ("thrust_on", "speeds"),
-    "thruster_deadband": ("thrust_on", "thrust_levels"),
-    "thrust_delay": ("thrust_on",),
-    "thrust_lag": ("thrust_on",),
-    "thrust_saturation": ("thrust_on", "thrust_levels"),
-    "heading_bias": ("positions", "thrust_on"),
-    "fin_offset": ("thrust_on",),
-    "thrust_yaw_moment": ("thrust_on",),
-    "munk_moment": ("thrust_on", "fin_moves"),
-}
+#: what each effect needs of a run (facts of :class:`Excitation`): each effect's own
+#: (:attr:`.effects.Effect.needs`)
+NEEDS: dict[str, tuple[str, ...]] = {name: e.needs for name, e in EFFECTS.items()}
 #: each fact missing, in words
 MISSING = {
     "positions": "no positions were measured",

@@ -26,9 +26,7 @@ from .measured import MeasuredRun
 from .replay import Replay
 
 GRID_FINE = 1.0 / 150   # the fine grid's spacing for staircase parameters (of the range)
-#: effects whose fit starts from several points of the coarse search, not its best
-#: only: a weak current's cost has a minimum for more than one direction
-MULTISTART = ("current",)
+#: the start points an effect with :attr:`.effects.Effect.multistart` is fitted from
 MULTISTART_POINTS = 3
 
 
@@ -291,7 +289,7 @@ class Fitter:
                 if id(c) in costs:
                     ranked = sorted(costs[id(c)], key=lambda e: e[:2])
                     c.theta = ranked[0][2]
-                    if stage == "coarse" and c.effects and c.effects[-1] in MULTISTART:
+                    if stage == "coarse" and c.effects and EFFECTS[c.effects[-1]].multistart:
                         c.alternates = _apart([th for _, _, th in ranked])[1:MULTISTART_POINTS]
 
     @staticmethod
@@ -315,9 +313,9 @@ class Fitter:
                 th = c.theta.copy()
                 th[i] = g
                 pts.append(th)
-        elif stage == "coarse" and c.effects[-1] == "current":
+        elif stage == "coarse" and EFFECTS[c.effects[-1]].ring and len(mine) == 2:
             for ang in np.linspace(0, 2 * np.pi, 8, endpoint=False):
-                for speed in (0.05, 0.15):
+                for speed in EFFECTS[c.effects[-1]].ring:
                     th = c.theta.copy()
                     for i, v in zip(mine, (speed * math.cos(ang), speed * math.sin(ang)),
                                     strict=True):

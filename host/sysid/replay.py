@@ -18,7 +18,7 @@ from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import Engine, ModelSpec
 
 from .compare import plant_of, replay_inputs, start_ground_velocity
-from .effects import WaterCurrent
+from .effects import WaterCurrent, role_params
 from .measured import MeasuredRun
 from .timing import UNTIMED, Step, find_steps, stepped_inputs
 
@@ -54,6 +54,10 @@ class Replay:
         #: the blocks that play the effects' roles (see :mod:`.effects`)
         self.roles = {"vehicle": self.plant.name, "thruster": self.thruster.name,
                       "fin": self.fin.name}
+        #: the thruster block's and the plant's parameters the effects set (as the
+        #: library lists them: a new effect of these roles needs no change here)
+        self.thruster_params = role_params("thruster")
+        self.vehicle_params = role_params("vehicle")
         self.thrust_sig = self.plant.inputs["thrust_n"]
         self.fin_sig = self.plant.inputs["fin_rad"]
         for sig in (self.thrust_sig, self.fin_sig):
@@ -106,7 +110,7 @@ class Replay:
     def thrust(self, p: dict[str, float], volts: np.ndarray | None = None) -> np.ndarray:
         """The thruster block's thrust (N) per tick for the replayed voltage (cached), or
         for ``volts`` (a member's own series, not cached)."""
-        keys = ("deadband_v", "delay_s", "time_constant_s", "max_thrust_n")
+        keys = self.thruster_params
         params = {**self.thruster.params,
                   **{k: p[f"thruster.{k}"] for k in keys if f"thruster.{k}" in p}}
         if volts is not None and volts is not self.volts:
@@ -184,7 +188,7 @@ class Replay:
             if not np.all(arr == self.plant.params[name]):
                 vp[f"{veh}.{name}"] = arr
 
-        for name in ("X_u", "Y_v", "N_r", "munk_moment", "yaw_arm_m"):
+        for name in self.vehicle_params:
             per_member(name, [m.get(f"vehicle.{name}", self.plant.params[name])
                               for m in members])
         fitted = WaterCurrent(np.array([m.get("vehicle.current_n", 0.0) for m in members]),

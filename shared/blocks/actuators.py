@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from .base import Block, P, Port
+from ..params import P
+from .base import Block, Port
 from .dsp import DelayLine, check_limits, lag_coefficient
 
 _DEG = math.pi / 180.0

@@ -180,13 +180,3 @@ class Block:
 NOISE_BLOCK = 256
 
 
-def P(name: str, default: Any, units: str = "", doc: str = "", **kw) -> ParamSpec:
-    """Shorthand for a ParamSpec whose type follows its default."""
-    if "type" not in kw:
-        kw["type"] = (
-            "bool" if isinstance(default, bool)
-            else "int" if isinstance(default, int)
-            else "str" if isinstance(default, str)
-            else "float"
-        )
-    return ParamSpec(name=name, default=default, units=units, doc=doc, **kw)

@@ -9,7 +9,8 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import ParamError
-from .base import Block, P, Port
+from ..params import P
+from .base import Block, Port
 from .dsp import FilteredDerivative, PidCore, check_limits, pid_params
 from .ops import wrap_deg_180
 

@@ -9,7 +9,8 @@ from collections import deque
 import numpy as np
 
 from ..errors import ParamError
-from .base import Block, P, Port
+from ..params import P
+from .base import Block, Port
 from .dsp import check_limits
 
 _CONVERSIONS = {

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 
-from .base import Block, P, Port
+from ..params import P
+from .base import Block, Port
 from .ops import wrap_deg_180, wrap_deg_360
 
 _DEG = math.pi / 180.0

@@ -33,7 +33,8 @@ import sys
 
 import numpy as np
 
-from .base import Block, P, Port
+from ..params import P
+from .base import Block, Port
 
 _DEG = math.pi / 180.0
 

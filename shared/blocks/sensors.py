@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-from .base import Block, P, Port
+from ..params import P
+from .base import Block, Port
 from .ops import wrap_deg_360
 
 _RAD2DEG = 180.0 / math.pi

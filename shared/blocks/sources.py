@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 
 from ..errors import ParamError
-from .base import Block, P, Port
+from ..params import P
+from .base import Block, Port
 
 _TWO_PI = 2.0 * math.pi
 
