@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
 import re
-import signal
-import socket
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 from auvrig.host.client import Target
+from auvrig.host.daemonproc import DaemonProcess, free_port  # noqa: F401 (for the benchmarks)
 from auvrig.shared.model import load_model
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def model_at_rate(preset: str, rate_hz: float) -> str:
@@ -29,7 +18,8 @@ def model_at_rate(preset: str, rate_hz: float) -> str:
 
 
 class BenchDaemon:
-    """``auvrig target serve`` in its own process group; ``args`` are extra flags,
+    """A daemon (:class:`auvrig.host.daemonproc.DaemonProcess`) in a temporary directory,
+    with a connected client (:attr:`client`) once it is up; ``args`` are extra flags,
     ``fsize_limit`` caps the files it may write (a full disk), ``port`` and ``log_dir``
     let a second daemon take over from a killed one."""
 
@@ -38,42 +28,22 @@ class BenchDaemon:
                  port: int | None = None, zenoh: dict | None = None):
         self.tmp = tempfile.TemporaryDirectory(prefix="auvrig-bench-")
         self.log_dir = Path(log_dir or Path(self.tmp.name) / "logs")
-        self.port = port or free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        cmd = [str(Path(sys.executable).with_name("auvrig")), "target", "serve",
-               "--listen", self.endpoint, "--log-dir", str(self.log_dir), *args]
-        if config:
-            cfg = Path(self.tmp.name) / "target.toml"
-            cfg.write_text(config)
-            cmd += ["--config", str(cfg)]
-
-        def limits():
-            if fsize_limit:
-                import resource
-
-                resource.setrlimit(resource.RLIMIT_FSIZE, (fsize_limit, fsize_limit))
-            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                     start_new_session=True, preexec_fn=limits)
+        self.daemon = DaemonProcess(self.tmp.name, *args, config=config,
+                                    fsize_limit=fsize_limit, port=port,
+                                    log_dir=self.log_dir, console=False)
+        self.port, self.endpoint, self.proc = (self.daemon.port, self.daemon.endpoint,
+                                               self.daemon.proc)
         self.client = Target("auv1", self.endpoint, timeout_s=20.0, zenoh=zenoh)
         self.client.wait_alive(30.0)
 
     def kill(self) -> None:
         """SIGKILL the daemon and its writer processes, as a power cut would."""
         self.client.close()
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(timeout=10)
+        self.daemon.kill()
 
     def close(self) -> None:
         self.client.close()
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(timeout=30)
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.proc.pid, signal.SIGKILL)
+        self.daemon.stop(30.0)
         self.tmp.cleanup()
 
     def __enter__(self):

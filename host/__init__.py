@@ -1,1 +1,1 @@
-"""auvrig.host: the CLI, reports, and (later) the client API, sysid and campaigns."""
+"""auvrig.host: the client API, the CLI, the Foxglove bridge, sysid and campaigns."""

@@ -47,11 +47,12 @@ from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import quote
 
+from auvrig.shared import channels as CH
 from auvrig.shared import codec
 from auvrig.shared import topics as T
 from auvrig.shared import wellknown as wk
 from auvrig.shared.errors import AuvrigError
-from auvrig.shared.runlog import SCOPES_SCHEMA, capture_record
+from auvrig.shared.runlog import capture_record
 
 from .client import Target
 
@@ -76,20 +77,17 @@ class _Pending:
     done: threading.Event = field(default_factory=threading.Event)
 
 
+#: the live channels' topics (:mod:`auvrig.shared.channels`)
+SIGNALS, SCENE, TF, LOG, SCOPES = (CH.SIGNALS.topic, CH.SCENE.topic, CH.TF.topic, CH.LOG.topic,
+                                   CH.SCOPES.topic)
+
+
 @dataclass
 class _ClientSets:
     queue: deque = field(default_factory=deque)
     busy: bool = False
     gone: bool = False
     last_at: float = -1e9  # monotonic time of the client's last set
-
-
-def _signals_schema(signals: list[dict[str, Any]]) -> bytes:
-    props = {"tick": {"type": "integer"}, "t_s": {"type": "number", "description": "s"}}
-    for s in signals:
-        props[s["name"]] = {"type": "number", "description": s.get("units", "")}
-    return json.dumps({"title": "auvrig.Signals", "type": "object",
-                       "properties": props}).encode()
 
 
 def _param_value(v: Any):
@@ -170,13 +168,11 @@ class Bridge:
         self._set_worker = threading.Thread(target=self._sets_main, name="bridge-sets",
                                             daemon=True)
         self._set_worker.start()
-        for topic, schema_name, data in (
-                ("/log", wk.LOG, wk.schema(wk.LOG)),
-                ("/scene", wk.SCENE_UPDATE, wk.schema(wk.SCENE_UPDATE)),
-                ("/tf", wk.FRAME_TRANSFORM, wk.schema(wk.FRAME_TRANSFORM))):
-            self._channels[topic] = self._channel(topic, schema_name, data)
-        self._channels["/scopes"] = self._channel("/scopes", "auvrig.ScopeCapture",
-                                                  json.dumps(SCOPES_SCHEMA).encode())
+        # Every live channel of the table but the signals, whose schema follows the
+        # target's model (made when its signals are known, :meth:`_poll_main`).
+        for c in CH.CHANNELS:
+            if c.live and c is not CH.SIGNALS:
+                self._channels[c.topic] = self._channel(c, {})
         s = self.target.session
         self._subs = [s.declare_subscriber(T.key(self.target.name, "telemetry"),
                                            self._on_telemetry),
@@ -186,11 +182,12 @@ class Bridge:
         self._poller.start()
         return self
 
-    def _channel(self, topic: str, schema_name: str, data: bytes):
+    def _channel(self, c: CH.ChannelDef, units: dict[str, str]):
+        """The SDK's channel for ``c`` of the table (its schema for these signals)."""
         fg = self._fg
-        return fg.Channel(topic, schema=fg.Schema(name=schema_name, encoding="jsonschema",
-                                                  data=data),
-                          message_encoding="json", context=self._ctx)
+        return fg.Channel(c.topic, schema=fg.Schema(name=c.schema_name, encoding="jsonschema",
+                                                    data=c.schema(units)),
+                          message_encoding=c.encoding, context=self._ctx)
 
     @property
     def url(self) -> str:
@@ -252,18 +249,18 @@ class Bridge:
                 self._signals = signals
                 self._model_key = key
                 self._scene = wk.scene_of_params({r["name"]: r["value"] for r in rows})
-                if changed or "/signals" not in self._channels:
-                    old = self._channels.pop("/signals", None)
+                if changed or SIGNALS not in self._channels:
+                    old = self._channels.pop(SIGNALS, None)
                     if old is not None:
                         old.close()
-                    self._channels["/signals"] = self._channel(
-                        "/signals", "auvrig.Signals", _signals_schema(signals))
+                    self._channels[SIGNALS] = self._channel(
+                        CH.SIGNALS, {x["name"]: x.get("units", "") for x in signals})
             if self.server is not None and rows:
                 self.server.publish_parameter_values(self._parameters(list(self._rows)))
         self._set_state(f"following target '{self.target.name}': {st.get('state')}"
                         + (f" {st.get('model')}" if st.get("model") else ""))
         now = time.time_ns()
-        self._channels["/scene"].log(wk.encode(wk.scene_update(now, **self._scene)),
+        self._channels[SCENE].log(wk.encode(wk.scene_update(now, **self._scene)),
                                      log_time=now)
 
     # --- from the target --------------------------------------------------------------
@@ -277,7 +274,7 @@ class Bridge:
             return
         now = time.time_ns()
         self.stats["telemetry"] += 1
-        ch = self._channels.get("/signals")
+        ch = self._channels.get(SIGNALS)
         with contextlib.suppress(Exception):  # re-advertised meanwhile: the next one goes
             if ch is not None:
                 ch.log(codec.encode({"tick": msg.get("tick"), "t_s": msg.get("t_s"), **sig}),
@@ -286,7 +283,7 @@ class Bridge:
             x, y, psi = (float(sig[s]) for s in wk.POSE_SIGNALS)
         except (KeyError, TypeError, ValueError):
             return
-        self._channels["/tf"].log(wk.frame_transform_json(now, x, y, psi), log_time=now)
+        self._channels[TF].log(wk.frame_transform_json(now, x, y, psi), log_time=now)
 
     def _on_event(self, sample) -> None:
         try:
@@ -300,11 +297,11 @@ class Bridge:
             self._took_effect(detail["values"])
             line = wk.params_line(now, detail["values"], str(detail.get("source")),
                                   detail.get("tick"))
-            self._channels["/log"].log(wk.encode(line), log_time=now)
+            self._channels[LOG].log(wk.encode(line), log_time=now)
             return
         if kind == "scope_capture":
             self._publish_capture(detail)
-        self._channels["/log"].log(wk.encode(wk.event_line(now, kind, detail,
+        self._channels[LOG].log(wk.encode(wk.event_line(now, kind, detail,
                                                            ev.get("tick"))), log_time=now)
 
     def _publish_capture(self, detail: dict) -> None:
@@ -313,7 +310,7 @@ class Bridge:
         except (AuvrigError, TypeError, ValueError):
             return
         now = time.time_ns()
-        self._channels["/scopes"].log(capture_record(c), log_time=now)
+        self._channels[SCOPES].log(capture_record(c), log_time=now)
 
     def _took_effect(self, values: dict[str, Any]) -> None:
         with self._lock:
@@ -324,7 +321,7 @@ class Bridge:
             self.server.publish_parameter_values(self._parameters(list(values)))
 
     def _log_line(self, t_ns: int, text: str, level: int = wk.INFO) -> None:
-        ch = self._channels.get("/log")
+        ch = self._channels.get(LOG)
         if ch is not None:
             ch.log(wk.encode(wk.log_line(t_ns, text, level, "auvrig-bridge")), log_time=t_ns)
 

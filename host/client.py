@@ -203,7 +203,14 @@ class Target:
 
     def set_params(self, values: dict[str, Any]) -> int | None:
         """Set many values at once (all or none); returns the tick they took effect on."""
-        return self.request("q/params/set", {"values": values})["tick"]
+        return self.set(values)["tick"]
+
+    def set(self, values: dict[str, Any], text: bool = False) -> dict[str, Any]:
+        """Set many values at once (all or none), one request: names in any case, and with
+        ``text`` values as command-line text the target parses by each parameter's type.
+        The target's answer: ``tick`` (None when nothing runs: from the next start) and
+        ``values`` as it applied them (names as the model spells them, coerced)."""
+        return self.request("q/params/set", {"values": values, "text": text})
 
     def dump(self, path: str | Path) -> Path:
         """Write the running values to ``path``: TOML, MAVProxy ``.parm`` or ROS 2 YAML

@@ -9,13 +9,7 @@ import numpy as np
 
 from auvrig.shared.errors import LogError
 from auvrig.shared.runlog import RunLog
-
-
-def _param_by_suffix(params: dict[str, Any], suffix: str) -> Any:
-    hits = [v for k, v in params.items() if k.endswith(suffix)]
-    if not hits:
-        raise LogError(f"the log has no parameter '*{suffix}'")
-    return hits[0]
+from auvrig.shared.wellknown import scene_of_params
 
 
 def pool_geometry(log: RunLog) -> dict[str, float]:
@@ -24,11 +18,22 @@ def pool_geometry(log: RunLog) -> dict[str, float]:
 
 
 def pool_geometry_from_params(p: dict[str, Any]) -> dict[str, float]:
-    """Pool walls (m) and vehicle length (m) from ``block.param`` values."""
-    geo = {k: float(_param_by_suffix(p, f".{k}")) for k in
-           ("x_min_m", "x_max_m", "y_min_m", "y_max_m")}
-    geo["length_m"] = float(_param_by_suffix(p, ".L"))
-    return geo
+    """Pool walls (m) and vehicle length (m) from ``block.param`` values (read as the
+    Foxglove scene reads them, :func:`auvrig.shared.wellknown.scene_of_params`)."""
+    scene = scene_of_params(p)
+    if scene["pool"] is None:
+        raise LogError("the log has no pool walls (parameters '*.x_min_m' ... '*.y_max_m')")
+    if not any(k.endswith(".L") for k in p):
+        raise LogError("the log has no parameter '*.L' (the vehicle's length)")
+    return {**scene["pool"], "length_m": scene["length_m"]}
+
+
+def hull_clearance_m(x: np.ndarray, y: np.ndarray, geo: dict[str, float]) -> np.ndarray:
+    """Per sample, the distance (m) from the vehicle's hull (its centre less half its
+    length: a conservative circle) to the nearest wall; 0 or less is touching."""
+    wall = np.minimum.reduce([x - geo["x_min_m"], geo["x_max_m"] - x,
+                              y - geo["y_min_m"], geo["y_max_m"] - y])
+    return wall - 0.5 * geo["length_m"]
 
 
 def pool_metrics(log: RunLog) -> dict[str, Any]:
@@ -46,9 +51,7 @@ def pool_metrics(log: RunLog) -> dict[str, Any]:
     phase = log.signal("mission_phase")
     rng = log.signal("range_m")
     geo = pool_geometry(log)
-    wall_dist = np.minimum.reduce([x - geo["x_min_m"], geo["x_max_m"] - x,
-                                   y - geo["y_min_m"], geo["y_max_m"] - y])
-    clearance = wall_dist - 0.5 * geo["length_m"]
+    clearance = hull_clearance_m(x, y, geo)
     out: dict[str, Any] = {
         "clearance_m": float(clearance.min()),
         "touched": bool(clearance.min() <= 0.0),

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+#: the module prefix of auvrig's own plugins (registered through entry points like any)
+OWN_PREFIX = "auvrig."
+
 
 def load_registry(eps, base: type, builtins, broken: dict[str, str]) -> dict[str, type]:
     """``{type_name: class}`` for the built-ins, then the plugins among entry points ``eps``.
@@ -12,8 +15,15 @@ def load_registry(eps, base: type, builtins, broken: dict[str, str]) -> dict[str
     does not take the rest down, and an error can name it).
     """
     reg = {cls.type_name: cls for cls in builtins}
+    eps = list(eps)
+    # Our own entry points first (a registry with no built-ins lists its own there too):
+    # a third-party one of the same name is refused, not allowed to shadow it.
+    eps.sort(key=lambda ep: not ep.value.startswith(OWN_PREFIX))
     for ep in eps:
         if ep.name in reg:
+            if not ep.value.startswith(OWN_PREFIX):
+                broken.setdefault(f"{ep.name} ({ep.value})",
+                                  f"{ep.value} would shadow auvrig's own '{ep.name}'")
             continue
         try:
             cls = ep.load()

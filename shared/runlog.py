@@ -54,62 +54,21 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from . import __version__
+from . import channels as CH
 from . import wellknown as wk
 from .errors import LogError
 from .scopes import Capture, ScopeError
 
-SIGNALS_TOPIC = "/signals"
-PARAMS_TOPIC = "/params"
-EVENTS_TOPIC = "/events"
-TIMING_TOPIC = "/timing"
-SCOPES_TOPIC = "/scopes"
-TF_TOPIC = "/tf"
-SCENE_TOPIC = "/scene"
-LOG_TOPIC = "/log"
+# The channels' topics, as the table (:mod:`.channels`) names them.
+SIGNALS_TOPIC, PARAMS_TOPIC, EVENTS_TOPIC = CH.SIGNALS.topic, CH.PARAMS.topic, CH.EVENTS.topic
+TIMING_TOPIC, SCOPES_TOPIC, TF_TOPIC = CH.TIMING.topic, CH.SCOPES.topic, CH.TF.topic
+SCENE_TOPIC, LOG_TOPIC = CH.SCENE.topic, CH.LOG.topic
+SCOPES_SCHEMA = CH.SCOPES_SCHEMA
 #: the highest rate of /tf messages (Hz): the live telemetry rate; a fifth of the writer's
 #: cost per tick that 100 Hz would add
 POSE_MAX_HZ = 20.0
 PROFILE = "auvrig"
 MODEL_ATTACHMENT = "model.toml"
-
-_PARAMS_SCHEMA = {
-    "title": "auvrig.ParamChange", "type": "object",
-    "properties": {
-        "tick": {"type": "integer", "description": "tick the value took effect on"},
-        "t_s": {"type": "number", "description": "run time of that tick (s)"},
-        "name": {"type": "string"}, "value": {},
-        "source": {"type": "string", "description": "initial, host, mavlink, ..."},
-    },
-}
-_EVENTS_SCHEMA = {
-    "title": "auvrig.Event", "type": "object",
-    "properties": {"tick": {"type": "integer"}, "t_s": {"type": "number"},
-                   "kind": {"type": "string"}, "detail": {"type": "object"}},
-}
-_TIMING_SCHEMA = {
-    "title": "auvrig.Timing", "type": "object",
-    "properties": {"tick": {"type": "integer"},
-                   "tet_us": {"type": "number", "description": "task execution time (us)"},
-                   "wake_latency_us": {"type": "number",
-                                       "description": "wake-up after the deadline (us)"}},
-}
-
-SCOPES_SCHEMA = {
-    "title": "auvrig.ScopeCapture", "type": "object",
-    "properties": {
-        "scope": {"type": "string"}, "seq": {"type": "integer"},
-        "trigger": {"type": "string"},
-        "trigger_tick": {"type": "integer", "description": "tick of the trigger sample"},
-        "trigger_t_s": {"type": "number", "description": "s"},
-        "trigger_index": {"type": "integer", "description": "row of the trigger sample"},
-        "missing_pre": {"type": "integer",
-                        "description": "pre-trigger samples the scope never saw"},
-        "ticks": {"type": "array", "items": {"type": "integer"}},
-        "t_s": {"type": "array", "items": {"type": "number"}},
-        "values": {"type": "object", "description": "signal name: array of values"},
-    },
-}
-
 
 def capture_record(c: Capture) -> bytes:
     """A capture as the JSON message of ``/scopes`` (NaN and inf as null)."""
@@ -318,25 +277,15 @@ class RunLogWriter:
                               compression=CompressionType.ZSTD)
         self._w.start(profile=PROFILE, library=f"auvrig {__version__}")
         self.signal_names = list(signals)
-        props = {"tick": {"type": "integer"}, "t_s": {"type": "number", "description": "s"}}
-        for s in signals:
-            props[s] = {"type": "number", "description": units.get(s, "")}
-        sig_schema = {"title": "auvrig.Signals", "type": "object", "properties": props}
-        self._ch = {}
-        for topic, schema in ((SIGNALS_TOPIC, sig_schema), (PARAMS_TOPIC, _PARAMS_SCHEMA),
-                              (EVENTS_TOPIC, _EVENTS_SCHEMA), (TIMING_TOPIC, _TIMING_SCHEMA),
-                              (SCOPES_TOPIC, SCOPES_SCHEMA)):
-            sid = self._w.register_schema(schema["title"], "jsonschema",
-                                          json.dumps(schema).encode())
-            self._ch[topic] = self._w.register_channel(topic, "json", sid)
         self._pose_idx = ([self.signal_names.index(s) for s in wk.POSE_SIGNALS]
                           if all(s in self.signal_names for s in wk.POSE_SIGNALS) else None)
-        wanted = [(LOG_TOPIC, wk.LOG), (SCENE_TOPIC, wk.SCENE_UPDATE)]
-        if self._pose_idx is not None:
-            wanted.append((TF_TOPIC, wk.FRAME_TRANSFORM))
-        for topic, name in wanted:
-            sid = self._w.register_schema(name, "jsonschema", wk.schema(name))
-            self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        sig_units = {s: units.get(s, "") for s in signals}
+        self._ch = {}
+        for c in CH.CHANNELS:
+            if not c.logged or (c is CH.TF and self._pose_idx is None):
+                continue
+            sid = self._w.register_schema(c.schema_name, "jsonschema", c.schema(sig_units))
+            self._ch[c.topic] = self._w.register_channel(c.topic, c.encoding, sid)
         self._pose_every = max(1, math.ceil((logged_hz or POSE_MAX_HZ) / POSE_MAX_HZ))
         self._n_logged = 0
         self._scene = scene if scene is not None else {}

@@ -25,7 +25,9 @@ class Topic:
     request: str       # what a query carries (or "-")
     reply: str         # what is published or replied
     rate: str          # how often
-    reliable: bool = True  # blocking delivery (everything but telemetry)
+    #: blocking delivery (everything but telemetry, which drops under congestion and goes
+    #: express: a late sample is worth less than the next); the publishers follow it
+    reliable: bool = True
 
 
 TOPICS: dict[str, Topic] = {t.name: t for t in (
@@ -38,11 +40,13 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
           "as they happen"),
     Topic("q/status", "query", "{}", "status object", "on request"),
     Topic("q/load", "query", "{model_text, source}", "{model, sha256, signals}", "on request"),
-    Topic("q/start", "query", "{seed?}", "{run, log_file, seed}", "on request"),
+    Topic("q/start", "query", "{seed?, duration_s?}", "{run, log_file, seed, duration_s}",
+          "on request"),
     Topic("q/stop", "query", "{}", "{run, ticks}", "on request"),
     Topic("q/params/list", "query", "{}", "[{name, value, min, max, units, tunable, doc}]",
           "on request"),
-    Topic("q/params/set", "query", "{values: {name: value}}", "{tick, values}", "on request"),
+    Topic("q/params/set", "query", "{values: {name: value}, text?}",
+          "{tick, values (as applied)}", "on request"),
     Topic("q/signals", "query", "{}", "[{name, units}]", "on request"),
     Topic("q/logs/list", "query", "{}", "[{run, model, start, stop, size, sha256}]",
           "on request"),

@@ -1,1 +1,1 @@
-"""auvrig.target: the loop that runs a model (offline now; the real-time daemon builds on it)."""
+"""auvrig.target: the target service, its runs and loop, and its transports (Zenoh, MAVLink)."""

@@ -55,13 +55,12 @@ import hashlib
 import math
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from auvrig.shared.errors import AuvrigError
-from auvrig.shared.mavmap import PwmMap, from_wire, param_ids, to_wire, wire_able
+from auvrig.shared.mavmap import PwmMap
 
 from .mavlink_link import (
     SigningFilter,
@@ -71,36 +70,19 @@ from .mavlink_link import (
     signing_now,
     split_frames,
 )
+from .mavlink_services import (  # noqa: F401 (the names this module has always offered)
+    RATES_HZ,
+    SERVICES,
+    STREAM_IDS,
+    protocol_version_class,
+)
 
-LOG_CHUNK = 90
-#: a read-only parameter, 1 (ArduPilot's "all checks"): a start is always checked (a model
-#: validated whole, drivers that open, a writable log), and a ground station that reads
-#: it does not warn that arming checks are off
-ARMING_CHECK = "ARMING_CHECK"
-ARMING_ROW = {"name": ARMING_CHECK, "value": 1.0, "synthetic": True}
-FTP_NAK = 129
-FTP_ERR_UNKNOWN_COMMAND = 7
-# Bytes of LOG_DATA sent per pass of the loop, and the pause between passes:
-# a burst a local socket buffer holds; lost packets are re-requested by clients.
-LOG_BURST_PACKETS = 24
-# LOG_REQUEST_DATA ranges queued for the one download (the endpoint serves one peer), at
-# most: a client asks for a handful of missing ranges at once, and an unsigned peer
-# sending requests faster than they are served must not grow memory without bound. A
-# request over the bound pushes out the oldest queued: the newest is what the client now
-# waits for, and a client re-requests what it still misses.
-MAX_LOG_RANGES = 64
-# What a message may do without a signature when signing is on, and what a read-only
-# endpoint refuses (sets, commands, and the log protocol, which reads and erases logs).
+# What a message may do without a signature when signing is on (what a read-only
+# endpoint refuses is each service's ``changing``, :mod:`.mavlink_services`).
 UNSIGNED_OK = ("HEARTBEAT", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST",
                "REQUEST_DATA_STREAM", "PING", "TIMESYNC")
-CHANGING = {"PARAM_SET", "LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END",
-            "LOG_ERASE", "FILE_TRANSFER_PROTOCOL", "COMMAND_LONG", "COMMAND_INT"}
-# Streams by message id (SET_MESSAGE_INTERVAL), and the rates a client may ask for (Hz).
-STREAM_IDS = {0: "heartbeat", 1: "sys_status", 30: "attitude", 32: "position", 132: "distance",
-              36: "servo", 33: "global", 242: "home", 74: "hud"}
-MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 50.0
-RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
-            "distance": 5.0, "servo": 5.0, "global": 5.0, "home": 0.2, "hud": 4.0}
+#: what a read-only endpoint refuses: every service's state-changing messages
+CHANGING = frozenset(k for svc in SERVICES for k in svc.changing)
 EARTH_RADIUS_M = 6371000.0
 # The signing streams kept across restarts, beside the logs (see mavlink_link).
 SIGNING_STATE = "mavlink-signing.json"
@@ -220,10 +202,14 @@ class MavlinkEndpoint:
                           fin_full_deg=self.cfg.fin_full_deg)
         self.t0 = time.monotonic()
         self._stop = threading.Event()
-        self._next: dict[str, float] = {}
-        self._download = None  # (log id, file, next offset, end offset)
+        #: when each stream is next due (monotonic s); a request sets one to 0: at once
+        self.next_at: dict[str, float] = {}
         self._thread = threading.Thread(target=self._main, name="mavlink", daemon=True)
         self.rates = dict(RATES_HZ)  # SET_MESSAGE_INTERVAL changes them
+        #: the services, and which handles each message type (one table: SERVICES)
+        self.services = [cls(self) for cls in SERVICES]
+        self.dispatch = {kind: getattr(svc, method) for svc in self.services
+                         for kind, method in svc.handles.items()}
         # A stable id of this target (AUTOPILOT_VERSION.uid): from its name.
         self.uid = int.from_bytes(hashlib.sha256(target.cfg.name.encode()).digest()[:8],
                                   "little")
@@ -245,7 +231,8 @@ class MavlinkEndpoint:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
-        self._end_download()
+        for svc in self.services:
+            svc.close()
         self.link.close()
 
     # --- the thread -----------------------------------------------------------------
@@ -320,9 +307,9 @@ class MavlinkEndpoint:
                 if self.signing is not None:
                     self.signing.save()
                 self._streams()
-                busy = self._pump_log()
+                busy = any([svc.pump() for svc in self.services])
             except Exception as exc:  # a bad packet or a vanished log: keep serving
-                self._status_text(f"auvrig mavlink: {type(exc).__name__}: {exc}", 4)
+                self.status_text(f"auvrig mavlink: {type(exc).__name__}: {exc}", 4)
                 busy = False
             self._stop.wait(0.001 if busy else 0.005)
         if self.signing is not None:
@@ -330,8 +317,8 @@ class MavlinkEndpoint:
 
     def _due(self, what: str, now: float) -> bool:
         rate = self.rates[what]
-        if rate > 0 and now >= self._next.get(what, 0.0):
-            self._next[what] = now + 1.0 / rate
+        if rate > 0 and now >= self.next_at.get(what, 0.0):
+            self.next_at[what] = now + 1.0 / rate
             return True
         return False
 
@@ -410,7 +397,7 @@ class MavlinkEndpoint:
             mav.vfr_hud_send(abs(u), abs(u), _whole_heading(psi, 1), throttle,
                              0.0, 0.0)
 
-    def _status_text(self, text: str, severity: int) -> None:
+    def status_text(self, text: str, severity: int) -> None:
         """STATUSTEXT; a text over 50 bytes goes in MAVLink 2 chunks (one id, chunk_seq)."""
         raw = text.encode("ascii", "replace")[:500]
         if len(raw) <= 50:
@@ -428,176 +415,14 @@ class MavlinkEndpoint:
 
     def _handle(self, msg) -> None:
         kind = msg.get_type()
-        handler = {
-            "PARAM_REQUEST_LIST": self._param_list, "PARAM_REQUEST_READ": self._param_read,
-            "PARAM_SET": self._param_set, "LOG_REQUEST_LIST": self._log_list,
-            "LOG_REQUEST_DATA": self._log_data, "LOG_REQUEST_END": self._log_end,
-            "LOG_ERASE": self._log_erase, "FILE_TRANSFER_PROTOCOL": self._ftp,
-            "COMMAND_LONG": self._command, "COMMAND_INT": self._command,
-            "MISSION_REQUEST_LIST": self._mission_list, "TIMESYNC": self._timesync,
-        }.get(kind)
+        handler = self.dispatch.get(kind)
         if handler is None or not self._for_us(msg):
             return
         if self.cfg.read_only and kind in CHANGING:
             self.stats["refused_read_only"] += 1
-            self._status_text(f"{kind} refused: this MAVLink endpoint is read-only", 4)
+            self.status_text(f"{kind} refused: this MAVLink endpoint is read-only", 4)
             return
         handler(msg)
-
-    # parameters
-    def _param_table(self) -> tuple[list[dict], dict[str, str]]:
-        """The parameters with a MAVLink form, in store order (index = position),
-        each row with its ``choices``; and their ids."""
-        table, values = self.target.param_schema()
-        if table is None:
-            return [ARMING_ROW], {ARMING_CHECK: ARMING_CHECK}
-        rows = []
-        for r in table.rows(values):
-            choices = table.choices(r["name"], values)
-            if wire_able(table.spec(r["name"]), choices):
-                rows.append({**r, "choices": choices})
-        ids = param_ids([r["name"] for r in rows])
-        if ARMING_CHECK not in ids.values():
-            rows.append(ARMING_ROW)
-            ids[ARMING_CHECK] = ARMING_CHECK
-        return rows, ids
-
-    def _send_param(self, rows, ids, i: int) -> None:
-        r = rows[i]
-        if r.get("synthetic"):
-            value = r["value"]
-        else:
-            spec = self.target.param_spec(r["name"])
-            value = to_wire(spec, r["value"], r["choices"])
-        self.mav.param_value_send(ids[r["name"]].encode(), value,
-                                  self.m.MAV_PARAM_TYPE_REAL32, len(rows), i)
-
-    def _param_list(self, msg) -> None:
-        rows, ids = self._param_table()
-        for i in range(len(rows)):
-            self._send_param(rows, ids, i)
-
-    def _find(self, rows, ids, msg) -> int | None:
-        if getattr(msg, "param_index", -1) >= 0:
-            return msg.param_index if msg.param_index < len(rows) else None
-        pid = _param_id(msg.param_id)
-        by_id = {ids[r["name"]]: i for i, r in enumerate(rows)}
-        return by_id.get(pid)
-
-    def _param_read(self, msg) -> None:
-        rows, ids = self._param_table()
-        i = self._find(rows, ids, msg)
-        if i is not None:
-            self._send_param(rows, ids, i)
-
-    def _param_set(self, msg) -> None:
-        rows, ids = self._param_table()
-        msg.param_index = -1
-        i = self._find(rows, ids, msg)
-        if i is None:
-            self._status_text(f"no parameter {_param_id(msg.param_id)}", 4)
-            return
-        name = rows[i]["name"]
-        if rows[i].get("synthetic"):
-            self._status_text(f"{ARMING_CHECK} is read-only: the start checks (a model "
-                              "validated whole, drivers that open, a writable log) always "
-                              "run", 4)
-            self._send_param(rows, ids, i)
-            return
-        spec = self.target.param_spec(name)
-        try:
-            value = from_wire(spec, float(msg.param_value), rows[i]["choices"])
-            self.target.set_params({name: value}, "mavlink")
-        except (ValueError, AuvrigError) as exc:
-            self._status_text(f"{ids[name]} refused: {exc}", 4)
-        rows, ids = self._param_table()  # the value in force now, changed or not
-        self._send_param(rows, ids, i)
-
-    # logs
-    def _log_list(self, msg) -> None:
-        runs = self.target.closed_runs()
-        if not runs:
-            self.mav.log_entry_send(0, 0, 0, 0, 0)
-            return
-        last = min(msg.end, len(runs))
-        for log_id in range(max(1, msg.start), last + 1):
-            r = runs[log_id - 1]
-            self.mav.log_entry_send(log_id, len(runs), len(runs), _epoch(r.get("start")),
-                                    int(r.get("size", 0)))
-
-    def _log_data(self, msg) -> None:
-        """Queue a range (clients ask for several missing ranges at once); a request
-        for another log replaces what is queued, and past :data:`MAX_LOG_RANGES` queued
-        the oldest is dropped for the newest."""
-        runs = self.target.closed_runs()
-        if not 1 <= msg.id <= len(runs):
-            self.mav.log_data_send(msg.id, msg.ofs, 0, [0] * LOG_CHUNK)
-            return
-        d = self._download
-        if d is None or d["id"] != msg.id:
-            self._end_download()
-            path = self.target.log_path(runs[msg.id - 1]["run"])
-            d = self._download = {"id": msg.id, "fh": open(path, "rb"),  # noqa: SIM115
-                                  "size": path.stat().st_size,
-                                  "ranges": deque(maxlen=MAX_LOG_RANGES)}
-        size = d["size"]
-        end = size if msg.count == 0xFFFFFFFF else min(size, msg.ofs + msg.count)
-        d["ranges"].append([min(msg.ofs, size), end, False])
-
-    def _pump_log(self) -> bool:
-        d = self._download
-        if d is None:
-            return False
-        ranges, fh, size, log_id = d["ranges"], d["fh"], d["size"], d["id"]
-        # A token bucket of packets at log_kbyte_per_s, at most a short burst deep.
-        now = time.monotonic()
-        per_s = self.cfg.log_kbyte_per_s * 1000.0 / LOG_CHUNK
-        d["tokens"] = min(LOG_BURST_PACKETS, d.get("tokens", 1.0)
-                          + (now - d.get("t", now)) * per_s)
-        d["t"] = now
-        while d["tokens"] >= 1.0:
-            d["tokens"] -= 1.0
-            if not ranges:
-                return False  # the file stays open for the client's re-requests
-            ofs, end, sent = ranges[0]
-            if ofs >= end:
-                ranges.popleft()
-                if ofs >= size and (size % LOG_CHUNK == 0 or not sent):
-                    # Past the end, or at it on a whole chunk: an empty packet says
-                    # "that was all" (a client may ask from beyond the last byte).
-                    self.mav.log_data_send(log_id, size, 0, [0] * LOG_CHUNK)
-                continue
-            fh.seek(ofs)
-            data = fh.read(min(LOG_CHUNK, end - ofs))
-            self.mav.log_data_send(log_id, ofs, len(data), list(data.ljust(LOG_CHUNK, b"\0")))
-            self.stats["tx_log_bytes"] += len(data)
-            ranges[0][0] = ofs + len(data)
-            ranges[0][2] = True
-        return True
-
-    def _end_download(self) -> None:
-        if self._download is not None:
-            self._download["fh"].close()
-            self._download = None
-
-    def _log_end(self, msg) -> None:
-        self._end_download()
-
-    def _log_erase(self, msg) -> None:
-        self._end_download()
-        n = self.target.erase()
-        self._status_text(f"erased {n} logs", 6)
-
-    # the rest
-    def _ftp(self, msg) -> None:
-        p = bytes(msg.payload)
-        seq = int.from_bytes(p[0:2], "little")
-        session, opcode = p[2], p[3]
-        header = ((seq + 1) & 0xFFFF).to_bytes(2, "little") + bytes(
-            [session, FTP_NAK, 1, opcode, 0, 0]) + (0).to_bytes(4, "little")
-        payload = header + bytes([FTP_ERR_UNKNOWN_COMMAND])
-        self.mav.file_transfer_protocol_send(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                             list(payload.ljust(251, b"\0")))
 
     def _sensors(self, status: dict) -> tuple[int, int]:
         """SYS_STATUS sensor bits: what the model has (a compass, a range sensor), and the
@@ -617,138 +442,6 @@ class MavlinkEndpoint:
         # error, so ground stations do not report a breach of a fence there is not.
         return present, 0xFFFFFFFF & ~failing
 
-    def _autopilot_version(self) -> None:
-        m = self.m
-        caps = (m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | m.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
-        from auvrig.shared import __version__
-
-        major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
-        self.mav.autopilot_version_send(caps, (major << 24) | (minor << 16) | (patch << 8),
-                                        0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.uid)
-
-    def _command(self, msg) -> None:
-        """COMMAND_LONG and COMMAND_INT: each acknowledged with what was really done."""
-        result = self._do_command(msg)
-        self.mav.command_ack_send(msg.command, result)
-
-    def _do_command(self, msg) -> int:
-        m = self.m
-        cmd = msg.command
-        if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:  # arm: start the loaded model; disarm: stop
-            try:
-                if msg.param1 >= 0.5:  # armed until disarmed, as a vehicle is
-                    self.target.start(duration_s=0)
-                else:
-                    self.target.stop()
-            except AuvrigError as exc:
-                self._status_text(f"{'arm' if msg.param1 >= 0.5 else 'disarm'} refused: {exc}",
-                                  4)
-                return m.MAV_RESULT_DENIED
-            return m.MAV_RESULT_ACCEPTED
-        if cmd == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._autopilot_version()
-            return m.MAV_RESULT_ACCEPTED
-        if cmd == m.MAV_CMD_REQUEST_MESSAGE:
-            wanted = int(msg.param1)
-            if wanted == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                self._autopilot_version()
-                return m.MAV_RESULT_ACCEPTED
-            if wanted in STREAM_IDS:
-                self._next[STREAM_IDS[wanted]] = 0.0  # sent at the next pass
-                return m.MAV_RESULT_ACCEPTED
-            if wanted == PROTOCOL_VERSION_ID:
-                self.mav.send(protocol_version_class(m)(200, 200, 200, [0] * 8, [0] * 8))
-                return m.MAV_RESULT_ACCEPTED
-            return m.MAV_RESULT_UNSUPPORTED
-        if cmd == m.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = STREAM_IDS.get(int(msg.param1))
-            if name is None:
-                return m.MAV_RESULT_UNSUPPORTED
-            us = float(msg.param2)
-            if us == 0:
-                self.rates[name] = RATES_HZ[name]  # the default
-            elif us < 0:
-                self.rates[name] = 0.0  # off
-            elif MIN_RATE_HZ <= 1e6 / us <= MAX_RATE_HZ:
-                self.rates[name] = 1e6 / us
-            else:
-                return m.MAV_RESULT_DENIED
-            return m.MAV_RESULT_ACCEPTED
-        if cmd == m.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            self.mav.send(protocol_version_class(m)(200, 200, 200, [0] * 8, [0] * 8))
-            return m.MAV_RESULT_ACCEPTED
-        return m.MAV_RESULT_UNSUPPORTED
-
-    def _mission_list(self, msg) -> None:
-        """Missions, fences and rally points: the target has none of each (count 0)."""
-        self.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                    getattr(msg, "mission_type", 0))
-
-    def _timesync(self, msg) -> None:
-        if msg.tc1 == 0:  # a request: answer with our time and the sender's
-            self.mav.timesync_send(time.monotonic_ns(), msg.ts1)
-
-
-PROTOCOL_VERSION_ID = 300
-
-
-def protocol_version_class(m):
-    """MAVLink's PROTOCOL_VERSION (id 300, minimal.xml), which pymavlink's dialects leave
-    out, as a message class of dialect ``m``: fields in wire order, CRC extra 217 (what
-    pymavlink's own generator computes from the definition; a test checks it).
-    Register it in a decoder's ``mavlink_map`` to read it back."""
-    if m.__name__ in _PROTOCOL_VERSION:
-        return _PROTOCOL_VERSION[m.__name__]
-    import struct
-
-    class ProtocolVersion(m.MAVLink_message):
-        id = PROTOCOL_VERSION_ID
-        msgname = "PROTOCOL_VERSION"
-        fieldnames = ["version", "min_version", "max_version", "spec_version_hash",
-                      "library_version_hash"]
-        ordered_fieldnames = fieldnames
-        fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
-        fielddisplays_by_name: dict = {}
-        fieldenums_by_name: dict = {}
-        fieldunits_by_name: dict = {}
-        native_format = bytearray(b"<HHHBB")
-        orders = [0, 1, 2, 3, 4]
-        lengths = [1, 1, 1, 8, 8]
-        array_lengths = [0, 0, 0, 8, 8]
-        crc_extra = 217
-        unpacker = struct.Struct("<HHH8B8B")
-        instance_field = None
-        instance_offset = -1
-
-        def __init__(self, version, min_version, max_version, spec_version_hash,
-                     library_version_hash):
-            m.MAVLink_message.__init__(self, self.id, self.msgname)
-            self._fieldnames = self.fieldnames
-            self._instance_field, self._instance_offset = None, -1
-            self.version, self.min_version, self.max_version = (version, min_version,
-                                                                 max_version)
-            self.spec_version_hash = list(spec_version_hash)
-            self.library_version_hash = list(library_version_hash)
-
-        def pack(self, mav, force_mavlink1=False):
-            return self._pack(mav, self.crc_extra, self.unpacker.pack(
-                self.version, self.min_version, self.max_version, *self.spec_version_hash,
-                *self.library_version_hash), force_mavlink1=force_mavlink1)
-
-    _PROTOCOL_VERSION[m.__name__] = ProtocolVersion
-    return ProtocolVersion
-
-
-_PROTOCOL_VERSION: dict[str, type] = {}
-
-
-def _param_id(raw) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return raw.split("\0", 1)[0].strip().upper()
-
-
 def _heading_rad(sig: dict) -> float | None:
     if "heading_deg" in sig:
         return math.radians(float(sig["heading_deg"]))
@@ -767,10 +460,3 @@ def _wrap_pi(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _epoch(iso: str | None) -> int:
-    from datetime import datetime
-
-    try:
-        return int(datetime.fromisoformat(str(iso)).timestamp())
-    except ValueError:
-        return 0

@@ -18,8 +18,9 @@ from collections import deque
 from typing import Any
 
 from auvrig.shared import __version__
-from auvrig.shared.errors import AuvrigError, LogError
+from auvrig.shared.errors import AuvrigError, LogError, ParamError
 from auvrig.shared.model import ModelSpec, load_model, parse_model
+from auvrig.shared.model.paramtable import MAX_VALUES_PER_SET
 from auvrig.shared.model.spec import MAX_MODEL_BYTES
 
 from .config import DaemonConfig, check_duration
@@ -324,12 +325,15 @@ class Target:
         """One parameter's schema (ParamError if there is no such parameter)."""
         return self._need_model().table.spec(name)
 
-    def set_params(self, values: Any, source: str) -> dict[str, Any]:
+    def set_params(self, values: Any, source: str, text: bool = False) -> dict[str, Any]:
         """Validate a set whole, apply it at the next tick boundary (or store it
-        for the next start when nothing runs); ``{"tick", "values"}``. ParamError
-        rejects it whole."""
+        for the next start when nothing runs); ``{"tick", "values"}``: the values as
+        applied (coerced to their types, names as the model spells them). Names match
+        in any case (else ParamError names the closest); with ``text`` the values are
+        command-line text, parsed by each parameter's type. ParamError rejects it whole."""
         with self._lock:
             store = self._need_model()
+            values = _resolved(store, values, text)
             if self._starting:
                 raise AuvrigError("a run is starting; try again in a moment")
             run = self.run if self.run is not None and not self.run.ended.is_set() else None
@@ -427,3 +431,25 @@ class Target:
     def erase(self) -> int:
         """Delete every closed run's log (never the running one); how many."""
         return self.logs.erase()
+
+
+def _resolved(store: ParamStore, values: Any, text: Any) -> Any:
+    """``values`` with each name as the model spells it and, with ``text``, each value
+    parsed from its text; anything else is left for the store to refuse in one line."""
+    if not isinstance(text, bool):
+        raise AuvrigError(f"'text' must be true or false, got {str(text)[:40]!r}")
+    if not isinstance(values, dict) or len(values) > MAX_VALUES_PER_SET:
+        return values
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        if not isinstance(name, str):
+            return values
+        real = store.table.resolve(name)
+        if real in out:
+            raise ParamError(f"'{name}' and another name of the set are both '{real}'")
+        if text:
+            if not isinstance(value, str):
+                raise ParamError(f"{real}: a text set needs text values, got {value!r:.40}")
+            value = store.table.parse_text(real, value)
+        out[real] = value
+    return out

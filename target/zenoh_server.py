@@ -27,7 +27,7 @@ REQUESTS: dict[str, Any] = {
     "q/start": lambda t, r: t.start(r.get("seed"), r.get("duration_s")),
     "q/stop": lambda t, r: t.stop(),
     "q/params/list": lambda t, r: {"params": t.params()},
-    "q/params/set": lambda t, r: t.set_params(r.get("values"), "host"),
+    "q/params/set": lambda t, r: t.set_params(r.get("values"), "host", r.get("text", False)),
     "q/signals": lambda t, r: {"signals": t.signals()},
     "q/logs/list": lambda t, r: {"runs": t.runs()},
     "q/scopes/list": lambda t, r: {"scopes": t.scopes_list()},
@@ -63,11 +63,16 @@ class ZenohServer:
 
         self.session = s = open_session(self._zc)
         name = self.cfg.name
-        block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
-        self.pub_status = s.declare_publisher(T.key(name, "status"), congestion_control=block)
-        self.pub_events = s.declare_publisher(T.key(name, "events"), congestion_control=block)
-        self.pub_telemetry = s.declare_publisher(T.key(name, "telemetry"),
-                                                 congestion_control=drop, express=True)
+        def publisher(topic: str):
+            # as the key table says: reliable topics block, the others drop and go express
+            reliable = T.TOPICS[topic].reliable
+            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+            return s.declare_publisher(T.key(name, topic), congestion_control=cc,
+                                       express=not reliable)
+
+        self.pub_status = publisher("status")
+        self.pub_events = publisher("events")
+        self.pub_telemetry = publisher("telemetry")
         self.target.subscribe(self)
 
     def serve(self) -> None:

@@ -118,3 +118,36 @@ def test_watch_gives_the_whole_series_and_says_when_nothing_runs(daemon):
     series = doc["series"]
     assert len(series["fin_rad"]) == len(series["tick"]) == doc["samples"] >= 20
     assert series["tick"] == sorted(series["tick"])
+
+
+def test_param_set_is_one_request_and_shows_what_the_target_applied(daemon, monkeypatch):
+    # The target resolves the names (any case), parses the text by each parameter's type
+    # and answers with the values as it applied them; the host makes one request.
+    from auvrig.host.client import Target
+
+    d = daemon("--autostart", "fin-control", "--duration", "0")
+    asked = []
+    real = Target.request
+
+    def spy(self, topic, request=None, *a, **kw):
+        asked.append(topic)
+        return real(self, topic, request, *a, **kw)
+
+    monkeypatch.setattr(Target, "request", spy)
+    with d.client() as t:
+        t.wait_alive(10.0)
+        asked.clear()
+        answer = t.set({"SMC.k": "3", "disturbance.ENABLED": "off", "select.select": "pid"},
+                       text=True)
+    assert asked == ["q/params/set"]
+    assert answer["values"] == {"smc.K": 3.0, "disturbance.enabled": False,
+                                "select.select": "pid"}
+    assert isinstance(answer["values"]["smc.K"], float) and answer["tick"] > 0
+    r = _cli(d, "param", "set", "smc.k", "2", "--json", "-")
+    assert r.returncode == 0 and json.loads(r.stdout)["values"] == {"smc.K": 2.0}
+    r = _cli(d, "param", "set", "smc.k", "2.5")
+    assert r.returncode == 0 and "set smc.K = 2.5 at tick" in r.stdout
+    r = _cli(d, "param", "set", "smc.Kx", "2")
+    assert r.returncode == 1 and "did you mean smc.K" in r.stderr
+    r = _cli(d, "param", "set", "smc.K", "2", "SMC.K", "3")
+    assert r.returncode == 1 and "both 'smc.K'" in r.stderr

@@ -69,3 +69,40 @@ def test_built_in_back_ends_are_registered_by_entry_point():
     assert {"serial-compass", "sim-compass", "sim-pc104", "analog-altimeter"} <= names
     for name in names:
         assert driver_type(name).type_name == name
+
+
+def test_a_third_party_driver_is_registered_exactly_as_ours(tmp_path, monkeypatch):
+    # A tiny distribution made here (a dist-info with an entry point, on the path; no
+    # network): its driver is found as ours are, through the entry points, and one of
+    # its entry points that takes the name of ours is refused and said.
+    import sys
+
+    from auvrig.drivers import registry
+
+    pkg = tmp_path / "tinydrv"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(
+        "from auvrig.drivers.base import Driver\n"
+        "class Tiny(Driver):\n"
+        "    type_name, role, summary = 'tiny-compass', 'compass', 'a test compass'\n"
+        "class Fake(Driver):\n"
+        "    type_name, role, summary = 'sim-compass', 'compass', 'not ours'\n")
+    info = tmp_path / "tinydrv-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: tinydrv\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[auvrig.drivers]\ntiny-compass = tinydrv:Tiny\nsim-compass = tinydrv:Fake\n")
+    sys.path.insert(0, str(tmp_path))
+    registry.drivers.cache_clear()
+    monkeypatch.setattr(registry, "_BROKEN", {})
+    try:
+        found = registry.drivers()
+        assert found["tiny-compass"].__module__ == "tinydrv"
+        assert found["sim-compass"].__module__ == "auvrig.drivers.sim_compass"
+        assert any("would shadow" in why for why in registry._BROKEN.values())
+        assert registry.driver_type("tiny-compass").summary == "a test compass"
+    finally:
+        sys.path.remove(str(tmp_path))
+        registry.drivers.cache_clear()
+        sys.modules.pop("tinydrv", None)
+    assert "tiny-compass" not in registry.drivers()  # gone with its distribution

@@ -368,3 +368,24 @@ def test_one_client_s_set_storm_stalls_no_watcher_and_ends_when_it_leaves(daemon
         out = bridge.stop()
     merged = int(out.split(" merged")[0].rsplit(" ", 1)[-1])
     assert merged > 1000, out  # a storm of one parameter is merged, not queued
+
+
+def test_one_channel_table_names_what_the_logs_and_the_bridge_carry(bridged, tmp_path):
+    # shared/channels.py is the one place a channel is named: a log holds every logged
+    # one (with its schema), the bridge serves every live one, and no other.
+    from mcap.reader import make_reader
+
+    from auvrig.shared import channels as CH
+
+    t, b = bridged
+    deadline = time.monotonic() + 10
+    while CH.SIGNALS.topic not in b._channels and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert set(b._channels) == {c.topic for c in CH.CHANNELS if c.live}
+    path = tmp_path / "off.mcap"
+    run_offline(load_model("paper-pool"), 1.0, out=path)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    logged = {ch.topic: summary.schemas[ch.schema_id].name
+              for ch in summary.channels.values()}
+    assert logged == {c.topic: c.schema_name for c in CH.CHANNELS if c.logged}

@@ -41,11 +41,17 @@ inputs = { u = "heading_ok" }
 """
 
 
+def pool_with(blocks: str, name: str, logged: str | None = None, edit=lambda head: head):
+    """paper-pool with ``blocks`` (TOML) added before its [log] table, ``edit`` applied to
+    what comes before, and ``logged`` also logged."""
+    head, _, log = load_model("paper-pool").source_text.partition("[log]")
+    if logged:
+        log = log.replace('"target_heading_deg"]', f'"target_heading_deg", "{logged}"]')
+    return parse_model(edit(head) + blocks + "\n[log]" + log, name)
+
+
 def pool_with_health():
-    text = load_model("paper-pool").source_text
-    head, _, log = text.partition("[log]")
-    log = log.replace('"target_heading_deg"]', '"target_heading_deg", "heading_ok"]')
-    return parse_model(head + HEALTH + "\n[log]" + log, "paper-pool-health.toml")
+    return pool_with(HEALTH, "paper-pool-health.toml", logged="heading_ok")
 
 
 def hil_run(tmp_path, seconds, during=None, overrides=None, spec=None):
@@ -186,14 +192,14 @@ inputs = { u = "obstacle_line" }
 def test_the_altimeter_detect_line_reaches_the_model_through_the_drivers():
     # The controller reads the altimeter's detect line: offline its writer is the
     # vehicle's altimeter block; on the target, the altimeter driver's detect port.
-    text = load_model("paper-pool").source_text
-    head, _, log = text.partition("[log]")
-    head = head.replace('outputs = { range_m = "range_m" }',
-                        'outputs = { range_m = "range_m", obstacle = "obstacle_line" }')
+    def detect_line(head):
+        return head.replace('outputs = { range_m = "range_m" }',
+                            'outputs = { range_m = "range_m", obstacle = "obstacle_line" }')
+
     cfg = sim_pool_config()
     cfg["channel"].append({"signal": "obstacle_line", "driver": "altimeter", "port": "detect"})
     for x0, expected in ((14.2, 0.0), (22.9, 1.0)):  # 10.5 m from the wall, then 1.8 m
-        spec = parse_model(head + DETECT + "\n[log]" + log, "detect.toml").with_params(
+        spec = pool_with(DETECT, "detect.toml", edit=detect_line).with_params(
             {"vehicle.x0_m": x0})
         ctrl = Engine(spec, side="controller")
         io = DriverIO(spec, ctrl, cfg["driver"], cfg["channel"])

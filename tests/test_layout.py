@@ -13,6 +13,8 @@ from conftest import ROOT
 LAYERS = {"shared": 0, "drivers": 1, "target": 2, "host": 3}
 # host imports target only to start a daemon or an offline run (CLI, demo, campaigns).
 HOST_MAY_IMPORT = {"auvrig.target.offline", "auvrig.target.daemon", "auvrig.target.mavlink"}
+# ... and drivers only for a driver's own maths the CLI offers (docs/architecture.md).
+HOST_MAY_IMPORT_DRIVERS = {"auvrig.drivers.calibration"}
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -45,6 +47,8 @@ def test_imports_run_one_way():
                 allowed = other <= rank and not (layer == "drivers" and parts[1] == "target")
                 if layer == "host" and parts[1] == "target":
                     allowed = name in HOST_MAY_IMPORT
+                if layer == "host" and parts[1] == "drivers":
+                    allowed = name in HOST_MAY_IMPORT_DRIVERS
                 if not allowed:
                     bad.append(f"{path.relative_to(ROOT)}:{line} imports {name}")
     assert not bad, "\n".join(bad)

@@ -141,7 +141,9 @@ class RawGcs:
         self.mav = common.MAVLink(_Out(), srcSystem=255, srcComponent=190)
         self.mav.robust_parsing = True
 
-    def recv(self, kind: str, timeout_s: float = 5.0, where=lambda m: True):
+    def _messages(self, timeout_s: float):
+        """The messages that arrive within ``timeout_s``, as they arrive (the sender of
+        each datagram becomes the peer answers go to)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             try:
@@ -149,23 +151,17 @@ class RawGcs:
             except TimeoutError:
                 continue
             self.peer = addr
-            for msg in self.mav.parse_buffer(data) or []:
-                if msg.get_type() == kind and where(msg):
-                    return msg
+            yield from self.mav.parse_buffer(data) or []
+
+    def recv(self, kind: str, timeout_s: float = 5.0, where=lambda m: True):
+        for msg in self._messages(timeout_s):
+            if msg.get_type() == kind and where(msg):
+                return msg
         raise AssertionError(f"no {kind} within {timeout_s} s")
 
     def gather(self, timeout_s: float) -> list:
         """Every message that arrives within ``timeout_s``."""
-        out = []
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            self.peer = addr
-            out.extend(self.mav.parse_buffer(data) or [])
-        return out
+        return list(self._messages(timeout_s))
 
     def collect(self, kind: str, n: int, timeout_s: float = 10.0, where=lambda m: True):
         out = []

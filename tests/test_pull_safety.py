@@ -249,26 +249,27 @@ def test_pull_all_skips_bad_run_names_says_so_and_exits_1(target, tmp_path, monk
 
 # --- point 13 (c): LOG_REQUEST_DATA is bounded ----------------------------------------
 def test_log_request_data_queues_a_bounded_number_of_ranges_newest_kept(tmp_path):
-    from auvrig.target import mavlink
+    from auvrig.target.mavlink_services import Logs
 
     log = tmp_path / "r.mcap"
     log.write_bytes(os.urandom(200_000))
     sent = []
-    ep = object.__new__(mavlink.MavlinkEndpoint)  # the request handler alone, no socket
-    ep.target = SimpleNamespace(closed_runs=lambda: [{"run": "r"}],
-                                log_path=lambda run_id: tmp_path / f"{run_id}.mcap")
-    ep.mav = SimpleNamespace(log_data_send=lambda *a: sent.append(a))
-    ep._download = None
+    # the log service alone, no socket: an endpoint with only what the service uses
+    ep = SimpleNamespace(target=SimpleNamespace(closed_runs=lambda: [{"run": "r"}],
+                                                log_path=lambda run_id: tmp_path
+                                                / f"{run_id}.mcap"),
+                         mav=SimpleNamespace(log_data_send=lambda *a: sent.append(a)))
+    logs = Logs(ep)
     n_requests = 50_000
     try:
         for i in range(n_requests):  # an unsigned peer asking faster than it is served
-            ep._log_data(SimpleNamespace(id=1, ofs=i * 3, count=90))
-        ranges = ep._download["ranges"]
+            logs.data(SimpleNamespace(id=1, ofs=i * 3, count=90))
+        ranges = logs.download["ranges"]
         assert len(ranges) <= 1000  # bounded: not one entry per request
         assert ranges[-1][0] == (n_requests - 1) * 3  # the newest request is queued
         assert ranges[0][0] == (n_requests - len(ranges)) * 3  # the oldest were dropped
     finally:
-        ep._end_download()
+        logs.close()
     assert sent == []  # queued only; nothing answered for a valid log id
 
 

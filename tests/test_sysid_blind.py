@@ -234,3 +234,27 @@ def test_a_new_effect_is_one_entry_of_the_library(monkeypatch):
     assert [e["name"] for e in rep["effects"]] == ["surge_drag"], rep["summary"]
     got = rep["effects"][0]["params"]["X_uu"]
     assert abs(got - scale * XUU) <= 0.05 * scale * XUU, (got, scale * XUU)
+
+
+# --- the floor, calibrated on perfect models (issue 24 point 12) --------------------------
+@pytest.mark.parametrize("k", range(6))
+def test_a_perfect_model_is_none_and_leaves_no_more_than_its_floor(k):
+    # The independent simulator's vehicle is the model's: whatever the rate (5-50 Hz),
+    # dropped rows, inputs or a closed loop, nothing is named and what the model leaves
+    # is near its floor in every channel: at most 1.5 times it (measured: up to 1.34,
+    # at 5-10 Hz in position), well inside the 3 times the verdict allows. Measured
+    # (README): at 10-50 Hz open loop a perfect model leaves 0.9-2.9 times the sensor
+    # noise; at 5 Hz, or in closed loop, much more (a 5 Hz closed-loop run: 33 times in
+    # heading), and the floor grows with it.
+    rng = np.random.default_rng([2026, 900, k])
+    kw = {"rate_hz": float(rng.choice([5, 10, 20, 50])),
+          "drop_share": float(rng.choice([0.0, 0.05])),
+          "inputs": str(rng.choice(["steps", "constant_fin"])), "closed_loop": k % 3 == 2}
+    rep = discover(load_model("paper"), simulate(int(rng.integers(1 << 30)), 90.0,
+                                                 **kw)).report
+    assert rep["verdict"] == "none" and rep["effects"] == [], (kw, rep["summary"])
+    left, floor = rep["residual"]["times_noise"], rep["residual"]["floor_times_noise"]
+    for channel in left:
+        assert left[channel] <= 1.5 * floor[channel], (kw, channel, left, floor)
+        if kw["rate_hz"] >= 10 and not kw["closed_loop"]:  # near the noise
+            assert left[channel] <= 4.0, (kw, channel, left)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from sysid_cases import discover_all
 
 from auvrig.host.sysid.compare import compare
 from auvrig.host.sysid.discover import EFFECTS, Settings, discover
@@ -38,11 +39,7 @@ def _discover_case(name: str) -> dict:
 
 @pytest.fixture(scope="module")
 def found():
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(2, mp_context=mp.get_context("forkserver")) as pool:
-        return dict(zip(CASES, pool.map(_discover_case, CASES), strict=True))
+    return discover_all(_discover_case, CASES)
 
 
 def _check_params(got_params: dict, expected: dict) -> None:

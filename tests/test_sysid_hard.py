@@ -11,10 +11,8 @@ effect passes, so only a search of pairs finds them)."""
 
 from __future__ import annotations
 
-import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor
-
 import pytest
+from sysid_cases import discover_all
 
 from auvrig.host.sysid.discover import discover
 from auvrig.shared.model import load_model
@@ -48,8 +46,7 @@ def _case(name):
 
 @pytest.fixture(scope="module")
 def found():
-    with ProcessPoolExecutor(2, mp_context=mp.get_context("forkserver")) as pool:
-        return dict(zip(CASES, pool.map(_case, CASES), strict=True))
+    return discover_all(_case, CASES)
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -60,13 +57,15 @@ def test_the_right_effects_with_their_values_and_the_gap_at_the_noise(found, nam
     assert r["verdict"] == "effects" and set(got) == set(want), r["summary"]
     for effect, params in want.items():
         for p, value in params.items():
+            # the README's figures: each parameter within 5 %, a current's direction
+            # within 2 deg (these runs are at 20 Hz), the residual at the noise floor
             if p == "direction_deg":
-                assert abs((got[effect][p] - value + 180.0) % 360.0 - 180.0) <= 15.0, got
+                assert abs((got[effect][p] - value + 180.0) % 360.0 - 180.0) <= 2.0, got
             else:
-                assert got[effect][p] == pytest.approx(value, rel=0.10), (effect, got)
+                assert got[effect][p] == pytest.approx(value, rel=0.05), (effect, got)
     res = r["residual"]
     for channel, left in res["times_noise"].items():
-        assert left <= 2.0 * res["floor_times_noise"][channel], (channel, res)
+        assert left <= res["floor_times_noise"][channel], (channel, res)
     assert r["input_steps"]["steps"] > 0  # the fin steps were timed
 
 

@@ -7,6 +7,7 @@ disturbance, and ``none`` when the test's simulator makes the model's own vehicl
 from __future__ import annotations
 
 import pytest
+from sysid_cases import discover_all
 
 from auvrig.host.sysid.discover import discover
 from auvrig.shared.model import load_model
@@ -31,11 +32,7 @@ def _case(name):
 
 @pytest.fixture(scope="module")
 def found():
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(2, mp_context=mp.get_context("forkserver")) as pool:
-        return dict(zip(CASES, pool.map(_case, CASES), strict=True))
+    return discover_all(_case, CASES)
 
 
 def test_the_models_own_vehicle_from_another_simulator_is_explained(found):

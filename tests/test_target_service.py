@@ -12,7 +12,10 @@ from test_layout import _imports
 from conftest import ROOT, free_port
 
 TRANSPORTS = {"auvrig.target.zenoh_server", "auvrig.target.mavlink",
-              "auvrig.target.mavlink_link"}
+              "auvrig.target.mavlink_link", "auvrig.target.mavlink_services"}
+#: the MAVLink transport's own layers (link, services) beside its endpoint
+MAVLINK = {"auvrig.target.mavlink", "auvrig.target.mavlink_link",
+           "auvrig.target.mavlink_services"}
 SERVICE_SIDE = ("service", "run", "logstore", "config", "paramstore", "loop", "io",
                 "logproc", "manifest", "scopes", "offline", "clock", "stats")
 
@@ -34,20 +37,35 @@ def test_the_service_and_its_runs_import_no_transport():
 
 def test_transports_import_the_service_never_each_other():
     assert "auvrig.target.service" in _target_imports("zenoh_server")
-    for module in ("zenoh_server", "mavlink", "mavlink_link"):
-        own = f"auvrig.target.{module}"
-        others = TRANSPORTS - {own, "auvrig.target.mavlink_link"} \
-            if module == "mavlink" else TRANSPORTS - {own}
-        assert not _target_imports(module) & others, (module, _target_imports(module))
-        assert "auvrig.target.daemon" not in _target_imports(module), module
+    assert not _target_imports("zenoh_server") & MAVLINK
+    for module in ("mavlink", "mavlink_link", "mavlink_services"):
+        names = _target_imports(module)
+        assert "auvrig.target.zenoh_server" not in names, module
+        assert "auvrig.target.daemon" not in names, module
+        assert "auvrig.target.service" not in names or module == "mavlink", module
 
 
 def test_no_file_of_the_target_is_large():
     sizes = {p.name: len(p.read_text().splitlines()) for p in (ROOT / "target").glob("*.py")}
     assert sizes["daemon.py"] < 300, sizes["daemon.py"]
-    big = {k: v for k, v in sizes.items() if v > 500}
-    # target/mavlink.py is the one left: its handlers are to be split (issue 25 point 2)
-    assert set(big) <= {"mavlink.py"}, big
+    assert not {k: v for k, v in sizes.items() if v > 500}, sizes
+
+
+def test_every_mavlink_message_handled_belongs_to_one_service():
+    from auvrig.target.mavlink_services import SERVICES
+
+    owners: dict[str, str] = {}
+    for svc in SERVICES:
+        for kind, method in svc.handles.items():
+            assert kind not in owners, (kind, owners.get(kind), svc.__name__)
+            assert callable(getattr(svc, method, None)), (svc.__name__, method)
+            owners[kind] = svc.__name__
+        assert svc.changing <= set(svc.handles), svc.__name__
+    # what a read-only endpoint refuses: every set, command and log message
+    from auvrig.target.mavlink import CHANGING
+
+    assert {"PARAM_SET", "COMMAND_LONG", "COMMAND_INT", "LOG_REQUEST_DATA",
+            "LOG_ERASE"} <= CHANGING
 
 
 def test_zenoh_mavlink_and_foxglove_sets_starts_and_stops_are_the_same_service_calls(

@@ -147,13 +147,10 @@ def final_value(tr: Trace, m: MetricSpec) -> float:
 
 
 def _wall_distance(tr: Trace) -> np.ndarray:
-    from auvrig.host.pool import pool_geometry_from_params
+    from auvrig.host.pool import hull_clearance_m, pool_geometry_from_params
 
-    geo = pool_geometry_from_params(tr.params)
-    x, y = tr.signal("x_m"), tr.signal("y_m")
-    d = np.minimum.reduce([x - geo["x_min_m"], geo["x_max_m"] - x,
-                           y - geo["y_min_m"], geo["y_max_m"] - y])
-    return d - 0.5 * geo["length_m"]
+    return hull_clearance_m(tr.signal("x_m"), tr.signal("y_m"),
+                            pool_geometry_from_params(tr.params))
 
 
 def min_wall_distance(tr: Trace, m: MetricSpec) -> float:

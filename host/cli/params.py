@@ -83,19 +83,19 @@ def param_describe(t, ui, name):
 @click.argument("pairs", nargs=-1, required=True, metavar="NAME VALUE [NAME VALUE ...]")
 def param_set(t, ui, pairs):
     """Set one or many parameters atomically at the next tick boundary (names in any case)."""
-    from auvrig.shared.model import ParamTable
-
     if len(pairs) % 2:
         raise AuvrigError("param set takes NAME VALUE pairs")
-    rows = t.params()
-    table = ParamTable.from_rows(rows, f"target '{t.name}'")
-    values = {}
-    for name, text in zip(pairs[::2], pairs[1::2], strict=True):
-        name = resolve(rows, name)
-        values[name] = table.parse_text(name, text)
-    tick = t.set_params(values)
+    given = dict(zip(pairs[::2], pairs[1::2], strict=True))
+    if len(given) < len(pairs) // 2:
+        raise AuvrigError("param set names a parameter twice")
+    # One request: the target resolves the names, parses the text and answers with what
+    # it applied, which is what is shown.
+    answer = t.set(given, text=True)
+    tick, values = answer["tick"], answer["values"]
     when = f"at tick {tick}" if tick is not None else "(not running: from the next start)"
-    ui.result({"tick": tick, "values": values}, f"set {', '.join(values)} {when}")
+    shown = ", ".join(f"{k} = {v!r}" if isinstance(v, str) else f"{k} = {v:g}"
+                      if isinstance(v, float) else f"{k} = {v}" for k, v in values.items())
+    ui.result({"tick": tick, "values": values}, f"set {shown} {when}")
 
 
 @target_command(param, "reset")

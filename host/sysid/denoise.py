@@ -6,9 +6,11 @@ fin alone turns a weakly excited run's heading by degrees over a minute).
 :func:`piecewise_constant` fits levels between change points (binary segmentation
 with a penalty of a few noise variances per change, as a BIC would set it) and says
 whether the input is one: the fit leaves no more than the noise, and white. Such an input is
-replayed as its levels (:func:`denoise_inputs`); one that changes smoothly (a
-controller's) is left as logged, and its noise counts in what a perfect model would
-still leave (:meth:`.fitter.Fitter.replay_floor`).
+replayed as its levels (:func:`denoise_inputs`), and what its levels may still be
+off by counts in what a perfect model would still leave
+(:meth:`.fitter.Fitter.replay_floor`) and in the intervals. One that changes
+smoothly (a controller's) is left as logged: its second differences are its motion
+as much as any noise, and nothing is counted for it.
 """
 
 from __future__ import annotations
@@ -123,8 +125,8 @@ def denoise_inputs(run: MeasuredRun) -> tuple[MeasuredRun, dict[str, Any],
                                                dict[str, InputError]]:
     """``run`` with each noisy piecewise-constant input replaced by its levels; what
     was done, per channel (``{"noise_sd": ..., "denoised": bool, "levels": n}``,
-    ``levels`` only when denoised); and, per noisy channel, what is left unknown of
-    it (:class:`InputError`)."""
+    ``levels`` only when denoised); and, per denoised channel, what is left unknown of
+    it (:class:`InputError`: each level's mean)."""
     out: dict[str, Any] = {}
     changes, errors = {}, {}
     for ch in CHANNELS:
@@ -139,6 +141,7 @@ def denoise_inputs(run: MeasuredRun) -> tuple[MeasuredRun, dict[str, Any],
             level = np.concatenate([[0], np.cumsum(np.diff(levels) != 0)])
             length = np.bincount(level)[level]
             errors[ch] = InputError(sd / np.sqrt(length), level)
-        elif sd > 0.0:
-            errors[ch] = InputError(np.full(x.size, sd))
+        # An input that changes smoothly (a controller's fin) is left as logged, and its
+        # second differences are its motion as much as any noise: nothing is counted
+        # for it (counted as noise, a closed-loop run's floor grew a thousandfold).
     return (replace(run, **changes) if changes else run), out, errors

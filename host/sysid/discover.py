@@ -408,6 +408,10 @@ class Search:
             c.result["gap_score"] = self.gap_of(c)
             need = self.st.min_gap_shrink if round_ == 0 else self.st.second_min_gap_shrink
             ok = c.result["gap_score"] <= (1.0 - need) * current_score
+            # ... with its parameters determined as the report states them: with what the
+            # run leaves unknown of its inputs, an interval may reach the value meaning
+            # "absent" (a 0.1 s delay on a 5 Hz run), and then nothing is named.
+            ok = ok and self.reported_determined(c, c.effects[-1:])
         if self.progress:
             self.progress(f"round {round_ + 1}: {c.name} dBIC {c.result['delta_bic']:.1f} "
                           f"held-out share {share:.2f}"
@@ -552,7 +556,15 @@ class Search:
         params = describe_params(c, self.n_res, self.ratio_of(c))
         return all(determined([p for p in params
                                if p["target"] in {q.target for q in EFFECTS[e].params}])
-                   for e in c.effects) and self.gates(c, 0, self.before["score"])
+                   for e in c.effects) and self.gates(c, 0, self.before["score"]) \
+            and self.reported_determined(c, c.effects)
+
+    def reported_determined(self, c: Candidate, effects: tuple[str, ...]) -> bool:
+        """Whether each of ``effects`` of ``c`` is determined by its parameters as the
+        report states them (``c.result["_effects"]``, :meth:`gap_of`)."""
+        found = {e["name"]: e for e in c.result.get("_effects", [])}
+        return all(e in found and determined(found[e].get("components", found[e]["detail"]))
+                   for e in effects)
 
     def refit_from(self, model: Candidate, lower: Candidate) -> Candidate:
         """A candidate of a later round reached a much lower cost but was not accepted:

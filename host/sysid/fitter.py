@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .denoise import InputError, input_noise_sd
+from .denoise import InputError
 from .effects import EFFECTS, NUISANCE, RIGID_NUISANCE, EffectParam
 from .measured import MeasuredRun
 from .replay import Replay
@@ -103,12 +103,8 @@ class Fitter:
                  fit_mask: np.ndarray, input_errors: dict[str, InputError] | None = None):
         self.replay, self.run, self.sigma, self.mask = replay, run, sigma, fit_mask
         #: what is unknown of the measured inputs (:func:`.denoise.denoise_inputs`;
-        #: None: each input's own noise, as estimated, per sample)
-        if input_errors is None:
-            input_errors = {ch: InputError(np.full(run.t_s.size, sd))
-                            for ch in INPUT_CHANNELS
-                            if (sd := input_noise_sd(getattr(run, ch))) > 0.0}
-        self.input_errors = input_errors
+        #: None: nothing)
+        self.input_errors = input_errors or {}
         out = run.outputs
         self.h_meas = out["heading_deg"]
         self.x_meas, self.y_meas = out.get("x_m"), out.get("y_m")
