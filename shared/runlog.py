@@ -56,7 +56,8 @@ from mcap.writer import CompressionType, Writer
 from . import __version__
 from . import channels as CH
 from . import wellknown as wk
-from .errors import LogError
+from .errors import AuvrigError, LogError
+from .safefile import open_regular
 from .scopes import Capture, ScopeError
 
 # The channels' topics, as the table (:mod:`.channels`) names them.
@@ -269,10 +270,10 @@ class RunLogWriter:
         ``pool``); ``logged_hz``: how often :meth:`signals` is called per second of run
         time (sets the /tf decimation)."""
         self.path = Path(path)
-        try:
-            self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
-        except OSError as exc:
-            raise LogError(f"cannot create log {self.path}: {exc.strerror}") from None
+        try:  # a regular file only: never a device (/dev/full), FIFO or through a link
+            self._file = open_regular(self.path, "wb")  # closed in close()
+        except AuvrigError as exc:
+            raise LogError(f"cannot create log: {exc}") from None
         self._w = _TickWriter(self._file, chunk_size=chunk_size,
                               compression=CompressionType.ZSTD)
         self._w.start(profile=PROFILE, library=f"auvrig {__version__}")

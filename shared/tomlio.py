@@ -11,17 +11,17 @@ from typing import Any
 
 from .errors import AuvrigError
 
+#: the largest settings file read (a target's config, a Zenoh config)
+MAX_SETTINGS_BYTES = 4 << 20
 
-def read_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
-    """Parse a TOML file; AuvrigError names the file and the fault in one line."""
-    try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise AuvrigError(f"cannot read {what} {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise AuvrigError(f"{path}: {what} is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise AuvrigError(f"{path}: not valid TOML: {exc}") from None
+
+def read_toml(path: str | Path, what: str = "file",
+              max_bytes: int = MAX_SETTINGS_BYTES) -> dict[str, Any]:
+    """Parse a TOML file (a regular file of at most ``max_bytes``); AuvrigError names the
+    file and the fault in one line (missing, not a regular file, too large, not UTF-8,
+    not TOML, nested too deeply, a number too long)."""
+    data = read_bounded(path, what, max_bytes)
+    return parse_toml_text(data, str(path), what, max_bytes)[1]
 
 
 def path_exists(path: str | Path) -> bool:

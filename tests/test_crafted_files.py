@@ -431,3 +431,29 @@ def test_json_output_is_never_written_through_a_link_or_into_a_fifo(tmp_path):
     ok = tmp_path / "ok.json"
     r = run_cli("model", "check", "paper", "--json", str(ok))
     assert r.returncode == 0 and json.loads(ok.read_text())["name"] == "paper", r.stderr
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (("report", ""), "empty"),
+    (("sim", "paper", "--duration", "1", "--out", "/dev/full"), "not a regular file"),
+    (("sim", "paper", "--duration", "1", "--out", "FIFO"), "FIFO"),
+    (("sim", "paper", "--duration", "1", "--out", "LONG.mcap"), "File name too long"),
+    (("sysid", "compare", "--model", "paper", "--measured", "/dev/zero"),
+     "not a regular file"),
+    (("sysid", "discover", "--model", "paper", "--measured", "FIFO"), "FIFO"),
+    (("sysid", "import-log", "/dev/zero", "--out", "OUT"), "not a regular file"),
+    (("--zenoh-config", "DEEP", "--connect", "tcp/127.0.0.1:1", "status"), "nested too deep"),
+    (("--zenoh-config", "/dev/zero", "--connect", "tcp/127.0.0.1:1", "status"),
+     "not a regular file"),
+    (("target", "serve", "--config", "DEEP"), "nested too deep"),
+])
+def test_special_and_empty_paths_as_inputs_and_outputs_are_refused(tmp_path, args, says):
+    # Devices, FIFOs, empty and over-long names: one line saying so, within seconds
+    # (/dev/zero read as a table used to hang; /dev/full took a log and said it was done).
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    deep = tmp_path / "deep.toml"
+    deep.write_text("[zenoh]\na = " + "{b = " * 400 + "1" + "}" * 400 + "\n")
+    subs = {"FIFO": str(fifo), "LONG.mcap": str(tmp_path / ("n" * 300 + ".mcap")),
+            "OUT": str(tmp_path / "out.csv"), "DEEP": str(deep)}
+    refused(*(subs.get(a, a) for a in args), says=says)

@@ -84,6 +84,8 @@ def report(run, fig, json_out):
     from ..figures import is_pool_run
     from ..pool import pool_metrics
 
+    if not run.strip():
+        raise AuvrigError("report needs the path of a run log (.mcap), not an empty one")
     fig = fig or str(Path(run).with_suffix(".png"))
     existed = Path(fig).exists()
     path = _figure(run, fig)

@@ -77,6 +77,7 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.mavmap import PwmMap
+from auvrig.shared.safefile import check_regular_or_absent
 
 from .measured import metadata_path
 
@@ -443,8 +444,9 @@ def read_log(path: str | Path, mapping: LogMapping, accept_bad_crc: bool = False
     """Read every message once: the collector, the format and the reader's chatter lines.
     ``progress(fraction)`` is called now and then on long logs."""
     path = Path(path)
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise AuvrigError(f"{path}: no such file")
+    check_regular_or_absent(path, "read")  # a device (/dev/zero) or FIFO: said, not read
     kind = sniff(path)
     col = _Collector(mapping)
     chatter = _Chatter()

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import io
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
 from auvrig.shared.errors import AuvrigError
+from auvrig.shared.safefile import open_regular
+
+#: the largest CSV table read (bytes): hours of a 100 Hz log are a few hundred MB
+MAX_TABLE_BYTES = 1 << 30
 
 
 def read_columns(path: str | Path, names, min_rows: int = 1,
@@ -17,10 +23,15 @@ def read_columns(path: str | Path, names, min_rows: int = 1,
     ``optional`` columns are returned too when the file has them; in the columns
     ``may_be_empty`` an empty cell is a missing value (NaN), anywhere else an error.
     """
-    try:
-        with open(path, encoding="utf-8") as fh:
-            header = [h.strip() for h in fh.readline().strip().split(",")]
-            rows = [line.rstrip("\r\n").split(",") for line in fh if line.strip()]
+    try:  # a regular file of bounded size only: never a device (/dev/zero), FIFO or link
+        with open_regular(path, "rb") as raw:
+            size = os.fstat(raw.fileno()).st_size
+            if size > MAX_TABLE_BYTES:
+                raise AuvrigError(f"{path}: {size} bytes is more than a table of measured "
+                                  f"runs may hold ({MAX_TABLE_BYTES} bytes)")
+            with io.TextIOWrapper(raw, encoding="utf-8") as fh:
+                header = [h.strip() for h in fh.readline().strip().split(",")]
+                rows = [line.rstrip("\r\n").split(",") for line in fh if line.strip()]
     except OSError as exc:
         raise AuvrigError(f"cannot read {path}: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
