@@ -52,9 +52,7 @@ out, so clients fall back to the parameter and log protocols above.
 from __future__ import annotations
 
 import hashlib
-import math
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -72,18 +70,29 @@ from .mavlink_link import (
 )
 from .mavlink_services import (  # noqa: F401 (the names this module has always offered)
     RATES_HZ,
-    SERVICES,
     STREAM_IDS,
+    Commands,
+    Ftp,
+    Logs,
+    Missions,
+    Parameters,
+    Service,
+    TimeSync,
     protocol_version_class,
 )
+from .mavlink_streams import Streams, _whole_heading  # noqa: F401
 
 # What a message may do without a signature when signing is on (what a read-only
 # endpoint refuses is each service's ``changing``, :mod:`.mavlink_services`).
 UNSIGNED_OK = ("HEARTBEAT", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST",
                "REQUEST_DATA_STREAM", "PING", "TIMESYNC")
+#: the endpoint's services, one table: which handles each message type (a new message is
+#: one entry of a service's ``handles``; a new service, one class here), and the
+#: telemetry streams (their work is their pump)
+SERVICES: tuple[type[Service], ...] = (Parameters, Logs, Ftp, Commands, Missions, TimeSync,
+                                       Streams)
 #: what a read-only endpoint refuses: every service's state-changing messages
 CHANGING = frozenset(k for svc in SERVICES for k in svc.changing)
-EARTH_RADIUS_M = 6371000.0
 # The signing streams kept across restarts, beside the logs (see mavlink_link).
 SIGNING_STATE = "mavlink-signing.json"
 
@@ -200,14 +209,12 @@ class MavlinkEndpoint:
                 print(f"auvrig mavlink: {self.signing.load_note}", flush=True)
         self.pwm = PwmMap(thruster_full_v=self.cfg.thruster_full_v,
                           fin_full_deg=self.cfg.fin_full_deg)
-        self.t0 = time.monotonic()
         self._stop = threading.Event()
-        #: when each stream is next due (monotonic s); a request sets one to 0: at once
-        self.next_at: dict[str, float] = {}
         self._thread = threading.Thread(target=self._main, name="mavlink", daemon=True)
-        self.rates = dict(RATES_HZ)  # SET_MESSAGE_INTERVAL changes them
         #: the services, and which handles each message type (one table: SERVICES)
         self.services = [cls(self) for cls in SERVICES]
+        #: the telemetry streams (their rates, which SET_MESSAGE_INTERVAL changes)
+        self.streams = next(svc for svc in self.services if isinstance(svc, Streams))
         self.dispatch = {kind: getattr(svc, method) for svc in self.services
                          for kind, method in svc.handles.items()}
         # A stable id of this target (AUTOPILOT_VERSION.uid): from its name.
@@ -306,7 +313,6 @@ class MavlinkEndpoint:
                         self._handle(msg)
                 if self.signing is not None:
                     self.signing.save()
-                self._streams()
                 busy = any([svc.pump() for svc in self.services])
             except Exception as exc:  # a bad packet or a vanished log: keep serving
                 self.status_text(f"auvrig mavlink: {type(exc).__name__}: {exc}", 4)
@@ -314,88 +320,6 @@ class MavlinkEndpoint:
             self._stop.wait(0.001 if busy else 0.005)
         if self.signing is not None:
             self.signing.save(force=True)
-
-    def _due(self, what: str, now: float) -> bool:
-        rate = self.rates[what]
-        if rate > 0 and now >= self.next_at.get(what, 0.0):
-            self.next_at[what] = now + 1.0 / rate
-            return True
-        return False
-
-    def _boot_ms(self) -> int:
-        return int((time.monotonic() - self.t0) * 1000) & 0xFFFFFFFF
-
-    def _streams(self) -> None:
-        now = time.monotonic()
-        m, mav = self.m, self.mav
-        status = None
-        if self._due("heartbeat", now):
-            status = self.target.status()
-            running = status["state"] == "running"
-            state = {"running": m.MAV_STATE_ACTIVE, "halted": m.MAV_STATE_CRITICAL,
-                     "faulted": m.MAV_STATE_CRITICAL}.get(status["state"], m.MAV_STATE_STANDBY)
-            base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-                m.MAV_MODE_FLAG_SAFETY_ARMED if running else 0)
-            mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_GENERIC, base, 0, state)
-        if self._due("sys_status", now):
-            status = status or self.target.status()
-            rate = status.get("rate_hz") or 0.0
-            load = int(min(1000, status["tet_us"]["p99"] * rate / 1000.0)) if rate else 0
-            present, healthy = self._sensors(status)
-            # Voltage unknown (UINT16_MAX): no signal is mapped to a battery.
-            mav.sys_status_send(present, present, healthy, load, 65535, -1, -1, 0, 0, 0, 0, 0,
-                                0)
-        tel = self.target.latest_telemetry
-        sig = tel["signals"] if tel else {}
-        psi = _heading_rad(sig)
-        if psi is not None and self._due("attitude", now):
-            mav.attitude_send(self._boot_ms(), 0.0, 0.0, _wrap_pi(psi), 0.0, 0.0,
-                              float(sig.get("r_radps", 0.0)))
-        if "x_m" in sig and "y_m" in sig and self._due("position", now):
-            u, v = float(sig.get("u_mps", 0.0)), float(sig.get("v_mps", 0.0))
-            c, s = (math.cos(psi), math.sin(psi)) if psi is not None else (1.0, 0.0)
-            mav.local_position_ned_send(self._boot_ms(), float(sig["x_m"]), float(sig["y_m"]),
-                                        0.0, u * c - v * s, u * s + v * c, 0.0)
-        if "range_m" in sig and self._due("distance", now):
-            cm = int(round(float(sig["range_m"]) * 100))
-            mav.distance_sensor_send(self._boot_ms(), 10, 10000, max(0, min(cm, 65535)),
-                                     m.MAV_DISTANCE_SENSOR_ULTRASOUND, 0,
-                                     m.MAV_SENSOR_ROTATION_NONE, 255)
-        self._geo_streams(now, sig, psi)
-        if ("thruster_v" in sig or "fin_cmd_rad" in sig) and self._due("servo", now):
-            s1 = self.pwm.volts_to_pwm(float(sig.get("thruster_v", 0.0)))
-            s2 = self.pwm.deg_to_pwm(math.degrees(float(sig.get("fin_cmd_rad", 0.0))))
-            mav.servo_output_raw_send(int(time.monotonic() * 1e6) & 0xFFFFFFFF, 0, s1, s2,
-                                      0, 0, 0, 0, 0, 0)
-
-    def _geo_streams(self, now: float, sig: dict, psi: float | None) -> None:
-        """Position on the map (with a datum), home, and the HUD's heading, speed, throttle."""
-        mav, cfg = self.mav, self.cfg
-        heading_cdeg = _whole_heading(psi, 100) if psi is not None else 65535
-        u = float(sig.get("u_mps", 0.0))
-        if cfg.datum_lat_deg is not None:
-            lat0, lon0 = math.radians(cfg.datum_lat_deg), math.radians(cfg.datum_lon_deg)
-
-            def geo(x, y):  # north/east metres to 1e-7 deg, flat Earth about the datum
-                lat = lat0 + x / EARTH_RADIUS_M
-                lon = lon0 + y / (EARTH_RADIUS_M * math.cos(lat0))
-                return int(round(math.degrees(lat) * 1e7)), int(round(math.degrees(lon) * 1e7))
-
-            if "x_m" in sig and "y_m" in sig and self._due("global", now):
-                lat, lon = geo(float(sig["x_m"]), float(sig["y_m"]))
-                c, s = (math.cos(psi), math.sin(psi)) if psi is not None else (1.0, 0.0)
-                mav.global_position_int_send(self._boot_ms(), lat, lon, 0, 0,
-                                             int(u * c * 100), int(u * s * 100), 0,
-                                             heading_cdeg)
-            if self._due("home", now):
-                lat, lon = geo(0.0, 0.0)
-                mav.home_position_send(lat, lon, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                       0.0, 0.0, 0.0)
-        if psi is not None and self._due("hud", now):
-            throttle = int(round(100 * min(1.0, abs(float(sig.get("thruster_v", 0.0)))
-                                            / self.cfg.thruster_full_v)))
-            mav.vfr_hud_send(abs(u), abs(u), _whole_heading(psi, 1), throttle,
-                             0.0, 0.0)
 
     def status_text(self, text: str, severity: int) -> None:
         """STATUSTEXT; a text over 50 bytes goes in MAVLink 2 chunks (one id, chunk_seq)."""
@@ -423,40 +347,3 @@ class MavlinkEndpoint:
             self.status_text(f"{kind} refused: this MAVLink endpoint is read-only", 4)
             return
         handler(msg)
-
-    def _sensors(self, status: dict) -> tuple[int, int]:
-        """SYS_STATUS sensor bits: what the model has (a compass, a range sensor), and the
-        health bits (0 for a present sensor that is stale behind its driver)."""
-        m = self.m
-        spec = self.target.spec
-        signals = set(spec.signal_units) if spec is not None else set()
-        stale = set(status.get("stale", []))
-        present, failing = 0, 0
-        for sig, bit in (("heading_deg", m.MAV_SYS_STATUS_SENSOR_3D_MAG),
-                         ("range_m", m.MAV_SYS_STATUS_SENSOR_LASER_POSITION)):
-            if sig in signals:
-                present |= bit
-                if sig in stale:
-                    failing |= bit
-        # A health bit is 0 for an error only: sensors not present (a geofence) are no
-        # error, so ground stations do not report a breach of a fence there is not.
-        return present, 0xFFFFFFFF & ~failing
-
-def _heading_rad(sig: dict) -> float | None:
-    if "heading_deg" in sig:
-        return math.radians(float(sig["heading_deg"]))
-    if "psi_rad" in sig:
-        return float(sig["psi_rad"])
-    return None
-
-
-def _whole_heading(psi_rad: float, per_deg: int) -> int:
-    """Heading in whole 1/per_deg degrees, 0 <= h < 360 * per_deg (rounded, then
-    wrapped: 359.6 deg is 0 on the HUD, never the out-of-range 360)."""
-    return int(round(math.degrees(psi_rad) * per_deg)) % (360 * per_deg)
-
-
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-

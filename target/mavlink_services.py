@@ -1,6 +1,7 @@
 """The MAVLink endpoint's services (:mod:`.mavlink`): one class per MAVLink service
-(parameters, logs, FTP, commands, missions, time), each with the messages it handles
-and which of them change state, all listed in :data:`SERVICES`. Adding a message is
+(parameters, logs, FTP, commands, missions, time; the telemetry streams are
+:mod:`.mavlink_streams`), each with the messages it handles and which of them change
+state, all listed in the endpoint's table (:data:`.mavlink.SERVICES`). Adding a message is
 one entry of a service's ``handles`` (and its method); adding a service is one class
 and one entry of the table. Signing is not a service: the link layer
 (:mod:`.mavlink_link`) checks it before any frame is dispatched.
@@ -290,7 +291,7 @@ class Commands(Service):
                 self.autopilot_version()
                 return m.MAV_RESULT_ACCEPTED
             if wanted in STREAM_IDS:
-                self.ep.next_at[STREAM_IDS[wanted]] = 0.0  # sent at the next pass
+                self.ep.streams.next_at[STREAM_IDS[wanted]] = 0.0  # sent at the next pass
                 return m.MAV_RESULT_ACCEPTED
             if wanted == PROTOCOL_VERSION_ID:
                 self.ep.mav.send(protocol_version_class(m)(200, 200, 200, [0] * 8, [0] * 8))
@@ -302,11 +303,11 @@ class Commands(Service):
                 return m.MAV_RESULT_UNSUPPORTED
             us = float(msg.param2)
             if us == 0:
-                self.ep.rates[name] = RATES_HZ[name]  # the default
+                self.ep.streams.rates[name] = RATES_HZ[name]  # the default
             elif us < 0:
-                self.ep.rates[name] = 0.0  # off
+                self.ep.streams.rates[name] = 0.0  # off
             elif MIN_RATE_HZ <= 1e6 / us <= MAX_RATE_HZ:
-                self.ep.rates[name] = 1e6 / us
+                self.ep.streams.rates[name] = 1e6 / us
             else:
                 return m.MAV_RESULT_DENIED
             return m.MAV_RESULT_ACCEPTED
@@ -335,10 +336,6 @@ class TimeSync(Service):
     def answer(self, msg) -> None:
         if msg.tc1 == 0:  # a request: answer with our time and the sender's
             self.ep.mav.timesync_send(time.monotonic_ns(), msg.ts1)
-
-
-#: every service of the endpoint; one message type belongs to one service
-SERVICES: tuple[type[Service], ...] = (Parameters, Logs, Ftp, Commands, Missions, TimeSync)
 
 
 PROTOCOL_VERSION_ID = 300

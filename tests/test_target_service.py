@@ -12,10 +12,11 @@ from test_layout import _imports
 from conftest import ROOT, free_port
 
 TRANSPORTS = {"auvrig.target.zenoh_server", "auvrig.target.mavlink",
-              "auvrig.target.mavlink_link", "auvrig.target.mavlink_services"}
-#: the MAVLink transport's own layers (link, services) beside its endpoint
+              "auvrig.target.mavlink_link", "auvrig.target.mavlink_services",
+              "auvrig.target.mavlink_streams"}
+#: the MAVLink transport's own layers (link, services, streams) beside its endpoint
 MAVLINK = {"auvrig.target.mavlink", "auvrig.target.mavlink_link",
-           "auvrig.target.mavlink_services"}
+           "auvrig.target.mavlink_services", "auvrig.target.mavlink_streams"}
 SERVICE_SIDE = ("service", "run", "logstore", "config", "paramstore", "loop", "io",
                 "logproc", "manifest", "scopes", "offline", "clock", "stats")
 
@@ -38,7 +39,7 @@ def test_the_service_and_its_runs_import_no_transport():
 def test_transports_import_the_service_never_each_other():
     assert "auvrig.target.service" in _target_imports("zenoh_server")
     assert not _target_imports("zenoh_server") & MAVLINK
-    for module in ("mavlink", "mavlink_link", "mavlink_services"):
+    for module in ("mavlink", "mavlink_link", "mavlink_services", "mavlink_streams"):
         names = _target_imports(module)
         assert "auvrig.target.zenoh_server" not in names, module
         assert "auvrig.target.daemon" not in names, module
@@ -52,7 +53,7 @@ def test_no_file_of_the_target_is_large():
 
 
 def test_every_mavlink_message_handled_belongs_to_one_service():
-    from auvrig.target.mavlink_services import SERVICES
+    from auvrig.target.mavlink import SERVICES
 
     owners: dict[str, str] = {}
     for svc in SERVICES:
