@@ -423,6 +423,19 @@ class Bridge:
             pending.done.wait(SET_REPLY_WAIT_S)
         return self._parameters(names)
 
+    def wait_idle(self, timeout_s: float = 10.0) -> bool:
+        """Wait until every queued set has been applied (or refused); whether they were
+        within ``timeout_s``. A set within a burst of one client's is answered before it
+        is applied (see the module doc): this is how a script knows it has been."""
+        deadline = time.monotonic() + timeout_s
+        with self._sets_cond:
+            while any(cs.queue or cs.busy for cs in self._sets.values()):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._sets_cond.wait(min(left, 0.05))
+        return True
+
     def _sets_main(self) -> None:
         """The worker: the clients' waiting sets, one at a time, in turn."""
         while not self._stop.is_set():

@@ -271,6 +271,9 @@ def test_any_set_from_a_foxglove_client_is_done_whole_or_refused_and_answered(br
     import foxglove
 
     t, b = bridged
+    # A set within a burst of one client's is answered before it is applied: the last
+    # example's must be in before the values are read (it raced them under load).
+    assert b.wait_idle()
     before = {r["name"]: r["value"] for r in t.params()}
     params = []
     for name, value in sets:
@@ -280,6 +283,7 @@ def test_any_set_from_a_foxglove_client_is_done_whole_or_refused_and_answered(br
             return
     answer = b.on_set_parameters(None, params)  # never raises: always an answer
     assert isinstance(answer, list)
+    assert b.wait_idle()
     after = {r["name"]: r["value"] for r in t.params()}
     changed = {k for k in after if after[k] != before[k]}
     assert changed <= {name for name, _ in sets}  # nothing else moved
