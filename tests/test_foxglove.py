@@ -393,3 +393,45 @@ def test_one_channel_table_names_what_the_logs_and_the_bridge_carry(bridged, tmp
     logged = {ch.topic: summary.schemas[ch.schema_id].name
               for ch in summary.channels.values()}
     assert logged == {c.topic: c.schema_name for c in CH.CHANNELS if c.logged}
+
+
+ws_values = (st.booleans() | st.integers(-10**6, 10**6)
+             | st.floats(-1e6, 1e6, allow_nan=False) | st.text(max_size=8))
+#: names a set may carry, each with values it takes (drawn first, so that whole sets
+#: of several valid values are common), beside any value at all
+VALID = {"smc.K": st.floats(0.5, 5.0), "smc.K_d": st.floats(0.1, 2.0),
+         "pid.kp": st.floats(1.0, 100.0), "select.select": st.sampled_from(["smc", "pid"]),
+         "disturbance.enabled": st.booleans(), "nope.x": st.floats(0, 1),
+         "smc": st.floats(0, 1)}
+
+
+@needs_node
+@settings(max_examples=20, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(one_set=st.lists(st.sampled_from(list(VALID)), min_size=1, max_size=3,
+                        unique=True).flatmap(
+    lambda names: st.tuples(*[st.tuples(st.just(n), VALID[n] | ws_values) for n in names])))
+def test_a_set_through_foxglove_s_own_client_is_done_whole_or_refused_and_said(bridged,
+                                                                               one_set):
+    # Through the WebSocket, with Foxglove's client library: a set is answered; refused
+    # (said in a status message), nothing moved; accepted, every value of it holds on
+    # the target, as the target coerced it.
+    t, b = bridged
+    assert b.wait_idle()
+    before = {r["name"]: r["value"] for r in t.params()}
+    (result,) = node("setmany", b.url, json.dumps([[list(x) for x in one_set]]))["sets"]
+    assert result["answered"], result
+    assert b.wait_idle()
+    after = {r["name"]: r["value"] for r in t.params()}
+    changed = {k for k in after if after[k] != before[k]}
+    names = {name for name, _ in one_set}
+    assert changed <= names, (changed, one_set)
+    if result["statuses"]:  # refused, and said: nothing moved
+        assert not changed, (result, one_set)
+        return
+    for name, value in one_set:  # accepted: the whole set holds
+        got = after[name]
+        if isinstance(got, bool | str):
+            assert got == value, (name, got, value)
+        else:
+            assert got == pytest.approx(float(value), rel=1e-9, abs=1e-12), (name, got, value)

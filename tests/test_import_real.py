@@ -271,3 +271,27 @@ def test_a_2015_arducopter_log_is_said_to_be_a_quadrotor_with_its_arming_kept(tm
     assert armed.columns["t_s"][-1] == pytest.approx(14.95)
     # discover will say so first (the sidecar travels with the CSV).
     assert differences(found.metadata)[0].startswith("the run is from a quadrotor")
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_a_damaged_real_log_gives_one_line_or_a_summary_that_counts_every_complaint(
+        tmp_path, k):
+    # Random bytes of the real DataFlash log overwritten (seeded draws): pymavlink's
+    # compiled indexer writes its complaints past Python's sys.stderr; they are all
+    # captured and counted in the summary, and nothing but the verdict reaches the
+    # terminal (one error line, or none).
+    import random
+
+    rng = random.Random(2026 * 1000 + k)
+    data = bytearray((REAL / "small.BIN").read_bytes())
+    for _ in range(rng.choice([30, 100, 300, 1000])):
+        data[rng.randrange(len(data))] = rng.randrange(256)
+    log = tmp_path / "damaged.BIN"
+    log.write_bytes(bytes(data))
+    r = run_cli("sysid", "import-log", str(log), "--out", str(tmp_path / "out.csv"))
+    lines = r.stderr.strip().splitlines()
+    if r.returncode == 0:
+        assert lines == [], r.stderr[-1000:]
+    else:
+        assert r.returncode == 1 and len(lines) == 1 and "internal error" not in lines[0], \
+            r.stderr[-1000:]

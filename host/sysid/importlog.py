@@ -68,6 +68,7 @@ import json
 import math
 import os
 import re
+import sys
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -241,6 +242,36 @@ def sniff(path: Path) -> str:
              else "binary data of no known kind")
     raise AuvrigError(f"{path}: not an ArduPilot DataFlash log or MAVLink telemetry log "
                       f"(it is {looks})")
+
+
+@contextlib.contextmanager
+def _os_level_output(chatter: _Chatter):
+    """The process's own standard output and error (file descriptors 1 and 2) into a
+    temporary file while the block runs, its lines then counted in ``chatter``:
+    pymavlink's compiled indexer (``dfindexer``) writes its complaints there, past
+    Python's ``sys.stderr``. Only around the reader's construction (its indexing):
+    nothing else writes meanwhile."""
+    import ctypes
+    import tempfile
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as tmp:
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            yield
+        finally:
+            with contextlib.suppress(Exception):  # C stdio's own buffer, before restoring
+                ctypes.CDLL(None).fflush(None)
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            tmp.seek(0)
+            while block := tmp.read(1 << 20):
+                chatter.lines += block.count(b"\n")
 
 
 class _Chatter(io.TextIOBase):
@@ -459,7 +490,8 @@ def read_log(path: str | Path, mapping: LogMapping, accept_bad_crc: bool = False
     n = 0
     try:
         with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
-            reader = _reader(path, kind)
+            with _os_level_output(chatter):
+                reader = _reader(path, kind)
             if accept_bad_crc:
                 mavutil.mavlink.MAVLINK_IGNORE_CRC = 1
             while True:

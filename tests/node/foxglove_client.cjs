@@ -9,6 +9,8 @@
 //   node foxglove_client.cjs hold URL SECONDS       (subscribed to everything)
 //   node foxglove_client.cjs handshake URL ORIGIN   (ORIGIN "-": none; opened or status)
 //   node foxglove_client.cjs storm URL NAME N LO HI (N sets at once, then gone)
+//   node foxglove_client.cjs setmany URL SETS_JSON  (each set [[name, value], ...] whole,
+//                                                    its reply and status messages)
 //
 // ORIGIN in the environment sets the handshake's Origin header, as a browser would.
 //
@@ -217,6 +219,28 @@ async function sets(url, name, n, lo, hi) {
   return { n, p50_ms: q(0.5), p99_ms: q(0.99), max_ms: ms[ms.length - 1] };
 }
 
+async function setmany(url, sets) {
+  // Each set sent whole (one setParameters of all its names), its reply waited for: what
+  // the bridge answered, and the status messages (refusals) it sent meanwhile.
+  const s = connect(url);
+  await s.opened;
+  const out = [];
+  for (let i = 0; i < sets.length; i++) {
+    const id = `m${i}`;
+    const reply = new Promise((resolve) => s.waiters.set(id, resolve));
+    const before = s.statuses.length;
+    s.client.setParameters(sets[i].map(([name, value]) => ({ name, value })), id);
+    await Promise.race([reply, sleep(10000)]);
+    const answered = !s.waiters.has(id);
+    s.waiters.delete(id);
+    const got = s.params.find((p) => p.id === id);
+    out.push({ answered, reply: got ? got.parameters : [],
+               statuses: s.statuses.slice(before).map((x) => x.message) });
+  }
+  s.client.close();
+  return { sets: out };
+}
+
 async function hold(url, seconds) {
   // A Foxglove client subscribed to everything for SECONDS: what it received.
   const s = connect(url);
@@ -299,6 +323,7 @@ async function logs(files) {
       : mode === "sets" ? await sets(args[0], args[1], Number(args[2]), Number(args[3]),
                                      Number(args[4]))
         : mode === "hold" ? await hold(args[0], Number(args[1]))
+        : mode === "setmany" ? await setmany(args[0], JSON.parse(args[1]))
           : mode === "handshake" ? await handshake(args[0], args[1])
             : mode === "storm" ? await storm(args[0], args[1], Number(args[2]), Number(args[3]),
                                              Number(args[4]))
