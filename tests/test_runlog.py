@@ -288,3 +288,20 @@ def test_as_logged_keeps_shape_and_leaves_its_input():
         assert y.shape == view.shape
         assert np.array_equal(y, np.vectorize(lambda v: float("%.12g" % v))(view))
     assert np.array_equal(x, before)
+
+
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seconds=st.floats(0.05, 3.0), seed=st.integers(0, 2**31 - 1),
+       preset=st.sampled_from(["fin-control", "paper", "paper-pool"]))
+def test_every_whole_log_is_read_back_whole(tmp_path, seconds, seed, preset):
+    # The companion of the damaged-log test above (which a reader refusing everything
+    # would pass): any log a run writes reads back, every tick of it, not a prefix.
+    spec = load_model(preset)
+    path = tmp_path / f"{seed}.mcap"
+    run_offline(spec, seconds, seed=seed, out=path)
+    log = read_run(path)
+    assert not log.truncated
+    assert log.tick[0] == 0 and np.all(np.diff(log.tick) == 1)
+    assert len(log.tick) == round(seconds * spec.rate_hz) + 1 or \
+        abs(len(log.tick) - (seconds * spec.rate_hz + 1)) <= 1

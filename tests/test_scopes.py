@@ -376,3 +376,20 @@ def test_a_failsafe_trigger_catches_the_samples_before_the_compass_went_quiet(da
     assert (fs.signal("thruster_v")[pre] > 0.1).all()
     assert np.allclose(fs.signal("heading_deg")[pre], 0.5, atol=0.11)
     assert (fs.signal("thruster_v")[fs.trigger_index + 2:] == 0.0).all()  # safe output
+
+
+@settings(max_examples=200, deadline=None)
+@given(sigs=st.lists(st.sampled_from(["t_s", "wave"]), min_size=1, max_size=2, unique=True),
+       trigger=st.sampled_from(["t_s rising 0.5", "wave falling -0.2", "free", "manual",
+                                "event params", "wave either 1e3"]),
+       pre=st.integers(0, 1000), post=st.integers(1, 1000), decimate=st.integers(1, 50),
+       mode=st.sampled_from(["single", "normal"]), armed=st.booleans())
+def test_every_valid_scope_table_is_accepted_as_written(sigs, trigger, pre, post, decimate,
+                                                        mode, armed):
+    # The companion of the accept-or-refuse test above: a refuse-everything checker would
+    # pass that one; it fails this.
+    d = check_scope({"name": "s", "signals": sigs, "trigger": trigger, "pre": pre,
+                     "post": post, "decimate": decimate, "mode": mode, "armed": armed},
+                    {"t_s": "s", "wave": ""})
+    assert (d.pre, d.post, d.decimate, d.mode, d.armed) == (pre, post, decimate, mode, armed)
+    assert set(sigs) <= set(d.signals) <= {"t_s", "wave"}

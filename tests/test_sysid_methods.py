@@ -168,3 +168,23 @@ def test_the_replays_thrust_series_is_the_thruster_block_tick_for_tick():
             want[k] = blk.output(0.0, (float(v),))[0]
             blk.update(0.0, (float(v),))
         np.testing.assert_allclose(thrust_series(volts, p, dt), want, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(lin=st.floats(0.0, 5.0), quad=st.floats(0.1, 5.0),
+       speed=st.lists(st.floats(0.05, 2.0), min_size=4, max_size=12, unique=True),
+       noise=st.floats(0.0, 0.01))
+def test_every_valid_damping_table_is_accepted_and_fitted(lin, quad, speed, noise):
+    # The companion of the test above: steady speeds and the forces of linear plus
+    # quadratic damping (a percent of noise at most) are always accepted, and the
+    # linear-plus-quadratic fit gives back the quadratic term.
+    u = np.array(sorted(speed))
+    if np.ptp(u) < 0.2:  # speeds too close together decide no curve
+        return
+    rng = np.random.default_rng(len(speed))
+    tau = lin * u + quad * u * u
+    tau = tau * (1 + noise * rng.standard_normal(u.size))
+    r = identify_damping(u.tolist(), tau.tolist())
+    assert r["supported"] in ("quadratic", "linear_quadratic")
+    got = r["linear_quadratic"]["X_uu"]
+    assert got == pytest.approx(quad, rel=0.05 + 20 * noise, abs=0.05 + 20 * noise), r
