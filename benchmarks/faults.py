@@ -12,7 +12,9 @@ Each row is one fault, what it must not do, and what was measured:
 - an unauthenticated Zenoh host, an unsigned MAVLink sender, a wildcard command
   query: nothing read, nothing changed;
 - floods of malformed Zenoh requests and MAVLink datagrams: overruns against an idle
-  window of the same run, every request answered.
+  window of the same run, every request answered;
+- devices, FIFOs, over-long names and deeply nested settings files given to the CLI:
+  each refused in one line within seconds.
 
 Run: ``python benchmarks/faults.py [--json FILE]`` (about two minutes on 2 cores).
 """
@@ -372,9 +374,46 @@ def floods() -> dict:
                 overruns_idle=idle_overruns, ticks_per_s=rate)
 
 
+def crafted_paths() -> dict:
+    """Devices, FIFOs, an over-long name and a deeply nested settings file as the CLI's
+    inputs and outputs: each refused in one line within seconds (none hangs, none is
+    taken as done)."""
+    with tempfile.TemporaryDirectory(prefix="auvrig-faults-") as tmp:
+        fifo = Path(tmp) / "fifo"
+        os.mkfifo(fifo)
+        deep = Path(tmp) / "deep.toml"
+        deep.write_text("[zenoh]\na = " + "{b = " * 400 + "1" + "}" * 400 + "\n")
+        cases = [
+            ("sim", "paper", "--duration", "1", "--out", "/dev/full"),
+            ("sim", "paper", "--duration", "1", "--out", str(fifo)),
+            ("sim", "paper", "--duration", "1", "--out", str(Path(tmp) / ("n" * 300))),
+            ("sysid", "compare", "--model", "paper", "--measured", "/dev/zero"),
+            ("sysid", "import-log", "/dev/zero", "--out", str(Path(tmp) / "o.csv")),
+            ("--zenoh-config", str(deep), "--connect", "tcp/127.0.0.1:1", "status"),
+            ("report", ""),
+        ]
+        worst, bad = 0.0, []
+        for args in cases:
+            t0 = time.monotonic()
+            try:
+                r = subprocess.run([AUVRIG, *args], capture_output=True, text=True, timeout=20)
+            except subprocess.TimeoutExpired:
+                bad.append(f"{args[0]} {args[-1][:20]}: hung")
+                continue
+            took = time.monotonic() - t0
+            worst = max(worst, took)
+            lines = r.stderr.strip().splitlines()
+            if r.returncode == 0 or len(lines) != 1 or "internal error" in r.stderr:
+                bad.append(f"{' '.join(args)[:60]}: rc {r.returncode}, {len(lines)} lines")
+    return _row("crafted paths and files", not bad and worst < 5.0,
+                f"{len(cases) - len(bad)} of {len(cases)} refused in one line, the slowest "
+                f"in {worst:.1f} s" + (f"; {'; '.join(bad)}" if bad else ""),
+                worst_s=worst)
+
+
 SCENARIOS = (host_killed_mid_watch, host_killed_mid_pull, daemon_killed_mid_run, full_log_disk,
              compass_garbage, compass_silence, unauthenticated_zenoh, unsigned_mavlink,
-             wildcard_query, floods)
+             wildcard_query, floods, crafted_paths)
 
 
 def main(argv=None) -> int:
