@@ -223,7 +223,7 @@ class Target:
     def load_spec(self, spec: ModelSpec) -> None:
         """Load a parsed model (refused while a run goes on or is changing)."""
         with self._lock:
-            if self.run is not None and not self.run.ended.is_set():
+            if self.running:
                 raise AuvrigError(f"model '{self.run.spec.name}' is running; stop it first")
             self._refuse_while_changing()
             self.spec = spec
@@ -253,7 +253,7 @@ class Target:
         with self._lock:
             if self.spec is None:
                 raise AuvrigError("no model loaded")
-            if self.run is not None and not self.run.ended.is_set():
+            if self.running:
                 raise AuvrigError(f"model '{self.spec.name}' is already running")
             self._refuse_while_changing()
             self._starting = True
@@ -336,7 +336,7 @@ class Target:
             values = _resolved(store, values, text)
             if self._starting:
                 raise AuvrigError("a run is starting; try again in a moment")
-            run = self.run if self.run is not None and not self.run.ended.is_set() else None
+            run = self.run if self.running else None
             if run is None:  # not running: the values (read-only ones too) hold from next start
                 values = store.set_idle(values)
                 self._said_params(None, values, source)
@@ -376,8 +376,7 @@ class Target:
 
     # --- scopes ----------------------------------------------------------------------
     def _scopes(self) -> ScopeSet:
-        if self.spec is None:
-            raise AuvrigError("no model loaded")
+        self._need_model()
         return self.scopes
 
     def scopes_list(self) -> list[dict[str, Any]]:

@@ -95,20 +95,19 @@ def simulate(spec: ModelSpec, run: MeasuredRun, seed: int = 0, inputs: str = "ho
             raise AuvrigError(f"model '{spec.name}' has no signal '{sig}' to drive with the "
                               "measured input (the paper preset has both)")
     out = run.outputs
-    given = start
     bias = compass_bias_deg(spec)
-    start = {f"{plant.name}.psi0_deg": (float(out["heading_deg"][0]) - bias) % 360.0}
+    first = {f"{plant.name}.psi0_deg": (float(out["heading_deg"][0]) - bias) % 360.0}
     if run.has_position:
         x0, y0 = run.first_position()
-        start |= {f"{plant.name}.x0_m": x0, f"{plant.name}.y0_m": y0}
+        first |= {f"{plant.name}.x0_m": x0, f"{plant.name}.y0_m": y0}
     # The start through the water: the run's first velocity over ground less the
     # model's current (a vehicle held still in a current is moving through the water).
-    psi0_deg = start[f"{plant.name}.psi0_deg"]
+    psi0_deg = first[f"{plant.name}.psi0_deg"]
     u0, v0 = WaterCurrent.of_plant(plant.params).through_water(
         *start_ground_velocity(run, psi0_deg), math.radians(psi0_deg))
-    start |= {f"{plant.name}.u0_mps": min(max(float(u0), -5.0), 5.0),
+    first |= {f"{plant.name}.u0_mps": min(max(float(u0), -5.0), 5.0),
               f"{plant.name}.v0_mps": min(max(float(v0), -5.0), 5.0)}
-    spec = spec.with_params(start | (given or {}))
+    spec = spec.with_params(first | (start or {}))
     t0 = run.t_s[0]
     n = int(math.ceil(run.duration_s * spec.rate_hz)) + 1
     t_tick = np.arange(n) / spec.rate_hz

@@ -105,20 +105,21 @@ def piecewise_constant(x: np.ndarray, sd: float) -> tuple[np.ndarray, int] | Non
 
 @dataclass(frozen=True)
 class InputError:
-    """What is left unknown of one measured input after :func:`denoise_inputs`:
-    per sample, a standard deviation (the input's units), and with ``level`` (per
-    sample, the index of its level) one error shared by each level's samples (a
-    level's mean is off by the noise over the root of its length), else each
-    sample's own (the noise itself)."""
+    """What is left unknown of one denoised input (:func:`denoise_inputs`): per sample,
+    the index of its ``level`` and a standard deviation ``sd`` (the input's units) of
+    the one error its level's samples share (a level's mean is off by the noise over
+    the root of its length)."""
 
     sd: np.ndarray
-    level: np.ndarray | None = None
+    level: np.ndarray
+
+    @property
+    def levels(self) -> int:
+        return int(self.level.max()) + 1
 
     def draw(self, rng: np.random.Generator) -> np.ndarray:
         """One draw of the error, per sample."""
-        if self.level is None:
-            return rng.normal(0.0, 1.0, self.sd.size) * self.sd
-        return rng.normal(0.0, 1.0, int(self.level.max()) + 1)[self.level] * self.sd
+        return rng.normal(0.0, 1.0, self.levels)[self.level] * self.sd
 
 
 def denoise_inputs(run: MeasuredRun) -> tuple[MeasuredRun, dict[str, Any],

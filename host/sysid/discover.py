@@ -313,15 +313,19 @@ class Search:
                     else None)
         as_was = candidate((), self.nuisance)
         self.fitter.fit([as_was], self.st.iterations)
-        self.before = compare(self.spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
-                              start=self.replay.start_of(as_was.values(as_was.theta)))
+        before = compare(self.spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
+                         start=self.replay.start_of(as_was.values(as_was.theta)))
         if new_values:
             after = compare(new_spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
                             start=self.replay.start_of(current.values(current.theta)))
         else:
-            after = self.before
+            after = before
+
+        def shrink_of(after) -> float:
+            return 1.0 - after["score"] / before["score"] if before["score"] else 0.0
+
         above, residual = self.remaining(current, after)
-        shrink = 1.0 - after["score"] / self.before["score"] if self.before["score"] else 0.0
+        shrink = shrink_of(after)
         tentative: list[dict[str, Any]] = []
         if verdict == "effects" and above:
             if shrink >= self.st.partial_share:
@@ -332,8 +336,8 @@ class Search:
                 # disturbance's drift looks like a fin offset): no name, only what it would
                 # be, and the model stays as it was.
                 verdict, tentative = "unexplained", chosen_effects
-                new_values, new_spec, after = {}, self.spec, self.before
-                above, residual = self.remaining(self.base, self.before)
+                new_values, new_spec, after = {}, self.spec, before
+                above, residual = self.remaining(self.base, before)
         elif verdict == "none" and above:
             verdict = "unexplained"
         # the run decides no effect of the library: nothing is claimed
@@ -351,14 +355,13 @@ class Search:
                                 for e, why in self.undecided.items()],
                   "residual": residual,
                   "effects": chosen_effects if verdict in ("effects", "partial") else [],
-                  "gap_before": self.gap(self.before), "gap_after": self.gap(after),
+                  "gap_before": self.gap(before), "gap_after": self.gap(after),
                   # both replayed with the run's steps as the search timed them (if it
                   # did) and each model's fitted start
                   "gap_steps_timed": bool(self.replay.switch and timed_in is not None),
                   # and as `sysid compare --inputs linear` scores the models
                   "gap_plain": {"before": self.gap(plain[0]), "after": self.gap(plain[1])},
-                  "gap_shrink": (1.0 - after["score"] / self.before["score"]
-                                 if self.before["score"] else 0.0),
+                  "gap_shrink": shrink_of(after),
                   "candidates": self.candidates_out,
                   "noise": {"heading_deg": self.sigma[0], "position_m": self.sigma[1]},
                   "model_values": new_values, "simulations": self.fitter.sims,
@@ -385,7 +388,7 @@ class Search:
             report["summary"] = ("not the vehicle the model describes: "
                                  + "; ".join(report["vehicle"]["differences"])
                                  + ". " + report["summary"])
-        return Discovery(report, new_spec, self.before, after)
+        return Discovery(report, new_spec, before, after)
 
     def ratio_of(self, c: Candidate) -> float:
         r = c.resid if c.resid is not None else np.zeros(2)

@@ -70,7 +70,7 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
     Effect("current", "water current; the dynamics see the velocity relative to the water",
            (EffectParam("north_mps", "vehicle.current_n", -0.5, 0.5, 0.0, "m/s", least=0.01),
             EffectParam("east_mps", "vehicle.current_e", -0.5, 0.5, 0.0, "m/s", least=0.01)),
-           needs=('positions',), multistart=True,
+           needs=("positions",), multistart=True,
            # 0.05 and 0.15 m/s bracket the currents a small vehicle meets (the tests
            # draw 0.04-0.3): Levenberg-Marquardt climbs from the nearer one
            ring=(0.05, 0.15)),
@@ -78,10 +78,10 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            (EffectParam("X_u", "vehicle.X_u", 0.0, 20.0, 0.5, "N s/m", least=0.1),
             EffectParam("Y_v", "vehicle.Y_v", 0.0, 60.0, 1.0, "N s/m", least=0.3),
             EffectParam("N_r", "vehicle.N_r", 0.0, 5.0, 0.05, "N m s", least=0.02)),
-           needs=('thrust_on', 'speeds')),
+           needs=("thrust_on", "speeds")),
     Effect("thruster_deadband", "thruster dead band around 0 V",
            (EffectParam("deadband_v", "thruster.deadband_v", 0.0, 2.0, 0.05, "V", least=0.02),),
-           needs=('thrust_on', 'thrust_levels')),
+           needs=("thrust_on", "thrust_levels")),
     Effect("thrust_delay", "pure delay of the thrust",
            (EffectParam("delay_s", "thruster.delay_s", 0.0, 3.0, 0.2, "s", smooth=False,
                         least=0.03),)),
@@ -91,10 +91,10 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
     Effect("thrust_saturation", "thrust limited to +-max_thrust_n",
            (EffectParam("max_thrust_n", "thruster.max_thrust_n", 0.1, 20.0, 4.0, "N",
                         neutral=math.inf),),
-           needs=('thrust_on', 'thrust_levels')),
+           needs=("thrust_on", "thrust_levels")),
     Effect("heading_bias", "the compass reads true heading plus a bias",
            (EffectParam("bias_deg", "compass.bias_deg", -30.0, 30.0, 0.0, "deg", least=0.2),),
-           needs=('positions', 'thrust_on')),
+           needs=("positions", "thrust_on")),
     Effect("fin_offset", "the true fin angle is the measured one plus an offset",
            (EffectParam("offset_deg", "fin.offset", -10.0, 10.0, 0.0, "deg", least=0.1),)),
     Effect("thrust_yaw_moment", "a yaw moment growing with thrust (thrust line off the "
@@ -102,7 +102,7 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            (EffectParam("arm_m", "vehicle.yaw_arm_m", -0.05, 0.05, 0.0, "m", least=0.001),)),
     Effect("munk_moment", "the Munk moment of docs/model.md, scaled",
            (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.05),),
-           needs=('thrust_on', 'fin_moves')),
+           needs=("thrust_on", "fin_moves")),
 )}
 #: an effect's targets that the replay adds as a water current, not as plant parameters
 CURRENT_TARGETS = ("vehicle.current_n", "vehicle.current_e")

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .denoise import CHANNELS as INPUT_CHANNELS
 from .denoise import InputError
 from .effects import EFFECTS, NUISANCE, RIGID_NUISANCE, EffectParam
 from .measured import MeasuredRun
@@ -70,11 +71,9 @@ def candidate(effects: tuple[str, ...], nuisance: tuple[EffectParam, ...] = NUIS
     return Candidate(effects, params, theta)
 
 
-#: the measured inputs, as :class:`.measured.MeasuredRun` names them
-INPUT_CHANNELS = ("thruster_v", "fin_deg")
-#: a denoised input's levels are moved one at a time up to this many; beyond, and for
-#: noise on every sample, this many random draws (:meth:`Fitter._input_error_draws`)
-MAX_LEVEL_DRAWS, WHITE_DRAWS = 48, 8
+#: a denoised input's levels are moved one at a time up to this many; beyond, this many
+#: random draws of all of them (:meth:`Fitter._input_error_draws`)
+MAX_LEVEL_DRAWS, RANDOM_DRAWS = 48, 8
 #: the step of a fitted switch point (a share of its interval) for its Jacobian column
 SWITCH_H = 0.1
 #: a grid-searched parameter's column is a difference over this many ticks each way:
@@ -176,11 +175,9 @@ class Fitter:
         h0, x0, y0 = Replay(spec, run, inputs="hold").run_members(values)
         h1, x1, y1 = Replay(spec, early, inputs="hold").run_members(values)
         parts = [self.times_noise(c, (h0[0], x0[0], y0[0]), (h1[0], x1[0], y1[0]))]
-        draws = self._input_error_draws()
-        if draws:
-            rp = self.replay
-            ins = [(rp.volts, rp.fin_deg)] + [rp.tick_inputs(v, f) for v, f in draws]
-            h, x, y = rp.run_members(values * len(ins), inputs=ins)
+        ins = self._input_error_inputs()
+        if ins:
+            h, x, y = self.replay.run_members(values * len(ins), inputs=ins)
             parts += [self.times_noise(c, (h[0], x[0], y[0]), (h[k], x[k], y[k]))
                       for k in range(1, len(ins))]
         return {k: (None if parts[0][k] is None else
@@ -225,22 +222,20 @@ class Fitter:
         columns = (np.stack([p / h for p, h in zip(pairs, spans, strict=False)], axis=1)
                    if timed else np.zeros((r.shape[1], 0)))
         shifts = [p / math.sqrt(12.0) for p in pairs[len(timed):]]
-        draws = self._input_error_draws()
-        if draws:
+        ins = self._input_error_inputs()
+        if ins:
             self.sims += 1
-            ins = [(rp.volts, rp.fin_deg)] + [rp.tick_inputs(v, f) for v, f in draws]
             rn = np.nan_to_num(self.residuals(*rp.run_members([vals] * len(ins), until,
                                                               inputs=ins)))
             shifts += [rn[k] - rn[0] for k in range(1, len(ins))]
         return InputUnknowns(columns, shifts, grid)
 
-
     def _input_error_draws(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The measured inputs (V, deg per sample) moved by their errors
         (:attr:`input_errors`), as independent shifts of one standard deviation each,
         whose effects add in squares: a denoised input's levels one at a time (each by
-        its own error), or, for noise on every sample (or too many levels),
-        :data:`WHITE_DRAWS` random draws each scaled by 1/sqrt(WHITE_DRAWS). A
+        its own error), or, past :data:`MAX_LEVEL_DRAWS` levels, :data:`RANDOM_DRAWS`
+        random draws of all of them each scaled by 1/sqrt(RANDOM_DRAWS). A
         vehicle's track can depend on one level far more than on the others (at rest,
         or where the fin is near 0), so a single random draw can miss it."""
         run = self.replay.run
@@ -255,13 +250,21 @@ class Fitter:
                 x[ch] = x[ch] + delta
                 return x["thruster_v"], x["fin_deg"]
 
-            if err.level is not None and int(err.level.max()) < MAX_LEVEL_DRAWS:
+            if err.levels <= MAX_LEVEL_DRAWS:
                 out += [moved(np.where(err.level == j, err.sd, 0.0))
-                        for j in range(int(err.level.max()) + 1)]
+                        for j in range(err.levels)]
             else:
-                out += [moved(err.draw(rng) / math.sqrt(WHITE_DRAWS))
-                        for _ in range(WHITE_DRAWS)]
+                out += [moved(err.draw(rng) / math.sqrt(RANDOM_DRAWS))
+                        for _ in range(RANDOM_DRAWS)]
         return out
+
+    def _input_error_inputs(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The replay's own tick inputs, then each of :meth:`_input_error_draws` as the
+        replay feeds it (empty when the inputs carry no known error)."""
+        draws = self._input_error_draws()
+        rp = self.replay
+        return ([(rp.volts, rp.fin_deg)] + [rp.tick_inputs(v, f) for v, f in draws]
+                if draws else [])
 
     def starts(self, cands: list[Candidate], stages=("coarse", "fine")) -> None:
         """Coarse search before Levenberg-Marquardt: a grid over a one-parameter
