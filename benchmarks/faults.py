@@ -14,7 +14,15 @@ Each row is one fault, what it must not do, and what was measured:
 - floods of malformed Zenoh requests and MAVLink datagrams: overruns against an idle
   window of the same run, every request answered;
 - devices, FIFOs, over-long names and deeply nested settings files given to the CLI:
-  each refused in one line within seconds.
+  each refused in one line within seconds;
+- a wrongly signed frame with a timestamp near 2^48 on the ground station's stream
+  (from another port and from its own): the station's next signed set still applies;
+- Zenoh credentials written as nested TOML tables: an unsigned MAVLink endpoint beside
+  them is refused at boot, and a host without them gets nothing;
+- a full log disk at boot: the daemon boots, says "log disk full" in one line and
+  refuses a start in one line;
+- a hostile target's malformed replies (lists that are not lists, sizes that are
+  text, rows without names): each command refused in one line.
 
 Run: ``python benchmarks/faults.py [--json FILE]`` (about two minutes on 2 cores).
 """
@@ -35,12 +43,14 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(1, str(Path(__file__).resolve().parents[1] / "tests"))
 from _daemon import BenchDaemon, model_at_rate  # noqa: E402
 from _report import parser, write_json  # noqa: E402
 
 from auvrig.host.client import Target, Unreachable  # noqa: E402
 from auvrig.shared import codec  # noqa: E402
 from auvrig.shared.zconfig import open_session, session_config  # noqa: E402
+from hostile_target import HONEST, HostileTarget  # noqa: E402
 
 AUVRIG = str(Path(sys.executable).with_name("auvrig"))
 POOL = ("--autostart", "paper-pool", "--duration", "0")
@@ -411,9 +421,138 @@ def crafted_paths() -> dict:
                 worst_s=worst)
 
 
+def keyless_timestamp_frame() -> dict:
+    """A frame on the station's stream, signed with a guessed key and stamped 2^48-2, once
+    from another port and once from the station's own: its next signed set applies."""
+    import hashlib
+
+    from pymavlink.dialects.v20 import common
+
+    port, passphrase = _udp_port(), "faults-pass"
+    config = f'[mavlink]\nurl = "udpout:127.0.0.1:{port}"\nsigning_passphrase = "{passphrase}"\n'
+    with BenchDaemon(config=config, args=POOL) as d:
+        sock, peer, mav = _gcs(port)
+        attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            mav.signing.secret_key = hashlib.sha256(passphrase.encode()).digest()
+            mav.signing.sign_outgoing, mav.signing.link_id = True, 1
+            mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+            frames = []
+
+            class Keep:
+                def write(self, buf):
+                    frames.append(bytes(buf))
+
+            forged = common.MAVLink(Keep(), srcSystem=255, srcComponent=190)
+            forged.signing.secret_key = hashlib.sha256(b"a guess").digest()
+            forged.signing.sign_outgoing, forged.signing.link_id = True, 1
+            forged.signing.timestamp = 2**48 - 2
+            forged.param_set_send(1, 1, b"FIN_CTRL_K", 0.5, 9)
+            attacker.sendto(frames[-1], peer)
+            sock.sendto(frames[-1], peer)
+            time.sleep(0.5)
+            mav.param_set_send(1, 1, b"FIN_CTRL_K", 1.25, 9)
+            deadline = time.monotonic() + 5
+            while d.client.get("fin_ctrl.K") != 1.25 and time.monotonic() < deadline:
+                time.sleep(0.1)
+        finally:
+            sock.close()
+            attacker.close()
+        value, counts = d.client.get("fin_ctrl.K"), d.client.status()["mavlink"]
+    ok = value == 1.25 and counts["bad_signatures"] >= 1
+    return _row("keyless far-ahead timestamp", ok, f"the station's signed set applied "
+                f"(fin_ctrl.K = {value}); {counts['bad_signatures']} bad signatures ignored",
+                bad_signatures=counts["bad_signatures"])
+
+
+NESTED_AUTH = """[zenoh.transport.auth.usrpwd]
+user = "auv"
+password = "target-secret"
+dictionary_file = "{users}"
+"""
+
+
+def nested_toml_auth() -> dict:
+    """Credentials as nested tables: as binding as paths, for both checks."""
+    with tempfile.TemporaryDirectory() as tmp:
+        users = Path(tmp) / "users.txt"
+        users.write_text("auv:target-secret\noperator:op-secret\n")
+        cfg = Path(tmp) / "t.toml"
+        cfg.write_text(NESTED_AUTH.format(users=users)
+                       + f'[mavlink]\nurl = "udpout:127.0.0.1:{_udp_port()}"\n')
+        r = subprocess.run([AUVRIG, "target", "serve", "--config", str(cfg), "--log-dir",
+                            str(Path(tmp) / "logs")], capture_output=True, text=True,
+                           timeout=60)
+        refused_boot = (r.returncode == 1 and r.stderr.count("\n") == 1
+                        and "signing_passphrase" in r.stderr)
+        good = {"transport/auth/usrpwd/user": "operator",
+                "transport/auth/usrpwd/password": "op-secret"}
+        with BenchDaemon(config=NESTED_AUTH.format(users=users), args=POOL, zenoh=good) as d:
+            got = 0
+            with Target("auv1", d.endpoint, 1.5) as t:
+                for call in (t.status, t.logs, lambda: t.set_params({"fin_ctrl.K": 0.5})):
+                    try:
+                        call()
+                        got += 1
+                    except Unreachable:
+                        pass
+            unchanged = d.client.get("fin_ctrl.K") == 2.0
+    ok = refused_boot and got == 0 and unchanged
+    return _row("nested-table Zenoh credentials", ok,
+                f"unsigned MAVLink beside them refused at boot ({r.stderr.strip()[:60]}...); "
+                f"{3 - got} of 3 requests without credentials got nothing")
+
+
+def full_disk_at_boot() -> dict:
+    """The log disk full before the first run: boot, say so, refuse a start, in one line."""
+    no_shm = "[zenoh.transport.shared_memory]\nenabled = false\n"
+    with BenchDaemon(config=no_shm, args=("--autostart", "paper-pool"),
+                     fsize_limit=1000) as d:
+        deadline = time.monotonic() + 20
+        while "log_error" not in (st := d.client.status()) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        r = subprocess.run([AUVRIG, "--connect", d.endpoint, "--timeout", "20", "start"],
+                           capture_output=True, text=True, timeout=60)
+        alive = d.proc.poll() is None and d.client.status()["state"] == "loaded"
+    said = str(st.get("log_error"))
+    ok = (alive and "log disk full" in said and r.returncode == 1
+          and r.stderr.count("\n") == 1 and "log disk full" in r.stderr)
+    return _row("full log disk at boot", ok, "booted and serving; status and start say "
+                f"'log disk full' in one line each (start: exit {r.returncode})")
+
+
+def hostile_target_replies() -> dict:
+    """A peer holding a target's token and answering its keys with malformed replies."""
+    row = HONEST["q/logs/list"]["runs"][0]
+    cases = [(["logs", "list"], {"q/logs/list": {"runs": 5}}),
+             (["logs", "list"], {"q/logs/list": {"runs": [{**row, "size": "big"}]}}),
+             (["logs", "pull", "--all"], {"q/logs/list": {"runs": [{**row, "run": None}]}}),
+             (["param", "list"], {"q/params/list": {"params": [{"value": 1}]}}),
+             (["status"], {"q/status": {"state": 5}}),
+             (["scope", "list"], {"q/scopes/list": {"scopes": "x"}}),
+             (["stop"], {"q/stop": b"[1, 2]"})]
+    bad, worst = [], 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for args, replies in cases:
+            with HostileTarget(replies) as h:
+                s0 = time.monotonic()
+                r = subprocess.run([AUVRIG, "--connect", h.endpoint, *args,
+                                    *(["--out", tmp] if "pull" in args else [])],
+                                   capture_output=True, text=True, timeout=60)
+                worst = max(worst, time.monotonic() - s0)
+            lines = r.stderr.strip().splitlines()
+            if r.returncode != 1 or len(lines) != 1 or "malformed" not in r.stderr:
+                bad.append(f"{' '.join(args)}: rc {r.returncode}, {r.stderr.strip()[:80]}")
+    return _row("hostile target's replies", not bad,
+                f"{len(cases) - len(bad)} of {len(cases)} commands refused in one line naming "
+                f"the field, the slowest in {worst:.1f} s" + (f"; {'; '.join(bad)}" if bad
+                                                               else ""), worst_s=worst)
+
+
 SCENARIOS = (host_killed_mid_watch, host_killed_mid_pull, daemon_killed_mid_run, full_log_disk,
              compass_garbage, compass_silence, unauthenticated_zenoh, unsigned_mavlink,
-             wildcard_query, floods, crafted_paths)
+             wildcard_query, floods, crafted_paths, keyless_timestamp_frame, nested_toml_auth,
+             full_disk_at_boot, hostile_target_replies)
 
 
 def main(argv=None) -> int:

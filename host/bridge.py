@@ -48,7 +48,7 @@ from typing import Any
 from urllib.parse import quote
 
 from auvrig.shared import channels as CH
-from auvrig.shared import codec
+from auvrig.shared import codec, replies
 from auvrig.shared import topics as T
 from auvrig.shared import wellknown as wk
 from auvrig.shared.errors import AuvrigError
@@ -223,6 +223,8 @@ class Bridge:
         while not self._stop.is_set():
             try:
                 self.refresh()
+            except replies.MalformedReply as exc:  # there, but not making sense
+                self._set_state(f"error: {exc}")
             except AuvrigError as exc:  # not there (yet): say so once, try again
                 self._set_state(f"waiting for target '{self.target.name}': {exc}")
             except Exception as exc:  # noqa: BLE001 (never let the bridge die of one fault)
@@ -269,9 +271,9 @@ class Bridge:
             msg = codec.decode(sample.payload.to_bytes())
         except codec.CodecError:
             return
-        sig = msg.get("signals")
-        if not isinstance(sig, dict):
+        if not replies.is_telemetry(msg):
             return
+        sig = msg["signals"]
         now = time.time_ns()
         self.stats["telemetry"] += 1
         ch = self._channels.get(SIGNALS)

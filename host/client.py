@@ -14,6 +14,7 @@ one-line reason.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -24,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from auvrig.shared import codec
+from auvrig.shared import codec, replies
 from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import load_model
@@ -141,9 +142,24 @@ class Target:
     def request(self, topic: str, request: dict | None = None,
                 timeout_s: float | None = None) -> dict[str, Any]:
         """Send one query and return the reply object (``ok`` removed)."""
-        reply = codec.decode_reply(self._get(topic, request, timeout_s))
+        with self._malformed(topic):
+            reply = codec.decode_reply(self._get(topic, request, timeout_s))
         reply.pop("ok", None)
-        return reply
+        return replies.check(topic, reply, self.name)
+
+    def blob(self, topic: str, request: dict) -> tuple[dict[str, Any], bytes]:
+        """Send one query answered with a header and bytes; return both."""
+        with self._malformed(topic):
+            return codec.unpack_blob(self._get(topic, request, None))
+
+    @contextlib.contextmanager
+    def _malformed(self, topic: str):
+        """A reply that is not one (not JSON, truncated) said as the target's fault."""
+        try:
+            yield
+        except codec.CodecError as exc:
+            raise replies.MalformedReply(f"target '{self.name}' sent a malformed reply to "
+                                         f"{topic}: {exc}") from None
 
     def alive(self, timeout_s: float = 1.0) -> bool:
         """Whether the target's liveliness token is present."""
@@ -270,19 +286,24 @@ class Target:
 
     # --- live signals --------------------------------------------------------------
     def watch(self, signals: list[str], callback: Callable[[dict[str, Any]], None],
-              duration_s: float | None = None, stop: threading.Event | None = None) -> None:
+              duration_s: float | None = None, stop: threading.Event | None = None) -> int:
         """Call ``callback({tick, t_s, signals})`` for each telemetry sample, filtered.
 
-        Runs until ``duration_s`` has passed or ``stop`` is set.
+        Runs until ``duration_s`` has passed or ``stop`` is set; returns how many samples
+        were dropped as malformed (not JSON, or not of the telemetry's shape).
         """
         wanted = set(signals)
+        dropped = [0]
 
         def on_sample(sample):
             try:
                 msg = codec.decode(sample.payload.to_bytes())
             except codec.CodecError:
+                msg = None
+            if not replies.is_telemetry(msg):
+                dropped[0] += 1
                 return
-            sig = msg.get("signals", {})
+            sig = msg["signals"]
             if wanted and not wanted & set(sig):
                 return
             msg["signals"] = {k: v for k, v in sig.items() if not wanted or k in wanted}
@@ -296,6 +317,7 @@ class Target:
                 stop.wait(0.05)
         finally:
             sub.undeclare()
+        return dropped[0]
 
     # --- scopes ----------------------------------------------------------------------
     def scopes(self) -> list[dict[str, Any]]:
@@ -336,7 +358,7 @@ class Target:
         req: dict[str, Any] = {"name": name}
         if seq is not None:
             req["seq"] = int(seq)
-        head, data = codec.unpack_blob(self._get("q/scopes/get", req, None))
+        head, data = self.blob("q/scopes/get", req)
         return Capture.from_bytes(head, data)
 
     def wait_capture(self, name: str, timeout_s: float = 10.0, after_seq: int = 0):
@@ -359,8 +381,7 @@ class Target:
         return self.request("q/logs/list")["runs"]
 
     def read_chunk(self, run: str, offset: int, length: int) -> tuple[dict, bytes]:
-        return codec.unpack_blob(self._get("q/logs/read", {"run": run, "offset": offset,
-                                                           "length": length}, None))
+        return self.blob("q/logs/read", {"run": run, "offset": offset, "length": length})
 
     def pull(self, run: str, out_dir: str | Path = ".", progress=None,
              chunk_bytes: int = CHUNK_BYTES, max_bytes: int = MAX_PULL_BYTES) -> Path:
@@ -377,16 +398,12 @@ class Target:
         """
         if not isinstance(run, str) or not T.RUN_ID.fullmatch(run) or ".." in run:
             raise AuvrigError(f"bad run id {clip(repr(run))}: a run id is a plain file name")
-        entry = next((r for r in self.logs() if isinstance(r, dict) and r.get("run") == run),
-                     None)
+        entry = next((r for r in self.logs() if r["run"] == run), None)
         if entry is None:
             raise AuvrigError(f"target '{self.name}' has no run '{run}'")
         if entry.get("stop") is None or not entry.get("sha256"):
             raise AuvrigError(f"run '{run}' is still being written; stop it first")
-        size = entry.get("size")
-        if not isinstance(size, int) or isinstance(size, bool) or size < 0:
-            raise AuvrigError(f"run '{run}': the target states its size as "
-                              f"{clip(repr(size), 40)}, not a number of bytes")
+        size = entry["size"]  # a whole number >= 0 (replies.LOG_ROW)
         if size > max_bytes:
             raise AuvrigError(f"run '{run}': the target states {size:,d} bytes, over the "
                               f"pull limit of {max_bytes:,d} bytes; nothing pulled")
@@ -425,19 +442,25 @@ class Target:
                               f"{free:,d} bytes free; nothing pulled")
         with open_regular(part, "a+b", truncate=done == 0) as fh:
             done = os.fstat(fh.fileno()).st_size  # as opened (it may have changed)
-            while done < size:
-                want = min(chunk_bytes, size - done)
-                meta, data = self.read_chunk(run, done, want)
-                if not isinstance(meta, dict) or meta.get("offset") != done or not data:
-                    raise AuvrigError(f"run '{run}': bad chunk at offset {done}")
-                if len(data) > want:  # past what it stated: refused, never written
-                    raise AuvrigError(f"run '{run}': the target sent {len(data):,d} bytes at "
-                                      f"offset {done:,d} where {want:,d} were asked for, "
-                                      f"beyond the {size:,d} it stated; refusing")
-                fh.write(data)
-                done += len(data)
-                if progress is not None:
-                    progress(done, size)
+            try:
+                while done < size:
+                    want = min(chunk_bytes, size - done)
+                    meta, data = self.read_chunk(run, done, want)
+                    if meta.get("offset") != done or not data:
+                        raise AuvrigError(f"run '{run}': bad chunk at offset {done}")
+                    if len(data) > want:  # past what it stated: refused, never written
+                        raise AuvrigError(f"run '{run}': the target sent {len(data):,d} "
+                                          f"bytes at offset {done:,d} where {want:,d} were "
+                                          f"asked for, beyond the {size:,d} it stated; "
+                                          "refusing")
+                    fh.write(data)
+                    done += len(data)
+                    if progress is not None:
+                        progress(done, size)
+            except BaseException:
+                if done == 0:  # nothing to resume from: leave nothing behind
+                    part.unlink(missing_ok=True)
+                raise
             fh.flush()
             os.fsync(fh.fileno())
             good = sha256_of(fh) == entry["sha256"]

@@ -12,6 +12,7 @@ import math
 from typing import Any
 
 from .errors import AuvrigError
+from .zconfig import clip
 
 MAX_REQUEST_BYTES = 2 << 20   # a model file (1 MiB) plus JSON escaping
 MAX_REPLY_BYTES = 8 << 20
@@ -66,9 +67,16 @@ def error(message: str) -> bytes:
 
 
 def decode_reply(data: bytes | None) -> dict[str, Any]:
-    obj = decode(data, MAX_REPLY_BYTES)
+    return _accepted(decode(data, MAX_REPLY_BYTES))
+
+
+def _accepted(obj: dict[str, Any]) -> dict[str, Any]:
+    """A reply object that says ``ok``; else the target's error as RemoteError: one line
+    of a sane length, whatever a peer sent."""
     if obj.get("ok") is not True:
-        raise RemoteError(str(obj.get("error", "malformed reply")))
+        why = obj.get("error")
+        raise RemoteError(clip(" ".join(why.split())) if isinstance(why, str) and why.strip()
+                          else "malformed reply (neither ok nor an error line)")
     return obj
 
 
@@ -88,7 +96,4 @@ def unpack_blob(payload: bytes) -> tuple[dict[str, Any], bytes]:
     n = int.from_bytes(payload[:4], "big")
     if n > len(payload) - 4:
         raise CodecError("truncated blob header")
-    meta = decode(payload[4:4 + n], MAX_REPLY_BYTES)
-    if meta.get("ok") is not True:
-        raise RemoteError(str(meta.get("error", "malformed reply")))
-    return meta, payload[4 + n:]
+    return _accepted(decode(payload[4:4 + n], MAX_REPLY_BYTES)), payload[4 + n:]

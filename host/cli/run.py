@@ -12,6 +12,9 @@ from .durations import Seconds
 from .output import json_option
 from .root import cli, target_command
 
+#: more targets than any one network of vehicles has; the rest are named as a count
+MAX_TARGETS_ASKED = 64
+
 
 @cli.command("targets")
 @json_option
@@ -26,6 +29,10 @@ def targets_cmd(ctx, json_out):
     o = ctx.find_root().obj
     with target_client(ctx) as t:
         names = t.targets(max(1.0, min(o["timeout"], 3.0)))
+    if len(names) > MAX_TARGETS_ASKED:  # each is asked in turn: a flood of tokens must not hang
+        ui.say(f"{len(names):,d} targets announce themselves; asking the first "
+               f"{MAX_TARGETS_ASKED} (by name)")
+        names = names[:MAX_TARGETS_ASKED]
     rows = []
     for name in names:
         with Target(name, o["connect"], o["timeout"], zenoh=zenoh_settings(ctx)) as t:
@@ -102,7 +109,11 @@ def watch(t, ui, signals, duration_s, rate_hz):
         raise AuvrigError(f"target '{t.name}' is {st['state']}: nothing to watch (start a run "
                           "first: auvrig start)")
     w = Watcher(list(signals), rate_hz, echo=None if ui.json_on_stdout else click.echo)
+    dropped = 0
     with contextlib.suppress(KeyboardInterrupt):
-        t.watch(list(signals), w.add, duration_s=duration_s)
+        dropped = t.watch(list(signals), w.add, duration_s=duration_s)
     w.refresh(force=True)
-    ui.json(w.summary())
+    if dropped:
+        ui.say(f"{dropped:,d} telemetry samples dropped as malformed (not of the telemetry's "
+               "shape: {tick, t_s, signals: {name: number}})")
+    ui.json({**w.summary(), "dropped": dropped})
