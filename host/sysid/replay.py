@@ -26,6 +26,9 @@ from .timing import UNTIMED, Step, find_steps, stepped_inputs
 # (`auvrig sysid compare --inputs linear` reproduces them): a logger samples a
 # faster controller, so a step falls between samples; a hold would bias a delay.
 INPUTS = "linear"
+#: members simulated in one batch at most: a batch keeps every tick of each (about
+#: 0.9 MB a member for a 90 s run at 100 Hz), and a bigger one is no faster
+MAX_BATCH = 32
 
 
 class Replay:
@@ -164,7 +167,21 @@ class Replay:
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Simulate ``members`` together; with ``until_s`` only that much of the run
         (samples after it are NaN); with ``inputs``, each member driven by its own
-        (V, deg per tick, as :meth:`tick_inputs` gives them) instead of the run's."""
+        (V, deg per tick, as :meth:`tick_inputs` gives them) instead of the run's.
+        Heading (deg), x and y (m), each ``(members, samples)``. At most
+        :data:`MAX_BATCH` members are simulated at once (the same results, in a bounded
+        memory: a batch keeps every tick of every member)."""
+        parts = [self._run_batch(members[i:i + MAX_BATCH], until_s,
+                                 None if inputs is None else inputs[i:i + MAX_BATCH])
+                 for i in range(0, len(members), MAX_BATCH)]
+        if len(parts) == 1:
+            return parts[0]
+        return tuple(np.concatenate(ch, axis=0) for ch in zip(*parts, strict=True))
+
+    def _run_batch(self, members: list[dict[str, float]], until_s: float | None,
+                   inputs: list[tuple[np.ndarray, np.ndarray]] | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`run_members` for one batch."""
         b = len(members)
         n = self.n if until_s is None else min(self.n, int(math.ceil(
             until_s * self.spec.rate_hz)) + 2)
