@@ -522,18 +522,20 @@ def full_disk_at_boot() -> dict:
 
 
 def hostile_target_replies() -> dict:
-    """A peer holding a target's token and answering its keys with malformed replies."""
+    """A peer holding a target's token and answering its keys with malformed replies: a
+    reply of the wrong shape is an error (exit 1), a malformed row of a list is left out
+    with a warning and the rest shown (exit 0; ``pull --all`` counts it skipped)."""
     row = HONEST["q/logs/list"]["runs"][0]
-    cases = [(["logs", "list"], {"q/logs/list": {"runs": 5}}),
-             (["logs", "list"], {"q/logs/list": {"runs": [{**row, "size": "big"}]}}),
-             (["logs", "pull", "--all"], {"q/logs/list": {"runs": [{**row, "run": None}]}}),
-             (["param", "list"], {"q/params/list": {"params": [{"value": 1}]}}),
-             (["status"], {"q/status": {"state": 5}}),
-             (["scope", "list"], {"q/scopes/list": {"scopes": "x"}}),
-             (["stop"], {"q/stop": b"[1, 2]"})]
+    cases = [(["logs", "list"], {"q/logs/list": {"runs": 5}}, 1),
+             (["logs", "list"], {"q/logs/list": {"runs": [{**row, "size": "big"}, row]}}, 0),
+             (["logs", "pull", "--all"], {"q/logs/list": {"runs": [{**row, "run": None}]}}, 1),
+             (["param", "list"], {"q/params/list": {"params": [{"value": 1}]}}, 0),
+             (["status"], {"q/status": {"state": 5}}, 1),
+             (["scope", "list"], {"q/scopes/list": {"scopes": "x"}}, 1),
+             (["stop"], {"q/stop": b"[1, 2]"}, 1)]
     bad, worst = [], 0.0
     with tempfile.TemporaryDirectory() as tmp:
-        for args, replies in cases:
+        for args, replies, rc in cases:
             with HostileTarget(replies) as h:
                 s0 = time.monotonic()
                 r = subprocess.run([AUVRIG, "--connect", h.endpoint, *args,
@@ -541,12 +543,13 @@ def hostile_target_replies() -> dict:
                                    capture_output=True, text=True, timeout=60)
                 worst = max(worst, time.monotonic() - s0)
             lines = r.stderr.strip().splitlines()
-            if r.returncode != 1 or len(lines) != 1 or "malformed" not in r.stderr:
+            said = all(ln.startswith(("auvrig: error: ", "auvrig: warning: ")) for ln in lines)
+            if r.returncode != rc or not lines or not said or "malformed" not in r.stderr:
                 bad.append(f"{' '.join(args)}: rc {r.returncode}, {r.stderr.strip()[:80]}")
     return _row("hostile target's replies", not bad,
-                f"{len(cases) - len(bad)} of {len(cases)} commands refused in one line naming "
-                f"the field, the slowest in {worst:.1f} s" + (f"; {'; '.join(bad)}" if bad
-                                                               else ""), worst_s=worst)
+                f"{len(cases) - len(bad)} of {len(cases)} commands said what is malformed "
+                f"(an error, or a row left out with a warning), the slowest in {worst:.1f} s"
+                + (f"; {'; '.join(bad)}" if bad else ""), worst_s=worst)
 
 
 SCENARIOS = (host_killed_mid_watch, host_killed_mid_pull, daemon_killed_mid_run, full_log_disk,

@@ -40,6 +40,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import secrets
 import threading
 import time
 from collections import deque
@@ -67,6 +68,9 @@ SET_REPLY_WAIT_S = 2.0
 BURST_GAP_S = 0.25
 # The request id of the getParameters the front end sends for each connection, so the
 # bridge knows which SDK client a connection is (and drops its sets when it closes).
+# It carries a secret of the bridge's: the SDK's own loopback port checks no Origin, so
+# a client that reached it directly (a web page that found the port) must not be able
+# to name itself; such a client reads nothing and sets nothing.
 CONNECTION_TAG = "auvrig-connection:"
 
 
@@ -131,6 +135,9 @@ class Bridge:
         self._sets: dict[Any, _ClientSets] = {}
         self._sets_cond = threading.Condition()
         self._conn_ids = itertools.count(1)
+        self._conn_secret = secrets.token_hex(16)
+        #: connections the front end opened whose client has not yet been named
+        self._conn_unnamed: set[int] = set()
         self._client_of_conn: dict[int, Any] = {}
 
     # --- lifecycle ---------------------------------------------------------------
@@ -337,14 +344,18 @@ class Bridge:
 
     def on_get_parameters(self, client, param_names: list[str], request_id=None) -> list:
         """The tunable parameters (all of them, or those named), with their values."""
-        if isinstance(request_id, str) and request_id.startswith(CONNECTION_TAG):
+        tag = f"{CONNECTION_TAG}{self._conn_secret}:"
+        if isinstance(request_id, str) and request_id.startswith(tag):
             # The front end naming this client's connection: it sends this before any
             # frame of the client's, so a client repeating it later changes nothing.
             with self._sets_cond, contextlib.suppress(ValueError, AttributeError):
-                key = int(request_id[len(CONNECTION_TAG):])
-                if key not in self._client_of_conn and \
+                key = int(request_id[len(tag):])
+                if key in self._conn_unnamed and \
                         client.id not in self._client_of_conn.values():
+                    self._conn_unnamed.discard(key)
                     self._client_of_conn[key] = client.id
+            return []
+        if not self._through_front(client):
             return []
         with self._lock:
             names = param_names or list(self._rows)
@@ -355,13 +366,21 @@ class Bridge:
         from .wsfront import masked_text_frame
 
         key = next(self._conn_ids)
+        with self._sets_cond:
+            self._conn_unnamed.add(key)
         hello = {"op": "getParameters", "parameterNames": [],
-                 "id": f"{CONNECTION_TAG}{key}"}
+                 "id": f"{CONNECTION_TAG}{self._conn_secret}:{key}"}
         return key, masked_text_frame(json.dumps(hello).encode())
+
+    def _through_front(self, client) -> bool:
+        """Whether ``client`` came through the front end (its Origin checked)."""
+        with self._sets_cond:
+            return getattr(client, "id", None) in self._client_of_conn.values()
 
     def _conn_closed(self, key: int) -> None:
         """A connection ended: its client's waiting sets are dropped, never applied."""
         with self._sets_cond:
+            self._conn_unnamed.discard(key)
             cid = self._client_of_conn.pop(key, None)
             cs = self._sets.get(cid) if cid is not None else None
             if cs is not None:
@@ -392,6 +411,10 @@ class Bridge:
             return []
         names = list(values)
         self.stats["sets"] += 1
+        if not self._through_front(client):
+            self._refuse("a client that did not come through the bridge's port (its "
+                         "Origin unchecked)")
+            return []
         with self._lock:
             bad = [n for n in names if n not in self._rows or not self._rows[n].get("tunable")]
         if self.read_only:

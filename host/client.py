@@ -63,7 +63,7 @@ class Target:
 
     def __init__(self, name: str = "auv1", connect: str | list[str] | None = DEFAULT_ENDPOINT,
                  timeout_s: float = 5.0, zenoh: dict[str, Any] | None = None,
-                 mode: str = "peer"):
+                 mode: str = "peer", on_malformed: Callable[[str], None] | None = None):
         if not T.TARGET_NAME.fullmatch(name):
             raise AuvrigError(f"target name {name!r}: use 1-64 of A-Z a-z 0-9 _ -")
         self.name = name
@@ -72,6 +72,10 @@ class Target:
         self.endpoints = endpoints
         self.session = open_session(session_config(mode, None, endpoints, zenoh))
         self._answered_at = -1e9
+        #: lines about rows of a reply left out as malformed (each once); ``on_malformed``
+        #: is also called with each
+        self.left_out: list[str] = []
+        self._on_malformed = on_malformed
 
     def __enter__(self):
         return self
@@ -145,7 +149,13 @@ class Target:
         with self._malformed(topic):
             reply = codec.decode_reply(self._get(topic, request, timeout_s))
         reply.pop("ok", None)
-        return replies.check(topic, reply, self.name)
+        return replies.check(topic, reply, self.name, self._left_out)
+
+    def _left_out(self, line: str) -> None:
+        if line not in self.left_out:
+            self.left_out.append(line)
+            if self._on_malformed is not None:
+                self._on_malformed(line)
 
     def blob(self, topic: str, request: dict) -> tuple[dict[str, Any], bytes]:
         """Send one query answered with a header and bytes; return both."""
@@ -235,10 +245,7 @@ class Target:
 
         path = Path(path)
         text = render(self.params(), file_format(path), f"auvrig_{self.name}")
-        try:
-            path.write_text(text)
-        except OSError as exc:
-            raise AuvrigError(f"cannot write {path}: {exc.strerror}") from None
+        write_regular(path, text.encode())
         return path
 
     def read_param_file(self, path: str | Path, rows: list[dict[str, Any]] | None = None

@@ -31,6 +31,7 @@ from typing import Any
 
 from auvrig.shared.model import load_model
 from auvrig.shared.runlog import read_run
+from auvrig.shared.safefile import write_regular
 
 from .figures import pool_figure, signals_figure
 from .pool import pool_metrics
@@ -171,7 +172,7 @@ def _report(out_dir: Path, log_path: Path, echo, status) -> dict[str, Any]:
                   f"{status['overruns']} overruns; wake-up latency p50 {w['p50']:.0f} us, "
                   f"p99 {w['p99']:.0f} us; TET p50 {e['p50']:.0f} us, p99 {e['p99']:.0f} us."
                   "</p>")
-    page.write_text(f"""<!doctype html>
+    write_regular(page, f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>auvrig demo: paper-pool</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}
 td{{padding:2px 12px}}</style></head><body>
@@ -184,7 +185,7 @@ td{{padding:2px 12px}}</style></head><body>
 <h2>Parameter changes</h2><ul>{change_rows or '<li>none</li>'}</ul>
 <img src="{fig.name}" width="100%"><img src="{extra.name}" width="100%">
 </body></html>
-""")
+""".encode())
     if m["detected"]:
         echo(f"  wall seen at t = {m['detect_t_s']:.1f} s (range {m['detect_range_m']:.2f} m); "
              f"turned {m['turn_deg']:.1f} deg; hull's closest approach "

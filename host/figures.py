@@ -11,9 +11,33 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from auvrig.shared.errors import AuvrigError  # noqa: E402
 from auvrig.shared.runlog import RunLog  # noqa: E402
+from auvrig.shared.safefile import open_regular  # noqa: E402
 
 from .pool import pool_geometry  # noqa: E402
+
+#: what a figure's suffix may be: matplotlib's formats for the Agg canvas
+FORMATS = tuple(sorted(plt.figure().canvas.get_supported_filetypes()))
+plt.close("all")
+
+
+def save(fig, path: str | Path, dpi: int) -> Path:
+    """Write ``fig`` to exactly ``path``, in the format its suffix names (none: PNG), as
+    a regular file only (never through a link; a FIFO, device or folder is refused),
+    and close it. AuvrigError, one line, for an unknown suffix or a path the OS
+    refuses (too long, no such folder)."""
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".") or "png"
+    try:
+        if fmt not in FORMATS:
+            raise AuvrigError(f"{path}: a figure is one of .{', .'.join(FORMATS)}, not "
+                              f"'{path.suffix}'")
+        with open_regular(path, "wb") as fh:
+            fig.savefig(fh, format=fmt, dpi=dpi)
+    finally:
+        plt.close(fig)
+    return path
 
 
 def pool_figure(log: RunLog, path: str | Path, title: str | None = None) -> Path:
@@ -64,10 +88,7 @@ def pool_figure(log: RunLog, path: str | Path, title: str | None = None) -> Path
     a.legend(fontsize=8)
     _mark_param_changes(log, ax.flat[1:])
     fig.suptitle(title or f"{log.metadata.get('auvrig.model', {}).get('name', 'run')}")
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path, 110)
 
 
 def _unwrap_deg(deg):
@@ -107,10 +128,7 @@ def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = No
                               0.6)
     axes[-1, 0].set_xlabel("t (s)")
     _mark_param_changes(log, axes[:, 0])
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def _panel_figure(groups, t, values, head_in: float):
@@ -176,10 +194,7 @@ def damping_figure(speed, force, result, path) -> Path:
     ax.set_ylabel("force")
     ax.legend(fontsize=8)
     ax.set_title(f"{axis} damping; supported: {result['supported']}")
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def compare_figure(run, sim, path) -> Path:
@@ -215,10 +230,7 @@ def compare_figure(run, sim, path) -> Path:
         a.set_ylabel(name)
         a.legend(fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def residuals_figure(run, sims: dict, path, windows=()) -> Path:
@@ -245,10 +257,7 @@ def residuals_figure(run, sims: dict, path, windows=()) -> Path:
     axes[1].set_ylabel("position error (m)")
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=8)
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)
 
 
 def capture_figure(c, path: str | Path) -> Path:
@@ -276,7 +285,4 @@ def capture_figure(c, path: str | Path) -> Path:
         head += f"\n{c.missing_pre} of {c.pre} pre-trigger samples missing (armed too late)"
     fig.suptitle(head, fontsize=9)
     axes[-1, 0].set_xlabel("t from the trigger (s)")
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, 100)

@@ -15,7 +15,7 @@ import sys
 from importlib import resources
 from pathlib import Path
 
-from auvrig.shared.errors import AuvrigError
+from auvrig.shared.safefile import write_regular
 
 SHIPPED = "pool.json"
 
@@ -68,10 +68,7 @@ def shipped_text() -> str:
 def write_layout(path: str | Path) -> Path:
     """Write the shipped layout to ``path`` (for Foxglove's Layout > Import from file)."""
     path = Path(path)
-    try:
-        path.write_text(shipped_text())
-    except OSError as exc:
-        raise AuvrigError(f"cannot write {path}: {exc.strerror}") from None
+    write_regular(path, shipped_text().encode())
     return path
 
 

@@ -139,20 +139,38 @@ def _check_yaml_events(yaml, loader, text: str, path) -> None:
     tables nested deeper than :data:`MAX_PARAM_DEPTH` under the node, more values than
     :data:`MAX_PARAM_ENTRIES`. Reads the parser's events only, and stops at the first."""
     depth = scalars = 0
+    # per open collection: (the keys of a mapping so far, or None for a sequence; whether
+    # the next node is a key) -- a key given twice is refused, as TOML refuses it
+    open_: list[list] = []
+
+    def node_seen(key: str | None, event) -> None:
+        if open_ and open_[-1][0] is not None:
+            keys, is_key = open_[-1][0], open_[-1][1]
+            if is_key and key is not None:
+                if key in keys:
+                    raise AuvrigError(f"{path}:{event.start_mark.line + 1}: "
+                                      f"'{_cut(key, 60)}' given twice in one table")
+                keys.add(key)
+            open_[-1][1] = not is_key
+
     for event in yaml.parse(text, Loader=loader):
         if isinstance(event, yaml.AliasEvent):
             line = event.start_mark.line + 1
             raise AuvrigError(f"{path}:{line}: a YAML alias (*{_cut(str(event.anchor), 40)}); "
                               "parameter files may not use aliases")
         if isinstance(event, yaml.CollectionStartEvent):
+            node_seen(None, event)
+            open_.append([set() if isinstance(event, yaml.MappingStartEvent) else None, True])
             depth += 1
             if depth > MAX_PARAM_DEPTH + 3:  # + the document, the node, ros__parameters
                 line = event.start_mark.line + 1
                 raise AuvrigError(f"{path}:{line}: tables nested deeper than "
                                   f"{MAX_PARAM_DEPTH} levels")
         elif isinstance(event, yaml.CollectionEndEvent):
+            open_.pop()
             depth -= 1
         elif isinstance(event, yaml.ScalarEvent):
+            node_seen(event.value, event)
             scalars += 1
             if scalars > 2 * MAX_PARAM_ENTRIES + 2:  # a name and a value each
                 raise AuvrigError(f"{path}: more than {MAX_PARAM_ENTRIES} values in one "
@@ -207,6 +225,8 @@ def _flat(path, table: dict) -> dict[str, Any]:
         if len(out) >= MAX_PARAM_ENTRIES:
             raise AuvrigError(f"{path}: more than {MAX_PARAM_ENTRIES} values in one "
                               "parameter file")
+        if name in out:  # smc: {K: 1} beside smc.K: 2
+            raise AuvrigError(f"{path}: parameter '{_cut(name)}' given twice")
         out[name] = _value(path, name, v)
     return out
 

@@ -166,24 +166,37 @@ def _check_fields(obj: Any, shape: Shape, where: str) -> None:
                                  f"not {kind.what}")
 
 
-def check(topic: str, reply: dict[str, Any], target: str) -> dict[str, Any]:
-    """``reply`` if it has the shape ``topic`` answers; else MalformedReply, one line."""
+def check(topic: str, reply: dict[str, Any], target: str,
+          left_out: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """``reply`` if it has the shape ``topic`` answers; else MalformedReply, one line.
+
+    A malformed row of a list (one run of many) does not hide the others: it is left
+    out of the reply, and ``left_out`` (if given) is called with a line saying why."""
     shape = REPLIES.get(topic)
     if shape is None:
         return reply
     head = f"target '{target}' sent a malformed reply to {topic}"
     try:
         _check_fields(reply, shape, "")
-        for field, (row_shape, extra) in ROWS.items():
-            if shape.get(field, (None,))[0] is not ROW_LIST or field not in reply:
-                continue
-            for i, row in enumerate(reply[field]):
+    except MalformedReply as exc:
+        raise MalformedReply(f"{head}: {exc}") from None
+    for field, (row_shape, extra) in ROWS.items():
+        if shape.get(field, (None,))[0] is not ROW_LIST or field not in reply:
+            continue
+        kept = []
+        for i, row in enumerate(reply[field]):
+            try:
                 _check_fields(row, row_shape, f"{field}[{i}]")
                 why = extra and extra(row)
                 if why:
                     raise MalformedReply(f"{field}[{i}]: {why}")
-    except MalformedReply as exc:
-        raise MalformedReply(f"{head}: {exc}") from None
+            except MalformedReply as exc:
+                if left_out is not None:
+                    left_out(f"target '{target}' sent a malformed row in its reply to "
+                             f"{topic}, left out: {exc}")
+                continue
+            kept.append(row)
+        reply[field] = kept
     return reply
 
 

@@ -14,10 +14,11 @@ from __future__ import annotations
 import errno
 import fcntl
 import hashlib
+import io
 import os
 import stat
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, TextIO
 
 from .errors import AuvrigError
 
@@ -117,6 +118,11 @@ def sha256_of(fh: BinaryIO) -> str:
         h.update(block)
         offset += len(block)
     return h.hexdigest()
+
+
+def open_text_regular(path: str | Path, newline: str | None = None) -> TextIO:
+    """``path`` opened to write text (UTF-8), as :func:`open_regular` opens it ``wb``."""
+    return io.TextIOWrapper(open_regular(path, "wb"), encoding="utf-8", newline=newline)
 
 
 def write_regular(path: str | Path, data: bytes) -> None:

@@ -11,6 +11,7 @@ which is how TLS and user/password authentication are switched on.
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 
 from .errors import AuvrigError
@@ -82,7 +83,20 @@ def authenticates(cfg) -> bool:
             return False
         return any(v not in (None, "", False, [], {}) for v in _leaves(value))
 
-    return given("transport/auth") or given("transport/link/tls/enable_mtls")
+    def endpoint_mtls(path: str) -> bool:
+        # an endpoint's own settings (``tls/host:port#...;enable_mtls=true``) count too
+        try:
+            value = json.loads(cfg.get_json(path))
+        except Exception:
+            return False
+        return any(isinstance(v, str) and _MTLS.search(v.partition("#")[2])
+                   for v in _leaves(value))
+
+    return (given("transport/auth") or given("transport/link/tls/enable_mtls")
+            or endpoint_mtls("listen/endpoints") or endpoint_mtls("connect/endpoints"))
+
+
+_MTLS = re.compile(r"(^|;)\s*enable_mtls\s*=\s*(true|1|yes)\s*(;|$)", re.IGNORECASE)
 
 
 def _paths(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -100,6 +114,9 @@ def _paths(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def _leaves(value: Any):
     if isinstance(value, dict):
         for v in value.values():
+            yield from _leaves(v)
+    elif isinstance(value, list):
+        for v in value:
             yield from _leaves(v)
     else:
         yield value

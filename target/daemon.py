@@ -74,8 +74,9 @@ class Daemon:
         if hasattr(signal, "SIGXFSZ"):
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         for m in self.target.logs.recovered:
-            print(f"recovered run {m['run']}: {m['stop_reason']}, {m['ticks']} ticks, "
-                  f"{m['size']} bytes", flush=True)
+            ticks = "" if m["ticks"] is None else f", {m['ticks']} ticks"
+            print(f"recovered run {m['run']}: {m['stop_reason']}{ticks}, {m['size']} bytes",
+                  flush=True)
         for line in self.target.logs.damaged:
             print(f"auvrig: {line}", file=sys.stderr, flush=True)
         self.note = say

@@ -16,7 +16,7 @@ from typing import Any
 
 from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError, LogError
-from auvrig.shared.safefile import open_regular
+from auvrig.shared.safefile import kind_of, open_regular
 
 from .manifest import (
     MANIFEST_NAME,
@@ -40,7 +40,16 @@ class LogStore:
     method may be called from any thread."""
 
     def __init__(self, log_dir: str | Path, note=lambda text: None):
-        Path(log_dir).mkdir(parents=True, exist_ok=True)
+        try:
+            Path(log_dir).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # a file where the folder (or one above it) should be
+            with contextlib.suppress(OSError):
+                mode = os.stat(log_dir).st_mode
+                if not stat.S_ISDIR(mode):
+                    raise AuvrigError(f"log directory {log_dir} is {kind_of(mode)}, not a "
+                                      "folder") from None
+            raise AuvrigError(f"cannot make the log directory {log_dir}: "
+                              f"{exc.strerror}") from None
         self.log_dir = Path(log_dir).resolve()
         self.note = note
         recovery = recover_open_runs(self.log_dir)
@@ -60,10 +69,12 @@ class LogStore:
 
     def runs(self) -> list[dict[str, Any]]:
         """The manifests in the log directory, oldest first; one that cannot be read as a
-        manifest (damaged after boot) is left out, and a closed one the disk refused is
-        listed as it is held."""
+        manifest (damaged after boot) or whose log is gone is left out, and a closed one
+        the disk refused is listed as it is held."""
         runs = {}
         for run_id in manifest_names(self.log_dir):
+            if not os.path.lexists(self.log_dir / f"{run_id}.mcap"):
+                continue  # a manifest whose log is gone (deleted by hand): nothing to pull
             with contextlib.suppress(LogError):
                 runs[run_id] = read_manifest(self.log_dir / f"{run_id}.json")
         with self._lock:

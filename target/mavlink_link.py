@@ -146,6 +146,10 @@ class SigningFilter:
         self.counts = {"signed": 0, "unsigned_rejected": 0, "bad_signatures": 0,
                        "old_timestamps": 0, "future_timestamps": 0}
         self.load_note = self._load()
+        # A stream not in the table may not be older than this target's start: a frame
+        # captured before a restart is refused even when no table was kept (another log
+        # directory, a damaged file). None: the clock was never set (nothing to say).
+        self._start_ts = signing_now(clock_s) if clock_s() > CLOCK_SET_AFTER_S else None
 
     # --- the rule ------------------------------------------------------------------
     def reference(self) -> int | None:
@@ -177,7 +181,8 @@ class SigningFilter:
         if stream in self.streams:
             if ts <= self.streams[stream]:
                 return "old_timestamps"
-        elif ref is not None and ts + NEW_STREAM_BEHIND < ref:
+        elif (ref is not None and ts + NEW_STREAM_BEHIND < ref) or (
+                self._start_ts is not None and ts < self._start_ts):
             return "old_timestamps"
         return "signed"
 

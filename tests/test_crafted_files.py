@@ -13,6 +13,7 @@ import json
 import math
 import os
 import time
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -139,6 +140,10 @@ CRAFTED_PARAMS = [
     ("long-name.toml", '[params]\n"' + "x" * 100_000 + '" = 1\n', "longer than"),
     ("long-text.toml", '[params]\n"select.select" = "' + "x" * 100_000 + '"\n', "longer than"),
     ("not-utf8.yaml", None, "not UTF-8"),
+    # a key twice: TOML refuses it, and so must YAML (the last had won silently)
+    ("twice.yaml", _ros2("    smc:\n      K: 1.0\n      K: 2.0\n"), "given twice"),
+    ("twice-nested.yaml", _ros2("    smc:\n      K: 1.0\n    smc.K: 2.0\n"), "given twice"),
+    ("twice.toml", '[params]\n"smc.K" = 1.0\n"smc.K" = 2.0\n', "line 3"),
 ]
 
 
@@ -167,6 +172,47 @@ def test_special_files_as_parameter_files_are_refused(target, tmp_path):
         refused("--connect", target, "param", "load", str(path), says="not a regular file")
     refused("--connect", target, "param", "diff", str(tmp_path / ("n" * 300 + ".toml")),
             says="File name too long")
+
+
+def test_files_the_host_writes_are_never_written_through_a_link_or_into_a_fifo(target,
+                                                                                 tmp_path):
+    # param dump and foxglove --layout had written through a link and hung on a FIFO;
+    # a figure had been written beside a folder or a device, the line naming another file
+    # (all found by the hostile retest).
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    link = tmp_path / "link.toml"
+    link.symlink_to(victim)
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    refused("--connect", target, "param", "dump", str(link), says="symbolic link")
+    refused("--connect", target, "param", "dump", str(fifo), says="FIFO")
+    json_link = tmp_path / "layout.json"
+    json_link.symlink_to(victim)
+    refused("foxglove", "--layout", str(json_link), says="symbolic link")
+    lfifo = tmp_path / "layout-fifo.json"
+    os.mkfifo(lfifo)
+    refused("foxglove", "--layout", str(lfifo), says="FIFO")
+    assert victim.read_text() == "precious\n"
+    run = tmp_path / "run.mcap"
+    assert run_cli("sim", "fin-control", "--duration", "0.2", "--out", str(run)).returncode == 0
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    fig_link = tmp_path / "fig.png"
+    fig_link.symlink_to(victim)
+    for out, says in ((tmp_path / "x.txt", "a figure is one of"), ("/dev/full", "device"),
+                      (folder, "folder"), (fig_link, "symbolic link"),
+                      (tmp_path / ("n" * 300 + ".png"), "File name too long")):
+        refused("report", str(run), "--out", str(out), says=says)
+    assert victim.read_text() == "precious\n"
+    assert not (tmp_path / "folder.png").exists() and not Path("/dev/full.png").exists()
+    refused("report", str(tmp_path / ("n" * 300 + ".mcap")), says="File name too long")
+    plain = tmp_path / "figure"  # no suffix: a PNG at exactly that name
+    r = run_cli("report", str(run), "--out", str(plain))
+    assert r.returncode == 0 and plain.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", r.stderr
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    refused("target", "serve", "--log-dir", str(afile), says="not a folder")
 
 
 def test_ordinary_parameter_files_still_load_and_diff(target, tmp_path):

@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from auvrig.host.layout import build_layout_json, shipped_text
 from auvrig.shared import wellknown as wk
 from auvrig.shared.model import load_model
+from auvrig.shared.params import ParamError, ParamSpec
 from auvrig.shared.runlog import read_run
 from auvrig.target.offline import run_offline
 from conftest import DaemonProcess, free_port, run_cli
@@ -249,10 +250,28 @@ def bridged(live_target):
 
     t = live_target
     with Target(t.name, t.endpoints) as tb, Bridge(tb, port=0) as b:
+        b.test_client = _named_client(b, 10_000)
         deadline = time.monotonic() + 10
-        while not b.on_get_parameters(None, []) and time.monotonic() < deadline:
+        while not b.on_get_parameters(b.test_client, []) and time.monotonic() < deadline:
             time.sleep(0.05)
         yield t, b
+
+
+class _Client:
+    """What the SDK hands the bridge's listener: a client with an id."""
+
+    def __init__(self, id_: int):
+        self.id = id_
+
+
+def _named_client(b, client_id: int) -> _Client:
+    """A client named as the front end names each connection it opens (in process)."""
+    from auvrig.host.bridge import CONNECTION_TAG
+
+    key, _ = b._conn_opened()
+    c = _Client(client_id)
+    b.on_get_parameters(c, [], f"{CONNECTION_TAG}{b._conn_secret}:{key}")
+    return c
 
 
 fx_values = (st.none() | st.booleans() | st.integers(-10**12, 10**12)
@@ -281,15 +300,38 @@ def test_any_set_from_a_foxglove_client_is_done_whole_or_refused_and_answered(br
             params.append(foxglove.Parameter(name, value=value))
         except Exception:  # noqa: BLE001 (a value the SDK itself cannot carry)
             return
-    answer = b.on_set_parameters(None, params)  # never raises: always an answer
+    answer = b.on_set_parameters(b.test_client, params)  # never raises: always an answer
     assert isinstance(answer, list)
     assert b.wait_idle()
     after = {r["name"]: r["value"] for r in t.params()}
     changed = {k for k in after if after[k] != before[k]}
     assert changed <= {name for name, _ in sets}  # nothing else moved
-    if changed:  # accepted: every value of the set took effect, as the target coerced it
-        assert all(name in after for name, _ in sets)
+    # as the SDK carried them (the last of a name wins in one set)
+    carried = {p.name: p.get_value() for p in params}
+    expected = _as_schema_takes(t.params(), carried)
+    if expected is None:  # refused: nothing moved
+        assert not changed, (carried, changed)
+    else:  # done whole: every value holds, as the schema coerces it
+        for name, value in expected.items():
+            assert after[name] == pytest.approx(value) if isinstance(value, float) \
+                else after[name] == value, (name, after[name], value)
     assert t.status()["state"] == "running"
+
+
+def _as_schema_takes(rows: list[dict], values: dict) -> dict | None:
+    """The values as the target's schema takes them (every name a tunable parameter,
+    every value valid), or None: the set must be refused whole."""
+    by_name = {r["name"]: r for r in rows}
+    out = {}
+    for name, value in values.items():
+        row = by_name.get(name)
+        if row is None or not row["tunable"]:
+            return None
+        try:
+            out[name] = ParamSpec.from_dict(name, row).validate(value)
+        except ParamError:
+            return None
+    return out
 
 
 # --- who may connect, read-only, and one client's storm ------------------------------------
@@ -320,6 +362,28 @@ def test_a_web_page_of_another_origin_cannot_connect(daemon):
     finally:
         out = bridge.stop()
     assert "handshakes refused" in out
+
+
+@needs_node
+def test_a_client_straight_at_the_sdk_s_own_port_reads_and_sets_nothing(bridged):
+    """The SDK listens on a loopback port of its own, which checks no Origin: a web page
+    that finds it gets no parameters and its sets are refused (hostile retest)."""
+    t, b = bridged
+    assert b.wait_idle()
+    before = t.get("smc.K")
+    backend = f"ws://127.0.0.1:{b.server.port}"
+    (result,) = node("setmany", backend, json.dumps([[["smc.K", before + 0.5]]]),
+                     origin="https://evil.example.com")["sets"]
+    assert b.wait_idle()
+    assert t.get("smc.K") == before, result
+    assert result["reply"] == [] and any("did not come through" in m
+                                         for m in result["statuses"]), result
+    # the same set through the bridge's own port, from Foxglove's app, is done
+    (ok,) = node("setmany", b.url, json.dumps([[["smc.K", before + 0.5]]]),
+                 origin="https://app.foxglove.dev")["sets"]
+    assert b.wait_idle()
+    assert not ok["statuses"] and t.get("smc.K") == pytest.approx(before + 0.5), ok
+    t.set_params({"smc.K": before})
 
 
 def test_an_allowed_origin_must_be_an_origin():
@@ -426,6 +490,10 @@ def test_a_set_through_foxglove_s_own_client_is_done_whole_or_refused_and_said(b
     changed = {k for k in after if after[k] != before[k]}
     names = {name for name, _ in one_set}
     assert changed <= names, (changed, one_set)
+    # What the schema says of the set: every name a tunable parameter, every value one
+    # it takes; then it must be done (a checker refusing everything fails here).
+    valid = _as_schema_takes(t.params(), dict(one_set)) is not None
+    assert valid == (not result["statuses"]), (valid, result, one_set)
     if result["statuses"]:  # refused, and said: nothing moved
         assert not changed, (result, one_set)
         return

@@ -237,6 +237,30 @@ def test_a_campaign_that_expands_past_the_cap_is_refused_before_it_is_built():
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 200_000  # kB
 
 
+def test_work_is_bounded_in_ticks_not_only_in_seconds():
+    """1e6 s is a legal duration, but not at 10 kHz (1e10 ticks, a day's work), and 100,000
+    legal runs of a long scenario are not a campaign to start (hostile retest)."""
+    from auvrig.host.campaign import CampaignError, parse_campaign
+    from auvrig.shared.errors import AuvrigError
+    from auvrig.shared.model import load_model
+    from auvrig.shared.model.spec import parse_model
+
+    text = load_model("fin-control").source_text
+    fast = text.replace("rate_hz = 100.0", "rate_hz = 10000.0", 1).replace(
+        "duration_s = 5.0", "duration_s = 1e6", 1)
+    assert fast.count("10000.0") and fast.count("1e6")
+    with pytest.raises(AuvrigError, match="1e[+]10 ticks; a run steps at most 1e[+]08"):
+        parse_model(fast, "fast.toml")
+    parse_model(fast.replace("duration_s = 1e6", "duration_s = 1e4", 1))  # 1e8: allowed
+    camp = ('[campaign]\nname = "long"\nmodel = "fin-control"\n[montecarlo]\nruns = 100000\n'
+            '[montecarlo.draw]\n"smc.K" = { dist = "uniform", low = 0.9, high = 1.1, '
+            'relative = true }\n[[scenario]]\nname = "s"\nduration_s = 1e6\n'
+            "[[metric]]\nname = 'a'\nkind = 'final'\nsignal = 'fin_rad'\n")
+    with pytest.raises(CampaignError, match="ticks in all"):
+        parse_campaign(camp, "long.toml")
+    parse_campaign(camp.replace("runs = 100000", "runs = 10"), "ok.toml")
+
+
 def _chain_model(n: int, reverse: bool = False) -> str:
     """A model of ``n`` blocks: a constant and a chain of gains (listed backwards with
     ``reverse``, the deepest a dataflow sort can meet)."""

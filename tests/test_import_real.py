@@ -76,7 +76,10 @@ def test_the_command_line_is_quiet_and_ends_with_one_summary(tmp_path):
 
 def test_a_file_that_is_no_log_gets_one_line_naming_what_it_is(tmp_path):
     cases = {"figure.bin": b"\x89PNG\r\n\x1a\n" + bytes(100), "notes.tlog": b"hello there\n",
-             "random.bin": os.urandom(5000), "empty.tlog": b""}
+             "random.bin": os.urandom(5000), "empty.tlog": b"",
+             # a MAVLink magic byte where a .tlog has its first frame, after a time that is
+             # none (random data has it 1 time in 128: it had been read as a .tlog)
+             "magic.bin": b"\xff" * 8 + b"\xfe" + os.urandom(5000)}
     for name, data in cases.items():
         p = tmp_path / name
         p.write_bytes(data)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from pathlib import Path
 
 import pytest
 from test_mavlink import PASSPHRASE, RawGcs, _free_udp_port, _mav_config, _signed, _wire_names
@@ -133,6 +134,18 @@ def test_old_and_replayed_frames_are_refused():
     stale, sout = _sender(KEY, _ts(clocks.wall_s) - 120 * TICKS_PER_S, link_id=5)
     _param_set(stale)
     assert f.admit(sout.frames[-1]) == "old_timestamps"  # a new stream over a minute behind
+
+
+def test_without_a_kept_table_a_frame_older_than_the_start_is_refused():
+    clocks = Clocks(1_790_000_000.0)
+    early, out = _sender(KEY, _ts(clocks.wall_s) - 4 * TICKS_PER_S)  # before the start
+    _param_set(early)
+    late, out2 = _sender(KEY, _ts(clocks.wall_s) + 1 * TICKS_PER_S, link_id=2)
+    _param_set(late)
+    f = _filter(clocks)
+    clocks.step(2.0)
+    assert f.admit(out.frames[-1]) == "old_timestamps"  # within the minute, not after start
+    assert f.admit(out2.frames[-1]) == "signed"
 
 
 def test_the_stream_table_is_bounded():
@@ -289,7 +302,10 @@ def test_a_flood_of_forged_stream_keys_costs_bounded_memory(daemon):
         g.close()
 
 
-def test_a_signed_set_captured_before_a_restart_is_refused_after_it(daemon, tmp_path):
+# The kept stream table refuses it; without one (another log directory, a damaged file:
+# found by the hostile retest) the target's start does.
+@pytest.mark.parametrize("state", ["kept", "another log directory", "damaged"])
+def test_a_signed_set_captured_before_a_restart_is_refused_after_it(daemon, tmp_path, state):
     port = _free_udp_port()
     d = _signed_daemon(daemon, port)
     g = _signed(RawGcs(port))
@@ -310,6 +326,10 @@ def test_a_signed_set_captured_before_a_restart_is_refused_after_it(daemon, tmp_
         g.mav.file.write = real_write
         log_dir = d.log_dir
         d.stop()
+        if state == "another log directory":
+            log_dir = tmp_path / "other-logs"
+        elif state == "damaged":
+            (Path(log_dir) / "mavlink-signing.json").write_text("{garbage")
         d2 = _signed_daemon(daemon, port, "--log-dir", str(log_dir))
         g.recv("HEARTBEAT")
         with d2.client() as t:
@@ -403,6 +423,10 @@ def test_a_second_signed_station_waits_until_the_first_is_silent(daemon):
     {"transport/auth": {"usrpwd": {"user": "a", "password": "b"}}},
     {"transport/auth/usrpwd/user": "a", "transport/auth/usrpwd/password": "b"},
     {"transport/link/tls/enable_mtls": True},
+    # mutual TLS in an endpoint's own settings (found by the hostile retest)
+    {"listen/endpoints": ["tls/localhost:17490#root_ca_certificate_file=/c/ca.pem;"
+                          "enable_mtls=true"]},
+    {"connect/endpoints": ["tls/localhost:17490#ENABLE_MTLS=True"]},
 ])
 def test_credentials_are_seen_however_spelled_and_a_table_keeps_the_rest(extra):
     from auvrig.shared.zconfig import LEASE_MS, authenticates, session_config
@@ -412,6 +436,8 @@ def test_credentials_are_seen_however_spelled_and_a_table_keeps_the_rest(extra):
     # A [zenoh.transport...] table sets its leaves; the project's lease stays.
     assert json.loads(cfg.get_json("transport/link/tx/lease")) == LEASE_MS
     assert not authenticates(session_config(extra={"transport": {"link": {"tx": {}}}}))
+    assert not authenticates(session_config(listen=["tcp/127.0.0.1:7447"],
+                                            connect=["tls/localhost:7447#enable_mtls=false"]))
 
 
 def test_a_huge_zenoh_setting_is_refused_before_zenoh_parses_it():

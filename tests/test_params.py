@@ -31,25 +31,63 @@ values = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text
                    st.lists(st.integers(), max_size=2))
 
 
-@settings(max_examples=400, deadline=None)
-@given(pick=st.sampled_from(ALL_SPECS), value=values)
-def test_validate_accepts_only_in_bounds_values_of_the_right_type(pick, value):
-    _, spec = pick
+def _takes(spec: ParamSpec, value) -> bool:
+    """Whether ``spec`` should take ``value``, said from its schema alone."""
+    def in_bounds(x: float) -> bool:
+        lo_ok = spec.min is None or (x > spec.min if spec.min_open else x >= spec.min)
+        hi_ok = spec.max is None or (x < spec.max if spec.max_open else x <= spec.max)
+        return lo_ok and hi_ok
+
+    if spec.type == "bool":
+        return isinstance(value, bool)
+    if spec.type == "str":
+        return isinstance(value, str) and (not spec.choices or value in spec.choices)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    if spec.type == "int":
+        if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
+            return False
+        return abs(value) <= 2**63 and in_bounds(value)
+    try:
+        x = float(value)
+    except OverflowError:
+        return False
+    return math.isfinite(x) and in_bounds(x)
+
+
+@st.composite
+def _spec_and_value(draw):
+    """A parameter of the library and a value: any at all, or one its schema takes
+    (so that accepting is tested as often as refusing)."""
+    _, spec = draw(st.sampled_from(ALL_SPECS))
+    fits = {"bool": st.booleans(),
+            "str": st.sampled_from(list(spec.choices)) if spec.choices else st.text(max_size=5),
+            "int": st.integers(int(math.ceil(spec.min)), int(math.floor(spec.max)))
+            if spec.type == "int" else st.nothing(),
+            "float": st.floats(spec.min, spec.max, exclude_min=spec.min_open,
+                               exclude_max=spec.max_open)
+            if spec.type == "float" else st.nothing()}[spec.type]
+    return spec, draw(values | fits)
+
+
+@settings(max_examples=600, deadline=None)
+@given(case=_spec_and_value())
+def test_validate_accepts_only_in_bounds_values_of_the_right_type(case):
+    spec, value = case
+    takes = _takes(spec, value)
     try:
         out = spec.validate(value)
     except ParamError as exc:
         assert "\n" not in str(exc) and spec.name in str(exc)
+        assert not takes, (spec, value, str(exc))  # a value it should take was refused
         return
+    assert takes, (spec, value, out)
     if spec.type == "float":
-        assert isinstance(out, float) and math.isfinite(out)
-        assert spec.min <= out <= spec.max
-        assert not (spec.min_open and out == spec.min)
+        assert isinstance(out, float) and out == float(value)
     elif spec.type == "int":
-        assert isinstance(out, int) and spec.min <= out <= spec.max
-    elif spec.type == "bool":
-        assert isinstance(out, bool)
+        assert isinstance(out, int) and out == value
     else:
-        assert isinstance(out, str) and (not spec.choices or out in spec.choices)
+        assert out == value
 
 
 @settings(max_examples=200, deadline=None)

@@ -70,65 +70,89 @@ def _without(topic: str, field: str):
 
 
 BIG = "x" * 5_000_000
+#: (command, replies, words the output must hold, exit code): a reply of the wrong shape
+#: is an error (1); a malformed row of a list is left out with a warning, the rest shown
 CASES = [
-    ("logs list", {"q/logs/list": {"runs": 5}}, "runs is a number"),
-    ("logs list", {"q/logs/list": {"runs": [5, "x"]}}, "runs[0] is a number"),
-    ("logs list", {"q/logs/list": _row("q/logs/list", "runs", size="big")}, "runs[0].size"),
-    ("logs list", {"q/logs/list": {}}, "has no 'runs'"),
-    ("logs list", {"q/logs/list": [1, 2]}, "must be a JSON object"),
-    ("logs list", {"q/logs/list": b"\xff\xfe garbage"}, "not JSON"),
-    ("logs list", {"q/logs/list": {"runs": [{}] * (replies.MAX_ROWS + 1)}}, "runs is a list"),
+    ("logs list", {"q/logs/list": {"runs": 5}}, "runs is a number", 1),
+    ("logs list", {"q/logs/list": {"runs": [5, "x"]}}, "runs[0] is a number", 0),
+    ("logs list", {"q/logs/list": _row("q/logs/list", "runs", size="big")}, "runs[0].size", 0),
+    ("logs list", {"q/logs/list": {}}, "has no 'runs'", 1),
+    ("logs list", {"q/logs/list": [1, 2]}, "must be a JSON object", 1),
+    ("logs list", {"q/logs/list": b"\xff\xfe garbage"}, "not JSON", 1),
+    ("logs list", {"q/logs/list": {"runs": [{}] * (replies.MAX_ROWS + 1)}}, "runs is a list", 1),
     ("logs pull latest", {"q/logs/list": _row("q/logs/list", "runs", size=None)},
-     "runs[0].size is null"),
+     "runs[0].size is null", 1),
     ("logs pull --all", {"q/logs/list": _row("q/logs/list", "runs", run=BIG)},
-     "runs[0].run is a text of 5,000,000"),
-    ("logs pull latest", {"q/logs/read": b"\x00\x00\x00\xff{}"}, "truncated blob"),
+     "runs[0].run is a text of 5,000,000", 1),
+    ("logs pull latest", {"q/logs/read": b"\x00\x00\x00\xff{}"}, "truncated blob", 1),
     ("param list", {"q/params/list": _row("q/params/list", "params", name=5)},
-     "params[0].name"),
-    ("param list", {"q/params/list": {"params": {"a": 1}}}, "params is an object"),
+     "params[0].name", 0),
+    ("param list", {"q/params/list": {"params": {"a": 1}}}, "params is an object", 1),
     ("param get pid.kp", {"q/params/list": _row("q/params/list", "params", type="complex")},
-     "unknown type"),
+     "unknown type", 1),
     ("param describe pid.kp", {"q/params/list": _row("q/params/list", "params", min="low")},
-     "params[0].min"),
+     "params[0].min", 1),
     ("param dump {tmp}/p.toml", {"q/params/list": _row("q/params/list", "params",
                                                        value=[1, {"x": None}])},
-     "expected a number"),
-    ("param diff --defaults", {"q/params/list": _row("q/params/list", "params", tunable="yes")},
-     "params[0].tunable"),
-    ("param set pid.kp 2", {"q/params/set": {"tick": "x", "values": {}}}, "tick is a text"),
-    ("status", {"q/status": {**HONEST["q/status"], "state": 5}}, "state is a number"),
-    ("status", {"q/status": {**HONEST["q/status"], "tet_us": 5}}, "tet_us"),
-    ("status", {"q/status": {**HONEST["q/status"], "ticks": float("inf")}}, "ticks"),
-    ("status", {"q/status": _without("q/status", "model")}, "has no 'model'"),
-    ("targets", {"q/status": {**HONEST["q/status"], "state": [1]}}, None),
-    ("scope list", {"q/scopes/list": {"scopes": [{"name": 1, "signals": 5}]}}, "scopes[0]"),
-    ("scope list", {"q/scopes/list": {"scopes": "x"}}, "scopes is a text"),
-    ("start", {"q/start": {"run": 5}}, "run is a number"),
-    ("stop", {"q/stop": []}, "must be a JSON object"),
-    ("stop", {"q/stop": {"run": RUN, "ticks": -1}}, "ticks is a number"),
-    ("load fin-control", {"q/load": {"model": "m"}}, "has no 'sha256'"),
+     "expected a number", 0),
+    ("param diff --defaults", {"q/params/list": _row("q/params/list", "params",
+                                                     tunable="yes")},
+     "params[0].tunable", 0),
+    ("param set pid.kp 2", {"q/params/set": {"tick": "x", "values": {}}}, "tick is a text", 1),
+    ("status", {"q/status": {**HONEST["q/status"], "state": 5}}, "state is a number", 1),
+    ("status", {"q/status": {**HONEST["q/status"], "tet_us": 5}}, "tet_us", 1),
+    ("status", {"q/status": {**HONEST["q/status"], "ticks": float("inf")}}, "ticks", 1),
+    ("status", {"q/status": _without("q/status", "model")}, "has no 'model'", 1),
+    ("targets", {"q/status": {**HONEST["q/status"], "state": [1]}}, "not answering", 0),
+    ("scope list", {"q/scopes/list": {"scopes": [{"name": 1, "signals": 5}]}}, "scopes[0]", 0),
+    ("scope list", {"q/scopes/list": {"scopes": "x"}}, "scopes is a text", 1),
+    ("start", {"q/start": {"run": 5}}, "run is a number", 1),
+    ("stop", {"q/stop": []}, "must be a JSON object", 1),
+    ("stop", {"q/stop": {"run": RUN, "ticks": -1}}, "ticks is a number", 1),
+    ("load fin-control", {"q/load": {"model": "m"}}, "has no 'sha256'", 1),
     ("watch fin_rad --duration 1", {"q/signals": {"signals": [{"units": 5}]}},
-     "signals[0] has no 'name'"),
+     "signals[0] has no 'name'", 1),
 ]
 
 
-@pytest.mark.parametrize("args,replies_,words", CASES,
+def _one_line_each(err: str) -> list[str]:
+    """Standard error as lines, each an error or a warning of sane length; at most one
+    error (the command's end)."""
+    lines = err.strip().splitlines()
+    assert all(ln.startswith(("auvrig: error: ", "auvrig: warning: ")) and len(ln) < 600
+               for ln in lines), err[:2000]
+    assert sum(ln.startswith("auvrig: error: ") for ln in lines) <= 1, err[:2000]
+    return lines
+
+
+@pytest.mark.parametrize("args,replies_,words,rc", CASES,
                          ids=[f"{c[0].split()[0]}-{c[0].split()[1] if ' ' in c[0] else ''}-{i}"
                               for i, c in enumerate(CASES)])
-def test_a_malformed_reply_is_one_line_naming_it(args, replies_, words, tmp_path):
+def test_a_malformed_reply_is_one_line_naming_it(args, replies_, words, rc, tmp_path):
     with HostileTarget(replies_) as h:
         r = run_cli("--connect", h.endpoint, *args.format(tmp=tmp_path).split(),
                     *(["--out", str(tmp_path / "out")] if args.startswith("logs pull") else []),
                     timeout=60)
     err = r.stderr.strip()
     assert "internal error" not in err and "Traceback" not in err, err[:2000]
+    assert r.returncode == rc, (r.returncode, r.stdout[:500], err[:2000])
     if args == "targets":  # a table of every target: that one's row says it
-        assert r.returncode == 0 and "not answering" in r.stdout, (r.stdout, err)
+        assert words in r.stdout, (r.stdout, err)
         return
-    assert r.returncode == 1, (r.returncode, r.stdout[:500], err[:2000])
-    assert len(err.splitlines()) == 1 and len(err) < 600, err[:2000]
-    assert "malformed" in err and words in err, err
+    lines = _one_line_each(err)
+    assert lines and "malformed" in err and words in err, err
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_a_malformed_row_is_left_out_and_the_good_rows_shown():
+    good = HONEST["q/logs/list"]["runs"][0]
+    bad = [{**good, "run": 42}, {**good, "size": "big"}, "x"]
+    with HostileTarget({"q/logs/list": {"runs": [*bad, good]}}) as h:
+        r = run_cli("--connect", h.endpoint, "logs", "list", timeout=60)
+    assert r.returncode == 0, r.stderr
+    lines = _one_line_each(r.stderr)
+    assert len(lines) == len(bad) and all("left out" in ln for ln in lines), r.stderr
+    assert RUN in r.stdout
 
 
 def test_a_long_error_line_from_a_peer_is_cut_to_one_line():
@@ -227,8 +251,7 @@ def test_any_mutated_reply_is_shown_or_refused_in_one_line(case, monkeypatch, ca
     err = capsys.readouterr().err.strip()
     assert "internal error" not in err, (topic, reply, err)
     assert rc in (0, 1), (rc, err)
-    if rc == 1:
-        assert len(err.splitlines()) == 1, err
+    _one_line_each(err)
 
 
 def test_honest_replies_are_accepted():

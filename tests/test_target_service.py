@@ -72,6 +72,7 @@ def test_every_mavlink_message_handled_belongs_to_one_service():
 def test_zenoh_mavlink_and_foxglove_sets_starts_and_stops_are_the_same_service_calls(
         tmp_path, monkeypatch):
     import foxglove
+    from test_foxglove import _named_client
     from test_mavlink import RawGcs, _free_udp_port, _wire_names
 
     from auvrig.host.bridge import Bridge
@@ -105,10 +106,12 @@ def test_zenoh_mavlink_and_foxglove_sets_starts_and_stops_are_the_same_service_c
             host.start(duration_s=0)                           # Zenoh: start
             host.set_params({"fin_ctrl.K": 1.25})             # Zenoh: set
             with Bridge(host, port=0) as bridge:              # Foxglove: set
+                client = _named_client(bridge, 1)  # as through the bridge's own port
                 deadline = time.monotonic() + 10
-                while not bridge.on_get_parameters(None, []) and time.monotonic() < deadline:
+                while not bridge.on_get_parameters(client, []) and time.monotonic() < deadline:
                     time.sleep(0.05)
-                bridge.on_set_parameters(None, [foxglove.Parameter("fin_ctrl.K", value=1.5)])
+                bridge.on_set_parameters(client, [foxglove.Parameter("fin_ctrl.K", value=1.5)])
+                assert bridge.wait_idle()
             gcs.recv("HEARTBEAT")
             ids = param_ids(_wire_names("paper-pool"))
             gcs.mav.param_set_send(1, 1, ids["fin_ctrl.K"].encode(), 1.75,

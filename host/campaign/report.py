@@ -15,7 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from auvrig.shared.runlog import read_run  # noqa: E402
+from auvrig.shared.safefile import write_regular  # noqa: E402
 
+from ..figures import save  # noqa: E402
 from .results import Outcome, group_of, worst_rows  # noqa: E402
 
 
@@ -54,9 +56,7 @@ def distributions_figure(o: Outcome, path: Path) -> Path | None:
         a.set_xticklabels([_label(camp, k) for k in keys], fontsize=7, rotation=20,
                           ha="right")
     fig.suptitle(f"{camp.name}: metric distributions per group")
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save(fig, path, 90)
 
 
 def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
@@ -82,9 +82,7 @@ def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
     axes[0, 0].legend(fontsize=7)
     axes[-1, 0].set_xlabel("t (s)")
     fig.suptitle(f"{camp.name}: the {len(rows)} worst runs by {camp.worst_by}")
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save(fig, path, 90)
 
 
 def _fmt(v) -> str:
@@ -140,7 +138,7 @@ def write_report(o: Outcome) -> Path:
                        for r in errors[:20])
     n_pass = sum(r["status"] == "passed" for r in o.rows)
     page = out / "report.html"
-    page.write_text(f"""<!doctype html>
+    write_regular(page, f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>auvrig campaign: {html.escape(camp.name)}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:1em auto}}
 table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:3px 6px;font-size:90%}}
@@ -161,5 +159,5 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:3px 6px;fo
 <p>One row per run: <a href="results.csv">results.csv</a>, <a href="results.json">results.json</a>;
 per group: <a href="summary.json">summary.json</a>.</p>
 </body></html>
-""")
+""".encode())
     return page

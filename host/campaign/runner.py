@@ -29,6 +29,7 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.runlog import read_run
+from auvrig.shared.safefile import open_text_regular, write_regular
 
 from .execute import Job, run_offline_job
 from .metrics import Trace, score
@@ -175,7 +176,7 @@ def write_results(o: Outcome) -> dict[str, Path]:
     metric_names = [m.name for m in camp.metrics]
     files = {"record": out / "runs.jsonl"}
     path = out / "results.csv"
-    with open(path, "w", newline="") as fh:
+    with open_text_regular(path, newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["run", "key", "scenario", *label_keys, "seed", "status", "failed",
                     *metric_names, "log", "executor", "error"])
@@ -216,5 +217,6 @@ def _log_worst_runs(o: Outcome) -> None:
 
 
 def _dump(path: Path, doc) -> Path:
-    path.write_text(json.dumps(doc, indent=2, default=_plain, allow_nan=False) + "\n")
+    write_regular(path, (json.dumps(doc, indent=2, default=_plain, allow_nan=False)
+                         + "\n").encode())
     return path

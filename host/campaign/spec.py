@@ -64,7 +64,7 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError, ParamError
 from auvrig.shared.model import ModelSpec, load_model
-from auvrig.shared.model.spec import MAX_DURATION_S
+from auvrig.shared.model.spec import MAX_DURATION_S, too_many_ticks
 from auvrig.shared.tomlio import TomlChecker, parse_toml_text, path_exists, read_bounded
 
 from .metrics import MetricSpec
@@ -73,6 +73,8 @@ MAX_CAMPAIGN_BYTES = 1 << 20
 #: runs in one campaign: days of one machine's work at a second a run; checking expands
 #: every run (about 2 s for this many), a grid beyond it is refused before it is built
 MAX_RUNS = 100_000
+#: the most ticks a whole campaign may step (about 3 h on 2 cores at 1e6 ticks/s)
+MAX_CAMPAIGN_TICKS = 1e10
 SCALE_PREFIX = "scale:"
 SHIPPED = Path(__file__).with_name("shipped")
 CAMPAIGN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -431,6 +433,8 @@ class _Parser(TomlChecker):
             seen.add(name)
             dur = self.number(s.get("duration_s", model.duration_s), f"{where} duration_s",
                               "duration_s", positive=True, hi=MAX_DURATION_S)
+            if (why := too_many_ticks(float(dur), model.rate_hz)) is not None:
+                raise self.err(f"{where} duration_s", why, "duration_s")
             sets = s.get("set", {})
             if not isinstance(sets, dict):
                 raise self.err(f"{where} set", "must be a table of NAME = value", "set")
@@ -476,6 +480,13 @@ class _Parser(TomlChecker):
                  * len(camp.scenarios) * camp.replicates)
         if total > MAX_RUNS:
             raise self.err("", f"the campaign expands to {total} runs (at most {MAX_RUNS})")
+        # and its work, before anything runs: runs of the longest scenario, in ticks
+        ticks = (total // len(camp.scenarios)) * sum(sc.duration_s for sc in camp.scenarios
+                                                     ) * camp.model.rate_hz
+        if ticks > MAX_CAMPAIGN_TICKS:
+            raise self.err("", f"the campaign's {total} runs step {ticks:.3g} ticks in all, "
+                           f"more than {MAX_CAMPAIGN_TICKS:.0e} (hours of work on a small "
+                           "cluster): fewer runs or shorter ones")
         crossed = itertools.product(*(camp.grid[k] for k in camp.grid))
         rows = [tuple(camp.together[k][i] for k in zipped) for i in range(n_zip)]
         combos = [c + z for c in crossed for z in rows] or [()]

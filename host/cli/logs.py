@@ -105,6 +105,10 @@ def logs_pull(t, ui, run, every, out_dir, max_bytes):
         ui.json(pulled[0])
         return
     ui.json(pulled + skipped)  # a skipped run: {"run", "error"}, no "path"
-    if skipped:
-        raise AuvrigError(f"{len(skipped)} of {len(wanted)} runs skipped (each said why "
-                          "above)")
+    # rows of the target's list left out as malformed (each said above) were skipped too
+    unlisted = sum("q/logs/list" in line for line in t.left_out)
+    if skipped or unlisted:
+        raise AuvrigError(f"{len(skipped) + unlisted} of {len(wanted) + unlisted} runs "
+                          "skipped (each said why above)")
+    if not wanted:
+        ui.say(f"target '{t.name}' has no closed run to pull")

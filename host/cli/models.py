@@ -31,13 +31,15 @@ def sim(model, duration, sets, scales, seed, out, plot, json_out):
     """Run MODEL offline in logical time, as fast as it goes (deterministic)."""
     ui = Output(json_out)
     from auvrig.shared.model import load_model
-    from auvrig.shared.model.spec import MAX_DURATION_S
+    from auvrig.shared.model.spec import MAX_DURATION_S, too_many_ticks
     from auvrig.target.offline import run_offline
 
     spec = load_model(model)
     if duration is not None and not (0 < duration <= MAX_DURATION_S):  # NaN too
         raise AuvrigError(f"--duration {duration:g}: must be above 0 and at most "
                           f"{MAX_DURATION_S:g} s")
+    if duration is not None and (why := too_many_ticks(duration, spec.rate_hz)):
+        raise AuvrigError(f"--duration {duration:g}: {why}")
     overrides = parse_assignments(spec, sets)
     factors = parse_assignments(spec, scales, "--scale")
     if plot and not out:

@@ -118,7 +118,8 @@ def target_client(ctx, name: str | None = None, endpoint: str | None = None):
 
     o = ctx.find_root().obj
     return Target(name or o["target"], endpoint or o["connect"], o["timeout"],
-                  zenoh=zenoh_settings(ctx))
+                  zenoh=zenoh_settings(ctx),
+                  on_malformed=lambda line: click.echo(f"auvrig: warning: {line}", err=True))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,6 +142,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         click.echo("auvrig: interrupted", err=True)
         return 130
+    except OSError as exc:  # a path the OS refused (too long, a file where a folder goes)
+        from auvrig.shared.zconfig import clip
+
+        where = f"{clip(str(exc.filename), 120)}: " if exc.filename else ""
+        click.echo(f"auvrig: error: {where}{exc.strerror or exc}", err=True)
+        return EXIT_ERROR
     except Exception as exc:  # a bug: still one line, the trace on request
         if os.environ.get("AUVRIG_DEBUG"):
             raise

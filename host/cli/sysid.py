@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from auvrig.shared.errors import AuvrigError
+from auvrig.shared.safefile import write_regular
 
 from .output import Output, json_option
 from .root import cli, parse_assignments
@@ -195,10 +196,7 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
         names = ", ".join(e["name"] for e in r["effects"]) or "none"
         text = spec.text_with(r["model_values"], f"{spec.name} with effects found by auvrig "
                               f"sysid discover on {run.source}: {names}")
-        try:
-            Path(write_model).write_text(text)
-        except OSError as exc:
-            raise AuvrigError(f"cannot write {write_model}: {exc.strerror}") from None
+        write_regular(write_model, text.encode())
         r["model_file"] = str(write_model)
     if report_dir:
         from ..figures import compare_figure, residuals_figure

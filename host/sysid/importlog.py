@@ -78,7 +78,7 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.mavmap import PwmMap
-from auvrig.shared.safefile import check_regular_or_absent
+from auvrig.shared.safefile import check_regular_or_absent, open_text_regular, write_regular
 
 from .measured import metadata_path
 
@@ -221,6 +221,10 @@ class _Series:
         return t[keep], v[keep]
 
 
+#: the times a .tlog record may carry (us since 1970): 2000 to 2100
+TLOG_FIRST_US, TLOG_LAST_US = 946_684_800 * 10**6, 4_102_444_800 * 10**6
+
+
 def sniff(path: Path) -> str:
     """``dataflash``, ``dataflash-text`` or ``tlog`` from the first bytes; AuvrigError
     naming what the file looks like otherwise."""
@@ -233,7 +237,10 @@ def sniff(path: Path) -> str:
         return "dataflash"
     if head[:5] == b"FMT, ":
         return "dataflash-text"
-    if len(head) > 8 and head[8] in (0xFE, 0xFD):
+    # a .tlog record: a big-endian time in microseconds since 1970, then a MAVLink frame
+    # (both checked: the magic byte alone is 1 in 128 of random data)
+    if len(head) > 8 and head[8] in (0xFE, 0xFD) and \
+            TLOG_FIRST_US <= int.from_bytes(head[:8], "big") <= TLOG_LAST_US:
         return "tlog"
     looks = ("empty" if not head else "a PNG image" if head[:4] == b"\x89PNG"
              else "gzip data" if head[:2] == b"\x1f\x8b" else "a zip archive"
@@ -826,13 +833,13 @@ def write_measured_csv(cols: dict[str, np.ndarray], out: str | Path,
     names = list(cols)
     data = np.column_stack([cols[n] for n in names])
     try:
-        with open(out, "w") as fh:
+        with open_text_regular(out) as fh:
             fh.write(",".join(names) + "\n")
             for row in data:
                 fh.write(",".join("" if not math.isfinite(v) else f"{v:.9g}" for v in row)
                          + "\n")
         if metadata is not None:
-            side.write_text(json.dumps(metadata, indent=1) + "\n")
+            write_regular(side, (json.dumps(metadata, indent=1) + "\n").encode())
         elif side.exists():
             side.unlink()
     except OSError as exc:

@@ -63,6 +63,21 @@ MAX_BLOCKS = 2000
 MIN_RATE_HZ = 0.1
 #: longest run (s), 11.6 days: longer than any vehicle's battery; 1e300 s would never end
 MAX_DURATION_S = 1e6
+#: the most ticks one run may step: MAX_DURATION_S at 100 Hz, 7 to 15 minutes offline
+#: here; 1e6 s at a 10 kHz rate would take a day and pass the bound in seconds
+MAX_TICKS = 1e8
+
+
+def too_many_ticks(duration_s: float, rate_hz: float) -> str | None:
+    """Why a run of ``duration_s`` at ``rate_hz`` is refused (over :data:`MAX_TICKS`
+    ticks), or None."""
+    ticks = duration_s * rate_hz
+    if ticks <= MAX_TICKS:
+        return None
+    return (f"{duration_s:g} s at {rate_hz:g} Hz is {ticks:.3g} ticks; a run steps at "
+            f"most {MAX_TICKS:.0e} (at most {MAX_TICKS / rate_hz:g} s at this rate)")
+
+
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
 _SIGNAL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,127}")
 _TOP_KEYS = {"model", "block", "log", "scale", "scope"}
@@ -229,6 +244,8 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
                       f"{MAX_RATE_HZ:g} Hz", "rate_hz")
     duration = float(chk.number(m.get("duration_s", 60.0), "[model] duration_s", "duration_s",
                                 positive=True, hi=MAX_DURATION_S))
+    if (why := too_many_ticks(duration, rate)) is not None:
+        raise chk.err("[model] duration_s", why, "duration_s")
     desc = m.get("description", "")
     if not isinstance(desc, str):
         raise chk.err("[model] description", "must be a string", "description")
