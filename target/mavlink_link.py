@@ -261,7 +261,8 @@ class UdpLink:
         self.peer: tuple[str, int] | None = None
         self.heard_at = -1e9  # when the peer last sent a frame that passed
         if self.mode == "udpin":
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            # No SO_REUSEADDR: UDP has no TIME_WAIT to wait out, and with it another local
+            # process could bind the same port and take the station's datagrams.
             try:
                 self.sock.bind((host, port))
             except OSError as exc:

@@ -455,3 +455,21 @@ def test_a_huge_zenoh_setting_is_refused_before_zenoh_parses_it():
     ok = session_config(extra={"connect/endpoints": ["tcp/127.0.0.1:7447"] * 10})
     assert json.loads(ok.get_json("connect/endpoints"))[0] == "tcp/127.0.0.1:7447"
     assert MAX_SETTING_CHARS >= 1024
+
+
+def test_another_process_cannot_bind_a_udpin_endpoint_s_port():
+    """Without SO_REUSEADDR on the endpoint's socket, a second socket (even one asking
+    for it) cannot bind the port and take the station's datagrams (hostile retest)."""
+    import socket
+
+    from auvrig.target.mavlink_link import UdpLink
+
+    port = _free_udp_port()
+    link = UdpLink(f"udpin:127.0.0.1:{port}")
+    try:
+        thief = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        thief.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        with pytest.raises(OSError), thief:
+            thief.bind(("127.0.0.1", port))
+    finally:
+        link.close()
