@@ -47,6 +47,28 @@ def test_a_slow_current_is_found_however_the_run_starts(k):
     assert err <= DIRECTION_DEG, (case, got)
 
 
+@pytest.mark.parametrize("k", range(2))
+def test_the_gap_the_gate_judged_is_the_gap_the_report_states(k):
+    """compare's gap gate replays each model as the verdict does (its own fitted start,
+    the run's steps as timed), so the gap an accepted effect was judged on is the
+    ``gap_after`` the report states. From the run's first samples instead (a start
+    velocity read off a few noisy positions, different with each dropped row) a true
+    0.41 s delay had made the gate's gap grow, and the run was called a perfect model."""
+    rng = np.random.default_rng([2028, k])
+    effect = ["thrust_delay", "current"][k]
+    kw = ({"delay_s": float(rng.uniform(0.3, 0.8))} if effect == "thrust_delay" else
+          {"current_mps": float(rng.uniform(0.05, 0.1)),
+           "current_dir_deg": float(rng.uniform(0, 360))})
+    run = simulate(int(rng.integers(1 << 30)), 90.0, rate_hz=float(rng.choice([20, 50])),
+                   drop_share=0.05, **kw)
+    rep = discover(load_model("paper"), run).report
+    assert [e["name"] for e in rep["effects"]] == [effect], (kw, rep["summary"])
+    judged = [c["gap_score"] for c in rep["candidates"]
+              if c["name"] == effect and not c["with"] and "gap_score" in c]
+    assert judged and min(abs(g - rep["gap_after"]["score"]) for g in judged) <= \
+        1e-6 * rep["gap_after"]["score"], (judged, rep["gap_after"])
+
+
 def test_a_run_that_starts_moving_with_no_effect_names_none():
     rng = np.random.default_rng([2026, 99])
     start = tuple(float(v) for v in rng.uniform(-0.2, 0.2, 2))

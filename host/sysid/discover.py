@@ -228,7 +228,7 @@ class Search:
             self.fitter.fit([self.base], self.st.iterations)
             ranked1, first = [], None
         else:
-            ranked1, first = self.timed_round([self.base], self.base, 0, self.before["score"])
+            ranked1, first = self.timed_round([self.base], self.base, 0, None)
         self.record(ranked1, 0)
         # No effect alone passes, but the gap is above the noise: two effects may each
         # explain too little alone. The best one is taken on trial; a pair found with it
@@ -244,7 +244,7 @@ class Search:
             # A second effect only if a large part of the gap remains, or what remains is
             # above the noise (a gap shrunk by 90 % can still be 40x the noise).
             if on_trial or first.result["gap_score"] > (self.st.second_effect_share
-                                                        * self.before["score"]) \
+                                                        * self.base_gap()) \
                     or self.above_floor(first):
                 # Pairs with the first effect, and with a close runner-up: an effect that
                 # only stood in for the right one would otherwise hide its pairs.
@@ -261,7 +261,7 @@ class Search:
                         steps = self.rechoose(second, ranked2, steps)
                 elif ahead:
                     steps += ahead
-                elif not on_trial:
+                elif not on_trial and ranked2:  # (none: the library had no more)
                     lower = min(ranked2, key=lambda c: c.cost)
                     if lower.cost * self.st.rechoose_ratio < first.cost:
                         steps = [(self.refit_from(first, lower), steps[0][1])]
@@ -403,11 +403,14 @@ class Search:
                 and c.result["holdout_share"] >= self.st.min_holdout_share
                 and c.result["determined"])
 
-    def gates(self, c: Candidate, round_: int, current_score: float) -> bool:
-        """BIC margin, held-out share, physical size; then compare's gap."""
+    def gates(self, c: Candidate, round_: int, current_score: float | None) -> bool:
+        """BIC margin, held-out share, physical size; then compare's gap against
+        ``current_score`` (None: the model as it is, :meth:`base_gap`)."""
         share = c.result["holdout_share"]
         ok = self.acceptable(c)
         if ok:  # the final gate: the whole run, at the model's rate, through compare
+            if current_score is None:
+                current_score = self.base_gap()
             c.result["gap_score"] = self.gap_of(c)
             need = self.st.min_gap_shrink if round_ == 0 else self.st.second_min_gap_shrink
             ok = c.result["gap_score"] <= (1.0 - need) * current_score
@@ -419,7 +422,7 @@ class Search:
             self.progress(f"round {round_ + 1}: {c.name} dBIC {c.result['delta_bic']:.1f} "
                           f"held-out share {share:.2f}"
                           + (f" gap {c.result['gap_score']:.3f} (was {current_score:.3f})"
-                             if "gap_score" in c.result else "")
+                             if "gap_score" in c.result and current_score is not None else "")
                           + f" -> {'accept' if ok else 'reject'}")
         return ok
 
@@ -513,7 +516,7 @@ class Search:
                                   | {"round": round_ + 1, "score": c.result["bic"],
                                      "params": c.result["_own_params"]})
 
-    def choose(self, ranked: list[Candidate], round_: int, current_score: float
+    def choose(self, ranked: list[Candidate], round_: int, current_score: float | None
                ) -> Candidate | None:
         """The best by BIC that passes every gate (the first three are examined: one
         that fits the fitted part best can still fail the held-out part)."""
@@ -546,11 +549,27 @@ class Search:
         return [c.effects[-1] for c in ranked if c is not best and as_good(c)]
 
     def gap_of(self, c: Candidate) -> float:
-        """compare's gap score (the whole run, the model's rate) of ``c``'s model."""
-        c.result["_effects"] = effect_findings(c, self.n_res, self.ratio_of(c),
-                                             self.fitter.input_unknowns(c))
-        return compare(self.spec.with_params(model_values(self.spec, c.result["_effects"],
-                                                     self.replay.roles)), self.run)["score"]
+        """compare's gap score (the whole run, the model's rate) of ``c``'s model, replayed
+        as the verdict replays it: from ``c``'s own fitted start, with the run's steps as
+        timed so far. (From the run's first samples instead, a start velocity read off a
+        few noisy positions, different with every dropped row, can hide what an effect
+        explains: a true 0.41 s delay once made the gap grow.)"""
+        if c.effects:
+            c.result["_effects"] = effect_findings(c, self.n_res, self.ratio_of(c),
+                                                 self.fitter.input_unknowns(c))
+            spec = self.spec.with_params(model_values(self.spec, c.result["_effects"],
+                                                      self.replay.roles))
+        else:
+            spec = self.spec
+        timed_in = ((self.replay.volts, self.replay.fin_deg) if self.rate == self.spec.rate_hz
+                    else None)
+        return compare(spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
+                       start=self.replay.start_of(c.values(c.theta)))["score"]
+
+    def base_gap(self) -> float:
+        """:meth:`gap_of` the model as it is (fitted as the control of every first
+        round): what a first effect must shrink."""
+        return self.gap_of(self.base)
 
     def stands(self, c: Candidate) -> bool:
         """Whether ``c`` passes every gate against the model as it was, with the
@@ -559,7 +578,7 @@ class Search:
         params = describe_params(c, self.n_res, self.ratio_of(c))
         return all(determined([p for p in params
                                if p["target"] in {q.target for q in EFFECTS[e].params}])
-                   for e in c.effects) and self.gates(c, 0, self.before["score"]) \
+                   for e in c.effects) and self.gates(c, 0, None) \
             and self.reported_determined(c, c.effects)
 
     def reported_determined(self, c: Candidate, effects: tuple[str, ...]) -> bool:
@@ -585,7 +604,7 @@ class Search:
         if self.progress:
             self.progress(f"  {model.name} refitted from {lower.name}'s values: cost "
                           f"{model.cost:.1f} -> {again.cost:.1f}")
-        return again if self.gates(again, 0, self.before["score"]) else model
+        return again if self.gates(again, 0, None) else model
 
     def rechoose(self, pair: Candidate, ranked2: list[Candidate], steps):
         """The first effect was chosen without the second, which then lowered the cost
@@ -599,7 +618,7 @@ class Search:
         ranked3 = self.fit_round([alone], alone)
         self.record(ranked3, 2)
         self.score([alone], self.base)
-        alone_ok = self.gates(alone, 0, self.before["score"])
+        alone_ok = self.gates(alone, 0, None)
         if "gap_score" not in alone.result:  # gates stopped before compare
             alone.result["gap_score"] = self.gap_of(alone)
         partner = self.choose(ranked3, 1, alone.result["gap_score"])
@@ -692,7 +711,7 @@ class Search:
         return {"steps": len(self.replay.steps), "fitted_with": list(best.effects)}
 
     def timed_round(self, bases: list[Candidate], control: Candidate, round_: int,
-                    current_score: float) -> tuple[list[Candidate], Candidate | None]:
+                    current_score: float | None) -> tuple[list[Candidate], Candidate | None]:
         """:func:`fit_round` and :func:`choose`, with the run's steps timed (first by the
         best models of the first round; later only to confirm a candidate that would
         be accepted) and the round fitted again on the inputs as they were; once
