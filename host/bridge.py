@@ -70,7 +70,9 @@ BURST_GAP_S = 0.25
 # bridge knows which SDK client a connection is (and drops its sets when it closes).
 # It carries a secret of the bridge's: the SDK's own loopback port checks no Origin, so
 # a client that reached it directly (a web page that found the port) must not be able
-# to name itself; such a client reads nothing and sets nothing.
+# to name itself; such a client is given no parameters and sets nothing. It can still
+# subscribe to the channels the SDK serves every client (the SDK offers no hook to
+# refuse one): the telemetry and the log of changes, which the README says.
 CONNECTION_TAG = "auvrig-connection:"
 
 

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from .errors import AuvrigError
+from .zconfig import clip
 
 #: scopes one model or target may hold
 MAX_SCOPES = 16
@@ -299,8 +300,9 @@ class Capture:
         """Inverse of :meth:`to_bytes`; ScopeError when the sizes do not agree."""
         try:
             n, m = int(head["samples"]), len(head["signals"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ScopeError(f"malformed capture ({type(exc).__name__}: {exc})") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:  # inf: Overflow
+            raise ScopeError(f"malformed capture ({type(exc).__name__}: "
+                             f"{clip(str(exc), 200)})") from None
         if n < 0 or len(data) != 8 * n * (m + 1):
             raise ScopeError(f"capture of {n} samples x {m} signals but {len(data)} bytes")
         ticks = np.frombuffer(data, "<i8", n).astype(np.int64)
@@ -313,20 +315,29 @@ class Capture:
         ``ticks`` (n,) and ``values`` (n, signals); ScopeError if they do not fit."""
         try:
             signals = tuple(head["signals"])
+            if not all(isinstance(s, str) for s in signals):
+                raise ValueError("signal names that are not text")
+            if not (isinstance(head["rate_hz"], int | float) and math.isfinite(head["rate_hz"])
+                    and head["rate_hz"] > 0):
+                raise ValueError(f"rate_hz {head['rate_hz']!r} is not a positive number")
             ticks = np.asarray(ticks, dtype=np.int64)
             values = np.asarray(values, dtype=float)
             if ticks.ndim != 1 or values.shape != (len(ticks), len(signals)):
                 raise ValueError(f"{values.shape} values for {len(ticks)} ticks x "
                                  f"{len(signals)} signals")
-            return cls(scope=str(head["scope"]), seq=int(head["seq"]), signals=signals,
+            cap = cls(scope=str(head["scope"]), seq=int(head["seq"]), signals=signals,
                        ticks=ticks, values=values, trigger=str(head["trigger"]),
                        trigger_tick=int(head["trigger_tick"]),
                        rate_hz=float(head["rate_hz"]), pre=int(head["pre"]),
                        post=int(head["post"]), decimate=int(head["decimate"]),
                        missing_pre=int(head["missing_pre"]), run=head.get("run"),
                        event=head.get("event"))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ScopeError(f"malformed capture ({type(exc).__name__}: {exc})") from None
+            if cap.pre < 0 or cap.post < 0 or cap.decimate < 1 or cap.missing_pre < 0:
+                raise ValueError("pre, post or missing_pre below 0, or decimate below 1")
+            return cap
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:  # inf: Overflow
+            raise ScopeError(f"malformed capture ({type(exc).__name__}: "
+                             f"{clip(str(exc), 200)})") from None
 
 
 def pick_capture(captures: list[Capture], seq: int | None, where: str) -> Capture:

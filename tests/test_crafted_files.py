@@ -215,6 +215,33 @@ def test_files_the_host_writes_are_never_written_through_a_link_or_into_a_fifo(t
     refused("target", "serve", "--log-dir", str(afile), says="not a folder")
 
 
+@pytest.mark.parametrize(("args", "says"), [
+    (("--timeout", "nan", "status"), "finite"), (("--timeout", "inf", "status"), "range"),
+    (("--timeout", "-1", "status"), "range"), (("--timeout", "1e300", "status"), "range"),
+    (("watch", "fin_rad", "--rate", "0"), "range"), (("watch", "fin_rad", "--rate", "nan"),
+                                                     "finite"),
+    (("campaign", "run", "paper-fig13", "--workers", "99999999999999999999"), "range"),
+    (("campaign", "run", "paper-fig13", "--workers", "1000000000"), "range"),
+    (("target", "serve", "--name", ""), "empty"), (("target", "serve", "--log-dir", ""),
+                                                  "empty"),
+])
+def test_numbers_and_names_out_of_range_are_one_line(args, says):
+    # each had been an internal error, a hang or a silent default (hostile retest)
+    refused(*args, says=says)
+
+
+def test_a_json_output_is_checked_before_the_work_is_done(tmp_path):
+    run = tmp_path / "run.mcap"
+    assert run_cli("sim", "fin-control", "--duration", "0.2", "--out", str(run)).returncode == 0
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    link = tmp_path / "out.json"
+    link.symlink_to(victim)
+    refused("report", str(run), "--json", str(link), says="symbolic link")
+    refused("report", str(run), "--json", str(tmp_path / "no" / "x.json"), says="no such folder")
+    assert not run.with_suffix(".png").exists() and victim.read_text() == "precious\n"
+
+
 def test_ordinary_parameter_files_still_load_and_diff(target, tmp_path):
     dump = tmp_path / "p.toml"
     r = run_cli("--connect", target, "param", "dump", str(dump))

@@ -115,6 +115,39 @@ CASES = [
 ]
 
 
+def _capture(**changed) -> bytes:
+    """A q/scopes/get reply: a capture header (as a target writes it, ``changed``) and
+    one sample of one signal."""
+    head = {"ok": True, "scope": "s1", "seq": 1, "signals": ["fin_rad"], "samples": 1,
+            "trigger": "manual", "trigger_tick": 5, "rate_hz": 100.0, "pre": 0, "post": 1,
+            "decimate": 1, "missing_pre": 0, **changed}
+    text = json.dumps(head).encode()  # Infinity and NaN as a peer may send them
+    return len(text).to_bytes(4, "big") + text + bytes(16)
+
+
+CAPTURE_CASES = [
+    ({"seq": float("inf")}, "OverflowError"), ({"trigger_tick": 1e999}, "OverflowError"),
+    ({"rate_hz": 0}, "rate_hz"), ({"rate_hz": -1}, "rate_hz"), ({"rate_hz": float("nan")},
+                                                                 "rate_hz"),
+    ({"signals": [{"a": 1}]}, "not text"), ({"pre": -5}, "below 0"),
+    ({"samples": 10 ** 30}, "samples"), ({"samples": 2}, "bytes"),
+]
+
+
+@pytest.mark.parametrize("changed,words", CAPTURE_CASES,
+                         ids=[next(iter(c)) + str(i) for i, (c, _) in enumerate(CAPTURE_CASES)])
+def test_a_malformed_capture_is_one_line(changed, words, tmp_path):
+    with HostileTarget({"q/scopes/get": _capture(**changed)}) as h:
+        for extra in ([], ["--out", str(tmp_path / "c.csv")],
+                      ["--plot", str(tmp_path / "c.png")]):
+            r = run_cli("--connect", h.endpoint, "scope", "get", "s1", *extra, timeout=60)
+            assert r.returncode == 1, (changed, extra, r.stdout, r.stderr)
+            (line,) = _one_line_each(r.stderr)
+            assert "malformed capture" in line or "samples" in line, line
+            assert words in line, (words, line)
+    assert not (tmp_path / "c.csv").exists() and not (tmp_path / "c.png").exists()
+
+
 def _one_line_each(err: str) -> list[str]:
     """Standard error as lines, each an error or a warning of sane length; at most one
     error (the command's end)."""

@@ -73,8 +73,10 @@ MAX_CAMPAIGN_BYTES = 1 << 20
 #: runs in one campaign: days of one machine's work at a second a run; checking expands
 #: every run (about 2 s for this many), a grid beyond it is refused before it is built
 MAX_RUNS = 100_000
-#: the most ticks a whole campaign may step (about 3 h on 2 cores at 1e6 ticks/s)
-MAX_CAMPAIGN_TICKS = 1e10
+#: the most ticks a whole campaign may step: about 3 h on one core at the 1e5 ticks/s an
+#: offline run of the paper's model steps here (batches are faster); more is not a job
+#: to start from a file
+MAX_CAMPAIGN_TICKS = 1e9
 SCALE_PREFIX = "scale:"
 SHIPPED = Path(__file__).with_name("shipped")
 CAMPAIGN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -485,8 +487,8 @@ class _Parser(TomlChecker):
                                                      ) * camp.model.rate_hz
         if ticks > MAX_CAMPAIGN_TICKS:
             raise self.err("", f"the campaign's {total} runs step {ticks:.3g} ticks in all, "
-                           f"more than {MAX_CAMPAIGN_TICKS:.0e} (hours of work on a small "
-                           "cluster): fewer runs or shorter ones")
+                           f"more than {MAX_CAMPAIGN_TICKS:.0e} (hours of work on one core): "
+                           "fewer runs or shorter ones")
         crossed = itertools.product(*(camp.grid[k] for k in camp.grid))
         rows = [tuple(camp.together[k][i] for k in zipped) for i in range(n_zip)]
         combos = [c + z for c in crossed for z in rows] or [()]

@@ -41,8 +41,8 @@ def _overrides(sets) -> dict[str, str]:
 
 @campaign.command("run")
 @click.argument("campaign_ref", metavar="CAMPAIGN")
-@click.option("--workers", type=int, default=1, show_default=True,
-              help="Local worker processes (1: in this process).")
+@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
+              help="Local worker processes (1: in this process; at most 256).")
 @click.option("--dask", "dask_address", metavar="ADDRESS",
               help="Run on a Dask cluster, e.g. tcp://scheduler:8786, in batches; 'local' or "
                    "'local:N' starts one on this machine (N worker processes).")

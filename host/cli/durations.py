@@ -15,6 +15,16 @@ import click
 MAX_LIVE_S = 1e7
 
 
+class Finite(click.FloatRange):
+    """A finite number from ``min`` to ``max`` (click's range lets NaN through)."""
+
+    def convert(self, value, param, ctx):
+        v = super().convert(value, param, ctx)
+        if not math.isfinite(v):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return v
+
+
 class Seconds(click.FloatRange):
     """A finite number of seconds from ``min`` to ``max`` (``min_open``: above ``min``)."""
 

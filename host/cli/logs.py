@@ -94,7 +94,7 @@ def logs_pull(t, ui, run, every, out_dir, max_bytes):
             # One bad run (a hostile name, a size over the limit, a link in the way) must
             # not keep the others from being pulled.
             skipped.append({"run": str(name)[:200], "error": str(exc)})
-            click.echo(f"auvrig: skipped run {str(name)[:80]!r}: {exc}", err=True)
+            click.echo(f"auvrig: warning: skipped run {str(name)[:80]!r}: {exc}", err=True)
             continue
         finally:
             bar.close()

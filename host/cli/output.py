@@ -46,6 +46,15 @@ class Output:
 
     def __init__(self, json_dest: str | None):
         self.json_dest = json_dest
+        if json_dest not in (None, "-"):  # refused now, before the command does its work
+            from pathlib import Path
+
+            from auvrig.shared.errors import AuvrigError
+            from auvrig.shared.safefile import check_regular_or_absent
+
+            check_regular_or_absent(json_dest)
+            if not Path(json_dest).parent.is_dir():
+                raise AuvrigError(f"cannot write {json_dest}: no such folder")
 
     @property
     def json_on_stdout(self) -> bool:

@@ -16,6 +16,8 @@ import click
 from auvrig.shared import __version__
 from auvrig.shared.errors import AuvrigError
 
+from .durations import Seconds
+
 EXIT_ERROR = 1
 EXIT_USAGE = 2
 
@@ -65,8 +67,8 @@ class Group(click.Group):
               default=lambda: os.environ.get("AUVRIG_CONNECT", "tcp/127.0.0.1:7447"),
               show_default="tcp/127.0.0.1:7447 or $AUVRIG_CONNECT",
               help="Zenoh endpoint of the target (or of a router).")
-@click.option("--timeout", "timeout_s", type=float, default=5.0, show_default=True,
-              help="Seconds to wait for the target.")
+@click.option("--timeout", "timeout_s", type=Seconds(0.1, 3600.0), default=5.0,
+              show_default=True, help="Seconds to wait for the target (0.1 to 3600).")
 @click.option("--zenoh-config", "zenoh_file", metavar="FILE",
               default=lambda: os.environ.get("AUVRIG_ZENOH_CONFIG"),
               show_default="$AUVRIG_ZENOH_CONFIG",

@@ -8,7 +8,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
-from .durations import Seconds
+from .durations import Finite, Seconds
 from .output import json_option
 from .root import cli, target_command
 
@@ -94,7 +94,8 @@ def stop_cmd(t, ui):
 @target_command(cli)
 @click.argument("signals", nargs=-1, required=True)
 @click.option("--duration", "duration_s", type=Seconds(), help="Stop after this many seconds.")
-@click.option("--rate", "rate_hz", type=float, default=5.0, show_default=True,
+@click.option("--rate", "rate_hz", type=Finite(0.1, 100.0), default=5.0,
+              show_default=True,
               help="Screen refreshes per second.")
 def watch(t, ui, signals, duration_s, rate_hz):
     """Show live values of the signals named (a refreshing table with sparklines)."""

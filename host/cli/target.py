@@ -37,6 +37,8 @@ def target_serve(name, listen, connect, log_dir, autostart, duration_s, config_f
     if mavlink_url:
         cfg.mavlink = {**cfg.mavlink, "url": mavlink_url}
     for attr, value in (("name", name), ("log_dir", log_dir), ("autostart", autostart)):
+        if value is not None and not value:
+            raise click.UsageError(f"--{attr.replace('_', '-')} is empty")
         if value:
             setattr(cfg, attr, value)
     if duration_s is not None:
