@@ -224,6 +224,7 @@ def test_files_the_host_writes_are_never_written_through_a_link_or_into_a_fifo(t
     (("campaign", "run", "paper-fig13", "--workers", "1000000000"), "range"),
     (("target", "serve", "--name", ""), "empty"), (("target", "serve", "--log-dir", ""),
                                                   "empty"),
+    (("sim", ""), "not an empty one"), (("model", "check", " "), "not an empty one"),
 ])
 def test_numbers_and_names_out_of_range_are_one_line(args, says):
     # each had been an internal error, a hang or a silent default (hostile retest)

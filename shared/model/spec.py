@@ -193,6 +193,9 @@ class ModelSpec:
 # ---------------------------------------------------------------------------
 def load_model(ref: str | Path) -> ModelSpec:
     """Load a model from a file path or a shipped preset name (``paper``, ``paper-pool`` ...)."""
+    if not str(ref).strip():  # Path('') is '.', the folder one is in
+        raise ModelError("a model is a file path or a preset name, not an empty one "
+                         f"(presets: {', '.join(preset_names())})")
     path = Path(ref)
     exists = path_exists(path)
     if path.suffix == ".toml" or exists:
