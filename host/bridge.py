@@ -70,9 +70,10 @@ BURST_GAP_S = 0.25
 # bridge knows which SDK client a connection is (and drops its sets when it closes).
 # It carries a secret of the bridge's: the SDK's own loopback port checks no Origin, so
 # a client that reached it directly (a web page that found the port) must not be able
-# to name itself; such a client is given no parameters and sets nothing. It can still
-# subscribe to the channels the SDK serves every client (the SDK offers no hook to
-# refuse one): the telemetry and the log of changes, which the README says.
+# to name itself; such a client is given no parameters and sets nothing. (That port
+# speaks only TLS with a certificate of the bridge's own, so a browser cannot reach it
+# at all: :func:`.wsfront.loopback_identity`; a program on this host that skips the
+# certificate check can, and could come through the front end anyway.)
 CONNECTION_TAG = "auvrig-connection:"
 
 
@@ -160,16 +161,17 @@ class Bridge:
             def on_set_parameters(self, client, parameters, request_id=None):
                 return bridge.on_set_parameters(client, parameters, request_id)
 
-        from .wsfront import WsFront
+        from .wsfront import WsFront, loopback_identity
 
+        cert, key, backend_tls = loopback_identity()
         self.server = foxglove.start_server(
             name=self.name, host="127.0.0.1", port=0, context=self._ctx,
             capabilities=[foxglove.Capability.Parameters], server_listener=Listener(),
-            supported_encodings=["json"])
+            supported_encodings=["json"], tls_cert=cert, tls_key=key)
         try:
             self.front = WsFront(self.host, self.port, self.server.port,
                                  allowed=self.allow_origins, opened=self._conn_opened,
-                                 closed=self._conn_closed).start()
+                                 closed=self._conn_closed, backend_tls=backend_tls).start()
         except AuvrigError:
             self.server.stop()
             raise

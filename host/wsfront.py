@@ -18,8 +18,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import datetime
+import ipaddress
 import os
 import re
+import ssl
 import threading
 from collections.abc import Callable, Iterable
 
@@ -38,6 +41,33 @@ MAX_CONNECTIONS = 64
 CHUNK_BYTES = 64 * 1024
 
 _ORIGIN = re.compile(r"(https?)://[a-z0-9.\-\[\]:]+", re.IGNORECASE)
+
+
+def loopback_identity() -> tuple[bytes, bytes, ssl.SSLContext]:
+    """A certificate for 127.0.0.1 made for this process alone (a new key each time, PEM)
+    with its key, and a client context that trusts it and nothing else: the SDK's server
+    takes only TLS with it, so a web page that finds the SDK's loopback port cannot
+    connect (a browser refuses a certificate nobody it trusts signed, and the port
+    speaks no plain WebSocket), while the front end relays to it."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    key = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "auvrig-bridge-backend")])
+    now = datetime.datetime.now(datetime.UTC)
+    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name)
+            .public_key(key.public_key()).serial_number(x509.random_serial_number())
+            .not_valid_before(now - datetime.timedelta(minutes=5))
+            .not_valid_after(now + datetime.timedelta(days=365))
+            .add_extension(x509.SubjectAlternativeName(
+                [x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), critical=False)
+            .sign(key, hashes.SHA256()))
+    cert_pem = cert.public_bytes(serialization.Encoding.PEM)
+    key_pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                serialization.NoEncryption())
+    return cert_pem, key_pem, ssl.create_default_context(cadata=cert_pem.decode())
 
 
 def normal_origin(origin: str) -> str:
@@ -89,8 +119,12 @@ class WsFront:
     def __init__(self, host: str, port: int, backend_port: int,
                  allowed: Iterable[str] = (),
                  opened: Callable[[], tuple[object, bytes]] | None = None,
-                 closed: Callable[[object], None] | None = None):
+                 closed: Callable[[object], None] | None = None,
+                 backend_tls: ssl.SSLContext | None = None):
         self.host, self.port, self.backend_port = host, port, backend_port
+        #: how to reach the backend: over TLS trusting only its own certificate
+        #: (:func:`loopback_identity`), so a browser cannot (None: plain)
+        self.backend_tls = backend_tls
         self.allowed = {normal_origin(o) for o in (*DEFAULT_ORIGINS, *allowed)}
         self._opened = opened or (lambda: (None, b""))
         self._closed = closed or (lambda key: None)
@@ -200,7 +234,9 @@ class WsFront:
                      writer: asyncio.StreamWriter) -> None:
         key, extra = self._opened()
         try:
-            b_reader, b_writer = await asyncio.open_connection("127.0.0.1", self.backend_port)
+            b_reader, b_writer = await asyncio.open_connection(
+                "127.0.0.1", self.backend_port, ssl=self.backend_tls,
+                server_hostname="127.0.0.1" if self.backend_tls else None)
         except OSError:
             self._closed(key)
             writer.write(_response("502 Bad Gateway", "the bridge's server is not there"))

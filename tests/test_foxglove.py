@@ -365,25 +365,50 @@ def test_a_web_page_of_another_origin_cannot_connect(daemon):
 
 
 @needs_node
-def test_a_client_straight_at_the_sdk_s_own_port_reads_and_sets_nothing(bridged):
-    """The SDK listens on a loopback port of its own, which checks no Origin: a web page
-    that finds it gets no parameters and its sets are refused (hostile retest)."""
+def test_a_client_straight_at_the_sdk_s_own_port_cannot_connect(bridged):
+    """The SDK listens on a loopback port of its own, which checks no Origin: it speaks
+    only TLS with the bridge's own certificate, so a web page that finds it can neither
+    open a plain WebSocket nor a secure one (hostile retests: a direct client had read
+    every channel, the parameter values in the log among them, and set them)."""
     t, b = bridged
     assert b.wait_idle()
     before = t.get("smc.K")
-    backend = f"ws://127.0.0.1:{b.server.port}"
-    (result,) = node("setmany", backend, json.dumps([[["smc.K", before + 0.5]]]),
-                     origin="https://evil.example.com")["sets"]
+    for scheme in ("ws", "wss"):
+        r = subprocess.run(["node", str(SCRIPT), "setmany",
+                            f"{scheme}://127.0.0.1:{b.server.port}",
+                            json.dumps([[["smc.K", before + 0.5]]])],
+                           capture_output=True, text=True, timeout=30, cwd=NODE_DIR,
+                           env={**os.environ, "ORIGIN": "https://evil.example.com"})
+        assert r.returncode != 0 and "error" in r.stdout.lower(), (scheme, r.stdout,
+                                                                   r.stderr)
     assert b.wait_idle()
-    assert t.get("smc.K") == before, result
-    assert result["reply"] == [] and any("did not come through" in m
-                                         for m in result["statuses"]), result
+    assert t.get("smc.K") == before
     # the same set through the bridge's own port, from Foxglove's app, is done
     (ok,) = node("setmany", b.url, json.dumps([[["smc.K", before + 0.5]]]),
                  origin="https://app.foxglove.dev")["sets"]
     assert b.wait_idle()
     assert not ok["statuses"] and t.get("smc.K") == pytest.approx(before + 0.5), ok
     t.set_params({"smc.K": before})
+
+
+def test_a_client_the_front_end_did_not_name_sets_nothing(bridged):
+    """Behind the TLS: a client of the SDK that the front end did not name (a program
+    that skipped the certificate check) is given no parameters and its sets are
+    refused."""
+    import foxglove
+
+    from auvrig.host.bridge import CONNECTION_TAG
+
+    t, b = bridged
+    assert b.wait_idle()
+    before = t.get("smc.K")
+    stranger = _Client(20_000)
+    b.on_get_parameters(stranger, [], f"{CONNECTION_TAG}not-the-secret:1")
+    assert b.on_get_parameters(stranger, []) == []
+    assert b.on_set_parameters(stranger, [foxglove.Parameter("smc.K",
+                                                             value=before + 0.5)]) == []
+    assert b.wait_idle()
+    assert t.get("smc.K") == before
 
 
 def test_an_allowed_origin_must_be_an_origin():
