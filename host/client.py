@@ -27,16 +27,16 @@ from typing import Any
 
 from auvrig.shared import codec, replies
 from auvrig.shared import topics as T
-from auvrig.shared.errors import AuvrigError
+from auvrig.shared.errors import AuvrigError, clip
 from auvrig.shared.model import load_model
 from auvrig.shared.safefile import (
     check_regular_or_absent,
-    kind_of,
+    make_folder,
     open_regular,
     sha256_of,
     write_regular,
 )
-from auvrig.shared.zconfig import DEFAULT_ENDPOINT, clip, open_session, session_config
+from auvrig.shared.zconfig import DEFAULT_ENDPOINT, open_session, session_config
 
 CHUNK_BYTES = 4 << 20
 #: the largest log a pull takes, in bytes (4 GiB): hours of logging at 100 ticks/s, more
@@ -72,9 +72,9 @@ class Target:
         self.endpoints = endpoints
         self.session = open_session(session_config(mode, None, endpoints, zenoh))
         self._answered_at = -1e9
-        #: lines about rows of a reply left out as malformed (each once); ``on_malformed``
-        #: is also called with each
-        self.left_out: list[str] = []
+        #: request key -> lines about rows of its replies left out as malformed (each
+        #: once); ``on_malformed`` is also called with each
+        self.left_out: dict[str, list[str]] = {}
         self._on_malformed = on_malformed
 
     def __enter__(self):
@@ -149,11 +149,13 @@ class Target:
         with self._malformed(topic):
             reply = codec.decode_reply(self._get(topic, request, timeout_s))
         reply.pop("ok", None)
-        return replies.check(topic, reply, self.name, self._left_out)
+        return replies.check(topic, reply, self.name,
+                             lambda line: self._left_out(topic, line))
 
-    def _left_out(self, line: str) -> None:
-        if line not in self.left_out:
-            self.left_out.append(line)
+    def _left_out(self, topic: str, line: str) -> None:
+        lines = self.left_out.setdefault(topic, [])
+        if line not in lines:
+            lines.append(line)
             if self._on_malformed is not None:
                 self._on_malformed(line)
 
@@ -414,15 +416,7 @@ class Target:
         if size > max_bytes:
             raise AuvrigError(f"run '{run}': the target states {size:,d} bytes, over the "
                               f"pull limit of {max_bytes:,d} bytes; nothing pulled")
-        out_dir = Path(out_dir)
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:  # a file where the folder (or one above it) should be
-            try:
-                why = f"it is {kind_of(os.stat(out_dir).st_mode)}, not a folder"
-            except OSError:
-                why = exc.strerror
-            raise AuvrigError(f"cannot pull into {out_dir}: {why}") from None
+        out_dir = make_folder(out_dir, "pull into")
         final = out_dir / f"{run}.mcap"
         part = final.with_name(final.name + ".part")
         manifest = final.with_suffix(".json")

@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 
 from auvrig.shared.errors import AuvrigError  # noqa: E402
 from auvrig.shared.runlog import RunLog  # noqa: E402
@@ -17,9 +18,8 @@ from auvrig.shared.safefile import open_regular  # noqa: E402
 
 from .pool import pool_geometry  # noqa: E402
 
-#: what a figure's suffix may be: matplotlib's formats for the Agg canvas
-FORMATS = tuple(sorted(plt.figure().canvas.get_supported_filetypes()))
-plt.close("all")
+#: what a figure's suffix may be: matplotlib's formats (the Agg canvas writes each)
+FORMATS = tuple(sorted(FigureCanvasBase.get_supported_filetypes()))
 
 
 def save(fig, path: str | Path, dpi: int) -> Path:

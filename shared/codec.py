@@ -11,8 +11,7 @@ import json
 import math
 from typing import Any
 
-from .errors import AuvrigError
-from .zconfig import clip
+from .errors import AuvrigError, clip
 
 MAX_REQUEST_BYTES = 2 << 20   # a model file (1 MiB) plus JSON escaping
 MAX_REPLY_BYTES = 8 << 20

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from .errors import AuvrigError
+from .errors import AuvrigError, clip
 from .params import ParamError, ParamSpec
-from .zconfig import clip
 
 #: more rows than any target holds (runs, parameters, signals, scopes) but few enough
 #: that printing them is no burden
@@ -101,28 +100,24 @@ SCOPE_ROW: Shape = {"name": (NAME, True), "signals": (list_of(NAME, 1000), True)
                     "trigger": (TEXT, True), "pre": (COUNT, True), "post": (COUNT, True),
                     "decimate": (COUNT, True), "mode": (NAME, True), "state": (TEXT, True),
                     "captures": (COUNT, True), "seqs": (list_of(COUNT), False),
-                    "last": (opt(Kind("a capture header", lambda v: isinstance(v, dict))),
-                             True)}
+                    "last": (opt(Kind("a capture header {trigger_tick, missing_pre}",
+                                      lambda v: _fits(v, CAPTURE_HEAD))), True)}
 
 
-#: a list field whose rows :data:`ROWS` describes (each checked after the list itself)
-ROW_LIST = Kind(f"a list of at most {MAX_ROWS:,d} rows",
-                lambda v: isinstance(v, list) and len(v) <= MAX_ROWS)
+@dataclass(frozen=True)
+class Rows(Kind):
+    """A list of objects of ``shape`` (at most :data:`MAX_ROWS`): the list is checked as
+    a kind; each row after it, one by one, so that a malformed row can be left out."""
+
+    shape: Shape = field(default_factory=dict)
+    #: what else a row must satisfy: why not (a line), or None
+    extra: Callable[[dict], str | None] | None = None
 
 
-def _scope_row(row: dict[str, Any]) -> str | None:
-    if row["last"] is not None:
-        try:
-            _check_fields(row["last"], CAPTURE_HEAD, "last")
-        except MalformedReply as exc:
-            return str(exc)
-    return None
+def rows(shape: Shape, extra: Callable[[dict], str | None] | None = None) -> Rows:
+    return Rows(f"a list of at most {MAX_ROWS:,d} rows",
+                lambda v: isinstance(v, list) and len(v) <= MAX_ROWS, shape, extra)
 
-
-#: list field -> the shape of its rows, and what else a row must satisfy
-ROWS: dict[str, tuple[Shape, Callable[[dict], str | None] | None]] = {
-    "runs": (LOG_ROW, None), "params": (PARAM_ROW, _param_row),
-    "signals": (SIGNAL_ROW, None), "scopes": (SCOPE_ROW, _scope_row)}
 
 STATUS: Shape = {
     "target": (NAME, True), "state": (TEXT, True), "model": (opt(NAME), True),
@@ -141,12 +136,12 @@ REPLIES: dict[str, Shape] = {
     "q/start": {"run": (NAME, True), "log_file": (opt(TEXT), False), "seed": (opt(INT), False),
                 "duration_s": (opt(NUM), False)},
     "q/stop": {"run": (opt(NAME), True), "ticks": (COUNT, True)},
-    "q/params/list": {"params": (ROW_LIST, True)},
+    "q/params/list": {"params": (rows(PARAM_ROW, _param_row), True)},
     "q/params/set": {"tick": (opt(INT), True),
                      "values": (Kind("an object", lambda v: isinstance(v, dict)), True)},
-    "q/signals": {"signals": (ROW_LIST, True)},
-    "q/logs/list": {"runs": (ROW_LIST, True)},
-    "q/scopes/list": {"scopes": (ROW_LIST, True)},
+    "q/signals": {"signals": (rows(SIGNAL_ROW), True)},
+    "q/logs/list": {"runs": (rows(LOG_ROW), True)},
+    "q/scopes/list": {"scopes": (rows(SCOPE_ROW), True)},
     "q/scopes/add": STATE, "q/scopes/arm": STATE, "q/scopes/disarm": STATE,
     "q/scopes/trigger": STATE, "q/scopes/remove": {},
 }
@@ -156,13 +151,13 @@ def _check_fields(obj: Any, shape: Shape, where: str) -> None:
     """``where``: the object's place in the reply ("" for the reply itself)."""
     if not isinstance(obj, dict):
         raise MalformedReply(f"{where or 'the reply'} is {_a(obj)}, not an object")
-    for field, (kind, required) in shape.items():
-        if field not in obj:
+    for key, (kind, required) in shape.items():
+        if key not in obj:
             if required:
-                raise MalformedReply(f"{where or 'the reply'} has no '{field}'")
+                raise MalformedReply(f"{where or 'the reply'} has no '{key}'")
             continue
-        if not kind.ok(obj[field]):
-            raise MalformedReply(f"{where}{'.' if where else ''}{field} is {_a(obj[field])}, "
+        if not kind.ok(obj[key]):
+            raise MalformedReply(f"{where}{'.' if where else ''}{key} is {_a(obj[key])}, "
                                  f"not {kind.what}")
 
 
@@ -180,23 +175,23 @@ def check(topic: str, reply: dict[str, Any], target: str,
         _check_fields(reply, shape, "")
     except MalformedReply as exc:
         raise MalformedReply(f"{head}: {exc}") from None
-    for field, (row_shape, extra) in ROWS.items():
-        if shape.get(field, (None,))[0] is not ROW_LIST or field not in reply:
+    for name, (kind, _) in shape.items():
+        if not isinstance(kind, Rows) or name not in reply:
             continue
         kept = []
-        for i, row in enumerate(reply[field]):
+        for i, row in enumerate(reply[name]):
             try:
-                _check_fields(row, row_shape, f"{field}[{i}]")
-                why = extra and extra(row)
+                _check_fields(row, kind.shape, f"{name}[{i}]")
+                why = kind.extra and kind.extra(row)
                 if why:
-                    raise MalformedReply(f"{field}[{i}]: {why}")
+                    raise MalformedReply(f"{name}[{i}]: {why}")
             except MalformedReply as exc:
                 if left_out is not None:
                     left_out(f"target '{target}' sent a malformed row in its reply to "
                              f"{topic}, left out: {exc}")
                 continue
             kept.append(row)
-        reply[field] = kept
+        reply[name] = kept
     return reply
 
 
@@ -225,8 +220,12 @@ TELEMETRY: Shape = {"tick": (INT, True), "t_s": (NUM, True),
 def is_telemetry(msg: Any) -> bool:
     """Whether a published telemetry sample has its shape (one that has not is dropped:
     a stream has no one to answer)."""
+    return _fits(msg, TELEMETRY)
+
+
+def _fits(obj: Any, shape: Shape) -> bool:
     try:
-        _check_fields(msg, TELEMETRY, "")
+        _check_fields(obj, shape, "")
     except MalformedReply:
         return False
     return True

@@ -120,6 +120,22 @@ def sha256_of(fh: BinaryIO) -> str:
     return h.hexdigest()
 
 
+def make_folder(path: str | Path, verb: str) -> Path:
+    """``path`` made a folder if it is not one (with the folders above it); AuvrigError,
+    one line beginning "cannot ``verb``", when a file or a device is in the way or the
+    OS refuses."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a file where the folder (or one above it) should be
+        try:
+            why = f"it is {kind_of(os.stat(path).st_mode)}, not a folder"
+        except OSError:
+            why = exc.strerror
+        raise AuvrigError(f"cannot {verb} {path}: {why}") from None
+    return path
+
+
 def open_text_regular(path: str | Path, newline: str | None = None) -> TextIO:
     """``path`` opened to write text (UTF-8), as :func:`open_regular` opens it ``wb``."""
     return io.TextIOWrapper(open_regular(path, "wb"), encoding="utf-8", newline=newline)

@@ -41,8 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import AuvrigError
-from .zconfig import clip
+from .errors import AuvrigError, clip
 
 #: scopes one model or target may hold
 MAX_SCOPES = 16

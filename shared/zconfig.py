@@ -14,14 +14,11 @@ import json
 import re
 from typing import Any
 
-from .errors import AuvrigError
+from .errors import AuvrigError, clip
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LEASE_MS = 1000
 KEEP_ALIVE = 4  # keep-alives per lease
-#: characters of a setting (or of Zenoh's complaint, which repeats it) an error line
-#: quotes: a 50 MB value in a config file must not come back as a 50 MB line
-QUOTE_CHARS = 200
 #: the longest setting handed to Zenoh (characters of its JSON): Zenoh's parser takes
 #: about 80 bytes of memory per character (a 50 MB value: 4 GB), and no real setting
 #: (an endpoint list, a certificate path, an ACL) is near this
@@ -64,33 +61,24 @@ def session_config(mode: str = "peer", listen: list[str] | None = None,
     return cfg
 
 
-def clip(text: str, limit: int = QUOTE_CHARS) -> str:
-    """``text`` on one line, cut to ``limit`` characters (saying how long it was): for a
-    configuration value quoted in an error line."""
-    text = " ".join(text.splitlines())
-    return text if len(text) <= limit else f"{text[:limit]}... ({len(text):,d} characters)"
-
-
 def authenticates(cfg) -> bool:
     """Whether a ``zenoh.Config``, as Zenoh will read it, makes peers prove who they are
     (user/password, public keys, or mutual TLS), however the settings were spelled: paths
     (``"transport/auth/usrpwd/user"``), nested tables (``[zenoh.transport.auth.usrpwd]``)
     or one table at ``"transport/auth"``. Called once at start-up."""
-    def given(path: str) -> bool:
+    def leaves(path: str) -> list[Any]:
         try:
-            value = json.loads(cfg.get_json(path))
+            return list(_leaves(json.loads(cfg.get_json(path))))
         except Exception:  # a path this Zenoh does not have
-            return False
-        return any(v not in (None, "", False, [], {}) for v in _leaves(value))
+            return []
+
+    def given(path: str) -> bool:
+        return any(v not in (None, "", False, [], {}) for v in leaves(path))
 
     def endpoint_mtls(path: str) -> bool:
         # an endpoint's own settings (``tls/host:port#...;enable_mtls=true``) count too
-        try:
-            value = json.loads(cfg.get_json(path))
-        except Exception:
-            return False
         return any(isinstance(v, str) and _MTLS.search(v.partition("#")[2])
-                   for v in _leaves(value))
+                   for v in leaves(path))
 
     return (given("transport/auth") or given("transport/link/tls/enable_mtls")
             or endpoint_mtls("listen/endpoints") or endpoint_mtls("connect/endpoints"))

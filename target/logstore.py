@@ -16,7 +16,7 @@ from typing import Any
 
 from auvrig.shared import topics as T
 from auvrig.shared.errors import AuvrigError, LogError
-from auvrig.shared.safefile import kind_of, open_regular
+from auvrig.shared.safefile import make_folder, open_regular
 
 from .manifest import (
     MANIFEST_NAME,
@@ -40,16 +40,7 @@ class LogStore:
     method may be called from any thread."""
 
     def __init__(self, log_dir: str | Path, note=lambda text: None):
-        try:
-            Path(log_dir).mkdir(parents=True, exist_ok=True)
-        except OSError as exc:  # a file where the folder (or one above it) should be
-            with contextlib.suppress(OSError):
-                mode = os.stat(log_dir).st_mode
-                if not stat.S_ISDIR(mode):
-                    raise AuvrigError(f"log directory {log_dir} is {kind_of(mode)}, not a "
-                                      "folder") from None
-            raise AuvrigError(f"cannot make the log directory {log_dir}: "
-                              f"{exc.strerror}") from None
+        make_folder(log_dir, "keep logs in")
         self.log_dir = Path(log_dir).resolve()
         self.note = note
         recovery = recover_open_runs(self.log_dir)

@@ -9,7 +9,6 @@ import json
 from typing import Any
 
 from auvrig.host.daemonproc import free_port
-from auvrig.shared import codec
 from auvrig.shared import topics as T
 from auvrig.shared.zconfig import open_session, session_config
 
@@ -77,4 +76,4 @@ class HostileTarget:
             self.session.close()
 
 
-__all__ = ["HostileTarget", "HONEST", "RUN", "codec"]
+__all__ = ["HostileTarget", "HONEST", "RUN"]

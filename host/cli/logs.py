@@ -106,7 +106,7 @@ def logs_pull(t, ui, run, every, out_dir, max_bytes):
         return
     ui.json(pulled + skipped)  # a skipped run: {"run", "error"}, no "path"
     # rows of the target's list left out as malformed (each said above) were skipped too
-    unlisted = sum("q/logs/list" in line for line in t.left_out)
+    unlisted = len(t.left_out.get("q/logs/list", []))
     if skipped or unlisted:
         raise AuvrigError(f"{len(skipped) + unlisted} of {len(wanted) + unlisted} runs "
                           "skipped (each said why above)")

@@ -14,7 +14,7 @@ from typing import Any
 import click
 
 from auvrig.shared import __version__
-from auvrig.shared.errors import AuvrigError
+from auvrig.shared.errors import AuvrigError, clip
 
 from .durations import Seconds
 
@@ -145,8 +145,6 @@ def main(argv: list[str] | None = None) -> int:
         click.echo("auvrig: interrupted", err=True)
         return 130
     except OSError as exc:  # a path the OS refused (too long, a file where a folder goes)
-        from auvrig.shared.zconfig import clip
-
         where = f"{clip(str(exc.filename), 120)}: " if exc.filename else ""
         click.echo(f"auvrig: error: {where}{exc.strerror or exc}", err=True)
         return EXIT_ERROR

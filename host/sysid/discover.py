@@ -309,17 +309,11 @@ class Search:
         # fitted start, so that what the named effects explain is not lost in the spread
         # of steps over their intervals or in a start read from one noisy sample.
         plain = (self.before, after)  # as `sysid compare --inputs linear` gives them
-        timed_in = ((self.replay.volts, self.replay.fin_deg) if self.rate == self.spec.rate_hz
-                    else None)
+        timed_in = self.timed_inputs()
         as_was = candidate((), self.nuisance)
         self.fitter.fit([as_was], self.st.iterations)
-        before = compare(self.spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
-                         start=self.replay.start_of(as_was.values(as_was.theta)))
-        if new_values:
-            after = compare(new_spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
-                            start=self.replay.start_of(current.values(current.theta)))
-        else:
-            after = before
+        before = self.replayed(self.spec, as_was)
+        after = self.replayed(new_spec, current) if new_values else before
 
         def shrink_of(after) -> float:
             return 1.0 - after["score"] / before["score"] if before["score"] else 0.0
@@ -561,10 +555,19 @@ class Search:
                                                       self.replay.roles))
         else:
             spec = self.spec
-        timed_in = ((self.replay.volts, self.replay.fin_deg) if self.rate == self.spec.rate_hz
-                    else None)
-        return compare(spec, self.run, inputs=INPUTS, tick_inputs=timed_in,
-                       start=self.replay.start_of(c.values(c.theta)))["score"]
+        return self.replayed(spec, c)["score"]
+
+    def timed_inputs(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The inputs per tick with the run's steps as timed so far (None: the search
+        simulates at another rate than the model's, whose ticks they are not)."""
+        return ((self.replay.volts, self.replay.fin_deg) if self.rate == self.spec.rate_hz
+                else None)
+
+    def replayed(self, spec: ModelSpec, c: Candidate) -> dict[str, Any]:
+        """compare of ``spec`` (``c``'s model) replayed at its best: from ``c``'s own
+        fitted start, with the run's steps as timed."""
+        return compare(spec, self.run, inputs=INPUTS, tick_inputs=self.timed_inputs(),
+                       start=self.replay.start_of(c.values(c.theta)))
 
     def base_gap(self) -> float:
         """:meth:`gap_of` the model as it is (fitted as the control of every first
