@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from auvrig.host.campaign import CampaignError, load_campaign, parse_campaign
@@ -224,6 +224,7 @@ def test_a_failing_run_in_a_batch_fails_alone(tmp_path, executor):
 
 
 @given(st.lists(st.integers(1, 1000), min_size=1, max_size=12), st.integers(1, 64))
+@example(sizes=[976], threads=25)  # 24 chunks while the size was rounded up
 @settings(max_examples=200, deadline=None)
 def test_dask_chunks_cover_every_run_once_one_a_thread_where_the_groups_allow(sizes, threads):
     from auvrig.host.campaign.execute import dask_chunks

@@ -22,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
-import math
 import os
 import pickle
 import queue
@@ -297,7 +296,9 @@ def dask_chunks(groups: list[list[Job]], threads: int,
     extra chunk pays that again; a campaign larger than ``threads`` groups (each at
     most the batch size) has many chunks anyway, and those even out between threads."""
     total = sum(len(g) for g in groups)
-    size = max(least, math.ceil(total / max(1, threads * per_thread)))
+    # not rounded up: 976 runs on 25 threads is 39.04 a chunk, and a size of 40 would
+    # make 24 chunks (found by the property test on a fresh clone)
+    size = max(least, total / max(1, threads * per_thread))
     out = []
     for g in groups:
         n = max(1, round(len(g) / size))   # n chunks as even as can be
