@@ -14,15 +14,20 @@ Per class and overall it prints:
   or a model error: any effect named with verdict ``effects``);
 - ``miss``: the hidden effects not all named, nothing wrong named (an honest miss:
   ``partial``, ``unexplained`` or ``insufficient``);
+- ``alias``: a hidden effect not named, but stated as an alias of one named in its
+  place ("cannot be told from"): the run cannot decide between them, and says so;
+- ``decided.right_share``: ``right`` among the cases the run decides (not ``alias``);
 - ``coverage``: the share of stated 95 % intervals that hold the true value;
 - the median wall time of a case.
 
-Goals (issue 24): right >= 95 % where the data can decide; no wrong names on runs
+Goals (issue 24): right >= 95 % where the data can decide
+(``decided.right_share``); no wrong names on runs
 with none, a disturbance or a model error; coverage 85-99 %; median under 10 s for a
 90 s run at 20 Hz on 2 cores.
 
     python benchmarks/identify_blind.py [--cases 40] [--seed 1] [--seconds 90] [--json FILE|-]
         [--setting NAME=VALUE ...]   (a discover constant changed: its sensitivity)
+        [--only K ...]   (only case K of the draw, with the search's steps and its effects)
 """
 
 from __future__ import annotations
@@ -95,7 +100,12 @@ def judge(truth: dict, rep: dict, klass: str) -> tuple[str, list[bool]]:
                 covered.append(bool(lo <= want <= hi))
     if klass in ("none", "disturbance", "model_error"):
         return ("wrong" if rep["verdict"] == "effects" and named else "right"), covered
-    if set(named) - set(truth):
+    extra, missing = set(named) - set(truth), set(truth) - set(named)
+    if extra and missing and len(extra) == len(missing) and all(
+            any(m in named[e]["aliases"] for e in extra) for m in missing) and all(
+            any(m in named[e]["aliases"] for m in missing) for e in extra):
+        return "alias", covered
+    if extra:
         return "wrong", covered
     if set(named) != set(truth):
         return "miss", covered
@@ -116,6 +126,9 @@ def main(argv=None) -> int:
     ap = parser(__doc__, cases=40, seed=1, seconds=90.0)
     ap.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                     help="a discover Settings constant changed (sensitivity); repeatable")
+    ap.add_argument("--only", action="append", type=int, default=[], metavar="K",
+                    help="run only case K of the draw (the others drawn, not run), printing "
+                         "the search's steps and what it named; repeatable")
     args = ap.parse_args(argv)
     settings = Settings()
     for item in args.setting:
@@ -131,14 +144,24 @@ def main(argv=None) -> int:
     for k in range(args.cases):
         klass = CLASSES[k % len(CLASSES)]
         truth, kw = draw(rng, klass)
-        run = simulate(int(rng.integers(1 << 30)), args.seconds, **kw)
+        run_seed = int(rng.integers(1 << 30))
+        if args.only and k not in args.only:
+            continue
+        run = simulate(run_seed, args.seconds, **kw)
         t0 = time.perf_counter()
-        rep = discover(spec, run, settings).report
+        rep = discover(spec, run, settings, progress=print if args.only else None).report
         wall = time.perf_counter() - t0
         outcome, covered = judge(truth, rep, klass)
         rows.append({"class": klass, "outcome": outcome, "covered": covered, "wall_s": wall,
                      "truth": sorted(truth), "named": [e["name"] for e in rep["effects"]],
                      "verdict": rep["verdict"]})
+        if args.only:
+            print(f"truth {truth}\nsimulated with {kw}\n{rep['summary']}")
+            for e in rep["effects"]:
+                print(f"  {e['name']} {e['params']} aliases {e['aliases']}")
+                for p in e["detail"]:
+                    want = truth.get(e["name"], {}).get(p["name"])
+                    print(f"    {p['name']} interval {p.get('interval')} truth {want}")
         print(f"{k:3d} {klass:12s} {outcome:6s} {rep['verdict']:12s} {wall:5.1f} s  "
               f"hidden {sorted(truth)} named {rows[-1]['named']}", flush=True)
     fig: dict = {}
@@ -146,12 +169,15 @@ def main(argv=None) -> int:
         mine = [r for r in rows if klass in ("all", r["class"])]
         if not mine:
             continue
-        for outcome in ("right", "wrong", "miss"):
+        for outcome in ("right", "wrong", "miss", "alias"):
             fig[f"{klass}.{outcome}_share"] = sum(r["outcome"] == outcome
                                                   for r in mine) / len(mine)
         cov = [c for r in mine for c in r["covered"]]
         fig[f"{klass}.coverage"] = sum(cov) / len(cov) if cov else float("nan")
         fig[f"{klass}.cases"] = len(mine)
+    decided = [r for r in rows if r["outcome"] != "alias"]
+    fig["decided.right_share"] = (sum(r["outcome"] == "right" for r in decided) / len(decided)
+                                  if decided else float("nan"))
     fig["median_wall_s"] = statistics.median(r["wall_s"] for r in rows)
     emit(fig, args.json_out)
     return 0

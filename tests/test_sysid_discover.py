@@ -180,12 +180,26 @@ def test_a_second_round_keeps_the_first_rounds_aliases():
     from auvrig.host.sysid.findings import merge_round
 
     first = merge_round([], [{"name": "fin_offset", "params": {"offset_deg": 2.0}}],
-                        ["thrust_yaw_moment"])
+                        {"fin_offset": ["thrust_yaw_moment"]})
     assert first[0]["aliases"] == ["thrust_yaw_moment"]
     # Round 2 refits the first effect (new dicts, new values) and accepts a second.
     refit = [{"name": "fin_offset", "params": {"offset_deg": 2.1}},
              {"name": "thrust_saturation", "params": {"limit_n": 4.0}}]
-    both = merge_round(first, refit, [])
+    both = merge_round(first, refit, {"fin_offset": ["thrust_yaw_moment"]})
     assert [e["name"] for e in both] == ["fin_offset", "thrust_saturation"]
     assert both[0]["params"]["offset_deg"] == 2.1
     assert both[0]["aliases"] == ["thrust_yaw_moment"] and both[1]["aliases"] == []
+
+
+def test_an_alias_belongs_to_the_effect_it_can_replace_never_to_itself():
+    # A pair's runner-up swaps the first effect (a delay for a lag) and keeps the second:
+    # the lag is the delay's alias, not the bias's, and the bias is no alias of itself.
+    from auvrig.host.sysid.findings import merge_round
+
+    pair = [{"name": "thrust_delay", "params": {}}, {"name": "heading_bias", "params": {}}]
+    both = merge_round([{"name": "thrust_delay", "aliases": ["thrust_lag"]}], pair,
+                       {"thrust_delay": ["thrust_lag"], "heading_bias": ["heading_bias"]})
+    assert both[0]["aliases"] == ["thrust_lag"] and both[1]["aliases"] == []
+    # an effect of the model is no alias of another of it
+    both = merge_round([], pair, {"heading_bias": ["thrust_delay", "current"]})
+    assert both[1]["aliases"] == ["current"]

@@ -216,14 +216,14 @@ class Search:
         """The rounds, then the verdict: the :class:`Discovery`."""
         return self.verdict(*self.search())
 
-    def search(self) -> tuple[list[tuple[Candidate, list[str]]], Candidate | None]:
+    def search(self) -> tuple[list[tuple[Candidate, dict[str, list[str]]]], Candidate | None]:
         """The rounds: a first effect, a second with it (or with a close runner-up, or,
         with none accepted alone, every pair on trial), more while the model leaves
         more than the floor; then, with three or more, the weakest pruned. The effects
         accepted, in order (each candidate with its aliases), and the pruned model (or
         None)."""
         # The effects accepted, in order: (fitted candidate, its aliases).
-        steps: list[tuple[Candidate, list[str]]] = []
+        steps: list[tuple[Candidate, dict[str, list[str]]]] = []
         if not self.st.effects:  # nothing to search: the model as it is, its start fitted
             self.fitter.fit([self.base], self.st.iterations)
             ranked1, first = [], None
@@ -249,8 +249,14 @@ class Search:
                 # Pairs with the first effect, and with a close runner-up: an effect that
                 # only stood in for the right one would otherwise hide its pairs.
                 # With none accepted alone, every pair.
+                # The runner-up always: with a second effect hidden, the first may fit
+                # well only by standing in for both (a fin offset's sway force turns the
+                # track as a compass bias does, so it fits a thrust yaw moment and a bias
+                # ten times better than the yaw moment alone).
+                runner_up = next((c for c in ranked1 if c is not first), None)
                 bases = [first] + [c for c in ranked1 if c is not first and (
-                    on_trial or (c in ranked1[:3] and c.cost <= TIMING_CONTENDERS * first.cost))]
+                    on_trial or c is runner_up
+                    or (c in ranked1[:3] and c.cost <= TIMING_CONTENDERS * first.cost))]
                 ranked2, second = self.timed_round(bases, first, 1, first.result["gap_score"])
                 self.record(ranked2, 1)
                 ahead = [] if second is not None or on_trial else self.look_ahead(first, ranked2)
@@ -285,7 +291,7 @@ class Search:
         pruned = self.prune(steps[-1][0]) if steps and len(steps[-1][0].effects) >= 3 else None
         return steps, pruned
 
-    def verdict(self, steps: list[tuple[Candidate, list[str]]], pruned: Candidate | None
+    def verdict(self, steps: list[tuple[Candidate, dict[str, list[str]]]], pruned: Candidate | None
                 ) -> Discovery:
         """What the data support, in words first: the model with the accepted effects,
         the gaps before and after, what is left against the floor, the verdict and
@@ -464,6 +470,12 @@ class Search:
                              (2, [c for c in stairs if id(c) in delayed])):
             if group:
                 self.fitter.profile(group, max(4, self.st.iterations // 2), first_level=level)
+        # ... but a delay fitted without an effect the data hold may have settled off its
+        # value by more than a few ticks (0.56 s for a true 0.49 s, with a compass bias
+        # missing): the best few with it are gridded again more widely.
+        again = sorted((c for c in stairs if id(c) in delayed), key=lambda c: c.cost)[:2]
+        if again:
+            self.fitter.profile(again, max(4, self.st.iterations // 2), first_level=1)
         self.fitter.hold_out(cands + [control])
         self.score(cands, control)
         ranked = sorted(cands, key=lambda c: c.result["bic"])
@@ -516,8 +528,11 @@ class Search:
         that fits the fitted part best can still fail the held-out part)."""
         return next((c for c in ranked[:3] if self.gates(c, round_, current_score)), None)
 
-    def aliases_of(self, best: Candidate, ranked: list[Candidate]) -> list[str]:
-        """Indistinguishable: an acceptable explanation by itself that the run does
+    def aliases_of(self, best: Candidate, ranked: list[Candidate]) -> dict[str, list[str]]:
+        """Per effect of ``best``, the effects that can take its place (the rest of the
+        model the same) in an explanation the run does not reject.
+
+        Indistinguishable: an acceptable explanation by itself that the run does
         not reject in favour of the chosen one, i.e. not worse by more than the
         BIC margin on both the fitted and the held-out part (samples counted as
         the residual's colour allows: a coloured residual has fewer independent
@@ -540,7 +555,14 @@ class Search:
                                       or (mine is not None and theirs is not None
                                           and not_worse(mine, theirs)))
 
-        return [c.effects[-1] for c in ranked if c is not best and as_good(c)]
+        out: dict[str, list[str]] = {}
+        for c in ranked:
+            gone = [e for e in best.effects if e not in c.effects]
+            came = [e for e in c.effects if e not in best.effects]
+            # one effect swapped for another: the other is its alias
+            if c is not best and len(gone) == 1 and len(came) == 1 and as_good(c):
+                out.setdefault(gone[0], []).append(came[0])
+        return out
 
     def gap_of(self, c: Candidate) -> float:
         """compare's gap score (the whole run, the model's rate) of ``c``'s model, replayed

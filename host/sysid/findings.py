@@ -210,14 +210,18 @@ def _polar_interval(n_, e_, what):
 
 
 def merge_round(chosen: list[dict[str, Any]], refitted: list[dict[str, Any]],
-                aliases: list[str]) -> list[dict[str, Any]]:
+                aliases: dict[str, list[str]]) -> list[dict[str, Any]]:
     """The effects after a round: ``refitted`` (the earlier effects with their new
-    values, then the one just accepted), each earlier one keeping the aliases it
-    was given in its own round, the new one with ``aliases``."""
+    values, then the one just accepted), each keeping the aliases it was given in
+    earlier rounds and gaining the round's: ``aliases`` maps an effect to the ones that
+    took its place in a model the run does not reject (never itself, nor another
+    effect of the model)."""
+    names = {e["name"] for e in refitted}
+    before = {e["name"]: e.get("aliases", []) for e in chosen}
     out = [dict(e) for e in refitted]
-    for old, new in zip(chosen, out[:-1], strict=False):
-        new["aliases"] = list(old.get("aliases", []))
-    out[-1]["aliases"] = list(aliases)
+    for e in out:
+        mine = [*before.get(e["name"], []), *aliases.get(e["name"], [])]
+        e["aliases"] = [a for k, a in enumerate(mine) if a not in names and a not in mine[:k]]
     return out
 
 
