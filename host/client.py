@@ -233,12 +233,18 @@ class Target:
         """Set many values at once (all or none); returns the tick they took effect on."""
         return self.set(values)["tick"]
 
-    def set(self, values: dict[str, Any], text: bool = False) -> dict[str, Any]:
+    def set(self, values: dict[str, Any], text: bool = False,
+            model_sha256: str | None = None) -> dict[str, Any]:
         """Set many values at once (all or none), one request: names in any case, and with
-        ``text`` values as command-line text the target parses by each parameter's type.
-        The target's answer: ``tick`` (None when nothing runs: from the next start) and
-        ``values`` as it applied them (names as the model spells them, coerced)."""
-        return self.request("q/params/set", {"values": values, "text": text})
+        ``text`` values as command-line text the target parses by each parameter's type;
+        with ``model_sha256``, only if the target's loaded model is that one (values
+        made for a model: a tuning's). The target's answer: ``tick`` (None when nothing
+        runs: from the next start) and ``values`` as it applied them (names as the model
+        spells them, coerced)."""
+        req: dict[str, Any] = {"values": values, "text": text}
+        if model_sha256 is not None:
+            req["model_sha256"] = model_sha256
+        return self.request("q/params/set", req)
 
     def dump(self, path: str | Path) -> Path:
         """Write the running values to ``path``: TOML, MAVProxy ``.parm`` or ROS 2 YAML

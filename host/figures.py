@@ -286,3 +286,42 @@ def capture_figure(c, path: str | Path) -> Path:
     fig.suptitle(head, fontsize=9)
     axes[-1, 0].set_xlabel("t from the trigger (s)")
     return save(fig, path, 100)
+
+
+def before_after_figure(t_s: np.ndarray, before: dict[str, np.ndarray],
+                        after: dict[str, np.ndarray], path: str | Path,
+                        title: str = "", labels: tuple[str, str] = ("before", "after")
+                        ) -> Path:
+    """The same run with two sets of values (a tuning's start and its best): each
+    signal of ``before`` against time, both drawn, and the track (y east, x north)
+    where ``x_m`` and ``y_m`` are among them. ``path``'s suffix names the format."""
+    names = [n for n in before if n not in ("x_m", "y_m")]
+    track = "x_m" in before and "y_m" in before
+    panels = len(names) + (1 if track else 0)
+    cols = 2 if panels > 1 else 1
+    rows = math.ceil(panels / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 3.2 * rows),
+                             constrained_layout=True, squeeze=False)
+    flat = list(axes.flat)
+    if track:
+        a = flat.pop(0)
+        for sig, colour, label in ((before, "0.55", labels[0]), (after, "C0", labels[1])):
+            a.plot(sig["y_m"], sig["x_m"], color=colour, label=label)
+        a.set_xlabel("y east (m)")
+        a.set_ylabel("x north (m)")
+        a.set_aspect("equal", adjustable="datalim")
+        a.legend(loc="best", fontsize="small")
+    for a, name in zip(flat, names, strict=False):
+        for sig, colour, label in ((before, "0.55", labels[0]), (after, "C0", labels[1])):
+            y = np.asarray(sig[name], float)
+            if "heading" in name and name.endswith("_deg"):  # no jumps at 0/360
+                y = np.degrees(np.unwrap(np.radians(y)))
+            a.plot(t_s, y, color=colour, label=label)
+        a.set_xlabel("t (s)")
+        a.set_ylabel(name)
+        a.legend(loc="best", fontsize="small")
+    for a in flat[len(names):]:
+        a.set_visible(False)
+    if title:
+        fig.suptitle(title)
+    return save(fig, path, dpi=110)

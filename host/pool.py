@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from auvrig.shared.errors import LogError
+from auvrig.shared.errors import AuvrigError, LogError
 from auvrig.shared.runlog import RunLog
 from auvrig.shared.wellknown import scene_of_params
 
@@ -36,6 +36,13 @@ def hull_clearance_m(x: np.ndarray, y: np.ndarray, geo: dict[str, float]) -> np.
     return wall - 0.5 * geo["length_m"]
 
 
+def _optional_signal(log, name: str) -> np.ndarray | None:
+    try:
+        return np.asarray(log.signal(name), float)
+    except AuvrigError:  # a log, or a trace, without it
+        return None
+
+
 def pool_metrics(log: RunLog) -> dict[str, Any]:
     """The pool test's figures: detection, the first turn, wall clearance.
 
@@ -43,7 +50,10 @@ def pool_metrics(log: RunLog) -> dict[str, Any]:
     minus half its length, a conservative circle) to any wall; ``touched`` says
     whether it ever reached 0. ``turn_deg`` is the heading change from the
     detection to the settled heading (mean over the last 10 s of the first hold,
-    or of the run); ``settle_spread_deg`` the heading's spread over that window.
+    or of the run); ``settle_spread_deg`` the heading's spread over that window;
+    ``hold_error_deg`` (where the log has the mission's ``target_heading_deg``) the RMS
+    of the true heading's error from the heading the mission holds, over that window:
+    what the turn missed by, its bias and its hunting both.
     """
     t = log.t_s
     x, y = log.signal("x_m"), log.signal("y_m")
@@ -70,9 +80,14 @@ def pool_metrics(log: RunLog) -> dict[str, Any]:
         h0 = h1 = len(t)
     window = (t >= t[h1 - 1] - 10.0) & (np.arange(len(t)) >= h0) & (np.arange(len(t)) < h1)
     psi_deg = np.degrees(np.unwrap(psi))
+    hold_error = math.nan
     if window.any():
         settled = float(psi_deg[window].mean())
         spread = float(psi_deg[window].max() - psi_deg[window].min())
+        target = _optional_signal(log, "target_heading_deg")
+        if target is not None:
+            err = (target[window] - psi_deg[window] + 180.0) % 360.0 - 180.0
+            hold_error = float(np.sqrt(np.mean(err * err)))
     else:
         settled, spread = float(psi_deg[-1]), math.nan
     out.update({
@@ -80,6 +95,7 @@ def pool_metrics(log: RunLog) -> dict[str, Any]:
         "detect_range_m": float(rng[i0]),
         "turn_deg": settled - float(psi_deg[i0]),
         "settle_spread_deg": spread,
+        "hold_error_deg": hold_error,
         "hold_t_s": float(t[h0]) if h0 < len(t) else None,
     })
     return out

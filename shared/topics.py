@@ -45,7 +45,7 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("q/stop", "query", "{}", "{run, ticks}", "on request"),
     Topic("q/params/list", "query", "{}", "[{name, value, min, max, units, tunable, doc}]",
           "on request"),
-    Topic("q/params/set", "query", "{values: {name: value}, text?}",
+    Topic("q/params/set", "query", "{values: {name: value}, text?, model_sha256?}",
           "{tick, values (as applied)}", "on request"),
     Topic("q/signals", "query", "{}", "[{name, units}]", "on request"),
     Topic("q/logs/list", "query", "{}", "[{run, model, start, stop, size, sha256}]",

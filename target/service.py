@@ -18,7 +18,7 @@ from collections import deque
 from typing import Any
 
 from auvrig.shared import __version__
-from auvrig.shared.errors import AuvrigError, LogError, ParamError
+from auvrig.shared.errors import AuvrigError, LogError, ParamError, clip
 from auvrig.shared.model import ModelSpec, load_model, parse_model
 from auvrig.shared.model.paramtable import MAX_VALUES_PER_SET
 from auvrig.shared.model.spec import MAX_MODEL_BYTES
@@ -325,14 +325,23 @@ class Target:
         """One parameter's schema (ParamError if there is no such parameter)."""
         return self._need_model().table.spec(name)
 
-    def set_params(self, values: Any, source: str, text: bool = False) -> dict[str, Any]:
+    def set_params(self, values: Any, source: str, text: bool = False,
+                   model_sha256: Any = None) -> dict[str, Any]:
         """Validate a set whole, apply it at the next tick boundary (or store it
         for the next start when nothing runs); ``{"tick", "values"}``: the values as
         applied (coerced to their types, names as the model spells them). Names match
         in any case (else ParamError names the closest); with ``text`` the values are
-        command-line text, parsed by each parameter's type. ParamError rejects it whole."""
+        command-line text, parsed by each parameter's type. ParamError rejects it whole.
+        With ``model_sha256`` (values made for one model: a tuning's), the set is refused
+        whole unless the loaded model is that one."""
         with self._lock:
             store = self._need_model()
+            if model_sha256 is not None and model_sha256 != self.spec.sha256:
+                if not isinstance(model_sha256, str):
+                    raise AuvrigError("'model_sha256' must be a text")
+                raise AuvrigError(f"these values were made for another model (sha256 "
+                                  f"{clip(model_sha256, 16)}) than the loaded '{self.spec.name}' "
+                                  f"({self.spec.sha256[:16]}); nothing changed")
             values = _resolved(store, values, text)
             if self._starting:
                 raise AuvrigError("a run is starting; try again in a moment")

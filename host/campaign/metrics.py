@@ -3,7 +3,11 @@
 A metric is declared in a campaign file (``[[metric]]``) with a ``kind`` from
 :data:`KINDS`, the signals it reads, options, an optional ``scale`` (a factor
 for display units, e.g. rad -> deg) and pass/fail bounds (``max``, ``min``, or
-``expect`` for a yes/no metric). Step-response kinds take the step from the
+``expect`` for a yes/no metric). What an objective makes of it (``auvrig tune``):
+``goal = "min" | "max" | NUMBER`` (smaller, larger, or nearer that value is better)
+and a ``weight`` (default 1); a metric without a goal does not drive a tuning (an
+effort metric left without one cannot push a gain to zero), and its bounds, as every
+metric's, are constraints. Step-response kinds take the step from the
 ``reference`` signal: its first and last values and the first tick it moves.
 
 Values are floats (``None`` where the figure does not exist: a response that
@@ -28,6 +32,8 @@ class Trace:
     t_s: np.ndarray
     signals: dict[str, np.ndarray]
     params: dict[str, Any]
+    #: what several metrics of one run share, computed once (the pool test's figures)
+    cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     def initial_params(self) -> dict[str, Any]:
         """As :meth:`RunLog.initial_params`, so log-based figures take a trace too."""
@@ -149,8 +155,10 @@ def final_value(tr: Trace, m: MetricSpec) -> float:
 def _wall_distance(tr: Trace) -> np.ndarray:
     from auvrig.host.pool import hull_clearance_m, pool_geometry_from_params
 
-    return hull_clearance_m(tr.signal("x_m"), tr.signal("y_m"),
-                            pool_geometry_from_params(tr.params))
+    if "wall_distance" not in tr.cache:
+        tr.cache["wall_distance"] = hull_clearance_m(tr.signal("x_m"), tr.signal("y_m"),
+                                                     pool_geometry_from_params(tr.params))
+    return tr.cache["wall_distance"]
 
 
 def min_wall_distance(tr: Trace, m: MetricSpec) -> float:
@@ -173,13 +181,23 @@ def heading_change_deg(tr: Trace, m: MetricSpec) -> float:
 def _pool(tr: Trace, field_name: str):
     from auvrig.host.pool import pool_metrics
 
-    return pool_metrics(tr).get(field_name)
+    if "pool" not in tr.cache:
+        tr.cache["pool"] = pool_metrics(tr)
+    return tr.cache["pool"].get(field_name)
 
 
 def pool_turn_deg(tr: Trace, m: MetricSpec) -> float | None:
     """The pool test's first turn (deg): heading change from the wall detection to the
     settled heading (None if the wall was never seen)."""
     return _pool(tr, "turn_deg")
+
+
+def pool_hold_error_deg(tr: Trace, m: MetricSpec) -> float | None:
+    """The pool test's heading error (deg): the RMS of the true heading's error from the
+    heading the mission holds, over the window its turn is judged on (the first hold's
+    settling): its bias and its hunting both (None if the wall was never seen)."""
+    v = _pool(tr, "hold_error_deg")
+    return None if v is None or not math.isfinite(v) else v
 
 
 def detect_time_s(tr: Trace, m: MetricSpec) -> float | None:
@@ -202,14 +220,20 @@ KINDS: dict[str, tuple[Any, bool, tuple[str, ...], bool]] = {
     "hit_wall": (hit_wall, False, (), True),
     "heading_change": (heading_change_deg, False, ("from_s",), False),
     "pool_turn": (pool_turn_deg, False, (), False),
+    "pool_hold_error": (pool_hold_error_deg, False, (), False),
     "detect_time": (detect_time_s, False, (), False),
 }
-_POOL_KINDS = {"min_wall_distance", "hit_wall", "pool_turn", "detect_time"}
+_POOL_KINDS = {"min_wall_distance", "hit_wall", "pool_turn", "pool_hold_error",
+               "detect_time"}
 _POOL_SIGNALS = {"min_wall_distance": ["x_m", "y_m"], "hit_wall": ["x_m", "y_m"],
                  "pool_turn": ["x_m", "y_m", "psi_rad", "mission_phase", "range_m"],
+                 "pool_hold_error": ["x_m", "y_m", "psi_rad", "mission_phase", "range_m",
+                                     "target_heading_deg"],
                  "detect_time": ["x_m", "y_m", "psi_rad", "mission_phase", "range_m"]}
 _COMMON = {"name", "kind", "signal", "reference", "scale", "units", "max", "min", "expect",
-           "doc"}
+           "doc", "goal", "weight"}
+#: a weight's largest value: weights say how metrics compare, not magnitudes
+MAX_WEIGHT = 1e6
 
 
 @dataclass(frozen=True)
@@ -225,6 +249,9 @@ class MetricSpec:
     expect: bool | None = None
     options: dict[str, float] = field(default_factory=dict)
     doc: str = ""
+    #: what a tuning wants of it: "min", "max", a target value (None: no goal)
+    goal: str | float | None = None
+    weight: float = 1.0
 
     @property
     def has_criterion(self) -> bool:
@@ -243,10 +270,14 @@ class MetricSpec:
         return [s for s in (self.signal, self.reference) if s]
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "kind": self.kind, "signal": self.signal,
-                "reference": self.reference, "scale": self.scale, "units": self.units,
-                "max": self.max, "min": self.min, "expect": self.expect,
-                "options": dict(sorted(self.options.items()))}
+        d = {"name": self.name, "kind": self.kind, "signal": self.signal,
+             "reference": self.reference, "scale": self.scale, "units": self.units,
+             "max": self.max, "min": self.min, "expect": self.expect,
+             "options": dict(sorted(self.options.items()))}
+        # only when given: a campaign's results keyed before goals existed stay its own
+        if self.goal is not None:
+            d |= {"goal": self.goal, "weight": self.weight}
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MetricSpec:
@@ -289,10 +320,40 @@ class MetricSpec:
         for key in ("window_s",):
             if key in nums and nums[key] <= 0:
                 raise AuvrigError(f"{key} must be positive")
+        goal, weight = cls._goal(d, flag)
         return cls(name=d["name"], kind=kind, signal=sig, reference=ref,
                    scale=nums.get("scale", 1.0), units=str(d.get("units", "")),
                    max=nums.get("max"), min=nums.get("min"), expect=expect,
-                   options={k: nums[k] for k in opts if k in nums}, doc=str(d.get("doc", "")))
+                   options={k: nums[k] for k in opts if k in nums}, doc=str(d.get("doc", "")),
+                   goal=goal, weight=weight)
+
+    @staticmethod
+    def _goal(d: dict[str, Any], flag: bool) -> tuple[str | float | None, float]:
+        goal, weight = d.get("goal"), d.get("weight")
+        if goal is None:
+            if weight is not None:
+                raise AuvrigError("weight applies to a metric with a goal (goal = \"min\", "
+                                  "\"max\" or a target value)")
+            return None, 1.0
+        if flag:
+            raise AuvrigError("a yes/no metric is a constraint (expect = true|false), "
+                              "not a goal")
+        if isinstance(goal, str):
+            if goal not in ("min", "max"):
+                raise AuvrigError(f"goal must be \"min\", \"max\" or a target value, got "
+                                  f"{goal!r}")
+        elif isinstance(goal, bool) or not isinstance(goal, int | float) \
+                or not math.isfinite(goal):
+            raise AuvrigError(f"goal must be \"min\", \"max\" or a finite target value, "
+                              f"got {goal!r}")
+        else:
+            goal = float(goal)
+        if weight is None:
+            weight = 1.0
+        if isinstance(weight, bool) or not isinstance(weight, int | float) \
+                or not math.isfinite(weight) or not 0 < weight <= MAX_WEIGHT:
+            raise AuvrigError(f"weight must be a number in (0, {MAX_WEIGHT:g}], got {weight!r}")
+        return goal, float(weight)
 
     def evaluate(self, tr: Trace) -> float | bool | None:
         value = KINDS[self.kind][0](tr, self)

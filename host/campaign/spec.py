@@ -39,6 +39,8 @@ A campaign file is TOML::
     scale = 57.29577951308232
     units = "deg"
     max = 0.5                       # pass/fail: max, min (numbers), expect (bools)
+    goal = "min"                    # for `auvrig tune`: "min", "max" or a target value
+    weight = 1.0                    # ... and how much it counts (default 1)
 
     [report]
     signals = ["fin_cmd_rad", "fin_rad"]    # drawn for the worst runs
@@ -173,9 +175,12 @@ def _jsonable(v):
     raise TypeError(f"not JSON: {v!r}")
 
 
-def load_campaign(name_or_path: str | Path, overrides: dict[str, Any] | None = None
-                  ) -> Campaign:
-    """Read a campaign file, or a shipped campaign by name (``paper-fig13``)."""
+def load_campaign(name_or_path: str | Path, overrides: dict[str, Any] | None = None,
+                  model: ModelSpec | None = None, draws: int | None = None) -> Campaign:
+    """Read a campaign file, or a shipped campaign by name (``paper-fig13``); with
+    ``model``, its runs are of that model instead of the one the file names (every key
+    checked against it); with ``draws``, that many Monte-Carlo draws instead of its
+    ``[montecarlo] runs``."""
     path = Path(name_or_path)
     if not path_exists(path) and not path.suffix:
         shipped = SHIPPED / f"{name_or_path}.toml"
@@ -185,8 +190,16 @@ def load_campaign(name_or_path: str | Path, overrides: dict[str, Any] | None = N
             names = ", ".join(shipped_campaigns())
             raise CampaignError(f"no campaign file '{name_or_path}' and no shipped campaign of "
                                 f"that name (shipped: {names})")
+    if model is not None:
+        from auvrig.shared.model import parse_model
+
+        # A run is sent as its model's text: values set in memory only would be lost.
+        if parse_model(model.source_text, model.source_name).blocks != model.blocks:
+            raise CampaignError(f"model '{model.name}' differs from its own text (values set "
+                                "in memory: write them with text_with first)")
     raw = read_bounded(path, "campaign file", MAX_CAMPAIGN_BYTES, CampaignError)
-    return parse_campaign(raw, str(path), base_dir=path.parent, overrides=overrides)
+    return parse_campaign(raw, str(path), base_dir=path.parent, overrides=overrides,
+                          model=model, draws=draws)
 
 
 def shipped_campaigns() -> list[str]:
@@ -195,7 +208,8 @@ def shipped_campaigns() -> list[str]:
 
 def parse_campaign(text: str | bytes, source: str = "<campaign>",
                    base_dir: Path | None = None,
-                   overrides: dict[str, Any] | None = None) -> Campaign:
+                   overrides: dict[str, Any] | None = None,
+                   model: ModelSpec | None = None, draws: int | None = None) -> Campaign:
     """Validate a campaign completely and expand its runs; CampaignError on any fault.
 
     ``overrides`` (``campaign run --set NAME=VALUE``): a parameter value for every run,
@@ -203,7 +217,8 @@ def parse_campaign(text: str | bytes, source: str = "<campaign>",
     """
     text, doc = parse_toml_text(text, source, "campaign file", MAX_CAMPAIGN_BYTES,
                                 CampaignError)
-    p = _Parser(text, source, base_dir or Path("."), overrides)
+    p = _Parser(text, source, base_dir or Path("."), overrides, model)
+    p.draws_instead = draws
     try:
         return p.build(doc)
     except CampaignError:
@@ -216,10 +231,12 @@ class _Parser(TomlChecker):
     """Builds a :class:`Campaign` from a parsed document; faults name file and line."""
 
     def __init__(self, text: str, source: str, base_dir: Path,
-                 overrides: dict[str, Any] | None = None):
+                 overrides: dict[str, Any] | None = None, model: ModelSpec | None = None):
         super().__init__(source, text, CampaignError)
         self.base_dir = base_dir
         self.overrides = dict(overrides or {})
+        self.model_instead = model
+        self.draws_instead: int | None = None
 
     # --- the whole file -------------------------------------------------------
     def build(self, doc: dict) -> Campaign:
@@ -235,7 +252,7 @@ class _Parser(TomlChecker):
             raise self.err("[campaign] name", f"{name!r} must be a plain name: letters, "
                            "digits, '_', '-', '.' (no '/', no '..')", "name")
         model_ref = self.string(c.get("model"), "[campaign] model", "model")
-        model = self.model(model_ref)
+        model = self.model_instead or self.model(model_ref)
         seed = int(self.number(c.get("seed", 0), "[campaign] seed", "seed", integer=True))
         if seed < 0:
             raise self.err("[campaign] seed", "must be >= 0", "seed")
@@ -373,6 +390,8 @@ class _Parser(TomlChecker):
         self.table(raw, "[montecarlo]", {"runs", "draw"}, "[montecarlo]")
         runs = int(self.number(raw.get("runs"), "[montecarlo] runs", "runs", positive=True,
                                integer=True))
+        if self.draws_instead is not None:
+            runs = self.draws_instead
         if runs > MAX_RUNS:
             raise self.err("[montecarlo] runs", f"at most {MAX_RUNS}", "runs")
         draw_raw = raw.get("draw", {})

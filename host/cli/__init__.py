@@ -19,6 +19,7 @@ from . import (  # noqa: F401
     scope,
     sysid,
     target,
+    tune,
 )
 from .root import cli, console, main
 
