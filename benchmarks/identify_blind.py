@@ -156,7 +156,8 @@ def main(argv=None) -> int:
                      "truth": sorted(truth), "named": [e["name"] for e in rep["effects"]],
                      "verdict": rep["verdict"]})
         if args.only:
-            print(f"truth {truth}\nsimulated with {kw}\n{rep['summary']}")
+            print(f"truth {truth}\nsimulated with {kw}\n{rep['summary']}\nleft "
+                  f"{rep['residual']['times_noise']} floor {rep['residual']['floor_times_noise']}")
             for e in rep["effects"]:
                 print(f"  {e['name']} {e['params']} aliases {e['aliases']}")
                 for p in e["detail"]:

@@ -56,6 +56,17 @@ def to_wire(spec, value: Any, choices: tuple[str, ...] = ()) -> float:
     return float(value)
 
 
+def real32_decimal(value: float) -> float:
+    """A REAL32 off the wire as the decimal its sender typed: the shortest decimal that
+    rounds to the same float32 (``param set FIN_CTRL_K 1.8`` arrives as
+    1.7999999523162842 and is 1.8). Not finite: as it is."""
+    import numpy as np
+
+    if value != value or value in (float("inf"), float("-inf")):
+        return value
+    return float(str(np.float32(value)))
+
+
 def from_wire(spec, value: float, choices: tuple[str, ...] = ()) -> Any:
     """A REAL32 from MAVLink as the parameter's type; ValueError names what is wrong."""
     if value != value or value in (float("inf"), float("-inf")):

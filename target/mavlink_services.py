@@ -18,7 +18,7 @@ from collections import deque
 from typing import Any, ClassVar
 
 from auvrig.shared.errors import AuvrigError
-from auvrig.shared.mavmap import from_wire, param_ids, to_wire, wire_able
+from auvrig.shared.mavmap import from_wire, param_ids, real32_decimal, to_wire, wire_able
 
 LOG_CHUNK = 90
 #: a read-only parameter, 1 (ArduPilot's "all checks"): a start is always checked (a model
@@ -40,6 +40,9 @@ MAX_LOG_RANGES = 64
 # Streams by message id (SET_MESSAGE_INTERVAL), and the rates a client may ask for (Hz).
 STREAM_IDS = {0: "heartbeat", 1: "sys_status", 30: "attitude", 32: "position", 132: "distance",
               36: "servo", 33: "global", 242: "home", 74: "hud"}
+#: streams sent only with a [mavlink] datum (positions on the map): without one, a
+#: request for them is denied, not accepted and never served
+NEED_DATUM = frozenset({"global", "home"})
 MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 50.0
 RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
             "distance": 5.0, "servo": 5.0, "global": 5.0, "home": 0.2, "hud": 4.0}
@@ -131,7 +134,9 @@ class Parameters(Service):
             return
         spec = self.ep.target.param_spec(name)
         try:
-            value = from_wire(spec, float(msg.param_value), rows[i]["choices"])
+            wire = float(msg.param_value)
+            value = from_wire(spec, real32_decimal(wire) if spec.type == "float" else wire,
+                              rows[i]["choices"])
             self.ep.target.set_params({name: value}, "mavlink")
         except (ValueError, AuvrigError) as exc:
             self.ep.status_text(f"{ids[name]} refused: {exc}", 4)
@@ -272,8 +277,11 @@ class Commands(Service):
         m = self.ep.m
         cmd = msg.command
         if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:  # arm: start the loaded model; disarm: stop
+            arm = msg.param1 >= 0.5
+            if arm == self.ep.target.running:
+                return m.MAV_RESULT_ACCEPTED  # armed already (or disarmed): as ArduPilot says
             try:
-                if msg.param1 >= 0.5:  # armed until disarmed, as a vehicle is
+                if arm:  # armed until disarmed, as a vehicle is
                     self.ep.target.start(duration_s=0)
                 else:
                     self.ep.target.stop()
@@ -291,6 +299,8 @@ class Commands(Service):
                 self.autopilot_version()
                 return m.MAV_RESULT_ACCEPTED
             if wanted in STREAM_IDS:
+                if STREAM_IDS[wanted] in NEED_DATUM and self.ep.cfg.datum_lat_deg is None:
+                    return m.MAV_RESULT_DENIED  # accepted only what will be sent
                 self.ep.streams.next_at[STREAM_IDS[wanted]] = 0.0  # sent at the next pass
                 return m.MAV_RESULT_ACCEPTED
             if wanted == PROTOCOL_VERSION_ID:
@@ -301,6 +311,8 @@ class Commands(Service):
             name = STREAM_IDS.get(int(msg.param1))
             if name is None:
                 return m.MAV_RESULT_UNSUPPORTED
+            if name in NEED_DATUM and self.ep.cfg.datum_lat_deg is None:
+                return m.MAV_RESULT_DENIED
             us = float(msg.param2)
             if us == 0:
                 self.ep.streams.rates[name] = RATES_HZ[name]  # the default

@@ -241,6 +241,11 @@ def test_param_read_by_index_and_by_id_and_bad_sets(gcs):
     assert v.param_value == before
     with d.client() as t:
         assert t.get(name) == before
+    # A REAL32 is the decimal the user typed: 1.8, not 1.7999999523162842.
+    g.mav.param_set_send(1, 1, ids[name].encode(), 1.8, g.m.MAV_PARAM_TYPE_REAL32)
+    g.recv("PARAM_VALUE", where=lambda m: m.param_id == ids[name] and m.param_value != before)
+    with d.client() as t:
+        assert t.get(name) == 1.8
 
 
 def test_log_data_at_any_offset_erase_and_ftp_nak(gcs):
@@ -303,6 +308,23 @@ def test_mavproxy_is_installed_for_the_suite():
     # make test installs it (pip install --no-deps mavproxy); a missing one skips the
     # main test above, which this makes visible.
     assert MAVPROXY.exists() and shutil.which(str(MAVPROXY))
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(allow_nan=False, allow_infinity=False, width=32))
+def test_a_real32_is_read_as_the_shortest_decimal_of_that_float32(value):
+    import numpy as np
+
+    from auvrig.shared.mavmap import real32_decimal
+
+    got = real32_decimal(float(np.float32(value)))
+    assert np.float32(got) == np.float32(value)  # the same float32 ...
+    text = repr(got)
+    digits = len(text.replace("-", "").replace(".", "").split("e")[0].strip("0")) or 1
+    if digits > 1:  # ... and no shorter decimal is: one digit fewer rounds elsewhere
+        shorter = float(f"{got:.{digits - 2}e}")
+        assert np.float32(shorter) != np.float32(value) or shorter == got
+    assert real32_decimal(float(np.float32(1.8))) == 1.8
 
 
 @settings(max_examples=300, deadline=None)
@@ -563,13 +585,27 @@ def test_a_ground_station_connection_sequence_is_answered_in_full(gcs):
     assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM, 15.0) == m.MAV_RESULT_ACCEPTED
     hb = g.recv("HEARTBEAT", where=lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb.type == m.MAV_TYPE_SUBMARINE
+    # disarming a disarmed vehicle, arming an armed one: ACCEPTED, as ArduPilot answers
     g.mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
-    assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM) == m.MAV_RESULT_DENIED  # nothing running
+    assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM) == m.MAV_RESULT_ACCEPTED
     g.mav.command_int_send(1, 1, 0, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 1, 0, 0, 0, 0, 0, 0)
     assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM) == m.MAV_RESULT_ACCEPTED
     g.recv("HEARTBEAT", where=lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
     with d.client() as t:
         assert t.status()["state"] == "running"
+        run = t.status()["run"]
+    g.mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_COMPONENT_ARM_DISARM) == m.MAV_RESULT_ACCEPTED
+    with d.client() as t:  # the same run goes on: not restarted
+        assert t.status()["state"] == "running" and t.status()["run"] == run
+    # Without a [mavlink] datum there is no map position to send: asked for, it is denied
+    # (not accepted and never sent).
+    for wanted in (m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, m.MAVLINK_MSG_ID_HOME_POSITION):
+        g.mav.command_long_send(1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0, wanted, 0, 0, 0, 0, 0, 0)
+        assert ack(m.MAV_CMD_REQUEST_MESSAGE) == m.MAV_RESULT_DENIED
+        g.mav.command_long_send(1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, wanted, 200_000, 0,
+                                0, 0, 0, 0)
+        assert ack(m.MAV_CMD_SET_MESSAGE_INTERVAL) == m.MAV_RESULT_DENIED
     g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)
     assert ack(m.MAV_CMD_DO_SET_MODE) == m.MAV_RESULT_UNSUPPORTED
 
