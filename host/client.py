@@ -395,6 +395,10 @@ class Target:
         """The target's runs: ``run, model, start, stop, size, sha256``."""
         return self.request("q/logs/list")["runs"]
 
+    def erase_logs(self) -> int:
+        """Delete every closed run's log on the target (never the open one); how many."""
+        return self.request("q/logs/erase")["erased"]
+
     def read_chunk(self, run: str, offset: int, length: int) -> tuple[dict, bytes]:
         return self.blob("q/logs/read", {"run": run, "offset": offset, "length": length})
 

@@ -141,6 +141,7 @@ REPLIES: dict[str, Shape] = {
                      "values": (Kind("an object", lambda v: isinstance(v, dict)), True)},
     "q/signals": {"signals": (rows(SIGNAL_ROW), True)},
     "q/logs/list": {"runs": (rows(LOG_ROW), True)},
+    "q/logs/erase": {"erased": (COUNT, True)},
     "q/scopes/list": {"scopes": (rows(SCOPE_ROW), True)},
     "q/scopes/add": STATE, "q/scopes/arm": STATE, "q/scopes/disarm": STATE,
     "q/scopes/trigger": STATE, "q/scopes/remove": {},

@@ -50,6 +50,8 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("q/signals", "query", "{}", "[{name, units}]", "on request"),
     Topic("q/logs/list", "query", "{}", "[{run, model, start, stop, size, sha256}]",
           "on request"),
+    Topic("q/logs/erase", "query", "{}", "{erased}: closed runs deleted (never the open one)",
+          "on request"),
     Topic("q/logs/read", "query", "{run, offset, length}",
           "blob: {run, offset, size, closed, sha256} | the bytes",
           "on request"),

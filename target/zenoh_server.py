@@ -31,6 +31,7 @@ REQUESTS: dict[str, Any] = {
                                               r.get("model_sha256")),
     "q/signals": lambda t, r: {"signals": t.signals()},
     "q/logs/list": lambda t, r: {"runs": t.runs()},
+    "q/logs/erase": lambda t, r: {"erased": t.erase()},
     "q/scopes/list": lambda t, r: {"scopes": t.scopes_list()},
     "q/scopes/add": lambda t, r: t.scope_add(r.get("scope")),
     "q/scopes/remove": lambda t, r: (t.scope_remove(r.get("name")),

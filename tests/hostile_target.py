@@ -28,6 +28,7 @@ HONEST: dict[str, dict[str, Any]] = {
     "q/logs/list": {"runs": [{"run": RUN, "model": "fin-control", "start": "2026-12-24T12:00:00",
                               "stop": "2026-12-24T12:00:01", "size": 10, "sha256": "0" * 64,
                               "log": f"{RUN}.mcap", "ticks": 1, "stop_reason": "stopped"}]},
+    "q/logs/erase": {"erased": 1},
     "q/scopes/list": {"scopes": []},
     "q/start": {"run": RUN, "log_file": f"{RUN}.mcap", "seed": 1, "duration_s": 1.0},
     "q/stop": {"run": RUN, "ticks": 1},

@@ -104,6 +104,14 @@ def test_targets_and_pulling_the_latest_and_all_logs(daemon, tmp_path):
     assert len(got) == 2 and [x["skipped"] for x in got if x["run"] == latest] == [True]
     r = run_cli(*base, "logs", "list")
     assert "duration" in r.stdout or "SHA-256" in r.stdout
+    # Erasing asks first: not on a terminal, it needs --yes, and without it nothing goes.
+    r = run_cli(*base, "logs", "erase")
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "--yes" in r.stderr
+    assert "2 closed runs" in r.stderr
+    assert len(json.loads(run_cli(*base, "logs", "list", "--json", "-").stdout)) == 2
+    r = run_cli(*base, "logs", "erase", "--yes", "--json", "-")
+    assert r.returncode == 0 and json.loads(r.stdout) == {"erased": 2}, r.stderr
+    assert json.loads(run_cli(*base, "logs", "list", "--json", "-").stdout) == []
 
 
 def test_watch_gives_the_whole_series_and_says_when_nothing_runs(daemon):

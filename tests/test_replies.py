@@ -56,6 +56,7 @@ def test_the_daemons_own_replies_have_their_shapes(daemon):
         t.status(), t.logs()
         t.scope_remove("s1")
         assert all(isinstance(r["size"], int) for r in t.logs())
+        assert t.erase_logs() == 1 and t.logs() == []
     assert seen == set(replies.REPLIES)
 
 
@@ -77,6 +78,8 @@ CASES = [
     ("logs list", {"q/logs/list": {"runs": [5, "x"]}}, "runs[0] is a number", 0),
     ("logs list", {"q/logs/list": _row("q/logs/list", "runs", size="big")}, "runs[0].size", 0),
     ("logs list", {"q/logs/list": {}}, "has no 'runs'", 1),
+    ("logs erase --yes", {"q/logs/erase": {"erased": "all"}}, "erased is a text", 1),
+    ("logs erase --yes", {"q/logs/erase": {"erased": -3}}, "erased", 1),
     ("logs list", {"q/logs/list": [1, 2]}, "must be a JSON object", 1),
     ("logs list", {"q/logs/list": b"\xff\xfe garbage"}, "not JSON", 1),
     ("logs list", {"q/logs/list": {"runs": [{}] * (replies.MAX_ROWS + 1)}}, "runs is a list", 1),

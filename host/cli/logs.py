@@ -27,6 +27,25 @@ def logs_list(t, ui):
     ui.json(runs)
 
 
+@target_command(logs, "erase")
+@click.option("--yes", is_flag=True, help="Erase without asking (needed when not on a terminal).")
+def logs_erase(t, ui, yes):
+    """Delete every closed run's log on the target (never the open one). Asks first on a
+    terminal; elsewhere needs --yes."""
+    import sys
+
+    closed = t.closed_runs()
+    if not yes:
+        if not sys.stdin.isatty():
+            raise AuvrigError(f"this erases the {len(closed)} closed runs of target "
+                              f"'{t.name}'; add --yes to do it")
+        if not click.confirm(f"erase the {len(closed)} closed runs of target '{t.name}'?",
+                             default=False, err=True):
+            raise click.Abort()
+    n = t.erase_logs()
+    ui.result({"erased": n}, f"erased {n} closed runs of target '{t.name}'")
+
+
 _SIZE_UNITS = {"": 1, "B": 1, "K": 1 << 10, "KIB": 1 << 10, "M": 1 << 20, "MIB": 1 << 20,
                "G": 1 << 30, "GIB": 1 << 30, "T": 1 << 40, "TIB": 1 << 40}
 
