@@ -5,8 +5,14 @@ refuse one, so the bridge puts this in front of it: the SDK listens on a private
 loopback port, the front end on the user's host and port. Per connection it reads
 the HTTP upgrade request (at most ``MAX_HEAD_BYTES``, within ``HEAD_TIMEOUT_S``),
 answers a refused Origin with an HTTP 403 before any WebSocket frame, and
-otherwise passes the request on unchanged (the ``Sec-WebSocket-Protocol``
-negotiation stays the SDK's) and relays bytes both ways until either side closes.
+otherwise passes the request on and relays bytes both ways until either side closes.
+
+Subprotocols: the SDK's server speaks ``foxglove.sdk.v1`` alone, while clients of
+@foxglove/ws-protocol (0.8.0 and older Foxglove apps) offer only
+``foxglove.websocket.v1``, whose messages are the same. A handshake that offers the
+old name and not the new is passed on offering the new one, and the server's
+answer is given back naming the old one the client asked for (the accept key does
+not depend on it); every other handshake is passed on unchanged.
 
 Origins: a handshake without one is a program (node, Python, the CLI), which a
 web page cannot be; browsers always send one. Allowed by default are Foxglove's
@@ -41,6 +47,44 @@ MAX_CONNECTIONS = 64
 CHUNK_BYTES = 64 * 1024
 
 _ORIGIN = re.compile(r"(https?)://[a-z0-9.\-\[\]:]+", re.IGNORECASE)
+#: the subprotocol the SDK's server speaks, and the older name of the same messages
+SDK_PROTOCOL, OLD_PROTOCOL = b"foxglove.sdk.v1", b"foxglove.websocket.v1"
+
+
+def offered_protocols(head: bytes) -> list[bytes]:
+    """The subprotocols a handshake offers (every ``Sec-WebSocket-Protocol`` header)."""
+    out = []
+    for line in head.split(b"\r\n")[1:]:
+        name, sep, value = line.partition(b":")
+        if sep and name.strip().lower() == b"sec-websocket-protocol":
+            out += [p.strip() for p in value.split(b",") if p.strip()]
+    return out
+
+
+def as_sdk_handshake(head: bytes) -> tuple[bytes, bool]:
+    """``head`` as the SDK's server takes it: a handshake offering the old subprotocol
+    name and not the new one offers the new one instead (True: translated)."""
+    protocols = offered_protocols(head)
+    if SDK_PROTOCOL in protocols or OLD_PROTOCOL not in protocols:
+        return head, False
+    lines = [line for line in head.split(b"\r\n")
+             if line.partition(b":")[0].strip().lower() != b"sec-websocket-protocol"]
+    # the request line, the headers kept, the new offer, then the blank line(s)
+    end = lines.index(b"") if b"" in lines else len(lines)
+    lines.insert(end, b"Sec-WebSocket-Protocol: " + SDK_PROTOCOL)
+    return b"\r\n".join(lines), True
+
+
+def as_old_answer(answer: bytes) -> bytes:
+    """The server's handshake answer naming the old subprotocol the client offered."""
+    out = []
+    for line in answer.split(b"\r\n"):
+        name, sep, value = line.partition(b":")
+        if sep and name.strip().lower() == b"sec-websocket-protocol" \
+                and value.strip() == SDK_PROTOCOL:
+            line = name + b": " + OLD_PROTOCOL
+        out.append(line)
+    return b"\r\n".join(out)
 
 
 def loopback_identity() -> tuple[bytes, bytes, ssl.SSLContext]:
@@ -245,14 +289,15 @@ class WsFront:
         try:
             # The backend's answer to the handshake first: the frames in ``extra`` may
             # follow only once it has switched protocols (it refuses bytes before).
-            b_writer.write(head)
+            sent, translated = as_sdk_handshake(head)
+            b_writer.write(sent)
             try:
                 answer = await asyncio.wait_for(b_reader.readuntil(b"\r\n\r\n"),
                                                 HEAD_TIMEOUT_S)
             except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, TimeoutError):
                 writer.write(_response("502 Bad Gateway", "the bridge's server did not answer"))
                 return
-            writer.write(answer)
+            writer.write(as_old_answer(answer) if translated else answer)
             if answer.startswith(b"HTTP/1.1 101") and extra:
                 b_writer.write(extra)
             pumps = [asyncio.ensure_future(self._pump(reader, b_writer)),

@@ -37,8 +37,10 @@ needs_node = pytest.mark.skipif(
            "`npm ci` in tests/node)")
 
 
-def node(*args: str, timeout: float = 60.0, origin: str | None = None) -> dict:
-    env = {**os.environ, **({"ORIGIN": origin} if origin else {})}
+def node(*args: str, timeout: float = 60.0, origin: str | None = None,
+         protocols: str | None = None) -> dict:
+    env = {**os.environ, **({"ORIGIN": origin} if origin else {}),
+           **({"PROTOCOLS": protocols} if protocols else {})}
     r = subprocess.run(["node", str(SCRIPT), *args], capture_output=True, text=True,
                        timeout=timeout, cwd=NODE_DIR, env=env)
     report = json.loads(r.stdout.strip().splitlines()[-1])
@@ -332,6 +334,41 @@ def _as_schema_takes(rows: list[dict], values: dict) -> dict | None:
         except ParamError:
             return None
     return out
+
+
+# --- subprotocols: foxglove.sdk.v1 and the older foxglove.websocket.v1 ----------------------
+def test_a_handshake_offering_only_the_old_subprotocol_is_translated_both_ways():
+    from auvrig.host.wsfront import as_old_answer, as_sdk_handshake, offered_protocols
+
+    head = (b"GET / HTTP/1.1\r\nHost: x\r\nSec-WebSocket-Protocol: foxglove.websocket.v1"
+            b"\r\nSec-WebSocket-Key: abc\r\n\r\n")
+    sent, translated = as_sdk_handshake(head)
+    assert translated and offered_protocols(sent) == [b"foxglove.sdk.v1"]
+    assert sent.endswith(b"\r\n\r\n") and b"Sec-WebSocket-Key: abc" in sent
+    answer = b"HTTP/1.1 101 Switching\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+    assert b"foxglove.websocket.v1" in as_old_answer(answer)
+    both = head.replace(b"foxglove.websocket.v1", b"foxglove.sdk.v1, foxglove.websocket.v1")
+    assert as_sdk_handshake(both) == (both, False)  # the new name offered: as it is
+    other = head.replace(b"foxglove.websocket.v1", b"chat")
+    assert as_sdk_handshake(other) == (other, False)
+
+
+@needs_node
+def test_a_client_offering_only_foxglove_websocket_v1_connects_and_reads(daemon):
+    # @foxglove/ws-protocol 0.8.0's own constant, as older Foxglove apps offer it alone
+    d = daemon("--autostart", "paper-pool", "--duration", "0")
+    bridge = BridgeProcess(d.endpoint)
+    try:
+        for offer, want in (("foxglove.websocket.v1", "foxglove.websocket.v1"),
+                            ("foxglove.sdk.v1", "foxglove.sdk.v1"),
+                            ("foxglove.sdk.v1,foxglove.websocket.v1", "foxglove.sdk.v1")):
+            r = node("handshake", bridge.url, "-", protocols=offer)
+            assert r["opened"] and r["protocol"] == want, (offer, r)
+        seen = node("watch", bridge.url, "range_m", "10000", protocols="foxglove.websocket.v1")
+        assert len(seen["samples"]) >= 3 and all("range_m" in m for m in seen["samples"]), seen
+        assert "range_m" in seen["schema_signals"] and not seen["invalid"]
+    finally:
+        bridge.stop()
 
 
 # --- who may connect, read-only, and one client's storm ------------------------------------

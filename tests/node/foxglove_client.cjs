@@ -12,7 +12,9 @@
 //   node foxglove_client.cjs setmany URL SETS_JSON  (each set [[name, value], ...] whole,
 //                                                    its reply and status messages)
 //
-// ORIGIN in the environment sets the handshake's Origin header, as a browser would.
+// ORIGIN in the environment sets the handshake's Origin header, as a browser would;
+// PROTOCOLS (comma separated) the subprotocols offered (default: foxglove.sdk.v1 and
+// the library's own, foxglove.websocket.v1).
 //
 // In live mode the script prints "WATCHING" on stdout once it is subscribed (what
 // happens on the target from then on, for PLAN.watch_ms, is in its report), and
@@ -43,9 +45,14 @@ function validate(schemaName, msg, report) {
   }
 }
 
+function offered() {
+  return process.env.PROTOCOLS ? process.env.PROTOCOLS.split(",")
+    : ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL];
+}
+
 function connect(url) {
   const opts = process.env.ORIGIN ? { origin: process.env.ORIGIN } : {};
-  const ws = new WebSocket(url, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL], opts);
+  const ws = new WebSocket(url, offered(), opts);
   const client = new FoxgloveClient({ ws });
   const state = { ws, client, channels: new Map(), subs: new Map(), messages: {},
                   statuses: [], params: [], protocol: null };
@@ -257,7 +264,7 @@ function handshake(url, origin) {
   // One handshake as a browser page of ORIGIN makes it: opened, or the HTTP status.
   return new Promise((resolve) => {
     const opts = origin === "-" ? {} : { origin };
-    const ws = new WebSocket(url, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL], opts);
+    const ws = new WebSocket(url, offered(), opts);
     ws.on("open", () => { const protocol = ws.protocol; ws.close(); resolve({ opened: true, protocol }); });
     ws.on("unexpected-response", (req, res) => {
       let body = "";
