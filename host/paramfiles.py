@@ -61,7 +61,9 @@ def _specs(rows: Iterable[dict]) -> dict[str, tuple[ParamSpec, tuple[str, ...]]]
             for r in rows}
 
 
-def _mav_ids(rows: list[dict]) -> dict[str, str]:
+def mavlink_ids(rows: list[dict]) -> dict[str, str]:
+    """The MAVLink id of each parameter of ``rows`` (a whole ``param list``) that has a
+    MAVLink form, as the target's endpoint gives them."""
     specs = _specs(rows)
     return param_ids([n for n, (s, ch) in specs.items() if wire_able(s, ch)])
 
@@ -72,7 +74,7 @@ def render(rows: list[dict], kind: str, node: str = "auvrig") -> str:
     if kind == "toml":
         return tomli_w.dumps({"params": values})
     if kind == "parm":
-        specs, ids = _specs(rows), _mav_ids(rows)
+        specs, ids = _specs(rows), mavlink_ids(rows)
         lines = [f"# auvrig parameters of {node} (MAVLink ids; a choice is its index)"]
         for name, pid in ids.items():
             spec, choices = specs[name]
@@ -110,7 +112,7 @@ def read_file(path: str | Path, rows: list[dict]) -> dict[str, Any]:
 
 
 def _read_parm(path, text: str, rows: list[dict]) -> dict[str, Any]:
-    specs, ids = _specs(rows), _mav_ids(rows)
+    specs, ids = _specs(rows), mavlink_ids(rows)
     by_id = {pid.upper(): name for name, pid in ids.items()}
     out = {}
     for n, line in enumerate(text.splitlines(), 1):

@@ -2,11 +2,17 @@
 
 Parameter ids. MAVLink names a parameter with at most 16 characters; ground
 stations upper-case what the user types. ``block.param`` becomes
-``BLOCK_PARAM`` upper-cased (``fin_ctrl.K`` -> ``FIN_CTRL_K``). A longer name
-keeps its first 11 characters, then ``_`` and 4 hex digits of the CRC-32 of
-the full name (``vehicle.current_dir_deg`` -> ``VEHICLE_CUR_xxxx``), so ids
-are stable from run to run and unique within a model (a clash, vanishingly
-rare, bumps the digits). Values travel as REAL32: whole numbers for ints and
+``BLOCK_PARAM`` upper-cased (``fin_ctrl.K`` -> ``FIN_CTRL_K``). A longer name is
+abbreviated, its words shortened step by step until it fits (:data:`STEPS`):
+first the block's words lose their inner vowels, then the parameter's, then the
+block's words are cut to three letters, then to initials, then the parameter's
+to three letters (``altimeter.max_range_m`` -> ``ALTMTR_MX_RNG_M``,
+``mission.turn_speed_rps`` -> ``MSSN_TRN_SPD_RPS``); the first form that fits
+and no earlier name took is its id. Two names that still meet get a counter
+(``_2``), and only a name that nothing shortens enough gets 4 hex digits of
+its CRC-32 (``VEHICLE_CUR_xxxx``): ids are stable from run to run for the same
+model, unique within it, and readable. ``auvrig param list --mavlink`` lists
+them. Values travel as REAL32: whole numbers for ints and
 bools (0/1), and the index into the choices for a choice (str) parameter
 (``select.select`` = 1 means the second option).
 
@@ -28,15 +34,53 @@ MAX_ID = 16
 _BAD = re.compile(r"[^A-Z0-9_]")
 
 
+def _vowelless(word: str) -> str:
+    """A word without its inner vowels (a word of three letters or fewer as it is)."""
+    return word if len(word) <= 3 else word[0] + re.sub(r"[AEIOU]", "", word[1:])
+
+
+#: how a name's words are shortened, in turn: (block words, parameter words) -> the id's
+STEPS = (
+    lambda b, p: (b, p),
+    lambda b, p: ([_vowelless(w) for w in b], p),
+    lambda b, p: ([_vowelless(w) for w in b], [_vowelless(w) for w in p]),
+    lambda b, p: ([w[:3] for w in b], [_vowelless(w) for w in p]),
+    lambda b, p: ([w[0] for w in b], [_vowelless(w) for w in p]),
+    lambda b, p: ([w[0] for w in b], [_vowelless(w)[:3] for w in p]),
+)
+
+
+def readable_ids(name: str) -> list[str]:
+    """The ids ``name`` may take, most readable first (see the module doc)."""
+    block, _, param = name.partition(".")
+    words = [[w for w in _BAD.sub("_", part.upper()).split("_") if w] for part in (block, param)]
+    out = []
+    for step in STEPS:
+        b, p = step(*words)
+        pid = "_".join(b + p)
+        if pid and pid not in out:
+            out.append(pid)
+    return out
+
+
 def param_ids(names: list[str]) -> dict[str, str]:
-    """``block.param`` -> MAVLink id, for every name (deterministic, unique)."""
+    """``block.param`` -> MAVLink id, for every name (deterministic, unique, readable:
+    see the module doc)."""
     out: dict[str, str] = {}
     used: set[str] = set()
     for name in names:
-        base = _BAD.sub("_", name.replace(".", "_").upper())
-        if len(base) <= MAX_ID and base not in used:
-            pid = base
-        else:
+        forms = readable_ids(name)
+        pid = next((f for f in forms if len(f) <= MAX_ID and f not in used), None)
+        if pid is None:  # every form taken or too long: the shortest, counted
+            short = min(forms, key=len) if forms else "P"
+            for n in range(2, 100):
+                tail = f"_{n}"
+                cand = short[:MAX_ID - len(tail)].rstrip("_") + tail
+                if cand not in used:
+                    pid = cand
+                    break
+        if pid is None or len(pid) > MAX_ID:  # the last resort: a hash
+            base = _BAD.sub("_", name.replace(".", "_").upper())
             crc = zlib.crc32(name.encode())
             while True:
                 pid = f"{base[:11]}_{crc & 0xFFFF:04X}"

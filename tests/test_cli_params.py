@@ -114,6 +114,29 @@ def test_targets_and_pulling_the_latest_and_all_logs(daemon, tmp_path):
     assert json.loads(run_cli(*base, "logs", "list", "--json", "-").stdout) == []
 
 
+def test_param_list_mavlink_gives_the_ids_the_endpoint_uses(daemon):
+    from auvrig.shared.mavmap import param_ids
+
+    d = daemon()
+    assert _cli(d, "load", "paper-pool").returncode == 0
+    r = _cli(d, "param", "list", "mission.*", "--mavlink", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    with d.client() as t:
+        every = t.params()
+    from auvrig.host.paramfiles import mavlink_ids
+
+    want = mavlink_ids(every)
+    assert {x["name"]: x["mavlink_id"] for x in rows} == {
+        n: want[n] for n in want if n.startswith("mission.")}
+    assert {x["name"]: x["mavlink_id"] for x in rows}["mission.turn_speed_rps"] == \
+        "MSSN_TRN_SPD_RPS"
+    names = [x["name"] for x in every if x["name"] in want]
+    assert want == param_ids(names)
+    r = _cli(d, "param", "list", "mission.*", "--mavlink")
+    assert "MSSN_CRS_SPD_RPS" in r.stdout and "MAVLINK ID" in r.stdout
+
+
 def test_watch_gives_the_whole_series_and_says_when_nothing_runs(daemon):
     d = daemon()
     assert _cli(d, "load", "fin-control").returncode == 0

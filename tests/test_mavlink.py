@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import shutil
 import socket
 import sys
@@ -302,6 +303,35 @@ def test_value_encoding_round_trips():
     assert pwm.pwm_to_volts(1700) == pytest.approx(5.0)
     ids = param_ids([f"block{i}.a_rather_long_parameter_name" for i in range(300)])
     assert len(set(ids.values())) == 300 and all(len(v) <= 16 for v in ids.values())
+
+
+@pytest.mark.parametrize("preset", ["paper-pool", "paper-pool-hil", "fin-control", "paper",
+                                    "paper-tank"])
+def test_every_shipped_parameter_has_a_readable_id(preset):
+    # Readable: no hash; each id its block's words and its parameter's, shortened (the
+    # first letter of each word kept, in order), so a ground-station user can tell
+    # MSSN_TRN_SPD_RPS from MSSN_CRS_SPD_RPS.
+    names = _wire_names(preset)
+    ids = param_ids(names)
+    assert len(set(ids.values())) == len(names)
+    for name, pid in ids.items():
+        assert re.fullmatch(r"[A-Z0-9_]{1,16}", pid), (name, pid)
+        if len(name) <= 16:
+            assert pid == name.replace(".", "_").upper()
+            continue
+        words = [w for part in name.upper().split(".") for w in part.split("_") if w]
+        initials = "".join(w[0] for w in words)
+        assert "".join(w[0] for w in pid.split("_") if w) == initials, (name, pid)
+    assert ids == param_ids(names)  # stable
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.from_regex(r"[a-z][a-z0-9_]{0,30}\.[a-z][a-z0-9_]{0,40}", fullmatch=True),
+                min_size=1, max_size=60, unique=True))
+def test_ids_are_unique_and_fit_for_any_names(names):
+    ids = param_ids(names)
+    assert set(ids) == set(names) and len(set(ids.values())) == len(names)
+    assert all(re.fullmatch(r"[A-Z0-9_]{1,16}", v) for v in ids.values()), ids
 
 
 def test_mavproxy_is_installed_for_the_suite():

@@ -40,13 +40,25 @@ def param():
 
 @target_command(param, "list")
 @click.argument("pattern", required=False)
-def param_list(t, ui, pattern):
+@click.option("--mavlink", "mavlink", is_flag=True,
+              help="The MAVLink id each parameter has on the target's endpoint (what a "
+                   "ground station and a .parm file call it).")
+def param_list(t, ui, pattern, mavlink):
     """Every parameter, or those matching PATTERN (shell-style, any case: 'fin_ctrl.*'):
     value, units, allowed values, notes, doc."""
-    rows = matching(t.params(), pattern)
+    every = t.params()
+    rows = matching(every, pattern)
     if pattern and not rows:
         raise AuvrigError(f"no parameter matches '{pattern}'")
-    show_param_rows(ui, rows)
+    if mavlink:
+        from ..paramfiles import mavlink_ids
+
+        ids = mavlink_ids(every)  # over every parameter: ids are given in the model's order
+        rows = [dict(r, mavlink_id=ids.get(r["name"])) for r in rows]
+        ui.table([(r["name"], r["mavlink_id"] or "- (no MAVLink form)", r["value"])
+                  for r in rows], ("NAME", "MAVLINK ID", "VALUE"), right=(2,))
+    else:
+        show_param_rows(ui, rows)
     ui.json(rows)
 
 
