@@ -215,6 +215,8 @@ class MavlinkEndpoint:
         self.services = [cls(self) for cls in SERVICES]
         #: the telemetry streams (their rates, which SET_MESSAGE_INTERVAL changes)
         self.streams = next(svc for svc in self.services if isinstance(svc, Streams))
+        #: the parameter protocol (the heartbeat of an armed vehicle brings ARMING_CHECK)
+        self.parameters = next(svc for svc in self.services if isinstance(svc, Parameters))
         self.dispatch = {kind: getattr(svc, method) for svc in self.services
                          for kind, method in svc.handles.items()}
         # A stable id of this target (AUTOPILOT_VERSION.uid): from its name.

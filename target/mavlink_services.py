@@ -105,6 +105,15 @@ class Parameters(Service):
         for i in range(len(rows)):
             self.send(rows, ids, i)
 
+    def announce_arming_check(self) -> None:
+        """ARMING_CHECK's value, unasked: sent before each heartbeat of an armed vehicle,
+        so a ground station that connects to one already armed (``--autostart``) knows
+        the checks are on before it sees it armed (MAVProxy otherwise warns "Arming
+        checks disabled" at once, not having fetched the parameters yet)."""
+        rows, ids = self.table()
+        i = next(k for k, r in enumerate(rows) if r.get("synthetic"))
+        self.send(rows, ids, i)
+
     def _find(self, rows, ids, msg) -> int | None:
         if getattr(msg, "param_index", -1) >= 0:
             return msg.param_index if msg.param_index < len(rows) else None

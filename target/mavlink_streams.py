@@ -48,6 +48,8 @@ class Streams(Service):
                      "faulted": m.MAV_STATE_CRITICAL}.get(status["state"], m.MAV_STATE_STANDBY)
             base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
                 m.MAV_MODE_FLAG_SAFETY_ARMED if running else 0)
+            if running:
+                self.ep.parameters.announce_arming_check()
             mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_GENERIC, base, 0, state)
         if self._due("sys_status", now):
             status = status or self.ep.target.status()

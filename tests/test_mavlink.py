@@ -121,6 +121,31 @@ def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
     assert "fence breach" not in said and "Arming checks disabled" not in said
 
 
+@pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
+def test_mavproxy_meeting_a_vehicle_already_armed_does_not_warn_of_checks_off(daemon, tmp_path):
+    # --autostart: armed before any ground station is there; MAVProxy's first heartbeat is
+    # an armed one, so ARMING_CHECK must be known by then.
+    port = _free_udp_port()
+    daemon("--autostart", "fin-control", "--duration", "0", "--mavlink",
+           f"udpout:127.0.0.1:{port}")
+    mp = pexpect.spawn(str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--nowait",
+                                       "--cmd=set param_ftp 0"],
+                       encoding="utf-8", timeout=30, cwd=str(tmp_path))
+    transcript = tmp_path / "mavproxy.txt"
+    mp.logfile_read = open(transcript, "w")  # noqa: SIM115 (closed with the child)
+    try:
+        mp.expect("ARMED")
+        # a few heartbeats more, whether or not it has fetched the parameters by then
+        mp.expect([r"Received \d+ parameters", pexpect.TIMEOUT], timeout=8)
+        mp.sendeof()
+        mp.expect(pexpect.EOF, timeout=20)
+    finally:
+        mp.close(force=True)
+        mp.logfile_read.close()
+    said = transcript.read_text()
+    assert "ARMED" in said and "Arming checks disabled" not in said, said[-2000:]
+
+
 # --- a raw client for protocol details --------------------------------------------------
 class RawGcs:
     """A ground station on a UDP socket speaking MAVLink 2 with pymavlink's codec."""
