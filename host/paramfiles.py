@@ -65,7 +65,8 @@ def mavlink_ids(rows: list[dict]) -> dict[str, str]:
     """The MAVLink id of each parameter of ``rows`` (a whole ``param list``) that has a
     MAVLink form, as the target's endpoint gives them."""
     specs = _specs(rows)
-    return param_ids([n for n, (s, ch) in specs.items() if wire_able(s, ch)])
+    return param_ids([n for n, (s, ch) in specs.items() if wire_able(s, ch)],
+                     {r["name"]: r["mavlink_id"] for r in rows if r.get("mavlink_id")})
 
 
 def render(rows: list[dict], kind: str, node: str = "auvrig") -> str:

@@ -63,12 +63,16 @@ def readable_ids(name: str) -> list[str]:
     return out
 
 
-def param_ids(names: list[str]) -> dict[str, str]:
+def param_ids(names: list[str], given: dict[str, str] | None = None) -> dict[str, str]:
     """``block.param`` -> MAVLink id, for every name (deterministic, unique, readable:
-    see the module doc)."""
-    out: dict[str, str] = {}
-    used: set[str] = set()
+    see the module doc); ``given``: ids a model file sets (``mavlink_id``), kept as
+    they are, the others made around them."""
+    given = {n: pid for n, pid in (given or {}).items() if n in set(names)}
+    out: dict[str, str] = dict(given)
+    used: set[str] = set(given.values())
     for name in names:
+        if name in given:
+            continue
         forms = readable_ids(name)
         pid = next((f for f in forms if len(f) <= MAX_ID and f not in used), None)
         if pid is None:  # every form taken or too long: the shortest, counted
@@ -89,7 +93,7 @@ def param_ids(names: list[str]) -> dict[str, str]:
                 crc = (crc * 1103515245 + 12345) & 0xFFFFFFFF
         used.add(pid)
         out[name] = pid
-    return out
+    return {n: out[n] for n in names}
 
 
 def to_wire(spec, value: Any, choices: tuple[str, ...] = ()) -> float:

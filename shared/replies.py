@@ -93,7 +93,8 @@ PARAM_ROW: Shape = {"name": (NAME, True), "value": (ANY, True), "type": (NAME, T
                     "default": (ANY, True), "min": (opt(NUM), True), "max": (opt(NUM), True),
                     "units": (TEXT, True), "tunable": (BOOL, True),
                     "per_vehicle": (BOOL, False), "doc": (TEXT, True),
-                    "model_value": (ANY, False), "choices": (list_of(NAME, 1000), False)}
+                    "model_value": (ANY, False), "choices": (list_of(NAME, 1000), False),
+                    "mavlink_id": (NAME, False)}
 SIGNAL_ROW: Shape = {"name": (NAME, True), "units": (TEXT, False), "logged": (BOOL, False)}
 CAPTURE_HEAD: Shape = {"trigger_tick": (INT, True), "missing_pre": (COUNT, True)}
 SCOPE_ROW: Shape = {"name": (NAME, True), "signals": (list_of(NAME, 1000), True),

@@ -84,7 +84,8 @@ class Parameters(Service):
             choices = table.choices(r["name"], values)
             if wire_able(table.spec(r["name"]), choices):
                 rows.append({**r, "choices": choices})
-        ids = param_ids([r["name"] for r in rows])
+        ids = param_ids([r["name"] for r in rows],
+                        {r["name"]: r["mavlink_id"] for r in rows if r.get("mavlink_id")})
         if ARMING_CHECK not in ids.values():
             rows.append(ARMING_ROW)
             ids[ARMING_CHECK] = ARMING_CHECK

@@ -350,6 +350,55 @@ def test_every_shipped_parameter_has_a_readable_id(preset):
     assert ids == param_ids(names)  # stable
 
 
+def test_a_model_file_names_its_own_ids_and_they_are_checked():
+    from auvrig.shared.errors import ModelError
+    from auvrig.shared.model import parse_model
+
+    text = load_model("fin-control").source_text
+    with_ids = text.replace('type = "smc_fin"', 'type = "smc_fin"\n'
+                            'mavlink_id = { K = "SMC_GAIN", K_d = "PID_KP" }', 1)
+    m = parse_model(with_ids, "ids.toml")
+    names = [n for n in _wire_names("fin-control")]
+    ids = param_ids(names, m.mavlink_ids)
+    # kept as given, even an id another parameter would have had (pid.kp): that one moves
+    assert ids["smc.K"] == "SMC_GAIN" and ids["smc.K_d"] == "PID_KP"
+    assert ids["pid.kp"] != "PID_KP" and len(set(ids.values())) == len(names)
+    assert [r for r in m.parameters.rows() if r["name"] == "smc.K"][0]["mavlink_id"] == \
+        "SMC_GAIN"
+    for bad, needle in (('{ K = "smc_gain" }', "A-Z"), ('{ Nope = "X" }', "no parameter"),
+                        ('{ K = "ABCDEFGHIJKLMNOPQ" }', "1-16"), ('"x"', "a table"),
+                        ('{ K = "ARMING_CHECK" }', "ARMING_CHECK"), ('{ K = 5 }', "got 5")):
+        with pytest.raises(ModelError) as exc:
+            parse_model(text.replace('type = "smc_fin"',
+                                     f'type = "smc_fin"\nmavlink_id = {bad}', 1), "b.toml")
+        assert needle in str(exc.value) and "\n" not in str(exc.value), exc.value
+    twice = text.replace('type = "smc_fin"', 'type = "smc_fin"\nmavlink_id = { K = "G" }', 1)
+    twice = twice.replace('type = "pid"', 'type = "pid"\nmavlink_id = { kp = "G" }', 1)
+    with pytest.raises(ModelError, match="also smc.K"):
+        parse_model(twice, "t.toml")
+
+
+def test_the_endpoint_and_param_list_use_a_model_files_ids(daemon):
+    port = _free_udp_port()
+    d = daemon("--mavlink", f"udpout:127.0.0.1:{port}")
+    text = load_model("fin-control").source_text.replace(
+        'type = "smc_fin"', 'type = "smc_fin"\nmavlink_id = { K = "SMC_GAIN" }', 1)
+    with d.client() as t:
+        t.load_text(text, "ids.toml")
+        rows = t.params()
+    g = RawGcs(port)
+    try:
+        g.recv("HEARTBEAT")
+        g.mav.param_request_read_send(1, 1, b"SMC_GAIN", -1)
+        v = g.recv("PARAM_VALUE", where=lambda m: m.param_id == "SMC_GAIN")
+        assert v.param_value == pytest.approx(load_model("fin-control").param_value("smc.K"))
+    finally:
+        g.close()
+    from auvrig.host.paramfiles import mavlink_ids
+
+    assert mavlink_ids(rows)["smc.K"] == "SMC_GAIN"
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.from_regex(r"[a-z][a-z0-9_]{0,30}\.[a-z][a-z0-9_]{0,40}", fullmatch=True),
                 min_size=1, max_size=60, unique=True))

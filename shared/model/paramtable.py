@@ -58,10 +58,13 @@ class ParamTable:
     table itself holds no running state, so one table serves every thread.
     """
 
-    def __init__(self, model_name: str, blocks: Iterable[_Block], defaults: dict[str, Any]):
+    def __init__(self, model_name: str, blocks: Iterable[_Block], defaults: dict[str, Any],
+                 mavlink_ids: dict[str, str] | None = None):
         self.model_name = model_name
         self._blocks = {b.name: b for b in blocks}
         self.defaults = dict(defaults)
+        #: ``block.param`` -> the MAVLink id its model file gives it
+        self.mavlink_ids = dict(mavlink_ids or {})
         self._names = [f"{b.name}.{s}" for b in self._blocks.values() for s in b.specs]
 
     # --- construction ---------------------------------------------------------------
@@ -74,7 +77,7 @@ class ParamTable:
             blocks.append(_Block(b.name, {s.name: s for s in kind.params}, kind.check_params,
                                  kind.choices))
             defaults.update({f"{b.name}.{s.name}": b.params[s.name] for s in kind.params})
-        return cls(spec.name, blocks, defaults)
+        return cls(spec.name, blocks, defaults, spec.mavlink_ids)
 
     @classmethod
     def from_rows(cls, rows: Iterable[Mapping[str, Any]], model_name: str = "target"
@@ -87,7 +90,8 @@ class ParamTable:
             block, pname = split_param_name(r["name"])
             blocks.setdefault(block, {})[pname] = ParamSpec.from_dict(pname, r)
             defaults[r["name"]] = r.get("value", r.get("default"))
-        return cls(model_name, [_Block(b, s) for b, s in blocks.items()], defaults)
+        return cls(model_name, [_Block(b, s) for b, s in blocks.items()], defaults,
+                   {r["name"]: r["mavlink_id"] for r in rows if r.get("mavlink_id")})
 
     # --- names ---------------------------------------------------------------------
     def names(self) -> list[str]:
@@ -210,5 +214,7 @@ class ParamTable:
                 choices = self.choices(name, values)
                 if choices:
                     row["choices"] = list(choices)
+            if name in self.mavlink_ids:
+                row["mavlink_id"] = self.mavlink_ids[name]
             rows.append(row)
         return rows

@@ -82,7 +82,9 @@ _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
 _SIGNAL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,127}")
 _TOP_KEYS = {"model", "block", "log", "scale", "scope"}
 _MODEL_KEYS = {"name", "rate_hz", "duration_s", "description"}
-_BLOCK_KEYS = {"name", "type", "side", "params", "inputs", "outputs"}
+_BLOCK_KEYS = {"name", "type", "side", "params", "inputs", "outputs", "mavlink_id"}
+#: a MAVLink parameter id a model file gives (``mavlink_id = { K = "FIN_K" }``)
+_MAVLINK_ID = re.compile(r"[A-Z][A-Z0-9_]{0,15}")
 _LOG_KEYS = {"signals", "decimation"}
 
 
@@ -96,6 +98,8 @@ class BlockSpec:
     params: dict[str, Any]
     inputs: dict[str, str]
     outputs: dict[str, str]
+    #: parameter -> the MAVLink id the model file gives it (``mavlink_id``)
+    mavlink_ids: dict[str, str] = field(default_factory=dict)
 
     @property
     def cls(self) -> type[Block]:
@@ -133,6 +137,11 @@ class ModelSpec:
             if b.name == name:
                 return b
         raise ParamError(f"model '{self.name}' has no block '{name}'")
+
+    @property
+    def mavlink_ids(self) -> dict[str, str]:
+        """``block.param`` -> the MAVLink id the model file gives it (``mavlink_id``)."""
+        return {f"{b.name}.{k}": v for b in self.blocks for k, v in b.mavlink_ids.items()}
 
     @cached_property
     def parameters(self) -> ParamTable:
@@ -262,6 +271,13 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
     seen: set[str] = set()
     for i, rb in enumerate(raw_blocks):
         blocks.append(_build_block(rb, i, seen, chk))
+    given: dict[str, str] = {}
+    for b in blocks:  # a MAVLink id the file gives names one parameter only
+        for pname, pid in b.mavlink_ids.items():
+            if pid in given:
+                raise chk.err(f"block '{b.name}'", f"mavlink_id '{pid}' is also "
+                              f"{given[pid]}'s", pid)
+            given[pid] = f"{b.name}.{pname}"
 
     blocks = _apply_scale(blocks, {}, chk, doc.get("scale", {}))
     signal_units = _check_wiring(blocks, chk)
@@ -356,8 +372,20 @@ def _build_block(rb, index, seen, chk: TomlChecker) -> BlockSpec:
                            f"got {sig!r}", port)
         wiring[key] = dict(table)
     outputs = {p.name: wiring["outputs"].get(p.name, f"{bname}.{p.name}") for p in out_ports}
+    ids = rb.get("mavlink_id", {})
+    if not isinstance(ids, dict):
+        raise chk.err(where, "mavlink_id must be a table of PARAM = \"ID\"", needle)
+    for pname, pid in ids.items():
+        if pname not in params:
+            raise chk.err(where, f"mavlink_id: block '{bname}' has no parameter '{pname}'",
+                          pname)
+        if not isinstance(pid, str) or not _MAVLINK_ID.fullmatch(pid) \
+                or pid == "ARMING_CHECK":  # the endpoint's own (the start checks)
+            raise chk.err(where, f"mavlink_id '{pname}': an id is 1-16 of A-Z, 0-9 and _, "
+                          "starting with a letter, and not ARMING_CHECK; got "
+                          f"{repr(pid)[:40]}", pname)
     return BlockSpec(name=bname, type=btype, side=side, params=params,
-                     inputs=wiring["inputs"], outputs=outputs)
+                     inputs=wiring["inputs"], outputs=outputs, mavlink_ids=dict(ids))
 
 
 def _check_factor(pattern, factor):
