@@ -12,6 +12,9 @@ def test_version_and_help():
     assert r.returncode == 0 and "auvrig" in r.stdout
     r = run_cli("--help")
     assert r.returncode == 0 and "sim" in r.stdout and "demo" in r.stdout
+    # alone: the same help, and success (it had printed "error: Usage:" and exited 2)
+    alone = run_cli()
+    assert alone.returncode == 0 and alone.stdout == r.stdout and alone.stderr == ""
 
 
 def test_no_help_summary_is_cut_short():

@@ -40,7 +40,7 @@ def test_dump_diff_reset_and_the_exit_codes(daemon, tmp_path):
     r = _cli(d, "param", "dump", "-")
     assert r.returncode == 0 and r.stdout.startswith("[params]") and '"smc.K" = 2.0' in r.stdout
     r = _cli(d, "param", "diff", "--defaults")
-    assert r.returncode == 0 and "no differences" in r.stdout
+    assert r.returncode == 0 and r.stdout.strip() == "no differences"  # no empty table
     assert _cli(d, "param", "set", "smc.K", "1.5", "smc.K_d", "0.7").returncode == 0
     r = _cli(d, "param", "diff", "--defaults", "--json", "-")
     assert r.returncode == 1
@@ -51,6 +51,9 @@ def test_dump_diff_reset_and_the_exit_codes(daemon, tmp_path):
     r = _cli(d, "param", "reset", "smc.K*", "--json", "-")
     assert r.returncode == 0 and json.loads(r.stdout)["values"] == {"smc.K": 2.0, "smc.K_d": 0.5}
     assert _cli(d, "param", "diff", str(dump)).returncode == 1  # now they differ
+    assert _cli(d, "param", "set", "smc.K", "1.5").returncode == 0
+    r = _cli(d, "param", "reset", "smc.K")
+    assert r.returncode == 0 and "reset 1 parameter " in r.stdout + " ", r.stdout
     assert _cli(d, "param", "diff").returncode == 2  # neither a file nor --defaults
 
 

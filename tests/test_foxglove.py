@@ -367,6 +367,11 @@ def test_a_client_offering_only_foxglove_websocket_v1_connects_and_reads(daemon)
         seen = node("watch", bridge.url, "range_m", "10000", protocols="foxglove.websocket.v1")
         assert len(seen["samples"]) >= 3 and all("range_m" in m for m in seen["samples"]), seen
         assert "range_m" in seen["schema_signals"] and not seen["invalid"]
+        # ... and sets a parameter (Foxglove's Parameters panel)
+        node("sets", bridge.url, "fin_ctrl.K", "1", "1.25", "1.25",
+             protocols="foxglove.websocket.v1")
+        with d.client() as t:
+            assert t.get("fin_ctrl.K") == 1.25
     finally:
         bridge.stop()
 

@@ -27,8 +27,8 @@ def allowed(row: dict) -> str:
 def show_param_rows(ui: Output, rows: list[dict]) -> None:
     """The parameter table of ``param list`` and ``model params``."""
     ui.table([(r["name"], r["value"], r["units"] or "-", allowed(r),
-               ("" if r["tunable"] else "read-only ")
-               + ("" if r.get("per_vehicle", True) or r["type"] != "float" else "one-per-batch"),
+               # (whether a campaign can batch it per vehicle is `auvrig blocks TYPE`'s word)
+               "" if r["tunable"] else "read-only",
                r["doc"]) for r in rows],
              ("NAME", "VALUE", "UNITS", "ALLOWED", "NOTES", "DOC"), right=(1,))
 
@@ -122,7 +122,8 @@ def param_reset(t, ui, pattern):
     kept = [r["name"] for r in rows if running and not r["tunable"]
             and not equal(r["value"], r.get("model_value"))]
     tick = t.set_params(back) if back else None
-    msg = f"reset {len(back)} parameters" + (f" at tick {tick}" if tick is not None else "")
+    msg = (f"reset {len(back)} parameter{'' if len(back) == 1 else 's'}"
+           + (f" at tick {tick}" if tick is not None else ""))
     if kept:
         msg += f"; {len(kept)} read-only kept while running: {', '.join(kept)}"
     ui.result({"tick": tick, "values": back, "kept_read_only": kept}, msg)
@@ -172,8 +173,9 @@ def param_diff(t, ui, file, against_model):
     diffs = t.diff(None if against_model else file, against_model=against_model)
     other = "MODEL" if against_model else "FILE"
     key = "model" if against_model else "file"
-    ui.table([(d["name"], d[key], d["running"]) for d in diffs], ("NAME", other, "RUNNING"))
-    if not diffs:
+    if diffs:
+        ui.table([(d["name"], d[key], d["running"]) for d in diffs], ("NAME", other, "RUNNING"))
+    else:
         ui.show("no differences")
     ui.json(diffs)
     if diffs:

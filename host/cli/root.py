@@ -58,8 +58,8 @@ class Group(click.Group):
                 formatter.write_dl(rows)
 
 
-@click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"],
-                                          "max_content_width": 100})
+@click.group(cls=Group, invoke_without_command=True,
+             context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, prog_name="auvrig")
 @click.option("--target", "target_name", default=lambda: os.environ.get("AUVRIG_TARGET", "auv1"),
               show_default="auv1 or $AUVRIG_TARGET", help="Target name.")
@@ -77,6 +77,9 @@ class Group(click.Group):
 @click.pass_context
 def cli(ctx, target_name, endpoint, timeout_s, zenoh_file):
     """auvrig: rapid control prototyping for small marine robotic vehicles."""
+    if ctx.invoked_subcommand is None:  # `auvrig` alone: what it can do, not an error
+        click.echo(ctx.get_help())
+        ctx.exit(0)
     ctx.obj = {"target": target_name, "connect": endpoint, "timeout": timeout_s,
                "zenoh_file": zenoh_file}
 
