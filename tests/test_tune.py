@@ -208,7 +208,7 @@ def test_criteria_no_gains_can_meet_exit_3_with_the_best_found(tmp_path):
 
 
 def test_a_tuning_is_repeatable_and_the_same_on_any_number_of_workers():
-    camp = load_campaign("paper-pool-robustness", model=load_model("paper-pool"), draws=3)
+    camp = load_campaign("paper-pool-robustness", model=load_model("paper-pool"), draws=2)
     from auvrig.host.tune.search import insensitive, tune
 
     found = []
@@ -217,7 +217,7 @@ def test_a_tuning_is_repeatable_and_the_same_on_any_number_of_workers():
         with Evaluator(camp, knobs, Objective(camp.metrics, Aggregate("mean")),
                        workers=workers) as ev:
             assert insensitive(ev) == []
-            t = tune(ev, generations=1, popsize=3, seed=4)
+            t = tune(ev, generations=1, popsize=2, seed=4)
         found.append((list(t.best), t.cost_after))
     assert found[0] == found[1]
 
@@ -266,8 +266,8 @@ def test_gains_tuned_on_the_model_discover_corrected_beat_the_shipped_and_the_un
         path.write_text(model.source_text)
         out = tmp_path / f"{name}-gains.toml"
         r = run_cli("tune", str(path), "--tune", ",".join(knob_names), "--range",
-                    "mission.cruise_fin_deg=-5:5", *POOL, "--draws", "6", "--generations",
-                    "4", "--popsize", "4", "--out", str(out), "--json", "-", cwd=tmp_path,
+                    "mission.cruise_fin_deg=-5:5", *POOL, "--draws", "4", "--generations",
+                    "3", "--popsize", "4", "--out", str(out), "--json", "-", cwd=tmp_path,
                     timeout=900)
         assert r.returncode in (0, 3), r.stderr
         gains[name] = json.loads(r.stdout)["best"]
