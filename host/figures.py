@@ -316,6 +316,7 @@ def before_after_figure(t_s: np.ndarray, before: dict[str, np.ndarray],
             y = np.asarray(sig[name], float)
             if "heading" in name and name.endswith("_deg"):  # no jumps at 0/360
                 y = np.degrees(np.unwrap(np.radians(y)))
+                y = y - 360.0 * np.round(y[0] / 360.0) if y.size else y  # from 0-360
             a.plot(t_s, y, color=colour, label=label)
         a.set_xlabel("t (s)")
         a.set_ylabel(name)
