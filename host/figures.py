@@ -95,6 +95,17 @@ def _unwrap_deg(deg):
     return np.degrees(np.unwrap(np.radians(deg)))
 
 
+def as_drawn(name: str, y) -> np.ndarray:
+    """A signal as a figure draws it: a heading in degrees (``*heading*_deg``, a compass
+    reading of 0-360) unwrapped, so a turn through north is a line, not a jump across
+    the panel, and starting within 0-360; anything else as it is."""
+    y = np.asarray(y, float)
+    if "heading" in name and name.endswith("_deg") and y.size:
+        y = _unwrap_deg(y)
+        y = y - 360.0 * np.floor(y[0] / 360.0)
+    return y
+
+
 def panels(names: list[str]) -> list[tuple[str, list[str]]]:
     """Signals grouped for plotting: a command (``fin_cmd_rad``) and its response
     (``fin_rad``) share one panel titled after them; others have a panel each."""
@@ -313,11 +324,7 @@ def before_after_figure(t_s: np.ndarray, before: dict[str, np.ndarray],
         a.legend(loc="best", fontsize="small")
     for a, name in zip(flat, names, strict=False):
         for sig, colour, label in ((before, "0.55", labels[0]), (after, "C0", labels[1])):
-            y = np.asarray(sig[name], float)
-            if "heading" in name and name.endswith("_deg"):  # no jumps at 0/360
-                y = np.degrees(np.unwrap(np.radians(y)))
-                y = y - 360.0 * np.round(y[0] / 360.0) if y.size else y  # from 0-360
-            a.plot(t_s, y, color=colour, label=label)
+            a.plot(t_s, as_drawn(name, sig[name]), color=colour, label=label)
         a.set_xlabel("t (s)")
         a.set_ylabel(name)
         a.legend(loc="best", fontsize="small")

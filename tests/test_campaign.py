@@ -623,3 +623,15 @@ def test_dask_workers_without_the_project_or_at_another_version_are_one_clear_er
     DaskExecutor.check_workers(_Workers({"tcp://a": here}))
     with pytest.raises(AuvrigError, match="local:N with N from 1 to 256"):
         DaskExecutor("local:x")
+
+
+def test_a_heading_through_north_is_drawn_as_a_line_not_a_band():
+    # the worst-runs figure and the tuning's before/after draw a compass heading unwrapped
+    from auvrig.host.figures import as_drawn
+
+    t = np.linspace(0.0, 20.0, 201)
+    heading = (350.0 + 3.0 * t) % 360.0  # through north at t = 3.3 s
+    drawn = as_drawn("heading_deg", heading)
+    assert np.all(np.diff(drawn) > 0) and abs(drawn[0] - 350.0) < 1e-9
+    assert np.allclose(as_drawn("fin_rad", heading), heading)  # not an angle in degrees
+    assert abs(as_drawn("heading_deg", [359.9, 0.1])[0] - 359.9) < 1e-9

@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 from auvrig.shared.runlog import read_run  # noqa: E402
 from auvrig.shared.safefile import write_regular  # noqa: E402
 
-from ..figures import save  # noqa: E402
+from ..figures import as_drawn, save  # noqa: E402
 from .results import Outcome, group_of, worst_rows  # noqa: E402
 
 
@@ -76,7 +76,7 @@ def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
         lab = f"run {r['run']}: {_label(camp, group_of(camp, r))}"
         for a, s in zip(axes[:, 0], sigs, strict=True):
             if s in log.signals:
-                a.plot(log.t_s, log.signal(s), lw=1, label=lab)
+                a.plot(log.t_s, as_drawn(s, log.signal(s)), lw=1, label=lab)
     for a, s in zip(axes[:, 0], sigs, strict=True):
         a.set_ylabel(s, fontsize=8)
     axes[0, 0].legend(fontsize=7)
