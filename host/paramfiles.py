@@ -27,7 +27,7 @@ from typing import Any
 import tomli_w
 
 from auvrig.shared.errors import AuvrigError
-from auvrig.shared.mavmap import from_wire, param_ids, to_wire, wire_able
+from auvrig.shared.mavmap import from_wire, row_ids, to_wire, wire_able
 from auvrig.shared.params import ParamSpec
 from auvrig.shared.tomlio import parse_toml_text, read_bounded
 
@@ -65,8 +65,7 @@ def mavlink_ids(rows: list[dict]) -> dict[str, str]:
     """The MAVLink id of each parameter of ``rows`` (a whole ``param list``) that has a
     MAVLink form, as the target's endpoint gives them."""
     specs = _specs(rows)
-    return param_ids([n for n, (s, ch) in specs.items() if wire_able(s, ch)],
-                     {r["name"]: r["mavlink_id"] for r in rows if r.get("mavlink_id")})
+    return row_ids([r for r in rows if wire_able(*specs[r["name"]])])
 
 
 def render(rows: list[dict], kind: str, node: str = "auvrig") -> str:

@@ -51,14 +51,21 @@ _ORIGIN = re.compile(r"(https?)://[a-z0-9.\-\[\]:]+", re.IGNORECASE)
 SDK_PROTOCOL, OLD_PROTOCOL = b"foxglove.sdk.v1", b"foxglove.websocket.v1"
 
 
-def offered_protocols(head: bytes) -> list[bytes]:
-    """The subprotocols a handshake offers (every ``Sec-WebSocket-Protocol`` header)."""
+def header_values(head: bytes, field: bytes) -> list[bytes]:
+    """The values of every ``field`` header (lower case) of an HTTP request head, in
+    order, each stripped."""
     out = []
     for line in head.split(b"\r\n")[1:]:
         name, sep, value = line.partition(b":")
-        if sep and name.strip().lower() == b"sec-websocket-protocol":
-            out += [p.strip() for p in value.split(b",") if p.strip()]
+        if sep and name.strip().lower() == field:
+            out.append(value.strip())
     return out
+
+
+def offered_protocols(head: bytes) -> list[bytes]:
+    """The subprotocols a handshake offers (every ``Sec-WebSocket-Protocol`` header)."""
+    return [p.strip() for v in header_values(head, b"sec-websocket-protocol")
+            for p in v.split(b",") if p.strip()]
 
 
 def as_sdk_handshake(head: bytes) -> tuple[bytes, bool]:
@@ -255,9 +262,7 @@ class WsFront:
                 return
             except asyncio.IncompleteReadError:
                 return
-            origins = [line.split(":", 1)[1].strip()
-                       for line in head.decode("latin-1").split("\r\n")[1:]
-                       if ":" in line and line.split(":", 1)[0].strip().lower() == "origin"]
+            origins = [v.decode("latin-1").strip() for v in header_values(head, b"origin")]
             if not self.origin_allowed(origins):
                 self.stats["refused"] += 1
                 shown = ", ".join(o[:100] for o in origins[:3])

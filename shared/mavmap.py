@@ -67,7 +67,8 @@ def param_ids(names: list[str], given: dict[str, str] | None = None) -> dict[str
     """``block.param`` -> MAVLink id, for every name (deterministic, unique, readable:
     see the module doc); ``given``: ids a model file sets (``mavlink_id``), kept as
     they are, the others made around them."""
-    given = {n: pid for n, pid in (given or {}).items() if n in set(names)}
+    wanted = set(names)
+    given = {n: pid for n, pid in (given or {}).items() if n in wanted}
     out: dict[str, str] = dict(given)
     used: set[str] = set(given.values())
     for name in names:
@@ -94,6 +95,13 @@ def param_ids(names: list[str], given: dict[str, str] | None = None) -> dict[str
         used.add(pid)
         out[name] = pid
     return {n: out[n] for n in names}
+
+
+def row_ids(rows: list[dict]) -> dict[str, str]:
+    """:func:`param_ids` of parameter table rows (those with a MAVLink form, in order),
+    each row's own ``mavlink_id`` (the model file's) kept."""
+    return param_ids([r["name"] for r in rows],
+                     {r["name"]: r["mavlink_id"] for r in rows if r.get("mavlink_id")})
 
 
 def to_wire(spec, value: Any, choices: tuple[str, ...] = ()) -> float:

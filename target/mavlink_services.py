@@ -18,7 +18,7 @@ from collections import deque
 from typing import Any, ClassVar
 
 from auvrig.shared.errors import AuvrigError
-from auvrig.shared.mavmap import from_wire, param_ids, real32_decimal, to_wire, wire_able
+from auvrig.shared.mavmap import from_wire, real32_decimal, row_ids, to_wire, wire_able
 
 LOG_CHUNK = 90
 #: a read-only parameter, 1 (ArduPilot's "all checks"): a start is always checked (a model
@@ -84,8 +84,7 @@ class Parameters(Service):
             choices = table.choices(r["name"], values)
             if wire_able(table.spec(r["name"]), choices):
                 rows.append({**r, "choices": choices})
-        ids = param_ids([r["name"] for r in rows],
-                        {r["name"]: r["mavlink_id"] for r in rows if r.get("mavlink_id")})
+        ids = row_ids(rows)
         if ARMING_CHECK not in ids.values():
             rows.append(ARMING_ROW)
             ids[ARMING_CHECK] = ARMING_CHECK

@@ -44,6 +44,17 @@ def _wire_names(model: str) -> list[str]:
             if wire_able(spec.param_spec(n), spec.parameters.choices(n))]
 
 
+def _mavproxy(port: int, tmp_path):
+    """MAVProxy listening on ``port`` (MAVLink FTP off), what it prints kept in a file:
+    the child and that file's path."""
+    mp = pexpect.spawn(str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--nowait",
+                                       "--cmd=set param_ftp 0"],
+                       encoding="utf-8", timeout=30, cwd=str(tmp_path))
+    transcript = tmp_path / "mavproxy.txt"
+    mp.logfile_read = open(transcript, "w")  # noqa: SIM115 (closed with the child)
+    return mp, transcript
+
+
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
 def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
     port = _free_udp_port()
@@ -51,11 +62,7 @@ def test_mavproxy_fetches_sets_is_refused_and_downloads_a_log(daemon, tmp_path):
     with d.client() as t:
         t.load("fin-control")  # loaded, not running: the ground station arms it
     ids = param_ids(_wire_names("fin-control"))
-    mp = pexpect.spawn(str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--nowait",
-                                       "--cmd=set param_ftp 0"],
-                       encoding="utf-8", timeout=30, cwd=str(tmp_path))
-    transcript = tmp_path / "mavproxy.txt"
-    mp.logfile_read = open(transcript, "w")  # noqa: SIM115 (closed with the child)
+    mp, transcript = _mavproxy(port, tmp_path)
     try:
         # Every parameter the model has a MAVLink form for, with the right count.
         mp.expect(r"Received (\d+) parameters")
@@ -128,11 +135,7 @@ def test_mavproxy_meeting_a_vehicle_already_armed_does_not_warn_of_checks_off(da
     port = _free_udp_port()
     daemon("--autostart", "fin-control", "--duration", "0", "--mavlink",
            f"udpout:127.0.0.1:{port}")
-    mp = pexpect.spawn(str(MAVPROXY), [f"--master=udpin:127.0.0.1:{port}", "--nowait",
-                                       "--cmd=set param_ftp 0"],
-                       encoding="utf-8", timeout=30, cwd=str(tmp_path))
-    transcript = tmp_path / "mavproxy.txt"
-    mp.logfile_read = open(transcript, "w")  # noqa: SIM115 (closed with the child)
+    mp, transcript = _mavproxy(port, tmp_path)
     try:
         mp.expect("ARMED")
         # a few heartbeats more, whether or not it has fetched the parameters by then

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -131,11 +131,18 @@ class Evaluator:
     workers: int = 1
     runs: int = 0
     wall_s: float = 0.0
-    #: every candidate scored: (values, cost, objective, violation)
-    history: list[tuple[np.ndarray, float, float, float]] = field(default_factory=list)
+    #: every candidate scored: (values, cost)
+    history: list[tuple[np.ndarray, float]] = field(default_factory=list)
     #: the start's results (:func:`insensitive` scores it)
     start_results: list[dict[str, Any]] = field(default_factory=list)
     _pool: Any = field(default=None, repr=False)
+    #: the campaign's runs as jobs (made once; a candidate's are these with its values)
+    _jobs: list[Job] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        from auvrig.host.campaign.runner import jobs_for
+
+        self._jobs = jobs_for(self.camp, self.camp.cases)
 
     def __enter__(self) -> Evaluator:
         return self
@@ -166,15 +173,11 @@ class Evaluator:
 
     def results(self, X: np.ndarray) -> list[list[dict[str, Any]]]:
         """Per candidate (a row of ``X``), the results of its runs, in case order."""
-        m = self.camp.model
         jobs = []
         for p, row in enumerate(np.atleast_2d(X)):
             tuned = {k.name: float(v) for k, v in zip(self.knobs, row, strict=True)}
-            for c in self.camp.cases:
-                jobs.append(Job(key=f"{p}:{c.index}", index=len(jobs), model_text=m.source_text,
-                                model_source=m.source_name, values={**c.values, **tuned},
-                                scales=dict(c.scales), duration_s=c.duration_s, seed=c.seed,
-                                metrics=tuple(self.camp.metrics)))
+            jobs += [replace(j, key=f"{p}:{j.index}", index=len(jobs) + i,
+                             values={**j.values, **tuned}) for i, j in enumerate(self._jobs)]
         t0 = time.perf_counter()
         out: list[dict[str, Any] | None] = [None] * len(jobs)
         for res in self._batches(jobs):
@@ -189,8 +192,8 @@ class Evaluator:
         X = np.atleast_2d(X)
         out = []
         for row, res in zip(X, self.results(X), strict=True):
-            cost, obj, viol = self.objective.cost(res)
-            self.history.append((row.copy(), cost, obj, viol))
+            cost = self.objective.cost(res)[0]
+            self.history.append((row.copy(), cost))
             out.append(cost)
         return np.array(out)
 
@@ -284,7 +287,7 @@ def tune(ev: Evaluator, generations: int = 12, popsize: int = 8, seed: int = 1,
                            callback=progress)
     # the best of every candidate scored (the start among them): never worse than before
     best_row, best_cost = start, cost_before
-    for row, cost, _, _ in ev.history:
+    for row, cost in ev.history:
         if cost < best_cost:
             best_row, best_cost = row, cost
     best_row = np.array(best_row, float)
