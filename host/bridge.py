@@ -14,7 +14,9 @@ nothing for it. Channels (JSON; the same as in the run logs):
 Parameters: Foxglove's Parameters panel lists the model's tunable parameters;
 a set from it goes to the target as one atomic, bounds-checked set applied at
 a tick edge. A refused set leaves every value as it was and says why in a
-status message. Sets made elsewhere (CLI, MAVLink) reach the panel through the
+status message (said from a small bucket, the rest counted into the next: a
+status goes to every client, and the SDK drops a client whose queue of them
+fills). Sets made elsewhere (CLI, MAVLink) reach the panel through the
 target's ``params`` events. The bridge follows the target through a new
 model, a restart, or an absence, polling its status once a second.
 
@@ -75,6 +77,14 @@ BURST_GAP_S = 0.25
 # at all: :func:`.wsfront.loopback_identity`; a program on this host that skips the
 # certificate check can, and could come through the front end anyway.)
 CONNECTION_TAG = "auvrig-connection:"
+#: a status message goes to every client (the SDK has no other kind), and the SDK
+#: disconnects a client whose queue of them is full: refusals are said from a bucket
+#: of this many, refilled at REFUSALS_PER_S; the rest are counted into the next said
+REFUSAL_BURST = 8
+REFUSALS_PER_S = 2.0
+#: connections remembered after they close, so sets still in the SDK's queue from a
+#: client that has left are dropped quietly (there is nobody to tell)
+GONE_CLIENTS_KEPT = 1024
 
 
 @dataclass
@@ -142,6 +152,11 @@ class Bridge:
         #: connections the front end opened whose client has not yet been named
         self._conn_unnamed: set[int] = set()
         self._client_of_conn: dict[int, Any] = {}
+        #: SDK ids of clients that came through the front end and have left
+        self._gone_clients: deque = deque(maxlen=GONE_CLIENTS_KEPT)
+        #: refusals not yet said (count, the last reason), the bucket and when it was full
+        self._refusals_held: list = [0, ""]
+        self._refusal_tokens, self._refusal_at = float(REFUSAL_BURST), time.monotonic()
 
     # --- lifecycle ---------------------------------------------------------------
     def start(self) -> Bridge:
@@ -233,6 +248,7 @@ class Bridge:
     def _poll_main(self) -> None:
         while not self._stop.is_set():
             try:
+                self._flush_refusals()
                 self.refresh()
             except replies.MalformedReply as exc:  # there, but not making sense
                 self._set_state(f"error: {exc}")
@@ -386,6 +402,8 @@ class Bridge:
         with self._sets_cond:
             self._conn_unnamed.discard(key)
             cid = self._client_of_conn.pop(key, None)
+            if cid is not None:
+                self._gone_clients.append(cid)
             cs = self._sets.get(cid) if cid is not None else None
             if cs is not None:
                 cs.gone = True
@@ -397,12 +415,43 @@ class Bridge:
                     del self._sets[cid]
 
     # --- sets ------------------------------------------------------------------------
+    def _refusal_token(self) -> bool:
+        """Take one refusal to say from the bucket (under ``_sets_cond``)."""
+        now = time.monotonic()
+        self._refusal_tokens = min(float(REFUSAL_BURST), self._refusal_tokens
+                                   + (now - self._refusal_at) * REFUSALS_PER_S)
+        self._refusal_at = now
+        if self._refusal_tokens < 1.0:
+            return False
+        self._refusal_tokens -= 1.0
+        return True
+
     def _refuse(self, why: str) -> None:
-        self.stats["refused"] += 1
+        """Say a refusal (status and log line) if the bucket allows (see
+        :data:`REFUSAL_BURST`); else it is counted into the next one said."""
+        with self._sets_cond:
+            self.stats["refused"] += 1
+            if not self._refusal_token():
+                self._refusals_held = [self._refusals_held[0] + 1, why]
+                return
+            held, self._refusals_held = self._refusals_held[0], [0, ""]
+        self._say_refused(why, held)
+
+    def _flush_refusals(self) -> None:
+        """Say the refusals held back, when the bucket allows (the poller, each second)."""
+        with self._sets_cond:
+            held, why = self._refusals_held
+            if not held or not self._refusal_token():
+                return
+            self._refusals_held = [0, ""]
+        self._say_refused(f"{held} sets refused, the last: {why}", 0)
+
+    def _say_refused(self, why: str, held: int) -> None:
+        more = f" ({held} more refused before it, not said one by one)" if held else ""
         if self.server is not None:
-            self.server.publish_status(f"parameter set refused, nothing changed: {why}",
+            self.server.publish_status(f"parameter set refused, nothing changed: {why}{more}",
                                        self._fg.StatusLevel.Error)
-        self._log_line(time.time_ns(), f"set from Foxglove refused: {why}", wk.ERROR)
+        self._log_line(time.time_ns(), f"set from Foxglove refused: {why}{more}", wk.ERROR)
 
     def on_set_parameters(self, client, parameters: list, request_id=None) -> list:
         """Queue one atomic set for the worker (see the module doc); refused whole when
@@ -416,8 +465,13 @@ class Bridge:
         names = list(values)
         self.stats["sets"] += 1
         if not self._through_front(client):
-            self._refuse("a client that did not come through the bridge's port (its "
-                         "Origin unchecked)")
+            with self._sets_cond:
+                gone = getattr(client, "id", None) in self._gone_clients
+                if gone:
+                    self.stats["dropped"] += 1
+            if not gone:  # (a client that has left is not answered: it is not there)
+                self._refuse("a client that did not come through the bridge's port (its "
+                             "Origin unchecked)")
             return []
         with self._lock:
             bad = [n for n in names if n not in self._rows or not self._rows[n].get("tunable")]

@@ -489,8 +489,9 @@ def test_one_client_s_set_storm_stalls_no_watcher_and_ends_when_it_leaves(daemon
         out, _ = watcher.communicate(timeout=30)
         held = json.loads(out.strip().splitlines()[-1])
         # The watcher kept receiving through the storm: /signals at the target's rate
-        # (paper-pool's telemetry, 20 Hz or more) for most of its 6 s.
-        assert held["counts"].get("/signals", 0) > 0.6 * 6 * 20, (held, stormed)
+        # (paper-pool's telemetry, 20 Hz or more) for most of its 6 s, never dropped.
+        assert held["closed"] is None, (held["closed"], held["statuses"][:3])
+        assert held["counts"].get("/signals", 0) > 0.6 * 6 * 20, (held["counts"], stormed)
         with d.client() as t:
             k_then = t.get("fin_ctrl.K")
             waited = 1.0 - (time.monotonic() - left)
@@ -503,6 +504,33 @@ def test_one_client_s_set_storm_stalls_no_watcher_and_ends_when_it_leaves(daemon
         out = bridge.stop()
     merged = int(out.split(" merged")[0].rsplit(" ", 1)[-1])
     assert merged > 1000, out  # a storm of one parameter is merged, not queued
+
+
+def test_a_storm_of_refused_sets_is_said_in_few_statuses_and_drops_no_watcher(daemon):
+    # A status goes to every client, and the SDK drops a client whose queue of them
+    # fills: 3000 refused sets from one client are said in a handful of statuses (the
+    # count of the rest in the next), and a watcher stays connected and fed.
+    d = daemon("--autostart", "paper-pool", "--duration", "0")
+    bridge = BridgeProcess(d.endpoint)
+    try:
+        node("watch", bridge.url, "u_mps", "10000")
+        watcher = subprocess.Popen(["node", str(SCRIPT), "hold", bridge.url, "4"],
+                                   stdout=subprocess.PIPE, text=True, cwd=NODE_DIR)
+        time.sleep(1.0)
+        node("storm", bridge.url, "nope.x", "3000", "1.5", "2.5")
+        out, _ = watcher.communicate(timeout=30)
+        held = json.loads(out.strip().splitlines()[-1])
+        assert held["closed"] is None, (held["closed"], len(held["statuses"]))
+        assert held["counts"].get("/signals", 0) > 0.6 * 4 * 20, held["counts"]
+        refused = [m for m in held["statuses"] if "refused" in m]
+        assert 1 <= len(refused) <= 16, len(refused)
+        counted = [int(m.split(" more refused")[0].rsplit("(", 1)[1]) for m in refused
+                   if " more refused" in m]
+        counted += [int(m.split(" sets refused, the last")[0].rsplit(" ", 1)[1])
+                    for m in refused if " sets refused, the last" in m]
+        assert counted and "'nope.x'" in refused[-1], refused[-3:]
+    finally:
+        bridge.stop()
 
 
 def test_one_channel_table_names_what_the_logs_and_the_bridge_carry(bridged, tmp_path):

@@ -60,6 +60,7 @@ function connect(url) {
   client.on("unadvertise", (ids) => { for (const id of ids) state.channels.delete(id); });
   client.on("status", (s) => state.statuses.push(s));
   state.waiters = new Map();
+  ws.on("close", (code) => { state.closed = { code }; });
   client.on("parameterValues", (p) => {
     state.params.push(p);
     const w = p.id && state.waiters.get(p.id);
@@ -256,8 +257,11 @@ async function hold(url, seconds) {
   subscribeAll(s, [...s.channels.values()].map((c) => c.topic));
   await sleep(seconds * 1000);
   const counts = Object.fromEntries(Object.entries(s.messages).map(([k, v]) => [k, v.length]));
+  // closed: the server ended the connection (it does so to a client it cannot keep up with)
+  const report = { seconds, counts, closed: s.closed || null,
+                   statuses: s.statuses.map((x) => x.message) };
   s.client.close();
-  return { seconds, counts };
+  return report;
 }
 
 function handshake(url, origin) {
