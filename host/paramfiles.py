@@ -8,7 +8,9 @@ ROS 2 parameter YAML. The format follows the file's suffix.
 
 - ``.parm`` (MAVProxy ``param save`` / ``param load``): ``ID VALUE`` lines with the
   MAVLink ids the target's endpoint uses (``FIN_CTRL_K 1.5``; a choice travels as its
-  index, as over MAVLink), ``#`` comments;
+  index, as over MAVLink), ``#`` comments; blanks or a comma between, a value in
+  decimal or ``0x`` hex, as MAVProxy reads them (the tests hold this reader to
+  pymavlink's; a bad line refuses the file, where pymavlink skips it);
 - ``.yaml`` / ``.yml`` (``ros2 param dump``): ``<node>: ros__parameters:`` with the
   names nested at their dots (``fin_ctrl: {K: 1.5}``); dotted keys are read too.
 
@@ -119,15 +121,19 @@ def _read_parm(path, text: str, rows: list[dict]) -> dict[str, Any]:
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
+        # MAVProxy's own syntax (pymavlink's MAVParmDict.load, which the tests hold this
+        # to): two fields split at blanks or commas, a value in decimal or 0x hex. Its
+        # reader prints and skips a bad line; here a bad line refuses the whole file.
         parts = line.replace(",", " ").split()
-        if len(parts) < 2:
+        if len(parts) != 2:
             raise AuvrigError(f"{path}:{n}: expected 'ID VALUE', got {line[:40]!r}")
         name = by_id.get(parts[0].upper())
         if name is None:
             raise AuvrigError(f"{path}:{n}: no parameter with the MAVLink id "
                               f"{_cut(parts[0])!r}")
         try:
-            wire = float(parts[1])
+            wire = (float(int(parts[1][2:], 16)) if parts[1].lower().startswith("0x")
+                    else float(parts[1]))
             spec, choices = specs[name]
             out[name] = from_wire(spec, wire, choices)
         except ValueError as exc:

@@ -531,3 +531,67 @@ def test_special_and_empty_paths_as_inputs_and_outputs_are_refused(tmp_path, arg
     subs = {"FIFO": str(fifo), "LONG.mcap": str(tmp_path / ("n" * 300 + ".mcap")),
             "OUT": str(tmp_path / "out.csv"), "DEEP": str(deep)}
     refused(*(subs.get(a, a) for a in args), says=says)
+
+
+# --- MAVProxy .parm, held to pymavlink's own reader ----------------------------------------
+_PARM_ROWS = None
+
+
+def _parm_rows():
+    global _PARM_ROWS
+    if _PARM_ROWS is None:
+        from auvrig.shared.model import load_model
+        _PARM_ROWS = load_model("paper-pool").param_table()
+    return _PARM_ROWS
+
+
+_PARM_VALUE = st.one_of(
+    st.floats(-1e6, 1e6, allow_nan=False).map(lambda v: f"{v:.9g}"),
+    st.integers(0, 255).map(lambda v: f"{v}"),
+    st.integers(0, 255).map(lambda v: f"0x{v:x}"))
+_PARM_SEP = st.sampled_from([" ", "  ", "\t", ",", ", ", " ,"])
+
+
+@settings(max_examples=80, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(picks=st.lists(st.tuples(st.integers(0, 10**6), _PARM_SEP, _PARM_VALUE,
+                                st.booleans(), st.booleans()), min_size=1, max_size=8))
+def test_a_parm_file_reads_as_pymavlink_reads_it(tmp_path, picks):
+    # Whatever MAVProxy's reader (pymavlink's MAVParmDict.load) makes of a .parm file of
+    # valid lines, auvrig reads the same numbers: ids in any case, blanks or commas
+    # between, hex values, comments on their own line and after a value, blank lines.
+    from pymavlink.mavparm import MAVParmDict
+
+    from auvrig.host.paramfiles import mavlink_ids
+    from auvrig.shared.mavmap import from_wire
+    from auvrig.shared.params import ParamSpec
+
+    rows = {r["name"]: r for r in _parm_rows()}
+    ids = mavlink_ids(list(rows.values()))
+    names = sorted(ids)
+    lines, wanted = [], {}
+    for k, sep, value, lower, comment in picks:
+        name = names[k % len(names)]
+        pid = ids[name].lower() if lower else ids[name]
+        lines.append(f"{pid}{sep}{value}" + ("  # a note" if comment else ""))
+        if comment:
+            lines.append("# a comment line")
+            lines.append("")
+        wanted[name] = pid
+    path = tmp_path / "p.parm"
+    path.write_text("\n".join(lines) + "\n")
+    theirs = MAVParmDict()
+    theirs.load(str(path))
+    expected, refused = {}, False
+    for name, pid in wanted.items():  # what each number pymavlink read means here
+        try:
+            expected[name] = from_wire(ParamSpec.from_dict(name, rows[name]), theirs[pid],
+                                       tuple(rows[name].get("choices") or ()))
+        except ValueError:  # a number the parameter cannot take
+            refused = True
+    if refused:
+        with pytest.raises(AuvrigError) as exc:
+            read_file(path, list(rows.values()))
+        assert "\n" not in str(exc.value)
+    else:
+        assert read_file(path, list(rows.values())) == expected

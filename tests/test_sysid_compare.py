@@ -97,6 +97,30 @@ def test_bad_measured_runs_are_one_line_errors(tmp_path):
         compare(load_model("paper-tank"), load_measured(make_measured(tmp_path, seconds=10)))
 
 
+def test_a_spreadsheet_s_csv_reads_as_the_plain_one_and_errors_name_its_line(tmp_path):
+    # As a spreadsheet saves it: quoted header cells, CRLF line ends, a blank line.
+    plain = make_measured(tmp_path, seconds=10.0, noise=False)
+    lines = plain.read_text().splitlines()
+    quoted = ",".join(f'"{h}"' for h in lines[0].split(","))
+    sheet = tmp_path / "sheet.csv"
+    sheet.write_bytes("\r\n".join([quoted, *lines[1:4], "", *lines[4:]]).encode() + b"\r\n")
+    a, b = load_measured(plain), load_measured(sheet)
+    assert np.array_equal(a.t_s, b.t_s) and a.outputs.keys() == b.outputs.keys()
+    assert all(np.array_equal(a.outputs[k], b.outputs[k], equal_nan=True) for k in a.outputs)
+    # a bad cell after the blank line: its own line of the file (7), not its row index
+    bad = lines[5].split(",")
+    bad[1] = "1.2.3"
+    broken = tmp_path / "broken.csv"
+    broken.write_text("\n".join([lines[0], *lines[1:4], "", lines[4], ",".join(bad),
+                                 *lines[6:]]) + "\n")
+    with pytest.raises(AuvrigError, match=r"row 7, column '[a-z_]+': '1\.2\.3'"):
+        load_measured(broken)
+    unclosed = tmp_path / "unclosed.csv"
+    unclosed.write_text("\n".join(lines[:5]) + '\n"0.5,1\n')
+    with pytest.raises(AuvrigError, match="not a CSV table"):
+        load_measured(unclosed)
+
+
 def test_a_run_without_positions_is_compared_on_its_heading(tmp_path):
     full = make_measured(tmp_path, {"vehicle.N_rr": 1.5})
     rows = [",".join(line.split(",")[:4]) for line in full.read_text().splitlines()]
