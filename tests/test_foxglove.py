@@ -74,6 +74,38 @@ class BridgeProcess:
         return out
 
 
+def test_the_bridge_to_an_absent_target_says_it_waits_then_that_it_follows(daemon):
+    # On the terminal, as a user starts it before the vehicle is up: waiting, then
+    # following once the target answers (issue 26 point 12).
+    import queue
+    import threading
+
+    port = free_port()
+    bridge = BridgeProcess(f"tcp/127.0.0.1:{port}")
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(x) for x in bridge.proc.stdout],
+                     daemon=True).start()
+
+    def until(text: str, within_s: float) -> str:
+        deadline = time.monotonic() + within_s
+        while time.monotonic() < deadline:
+            try:
+                line = lines.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if text in line:
+                return line
+        raise AssertionError(f"the bridge never said {text!r}")
+
+    try:
+        until("waiting for target 'auv1'", 15)
+        daemon("--autostart", "paper-pool", "--duration", "0", port=port)
+        assert "running paper-pool" in until("following target 'auv1'", 30)
+    finally:
+        bridge.proc.terminate()
+        bridge.proc.wait(timeout=10)
+
+
 @needs_node
 def test_foxglove_client_watches_and_tunes_a_live_target_through_the_bridge(daemon,
                                                                             tmp_path):

@@ -62,8 +62,12 @@ def foxglove_cmd(ctx, target_name, endpoint, host, port, layout_file, duration_s
         ui.json({"url": b.url, "app_url": b.app_url(), "port": b.port,
                  "read_only": read_only, "allowed_origins": sorted(b.front.allowed)})
         end = None if duration_s is None else time.monotonic() + duration_s
+        said = None
         try:
             while end is None or time.monotonic() < end:
+                if b.state != said and b.state != "starting":  # waiting, following, error
+                    said = b.state
+                    ui.say(f"  {said}")
                 time.sleep(0.2)
         except KeyboardInterrupt:
             pass
