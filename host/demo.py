@@ -111,21 +111,24 @@ def _session(out_dir, echo, run_s, name, endpoint) -> dict[str, Any]:
     """Load, start, tune, disconnect, reconnect, stop, pull: the host's side of the demo."""
     from .client import Target
 
+    # One clock: the run's own (tick / rate), the one the report marks changes on.
     t0 = time.monotonic()
     with Target(name, endpoint, timeout_s=10.0) as t:
         t.wait_alive(20.0)
         spec_info = t.load("paper-pool")
         run = t.start(duration_s=run_s)["run"]
+        rate_hz = float(t.status().get("rate_hz") or 1.0)
         echo(f"loaded {spec_info['model']}, started run {run} in real time for {run_s:g} s")
         time.sleep(8.0)
         tick = t.set_params({TUNED[0]: TUNED[1]})
-        echo(f"t = {time.monotonic() - t0:4.1f} s: set {TUNED[0]} = {TUNED[1]} "
+        echo(f"run t = {tick / rate_hz:5.2f} s: set {TUNED[0]} = {TUNED[1]} "
              f"(took effect on tick {tick})")
-    echo(f"t = {time.monotonic() - t0:4.1f} s: host disconnected; the target runs on")
+        last_ticks = t.status()["ticks"]
+    echo(f"run t = {last_ticks / rate_hz:5.2f} s: host disconnected; the target runs on")
     time.sleep(12.0)
     with Target(name, endpoint, timeout_s=10.0) as t:
         st = t.status()
-        echo(f"t = {time.monotonic() - t0:4.1f} s: reconnected: {st['state']}, "
+        echo(f"run t = {st['ticks'] / rate_hz:5.2f} s: reconnected: {st['state']}, "
              f"{st['ticks']} ticks, {st['overruns']} overruns")
         # The run ends by itself at its duration (as a standalone one does): wait for it.
         while (final := t.status())["state"] == "running" \
@@ -135,8 +138,8 @@ def _session(out_dir, echo, run_s, name, endpoint) -> dict[str, Any]:
             t.stop()
             final = t.status()
         path = t.pull(run, out_dir)
-        echo(f"t = {time.monotonic() - t0:4.1f} s: the run ended ({final.get('stop_reason')}) "
-             f"after {final['ticks']} ticks; pulled {path.name}")
+        echo(f"run t = {final['ticks'] / rate_hz:5.2f} s: the run ended "
+             f"({final.get('stop_reason')}) after {final['ticks']} ticks; pulled {path.name}")
     return _report(out_dir, path, echo, final)
 
 

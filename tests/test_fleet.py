@@ -85,6 +85,15 @@ def test_real_time_demo(tmp_path):
     assert "report:" in r.stdout and "host disconnected" in r.stdout
     page = (out / "report.html").read_text()
     assert "fin_ctrl.K = 1.5" in page
+    # One clock: the time the demo prints for its change is the one the report marks.
+    import re
+
+    said = re.search(r"run t = +([\d.]+) s: set fin_ctrl.K = 1.5 \(took effect on tick (\d+)\)",
+                     r.stdout)
+    marked = re.search(r"tick (\d+) \(t = ([\d.]+) s\): fin_ctrl.K", page)
+    assert said and marked, (r.stdout, page[:2000])
+    assert said[2] == marked[1] and abs(float(said[1]) - float(marked[2])) < 0.006, \
+        (said[0], marked[0])
     assert (out / "paper-pool.png").stat().st_size > 10_000
     assert any(Path(out).glob("*.mcap"))
 
