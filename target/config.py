@@ -94,26 +94,51 @@ class DaemonConfig:
             text = ""
         chk = TomlChecker(str(path), text, AuvrigError)
         chk.table(doc, "config", {"target", "zenoh", "mavlink", "driver", "channel"})
-        table = chk.table(doc.get("target", {}), "[target]", TARGET_KEYS, "[target]")
-        cfg = cls(**chk.params({k: v for k, v in table.items() if k in _SCALARS}, "[target]",
-                               TARGET_SETTINGS, "[target]"))
+        # Every fault of the file at once (a user fixing one should not meet the next only
+        # on the next start): each table is checked alone and its fault kept.
+        faults: list[str] = []
+
+        def checked(fn, *args, default=None):
+            try:
+                return fn(*args)
+            except AuvrigError as exc:
+                faults.append(str(exc))
+                return default
+
+        table = checked(chk.table, doc.get("target", {}), "[target]", TARGET_KEYS, "[target]",
+                        default={})
+        cfg = cls(**checked(chk.params, {k: v for k, v in table.items() if k in _SCALARS},
+                            "[target]", TARGET_SETTINGS, "[target]", default={}))
         for key in ("listen", "connect"):
             if key in table:
-                setattr(cfg, key, chk.strings(table[key], f"[target] {key}", key))
+                setattr(cfg, key, checked(chk.strings, table[key], f"[target] {key}", key,
+                                          default=getattr(cfg, key)))
         if "autostart" in table:
-            cfg.autostart = chk.string(table["autostart"], "[target] autostart", "autostart")
+            cfg.autostart = checked(chk.string, table["autostart"], "[target] autostart",
+                                    "autostart")
         if "autostart_duration_s" in table:
             try:
                 cfg.autostart_duration_s = check_duration(table["autostart_duration_s"])
             except AuvrigError as exc:
-                raise chk.err("[target]", str(exc), "autostart_duration_s") from None
-        cfg.zenoh = chk.table(doc.get("zenoh", {}), "[zenoh]", None, "[zenoh]")
-        cfg.mavlink = chk.table(doc.get("mavlink", {}), "[mavlink]", None, "[mavlink]")
-        cfg.drivers = check_driver_tables(chk.tables(doc.get("driver", []), "[[driver]]",
-                                                     "[[driver]]"), chk)
-        cfg.channels = chk.tables(doc.get("channel", []), "[[channel]]", "[[channel]]")
+                faults.append(str(chk.err("[target]", str(exc), "autostart_duration_s")))
+        cfg.zenoh = checked(chk.table, doc.get("zenoh", {}), "[zenoh]", None, "[zenoh]",
+                            default={})
+        cfg.mavlink = checked(chk.table, doc.get("mavlink", {}), "[mavlink]", None,
+                              "[mavlink]", default={})
+        drivers = checked(chk.tables, doc.get("driver", []), "[[driver]]", "[[driver]]",
+                          default=[])
+        if all([checked(check_driver_tables, [d], chk) for d in drivers]):
+            cfg.drivers = checked(check_driver_tables, drivers, chk, default=[])  # names once
+        cfg.channels = checked(chk.tables, doc.get("channel", []), "[[channel]]",
+                               "[[channel]]", default=[])
         for c in cfg.channels:
-            Channel.from_table(c, chk)
+            checked(Channel.from_table, c, chk)
+        if len(faults) == 1:
+            raise AuvrigError(faults[0])
+        if faults:
+            prefix = f"{path}:"
+            raise AuvrigError(f"{path}: {len(faults)} faults: " + "; ".join(
+                (f"line {f[len(prefix):]}" if f.startswith(prefix) else f) for f in faults))
         cfg.check()
         return cfg
 

@@ -76,3 +76,27 @@ def test_any_value_of_any_setting_is_accepted_or_refused_in_one_line(key, value)
             DaemonConfig.from_file(path)
         except AuvrigError as exc:
             assert "\n" not in str(exc) and key in str(exc)
+
+
+def test_every_fault_of_a_config_file_is_said_at_once(tmp_path):
+    # Three faults in three tables: one line names all three, each with its line, and
+    # the daemon does not start (issue 26 point 12: a user fixing one should not meet
+    # the next only on the next start).
+    cfg = tmp_path / "three.toml"
+    cfg.write_text('[target]\ntelemetry_hz = -5.0\n\n[[driver]]\nname = "daq"\n'
+                   'type = "sim-pc104x"\n\n[[channel]]\nsignal = "thruster_cmd_v"\n'
+                   'driver = "daq"\nscale = 0\n')
+    with pytest.raises(AuvrigError) as err:
+        DaemonConfig.from_file(cfg)
+    said = str(err.value)
+    assert "\n" not in said and "3 faults" in said, said
+    for fault in ("line 2: [target]: parameter 'telemetry_hz'",
+                  "line 6: driver 'daq': unknown driver type",
+                  "channel 'thruster_cmd_v': scale must not be 0"):
+        assert fault in said, (fault, said)
+    r = run_cli("target", "serve", "--config", str(cfg), timeout=60)
+    assert r.returncode != 0 and r.stderr.count("\n") == 1 and "3 faults" in r.stderr, r.stderr
+    # one fault alone reads as before: the file, its line, the setting
+    cfg.write_text('[target]\ntelemetry_hz = -5.0\n')
+    with pytest.raises(AuvrigError, match=r"three.toml:2: \[target\]: parameter 'telemetry_hz'"):
+        DaemonConfig.from_file(cfg)
