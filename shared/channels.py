@@ -68,6 +68,9 @@ SCOPES_SCHEMA = {
         "trigger_index": {"type": "integer", "description": "row of the trigger sample"},
         "missing_pre": {"type": "integer",
                         "description": "pre-trigger samples the scope never saw"},
+        "epoch_ns_at_t0": {"type": ["integer", "null"],
+                           "description": "a real-time run's wall clock at tick 0 (ns "
+                                          "since the epoch); null offline"},
         "ticks": {"type": "array", "items": {"type": "integer"}},
         "t_s": {"type": "array", "items": {"type": "number"}},
         "values": {"type": "object", "description": "signal name: array of values"},

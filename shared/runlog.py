@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import math
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -528,6 +528,10 @@ def read_run(path: str | Path) -> RunLog:
         captures = [capture_from_record(d) for d in rows[SCOPES_TOPIC]]
     except (json.JSONDecodeError, UnicodeDecodeError, ScopeError) as exc:
         raise LogError(f"{path}: damaged message ({exc})") from None
+    base = metadata.get("auvrig.time", {}).get("epoch_ns_at_t0", "")
+    if base.isdigit():  # a real-time run's: its captures line up with it (older ones too)
+        captures = [c if c.epoch_ns_at_t0 is not None else
+                    replace(c, epoch_ns_at_t0=int(base)) for c in captures]
     names = [k for k in (sig_rows[0] if sig_rows else {}) if k not in ("tick", "t_s")]
     tick = np.array([r["tick"] for r in sig_rows], dtype=np.int64)
     t_s = np.array([r["t_s"] for r in sig_rows], dtype=float)
@@ -570,12 +574,15 @@ def file_sha256(path: str | Path) -> str:
 
 def write_capture_log(c: Capture, path: str | Path) -> Path:
     """A scope capture as a run log of its own: its samples on ``/signals`` (12 digits,
-    for Foxglove's plots) and the capture itself, exact, on ``/scopes``."""
+    for Foxglove's plots) and the capture itself, exact, on ``/scopes``; message times
+    on the run log's time base (a real-time run's wall clock, else run time)."""
     meta = {"auvrig.run": {"run_id": c.run or "", "mode": "scope capture", "scope": c.scope,
                            "seq": c.seq, "trigger": c.trigger,
                            "trigger_tick": c.trigger_tick},
             "auvrig.model": {"rate_hz": c.rate_hz}}
     w = RunLogWriter(path, list(c.signals), {}, "", meta)
+    if c.epoch_ns_at_t0 is not None:  # a real-time run's: its log's time base, so the two
+        w.set_time_base(c.epoch_ns_at_t0)  # line up in Foxglove
     for k, t, row in zip(c.ticks.tolist(), c.t_ns.tolist(), c.values.tolist(), strict=True):
         w.signals(k, t, row)
     w.capture(c)

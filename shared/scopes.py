@@ -247,6 +247,9 @@ class Capture:
     missing_pre: int = 0
     run: str | None = None
     event: dict[str, Any] | None = field(default=None)
+    #: a real-time run's wall clock at its tick 0 (UTC, ns since the epoch), as its log
+    #: keeps it (``auvrig.time``); None for an offline run (logical time from 0)
+    epoch_ns_at_t0: int | None = None
 
     @property
     def trigger_index(self) -> int:
@@ -286,7 +289,7 @@ class Capture:
                 "trigger_t_s": self.trigger_t_s, "trigger_index": self.trigger_index,
                 "rate_hz": self.rate_hz, "pre": self.pre, "post": self.post,
                 "decimate": self.decimate, "missing_pre": self.missing_pre,
-                "event": self.event}
+                "event": self.event, "epoch_ns_at_t0": self.epoch_ns_at_t0}
 
     def to_bytes(self) -> tuple[dict[str, Any], bytes]:
         """A header and the samples as bytes: ticks (int64) then values (float64, row by
@@ -330,13 +333,23 @@ class Capture:
                        rate_hz=float(head["rate_hz"]), pre=int(head["pre"]),
                        post=int(head["post"]), decimate=int(head["decimate"]),
                        missing_pre=int(head["missing_pre"]), run=head.get("run"),
-                       event=head.get("event"))
+                       event=head.get("event"),
+                       epoch_ns_at_t0=_epoch(head.get("epoch_ns_at_t0")))
             if cap.pre < 0 or cap.post < 0 or cap.decimate < 1 or cap.missing_pre < 0:
                 raise ValueError("pre, post or missing_pre below 0, or decimate below 1")
             return cap
         except (KeyError, TypeError, ValueError, OverflowError) as exc:  # inf: Overflow
             raise ScopeError(f"malformed capture ({type(exc).__name__}: "
                              f"{clip(str(exc), 200)})") from None
+
+
+def _epoch(value) -> int | None:
+    """A capture's time base from its header: None, or ns since the epoch (int)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**63:
+        raise ValueError(f"epoch_ns_at_t0 {clip(repr(value), 40)} is not ns since the epoch")
+    return value
 
 
 def pick_capture(captures: list[Capture], seq: int | None, where: str) -> Capture:

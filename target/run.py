@@ -179,9 +179,12 @@ class Run:
         try:
             if self.io is not None:
                 self.io.start()
+            epoch_ns = time.time_ns()  # the run's wall clock at tick 0: its log times
+            if self.scopes is not None:
+                self.scopes.epoch_ns_at_t0 = epoch_ns
             if self.log is not None:
                 with contextlib.suppress(LogError):  # a dead writer is found at the 1st tick
-                    self.log.set_time_base(time.time_ns())  # log times on the wall clock
+                    self.log.set_time_base(epoch_ns)  # log times on the wall clock
             else:  # said on the events topic too, for a host that only watches events
                 loop.event(0, 0, "warning", message=f"running without a log: {self.no_log}")
             loop.start()

@@ -165,6 +165,9 @@ class ScopeSet:
         self._commands: deque = deque()
         self._lock = threading.RLock()
         self._run: str | None = None
+        #: the run's wall clock at tick 0 (ns since the epoch; None: an offline run),
+        #: stamped on each capture so its file lines up with the run's log
+        self.epoch_ns_at_t0: int | None = None
         self._signals: dict[str, int] | None = None
         self._known: set[str] | None = None
         self.sync = False
@@ -184,6 +187,7 @@ class ScopeSet:
             self._known = known
             self._signals = dict(signal_index)
             self._run = run_id
+            self.epoch_ns_at_t0 = None
             self.sync = sync
             self.on_capture = on_capture
             self._samplers = {n: self._sampler(d) for n, d in self.defs.items()
@@ -391,7 +395,7 @@ class ScopeSet:
         return Capture(scope=d.name, seq=seq, signals=d.signals, ticks=tk, values=values,
                        trigger=d.trigger.text, trigger_tick=int(trig_tick), rate_hz=self.rate_hz,
                        pre=d.pre, post=d.post, decimate=d.decimate, missing_pre=int(missing),
-                       run=self._run, event=event)
+                       run=self._run, event=event, epoch_ns_at_t0=self.epoch_ns_at_t0)
 
     def rows(self) -> list[dict[str, Any]]:
         """Every scope: its definition, state, captures kept and the last one's trigger."""

@@ -312,7 +312,8 @@ post = 150
         path = t.pull(run, tmp_path)
         # The CLI fetches the same capture and draws it.
         args = ["--connect", d.endpoint, "scope", "get", "wall", "--plot",
-                str(tmp_path / "w.png"), "--json", str(tmp_path / "w.json")]
+                str(tmp_path / "w.png"), "--json", str(tmp_path / "w.json"),
+                "--out", str(tmp_path / "w.mcap")]
         r = run_cli(*args)
         assert r.returncode == 0, r.stderr
         assert "trigger 'range_m falling 2.0' at tick" in r.stdout
@@ -334,6 +335,20 @@ post = 150
         wall.signal("fin_rad").tolist()
     r = run_cli("scope", "get", "man", "--log", str(path))
     assert r.returncode == 0 and f"at tick {man.trigger_tick}" in r.stdout, r.stderr
+    # The capture's own file is on the run log's time base (the wall clock of a real-time
+    # run), so the two line up in Foxglove: the same tick, the same log time.
+    def log_times(p):
+        from mcap.reader import make_reader
+
+        with open(p, "rb") as f:
+            return {json.loads(m.data)["tick"]: m.log_time
+                    for _, _, m in make_reader(f).iter_messages(topics=["/signals"])}
+
+    ours, theirs = log_times(tmp_path / "w.mcap"), log_times(path)
+    assert set(ours) <= set(theirs) and len(ours) == 350
+    assert all(ours[k] == theirs[k] for k in ours), next((k, ours[k], theirs[k]) for k in ours
+                                                        if ours[k] != theirs[k])
+    assert min(ours.values()) > 1.6e18  # a wall clock (after 2020), not run time from 0
 
 
 def sim_pool_with_a_pty_compass(port: str) -> str:
