@@ -10,8 +10,9 @@ the engine discover uses.
 Per class and overall it prints:
 - ``right``: the effects named are the hidden ones, their key parameters within 15 %
   (a current's direction within 15 deg);
-- ``wrong``: an effect named that is not there (on a run with none, a disturbance
-  or a model error: any effect named with verdict ``effects``);
+- ``wrong``: an effect named that is not there (on a disturbance or a model error:
+  any effect named with verdict ``effects``; on a run with none: any verdict but
+  ``none``);
 - ``miss``: the hidden effects not all named, nothing wrong named (an honest miss:
   ``partial``, ``unexplained`` or ``insufficient``);
 - ``alias``: a hidden effect not named, but stated as an alias of one named in its
@@ -98,7 +99,9 @@ def judge(truth: dict, rep: dict, klass: str) -> tuple[str, list[bool]]:
             if want is not None and p.get("interval"):
                 lo, hi = p["interval"]
                 covered.append(bool(lo <= want <= hi))
-    if klass in ("none", "disturbance", "model_error"):
+    if klass == "none":  # a right model: "none", nothing named (nor anything missing)
+        return ("right" if rep["verdict"] == "none" and not named else "wrong"), covered
+    if klass in ("disturbance", "model_error"):
         return ("wrong" if rep["verdict"] == "effects" and named else "right"), covered
     extra, missing = set(named) - set(truth), set(truth) - set(named)
     if extra and missing and len(extra) == len(missing) and all(

@@ -258,6 +258,24 @@ def test_a_new_effect_is_one_entry_of_the_library(monkeypatch):
     assert abs(got - scale * XUU) <= 0.05 * scale * XUU, (got, scale * XUU)
 
 
+# --- what the log's own timing hides (issue 24 point 12) ----------------------------------
+@pytest.mark.parametrize("k", range(6))
+def test_commands_logged_at_the_sample_they_changed_fit_no_thrust_delay(k):
+    # A controller logged at its own rate logs a command at the sample it changed,
+    # half a sample "later" than replaying it interpolated assumes: a thrust delay of
+    # half a sample then fits the replay's own error, strongly (a BIC drop of 1000s),
+    # but no delay shorter than a sample can be told from where, within the sample,
+    # the command changed. A perfect model at 10 Hz in closed loop names nothing
+    # (before: 0.05-0.06 s named in 2 of these 6 draws).
+    rng = np.random.default_rng([2026, 951, k])
+    kw = {"rate_hz": 10.0, "closed_loop": True}
+    if k % 2:
+        kw |= {"heading_noise_deg": 1.0, "position_noise_m": 0.1}
+    rep = discover(load_model("paper"), simulate(int(rng.integers(1 << 30)), 90.0,
+                                                 **kw)).report
+    assert rep["verdict"] == "none" and rep["effects"] == [], (kw, rep["summary"])
+
+
 # --- the floor, calibrated on perfect models (issue 24 point 12) --------------------------
 @pytest.mark.parametrize("k", range(6))
 def test_a_perfect_model_is_none_and_leaves_no_more_than_its_floor(k):

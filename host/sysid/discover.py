@@ -192,6 +192,8 @@ class Search:
             raise AuvrigError(f"{self.run.source}: too few samples to fit and hold out part "
                               "of the run")
         self.fitter = Fitter(self.replay, self.run, sigma, self.fit_mask, input_errors)
+        #: the run's sample interval (s, the median): what its log's timing resolves
+        self.sample_s = float(np.median(np.diff(self.run.t_s)))
         # Initial conditions the run does not give exactly: the heading always, the
         # position where positions were measured (else nothing determines it).
         # The start's velocity over ground too, where it matters: a run that starts moving,
@@ -505,8 +507,10 @@ class Search:
                 + (len(c.params) - len(control.params)) * math.log(n_eff))
             c.result["independent_samples"] = n_eff
             vals = c.values(c.theta)
-            c.result["significant"] = any(abs(vals[p.target] - p.neutral) > p.least
-                                          for p in EFFECTS[c.effects[-1]].params)
+            c.result["significant"] = any(
+                abs(vals[p.target] - p.neutral) > max(p.least, self.sample_s
+                                                      if p.sample_resolved else 0.0)
+                for p in EFFECTS[c.effects[-1]].params)
             excess = max(control.hold - 1.0, 1e-9)   # above-noise error held out (variance)
             c.result["holdout_share"] = ((control.hold - c.hold) / excess
                                          if control.hold > 1.0 else 0.0)

@@ -44,6 +44,10 @@ class EffectParam:
     neutral: float = 0.0  # the value at which the effect is absent
     least: float = 0.0    # the smallest departure from neutral that means anything
                           # physically (a sensor's resolution); below it, no effect
+    # A time the log's own sampling hides: below one sample interval of the run it
+    # cannot be told from when, within a sample, a logged command really changed (a
+    # command logged at the sample after it changed is half a sample "late").
+    sample_resolved: bool = False
 
 
 @dataclass(frozen=True)
@@ -84,10 +88,10 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            needs=("thrust_on", "thrust_levels")),
     Effect("thrust_delay", "pure delay of the thrust",
            (EffectParam("delay_s", "thruster.delay_s", 0.0, 3.0, 0.2, "s", smooth=False,
-                        least=0.03),)),
+                        least=0.03, sample_resolved=True),)),
     Effect("thrust_lag", "first-order lag of the thrust",
            (EffectParam("time_constant_s", "thruster.time_constant_s", 0.0, 5.0, 0.2, "s",
-                        step=0.02, least=0.03),)),
+                        step=0.02, least=0.03, sample_resolved=True),)),
     Effect("thrust_saturation", "thrust limited to +-max_thrust_n",
            (EffectParam("max_thrust_n", "thruster.max_thrust_n", 0.1, 20.0, 4.0, "N",
                         neutral=math.inf),),
