@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 from conftest import run_cli
 
@@ -141,3 +142,39 @@ def test_a_command_and_its_response_share_a_titled_panel():
     assert got == [("fin: command and response", ["fin_cmd_rad", "fin_rad"]),
                    ("servo_v", ["servo_v"]),
                    ("heading: command and response", ["heading_cmd_deg", "heading_deg"])]
+
+
+def _completions(words: str, env_extra: dict | None = None) -> list[str]:
+    """What the real console script offers the shell for the last of ``words`` (bash)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("AUVRIG_")}
+    env |= {"_AUVRIG_COMPLETE": "bash_complete", "COMP_WORDS": words,
+            "COMP_CWORD": str(len(words.split()) - (0 if words.endswith(" ") else 1))}
+    out = subprocess.run([str(Path(sys.executable).with_name("auvrig"))], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return [line.split(",", 1)[1] for line in out.stdout.splitlines() if line.startswith("plain,")]
+
+
+def test_the_shell_completes_presets_campaigns_and_the_target_s_names(daemon):
+    # Click's completion protocol, as `eval "$(_AUVRIG_COMPLETE=bash_source auvrig)"`
+    # wires it into bash: presets where a model goes, shipped campaigns where a
+    # campaign goes, parameter and signal names from the target (README).
+    assert _completions("auvrig sim paper-p") == ["paper-pool", "paper-pool-hil"]
+    assert "paper-pool-robustness" in _completions("auvrig campaign run paper-")
+    assert "paper" in _completions("auvrig tune pa")
+    d = daemon("--autostart", "fin-control", "--duration", "0")
+    live = _completions(f"auvrig --connect {d.endpoint} param set ")
+    with d.client() as t:
+        mine = sorted(r["name"] for r in t.params() if r.get("tunable"))
+        signals = sorted(s["name"] for s in t.signals())
+    assert live == mine, (live, mine)
+    assert _completions(f"auvrig --connect {d.endpoint} watch ") == signals
+    # No target there: the presets' names, after a short wait, never a hang.
+    t0 = time.monotonic()
+    offline = _completions("auvrig --connect tcp/127.0.0.1:9 param get fin_ctrl.k")
+    assert "fin_ctrl.K" in offline and time.monotonic() - t0 < 30

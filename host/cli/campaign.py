@@ -8,6 +8,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from . import complete
 from .output import Output, json_option
 from .root import cli, zenoh_settings
 
@@ -40,7 +41,7 @@ def _overrides(sets) -> dict[str, str]:
 
 
 @campaign.command("run")
-@click.argument("campaign_ref", metavar="CAMPAIGN")
+@click.argument("campaign_ref", metavar="CAMPAIGN", shell_complete=complete.campaigns)
 @click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True,
               help="Local worker processes (1: in this process; at most 256).")
 @click.option("--dask", "dask_address", metavar="ADDRESS",
@@ -131,7 +132,7 @@ def _fmt_stat(st: dict, flag: bool) -> str:
 
 
 @campaign.command("check")
-@click.argument("campaign_ref", metavar="CAMPAIGN")
+@click.argument("campaign_ref", metavar="CAMPAIGN", shell_complete=complete.campaigns)
 @click.option("--list", "show_runs", is_flag=True, help="Also print every run it expands to.")
 @_set_option
 @json_option

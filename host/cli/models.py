@@ -11,12 +11,13 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from . import complete
 from .output import Output, json_option, plain
 from .root import cli, parse_assignments
 
 
 @cli.command()
-@click.argument("model")
+@click.argument("model", shell_complete=complete.models)
 @click.option("--duration", type=float, help="Run length in seconds (default: the model's).")
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="Override a parameter, e.g. --set fin_ctrl.K=1.5 (repeatable).")
@@ -106,7 +107,7 @@ def model():
 
 
 @model.command("check")
-@click.argument("model_ref", metavar="MODEL")
+@click.argument("model_ref", metavar="MODEL", shell_complete=complete.models)
 @json_option
 def model_check(model_ref, json_out):
     """Validate MODEL completely; print a summary."""
@@ -124,7 +125,7 @@ def model_check(model_ref, json_out):
 
 
 @model.command("params")
-@click.argument("model_ref", metavar="MODEL")
+@click.argument("model_ref", metavar="MODEL", shell_complete=complete.models)
 @json_option
 def model_params(model_ref, json_out):
     """List every parameter of MODEL with value, bounds, units and doc."""

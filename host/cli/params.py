@@ -7,6 +7,7 @@ import click
 from auvrig.shared.errors import AuvrigError
 
 from ..paramfiles import equal, matching, resolve
+from . import complete
 from .output import Output
 from .root import cli, target_command
 
@@ -63,7 +64,7 @@ def param_list(t, ui, pattern, mavlink):
 
 
 @target_command(param, "get")
-@click.argument("name")
+@click.argument("name", shell_complete=complete.params)
 def param_get(t, ui, name):
     """Print one parameter's running value (NAME in any case)."""
     rows = t.params()
@@ -74,7 +75,7 @@ def param_get(t, ui, name):
 
 
 @target_command(param, "describe")
-@click.argument("name")
+@click.argument("name", shell_complete=complete.params)
 def param_describe(t, ui, name):
     """Everything about one parameter: value, type, bounds, units, tunable, per-vehicle, doc."""
     rows = t.params()
@@ -92,7 +93,8 @@ def param_describe(t, ui, name):
 
 
 @target_command(param, "set", context_settings={"ignore_unknown_options": True})
-@click.argument("pairs", nargs=-1, required=True, metavar="NAME VALUE [NAME VALUE ...]")
+@click.argument("pairs", nargs=-1, required=True, metavar="NAME VALUE [NAME VALUE ...]",
+                shell_complete=complete.params)
 def param_set(t, ui, pairs):
     """Set one or many parameters atomically at the next tick boundary (names in any case)."""
     if len(pairs) % 2:

@@ -8,6 +8,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from . import complete
 from .durations import Finite, Seconds
 from .output import json_option
 from .root import cli, target_command
@@ -66,7 +67,7 @@ def status(t, ui):
 
 
 @target_command(cli, "load")
-@click.argument("model_ref", metavar="MODEL")
+@click.argument("model_ref", metavar="MODEL", shell_complete=complete.models)
 def load_cmd(t, ui, model_ref):
     """Download MODEL (file or preset) to the target; a bad one changes nothing."""
     r = t.load(model_ref)
@@ -92,7 +93,7 @@ def stop_cmd(t, ui):
 
 
 @target_command(cli)
-@click.argument("signals", nargs=-1, required=True)
+@click.argument("signals", nargs=-1, required=True, shell_complete=complete.signals)
 @click.option("--duration", "duration_s", type=Seconds(), help="Stop after this many seconds.")
 @click.option("--rate", "rate_hz", type=Finite(0.1, 100.0), default=5.0,
               show_default=True,

@@ -9,6 +9,7 @@ import click
 
 from auvrig.shared.errors import AuvrigError
 
+from . import complete
 from .output import Output, json_option
 from .root import cli, target_client
 
@@ -42,7 +43,7 @@ def _fmt(v) -> str:
 
 
 @cli.command("tune")
-@click.argument("model_ref", metavar="MODEL")
+@click.argument("model_ref", metavar="MODEL", shell_complete=complete.models)
 @click.option("--tune", "tune_names", required=True, metavar="NAME[,NAME...]",
               help="The tunable float parameters to choose, comma separated.")
 @click.option("--objective", "objective_ref", required=True, metavar="CAMPAIGN",
