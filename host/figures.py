@@ -132,19 +132,48 @@ def panels(names: list[str]) -> list[tuple[str, list[str]]]:
     return out
 
 
+#: the unit a signal's name says (its last part), where the log's model gives none
+SUFFIX_UNITS = {"deg": "deg", "rad": "rad", "m": "m", "mps": "m/s", "dps": "deg/s",
+                "rps": "rad/s", "v": "V", "n": "N", "nm": "N m", "s": "s", "hz": "Hz",
+                "rpm": "rpm", "a": "A", "w": "W"}
+
+
+def signal_units(log: RunLog) -> dict[str, str]:
+    """Each logged signal's unit: the model file's (attached to the log), else what the
+    name's last part says (``range_m``: m); '' when neither says."""
+    units: dict[str, str] = {}
+    if log.model_text:
+        from auvrig.shared.errors import AuvrigError
+        from auvrig.shared.model import parse_model
+
+        try:
+            units = dict(parse_model(log.model_text, "model.toml").signal_units)
+        except AuvrigError:
+            units = {}
+    return {n: units.get(n) or SUFFIX_UNITS.get(n.rsplit("_", 1)[-1].lower(), "")
+            if "_" in n else units.get(n, "") for n in log.signals}
+
+
 def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = None) -> Path:
-    """Any run: each signal (up to 8 panels) against time; a command and its response
-    share a titled panel."""
+    """Any run: each signal (up to 8 panels) against time, its unit on the axis; a
+    command and its response share a titled panel; the run named above."""
     fig, axes = _panel_figure(panels(signals or list(log.signals))[:8], log.t_s, log.signal,
-                              0.6)
+                              0.9, signal_units(log))
     axes[-1, 0].set_xlabel("t (s)")
     _mark_param_changes(log, axes[:, 0])
+    run = log.metadata.get("auvrig.run", {})
+    model = log.metadata.get("auvrig.model", {}).get("name", "")
+    fig.suptitle(" ".join(x for x in (model, "run", run.get("run_id", ""),
+                                      f"({run.get('mode')})" if run.get("mode") else "")
+                          if x), fontsize=10)
     return save(fig, path, 100)
 
 
-def _panel_figure(groups, t, values, head_in: float):
+def _panel_figure(groups, t, values, head_in: float, units: dict[str, str] | None = None):
     """One panel per group of :func:`panels` against ``t``; ``values(name)`` gives a
-    signal's series. Returns the figure and its axes (n x 1)."""
+    signal's series, ``units`` its unit for the axis label. Returns the figure and its
+    axes (n x 1)."""
+    units = units or {}
     fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.8 * len(groups) + head_in),
                              sharex=True, constrained_layout=True, squeeze=False)
     for a, (title, names) in zip(axes[:, 0], groups, strict=True):
@@ -154,8 +183,9 @@ def _panel_figure(groups, t, values, head_in: float):
         if len(names) > 1:
             a.set_title(title, fontsize=9)
             a.legend(fontsize=7, loc="best")
-        a.set_ylabel(names[-1] if len(names) == 1 else names[-1].rsplit("_", 1)[-1],
-                     fontsize=8)
+        unit = units.get(names[-1], "")
+        label = names[-1] if len(names) == 1 else names[-1].rsplit("_", 1)[0]
+        a.set_ylabel(f"{label} ({unit})" if unit else label, fontsize=8)
     return fig, axes
 
 
@@ -201,8 +231,8 @@ def damping_figure(speed, force, result, path) -> Path:
     ax.plot(u, q[quad] * u * np.abs(u), label=f"quadratic {quad}={q[quad]:.3f}")
     ax.plot(u, lq[lin] * u + lq[quad] * u * np.abs(u), "--",
             label=f"linear+quadratic {lin}={lq[lin]:.3f}, {quad}={lq[quad]:.3f}")
-    ax.set_xlabel("speed")
-    ax.set_ylabel("force")
+    ax.set_xlabel("yaw rate (rad/s)" if axis == "yaw" else f"{axis} speed (m/s)")
+    ax.set_ylabel("yaw moment (N m)" if axis == "yaw" else f"{axis} force (N)")
     ax.legend(fontsize=8)
     ax.set_title(f"{axis} damping; supported: {result['supported']}")
     return save(fig, path, 100)

@@ -178,3 +178,36 @@ def test_the_shell_completes_presets_campaigns_and_the_target_s_names(daemon):
     t0 = time.monotonic()
     offline = _completions("auvrig --connect tcp/127.0.0.1:9 param get fin_ctrl.k")
     assert "fin_ctrl.K" in offline and time.monotonic() - t0 < 30
+
+
+def test_a_run_s_figure_names_the_run_and_gives_each_axis_its_unit(tmp_path):
+    # issue 26 point 10: the signals figure had no title and raw names as axis labels.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from auvrig.host import figures
+    from auvrig.shared.model import load_model
+    from auvrig.shared.runlog import read_run
+
+    log_path = tmp_path / "f.mcap"
+    assert run_cli("sim", "fin-control", "--out", str(log_path)).returncode == 0
+    log = read_run(log_path)
+    units = figures.signal_units(log)
+    spec_units = load_model("fin-control").signal_units
+    assert all(units[s] == spec_units[s] for s in log.signals if spec_units.get(s)), units
+    assert units["fin_rad"] == "rad" and units["fin_cmd_v"] == "V"
+    drawn = {}
+    real_save = figures.save
+    figures.save = lambda fig, path, dpi: drawn.setdefault("fig", fig) and real_save(
+        fig, path, dpi)
+    try:
+        figures.signals_figure(log, tmp_path / "f.png")
+    finally:
+        figures.save = real_save
+    fig = drawn["fig"]
+    labels = [a.get_ylabel() for a in fig.axes]
+    assert "fin (rad)" in labels and "fin_cmd_v (V)" in labels, labels
+    assert "fin-control" in fig._suptitle.get_text() and "offline" in fig._suptitle.get_text()
+    plt.close(fig)
