@@ -19,7 +19,6 @@
 
 from __future__ import annotations
 
-import html
 import json
 import socket
 import subprocess
@@ -35,6 +34,7 @@ from auvrig.shared.safefile import write_regular
 
 from .figures import pool_figure, signals_figure
 from .pool import pool_metrics
+from .templates import render
 
 TUNED = ("fin_ctrl.K", 1.5)
 
@@ -163,32 +163,13 @@ def _report(out_dir: Path, log_path: Path, echo, status) -> dict[str, Any]:
                             "mission_phase"])
     changes = [p for p in log.params if p.get("source") != "initial"]
     page = out_dir / "report.html"
-    rows = "".join(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(_fmt(v))}</td></tr>"
-                   for k, v in m.items())
-    change_rows = "".join(
-        f"<li>tick {c['tick']} (t = {c['t_s']:.2f} s): {html.escape(c['name'])} = "
-        f"{html.escape(str(c['value']))} ({html.escape(c['source'])})</li>" for c in changes)
-    timing = ""
-    if status:
-        w, e = status["wake_latency_us"], status["tet_us"]
-        timing = (f"<p>Real-time loop: {status['ticks']} ticks at {status['rate_hz']:g} Hz, "
-                  f"{status['overruns']} overruns; wake-up latency p50 {w['p50']:.0f} us, "
-                  f"p99 {w['p99']:.0f} us; TET p50 {e['p50']:.0f} us, p99 {e['p99']:.0f} us."
-                  "</p>")
-    write_regular(page, f"""<!doctype html>
-<html><head><meta charset="utf-8"><title>auvrig demo: paper-pool</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}
-td{{padding:2px 12px}}</style></head><body>
-<h1>paper-pool: obstacle avoidance at the pool wall</h1>
-<p>Run <code>{html.escape(log.metadata['auvrig.run'].get('run_id', ''))}</code> of model
-<code>{html.escape(log.metadata['auvrig.model'].get('name', ''))}</code>
-({len(log.t_s)} logged ticks{', cut short' if log.truncated else ''}).</p>
-{timing}
-<h2>Figures of merit</h2><table>{rows}</table>
-<h2>Parameter changes</h2><ul>{change_rows or '<li>none</li>'}</ul>
-<img src="{fig.name}" width="100%"><img src="{extra.name}" width="100%">
-</body></html>
-""".encode())
+    write_regular(page, render(
+        "demo_report.html", run_id=log.metadata["auvrig.run"].get("run_id", ""),
+        model=log.metadata["auvrig.model"].get("name", ""), ticks=len(log.t_s),
+        truncated=log.truncated, status=status,
+        metrics=[(str(k), _fmt(v)) for k, v in m.items()],
+        changes=[{**c, "value": str(c["value"])} for c in changes],
+        figure=fig.name, signals_figure=extra.name).encode())
     if m["detected"]:
         echo(f"  wall seen at t = {m['detect_t_s']:.1f} s (range {m['detect_range_m']:.2f} m); "
              f"turned {m['turn_deg']:.1f} deg; hull's closest approach "

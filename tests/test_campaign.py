@@ -102,7 +102,12 @@ def test_small_grid_runs_locally_and_every_run_is_scored(local_reference):
     assert set(groups) == {"smc", "pid"} and all(g["runs"] == 2 for g in groups.values())
     # The files a user opens.
     d = out.out_dir
-    assert (d / "report.html").read_text().count("<tr>") >= 3
+    page = (d / "report.html").read_text()
+    assert page.count("<tr>") >= 3
+    # the worst runs name their group by the whole parameter, block and all
+    assert "select.select=smc" in page or "select.select=pid" in page, page
+    # the summary table scrolls inside the page rather than overflowing it
+    assert '<div class="wide"><table>' in page and ".wide{overflow-x:auto" in page
     assert (d / "distributions.png").stat().st_size > 5000
     assert len(json.loads((d / "results.json").read_text())["runs"]) == 4
     assert (d / "results.csv").read_text().count("\n") == 5

@@ -4,7 +4,6 @@ and the runs' logs; the runner makes sure the worst runs have one."""
 
 from __future__ import annotations
 
-import html
 import math
 from pathlib import Path
 
@@ -18,14 +17,16 @@ from auvrig.shared.runlog import read_run  # noqa: E402
 from auvrig.shared.safefile import write_regular  # noqa: E402
 
 from ..figures import as_drawn, save  # noqa: E402
+from ..templates import render  # noqa: E402
 from .results import Outcome, group_of, worst_rows  # noqa: E402
 
 
 def _label(camp, g: tuple) -> str:
     parts = []
     for k, v in zip(camp.group_by, g, strict=True):
-        short = k.split(":", 1)[-1].rsplit(".", 1)[-1]
-        parts.append(f"{short}={v}")
+        # the parameter's whole name ("disturbance.enabled"), without the axis kind
+        # ("set:"): two blocks' "enabled" must not read alike
+        parts.append(f"{k.split(':', 1)[-1]}={v}")
     return ", ".join(parts) or "all"
 
 
@@ -98,66 +99,39 @@ def write_report(o: Outcome) -> Path:
     dist = distributions_figure(o, out / "distributions.png")
     worst = worst_rows(o)
     wfig = worst_figure(o, worst, out / "worst-runs.png")
-    metric_cols = [m for m in camp.metrics]
-    head = "".join(f"<th>{html.escape(g)}</th>" for g in camp.group_by)
-    head += "<th>runs</th><th>passed</th><th>failed</th><th>errors</th>"
-    for m in metric_cols:
-        unit = f" ({m.units})" if m.units else ""
-        head += f"<th>{html.escape(m.name + unit)}<br><small>mean &plusmn; std [max]</small></th>"
-    body = ""
+    rows = []
     for s in o.summary:
-        cells = "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in s["group"].values())
-        cells += f"<td>{s['runs']}</td><td>{s['passed']}</td><td>{s['failed']}</td>" \
-                 f"<td>{s['errors']}</td>"
-        for m in metric_cols:
+        row = [_fmt(v) for v in s["group"].values()]
+        row += [s["runs"], s["passed"], s["failed"], s["errors"]]
+        for m in camp.metrics:
             st = s["metrics"][m.name]
             if m.is_flag:
                 txt = f"{st['true']} yes / {st['false']} no"
             elif st.get("n"):
-                txt = f"{st['mean']:.4g} &plusmn; {st['std']:.3g} [{st['max']:.4g}]"
+                txt = f"{st['mean']:.4g} \u00b1 {st['std']:.3g} [{st['max']:.4g}]"
                 if st["missing"]:
                     txt += f" ({st['missing']} none)"
             else:
                 txt = "-"
-            cells += f"<td>{txt}</td>"
-        body += f"<tr>{cells}</tr>\n"
-    crit = "".join(
-        f"<li><code>{html.escape(m.name)}</code>: {html.escape(m.kind)}"
-        f"{' of ' + html.escape(m.signal) if m.signal else ''}"
-        f"{' against ' + html.escape(m.reference) if m.reference else ''}"
-        f"{'; pass if <= ' + _fmt(m.max) if m.max is not None else ''}"
-        f"{'; pass if >= ' + _fmt(m.min) if m.min is not None else ''}"
-        f"{'; pass if ' + str(m.expect).lower() if m.expect is not None else ''}</li>"
-        for m in camp.metrics)
-    worst_list = "".join(
-        f"<li>run {r['run']} ({html.escape(_label(camp, group_of(camp, r)))}, seed "
-        f"{r['seed']}): {camp.worst_by} = {html.escape(_fmt(r['metrics'].get(camp.worst_by)))}"
-        f"</li>" for r in worst)
+            row.append(txt)
+        rows.append(row)
     errors = [r for r in o.rows if r["status"] == "error"]
-    err_list = "".join(f"<li>run {r['run']}: {html.escape(str(r['error']))}</li>"
-                       for r in errors[:20])
-    n_pass = sum(r["status"] == "passed" for r in o.rows)
     page = out / "report.html"
-    write_regular(page, f"""<!doctype html>
-<html><head><meta charset="utf-8"><title>auvrig campaign: {html.escape(camp.name)}</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:1em auto}}
-table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:3px 6px;font-size:90%}}
-</style></head><body>
-<h1>Campaign {html.escape(camp.name)}</h1>
-<p>{html.escape(camp.description)}</p>
-<p>Model <code>{html.escape(camp.model.name)}</code> ({camp.model.sha256[:12]}),
-{len(camp.cases)} runs: {len(o.rows)} finished, {n_pass} passed,
-{len(o.rows) - n_pass} failed or errored.</p>
-<h2>Criteria</h2><ul>{crit}</ul>
-<h2>Summary per group</h2>
-<table><tr>{head}</tr>
-{body}</table>
-{f'<h2>Distributions</h2><img src="{dist.name}" alt="metric distributions">' if dist else ''}
-{f'<h2>Worst runs</h2><ul>{worst_list}</ul>' if worst else ''}
-{f'<img src="{wfig.name}" alt="worst runs">' if wfig else ''}
-{f'<h2>Errors</h2><ul>{err_list}</ul>' if errors else ''}
-<p>One row per run: <a href="results.csv">results.csv</a>, <a href="results.json">results.json</a>;
-per group: <a href="summary.json">summary.json</a>.</p>
-</body></html>
-""".encode())
+    write_regular(page, render(
+        "campaign_report.html", name=camp.name, description=camp.description,
+        model=camp.model.name, model_sha=camp.model.sha256[:12], cases=len(camp.cases),
+        finished=len(o.rows), passed=sum(r["status"] == "passed" for r in o.rows),
+        criteria=[{"name": m.name, "kind": m.kind, "signal": m.signal,
+                   "reference": m.reference,
+                   "max": None if m.max is None else _fmt(m.max),
+                   "min": None if m.min is None else _fmt(m.min),
+                   "expect": None if m.expect is None else str(m.expect).lower()}
+                  for m in camp.metrics],
+        group_by=list(camp.group_by),
+        metric_heads=[m.name + (f" ({m.units})" if m.units else "") for m in camp.metrics],
+        rows=rows, distributions=dist.name if dist else None,
+        worst=[{"run": r["run"], "group": _label(camp, group_of(camp, r)), "seed": r["seed"],
+                "value": _fmt(r["metrics"].get(camp.worst_by))} for r in worst],
+        worst_by=camp.worst_by, worst_figure=wfig.name if wfig else None,
+        errors=[{"run": r["run"], "error": str(r["error"])} for r in errors[:20]]).encode())
     return page
