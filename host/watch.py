@@ -1,4 +1,5 @@
-"""``auvrig watch``: a refreshing table of live values with sparklines."""
+"""``auvrig watch``: a live table of values with sparklines (rich's live display on a
+terminal; one line per refresh when the output is a pipe or a file)."""
 
 from __future__ import annotations
 
@@ -10,25 +11,52 @@ from collections import deque
 BARS = "▁▂▃▄▅▆▇█"
 
 
-def sparkline(values) -> str:
+def is_heading(name: str) -> bool:
+    """A compass heading in degrees (0-360, wrapping at north): drawn unwrapped."""
+    return "heading" in name and name.endswith("_deg")
+
+
+def unwrapped_deg(values) -> list:
+    """Degrees with each jump of more than 180 across north taken out (None kept)."""
+    out, shift, prev = [], 0.0, None
+    for v in values:
+        if v is None or not math.isfinite(v):
+            out.append(v)
+            continue
+        if prev is not None:
+            step = v - prev
+            shift -= 360.0 * round(step / 360.0)
+        prev = v
+        out.append(v + shift)
+    return out
+
+
+def sparkline(values, name: str = "") -> str:
+    """``values`` as bars between their low and high (a heading unwrapped first, so a
+    turn through north is a climb, not a flip between the ends)."""
+    if is_heading(name):
+        values = unwrapped_deg(values)
     vals = [v for v in values if v is not None and math.isfinite(v)]
     if not vals:
         return ""
     lo, hi = min(vals), max(vals)
     span = hi - lo or 1.0
-    return "".join(BARS[min(7, int((v - lo) / span * 7.999))] if v is not None else " "
-                   for v in values)
+    return "".join(BARS[min(7, int((v - lo) / span * 7.999))]
+                   if v is not None and math.isfinite(v) else " " for v in values)
 
 
 class Watcher:
     """Collects telemetry samples; redraws at most ``rate_hz`` times a second. Keeps the
     whole series watched (``summary`` gives it, for ``--json``); each sparkline shows the
-    last ``width`` samples between the low and high written beside it."""
+    last ``width`` samples between the low and high written beside it. On a terminal
+    (``console``: a rich Console, or stdout's) the table is redrawn in place by rich's
+    live display, from the first sample to :meth:`close`; else ``echo`` gets a line."""
 
     #: at most this many samples a signal are kept for the summary (a day at 20 Hz)
     MAX_SERIES = 2_000_000
 
-    def __init__(self, signals: list[str], rate_hz: float = 5.0, echo=print, width: int = 40):
+    def __init__(self, signals: list[str], rate_hz: float = 5.0, echo=print, width: int = 40,
+                 console=None):
         self.signals = signals
         self.period = 1.0 / rate_hz
         self.echo = echo
@@ -38,7 +66,9 @@ class Watcher:
         self.samples = 0
         self.tick = None
         self._next = 0.0
-        self._tty = sys.stdout.isatty()
+        self._console = console
+        self._tty = console.is_terminal if console is not None else sys.stdout.isatty()
+        self._live = None
 
     def add(self, msg) -> None:
         self.samples += 1
@@ -57,22 +87,55 @@ class Watcher:
                 self.last[name] = value
         self.refresh()
 
+    def rows(self) -> list[tuple[str, str, str, str]]:
+        """Per signal: name, last value, sparkline, the low and high it spans."""
+        out = []
+        for s in self.signals:
+            v = self.last.get(s)
+            hist = [x for x in self.hist[s] if x is not None and math.isfinite(x)]
+            drawn = unwrapped_deg(hist) if is_heading(s) else hist
+            scale = f"[{min(drawn):.4g} .. {max(drawn):.4g}]" if drawn else ""
+            out.append((s, "-" if v is None else f"{v:.4f}",
+                        sparkline(list(self.hist[s]), s), scale))
+        return out
+
+    def _table(self):
+        from rich.table import Table
+
+        table = Table(title=f"tick {self.tick}  ({self.samples} samples)", title_justify="left",
+                      box=None, pad_edge=False)
+        for col, justify in (("signal", "left"), ("value", "right"), ("last samples", "left"),
+                             ("range", "left")):
+            table.add_column(col, justify=justify, no_wrap=True)
+        for row in self.rows():
+            table.add_row(*row)
+        return table
+
     def refresh(self, force: bool = False) -> None:
         now = time.monotonic()
         if self.echo is None or (not force and now < self._next):
             return
         self._next = now + self.period
-        lines = [f"tick {self.tick}  ({self.samples} samples)"]
-        for s in self.signals:
-            v = self.last.get(s)
-            shown = "-" if v is None else f"{v:12.4f}"
-            hist = [x for x in self.hist[s] if x is not None and math.isfinite(x)]
-            scale = f"  [{min(hist):.4g} .. {max(hist):.4g}]" if hist else ""
-            lines.append(f"  {s:24s} {shown:>12}  {sparkline(list(self.hist[s]))}{scale}")
         if self._tty:
-            self.echo("\x1b[H\x1b[J" + "\n".join(lines))
-        else:
-            self.echo(" | ".join(lines))
+            if self._live is None:
+                from rich.console import Console
+                from rich.live import Live
+
+                self._live = Live(self._table(), console=self._console or Console(),
+                                  auto_refresh=False, transient=False)
+                self._live.start()
+            self._live.update(self._table(), refresh=True)
+            return
+        lines = [f"tick {self.tick}  ({self.samples} samples)"]
+        lines += [f"  {s:24s} {v:>12}  {spark}  {scale}".rstrip()
+                  for s, v, spark, scale in self.rows()]
+        self.echo(" | ".join(lines))
+
+    def close(self) -> None:
+        """The last table stays on the terminal; the live display ends."""
+        if self._live is not None:
+            self._live.stop()
+            self._live = None
 
     def summary(self) -> dict:
         """The samples seen, the last values, and the whole series watched."""

@@ -211,3 +211,28 @@ def test_a_run_s_figure_names_the_run_and_gives_each_axis_its_unit(tmp_path):
     assert "fin (rad)" in labels and "fin_cmd_v (V)" in labels, labels
     assert "fin-control" in fig._suptitle.get_text() and "offline" in fig._suptitle.get_text()
     plt.close(fig)
+
+
+def test_watch_draws_with_rich_live_and_a_heading_through_north_as_a_climb():
+    # issue 26 point 9: raw ANSI codes gave way to rich's live display, and a heading
+    # turning through north flipped between the ends of its sparkline.
+    import io
+
+    from rich.console import Console
+
+    from auvrig.host.watch import BARS, Watcher, sparkline
+
+    heading = [350.0, 353.0, 356.0, 359.0, 2.0, 5.0, 8.0, 11.0]
+    bars = sparkline(heading, "heading_deg")
+    assert [BARS.index(b) for b in bars] == sorted(BARS.index(b) for b in bars), bars
+    assert bars[0] == BARS[0] and bars[-1] == BARS[-1]
+    assert sparkline([1.0, 3.0, 2.0], "range_m") == BARS[0] + BARS[-1] + BARS[3]
+    out = io.StringIO()
+    w = Watcher(["heading_deg", "range_m"], rate_hz=1000.0,
+                console=Console(file=out, force_terminal=True, width=120))
+    for k, h in enumerate(heading):
+        w.add({"tick": k, "t_s": k * 0.1, "signals": {"heading_deg": h, "range_m": 2.0 - k}})
+    w.close()
+    text = out.getvalue()
+    assert "\x1b[H\x1b[J" not in text  # no clearing of the whole screen by hand
+    assert "heading_deg" in text and "tick 7" in text and "[350 .. 371]" in text, text[-800:]

@@ -112,9 +112,12 @@ def watch(t, ui, signals, duration_s, rate_hz):
                           "first: auvrig start)")
     w = Watcher(list(signals), rate_hz, echo=None if ui.json_on_stdout else click.echo)
     dropped = 0
-    with contextlib.suppress(KeyboardInterrupt):
-        dropped = t.watch(list(signals), w.add, duration_s=duration_s)
-    w.refresh(force=True)
+    try:
+        with contextlib.suppress(KeyboardInterrupt):
+            dropped = t.watch(list(signals), w.add, duration_s=duration_s)
+        w.refresh(force=True)
+    finally:
+        w.close()  # the terminal as it was, the last table left on it
     if dropped:
         ui.say(f"{dropped:,d} telemetry samples dropped as malformed (not of the telemetry's "
                "shape: {tick, t_s, signals: {name: number}})")
