@@ -329,3 +329,40 @@ def sysid_added_mass(length_m, diameter_m, rho, json_out):
         for k in ("X_udot", "Y_vdot", "N_rdot"):
             click.echo(f"{k:7s} = {r[k]:9.3f} {r['units'][k]:7s} ({r['methods'][k]})")
     ui.json(r)
+
+
+@sysid.command("synth")
+@click.argument("kind", type=click.Choice(["damping", "thruster", "propeller", "run", "spin"]))
+@click.option("--out", "out", metavar="FILE.csv", required=True, help="The CSV to write.")
+@click.option("--axis", type=click.Choice(["surge", "sway", "yaw"]), default="surge",
+              show_default=True, help="damping: which axis's tow tests.")
+@click.option("--effect", default=None, metavar="NAME",
+              help="run: an effect of the library hidden in it (sysid discover finds it).")
+@click.option("--seed", type=click.IntRange(0, 2**31), default=0, show_default=True,
+              help="Seed of the sensor noise.")
+@json_option
+def sysid_synth(kind, out, axis, effect, seed, json_out):
+    """Example data of the reference model (docs/model.md) in the shape each command reads:
+    damping (speed, force), thruster (voltage, thrust), propeller (t_s, voltage,
+    speed_rps), run (the measured-run CSV), spin (heading_deg, reference_deg)."""
+    import numpy as np
+
+    from ..sysid import examples
+    from ..sysid.effects import EFFECTS
+
+    ui = Output(json_out)
+    if effect is not None and (kind != "run" or effect not in EFFECTS):
+        raise AuvrigError("--effect goes with 'run' and names an effect of the library "
+                          f"({', '.join(EFFECTS)})" if kind == "run" or effect not in EFFECTS
+                          else "--effect goes with 'run' only")
+    maker = {"damping": lambda: examples.damping(axis, seed),
+             "run": lambda: examples.run(seed, effect)}.get(
+        kind, lambda: getattr(examples, kind)(seed))
+    cols, what = maker()
+    names = list(cols)
+    table = np.column_stack([np.asarray(cols[n], float) for n in names])
+    lines = [",".join(names)] + [",".join(f"{v:.6g}" for v in row) for row in table]
+    write_regular(out, ("\n".join(lines) + "\n").encode())
+    ui.result({"kind": kind, "out": out, "rows": int(table.shape[0]), "columns": names,
+               "what": what}, f"wrote {out}: {table.shape[0]} rows of {', '.join(names)} "
+               f"({what})")
