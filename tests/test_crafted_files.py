@@ -12,6 +12,7 @@ import datetime
 import json
 import math
 import os
+import subprocess
 import time
 from pathlib import Path
 
@@ -68,10 +69,20 @@ reference = "fin_cmd_rad"
 
 
 def refused(*args: str, says: str = "") -> str:
-    """Run the CLI; assert it fails fast with one line on stderr (containing ``says``)."""
+    """Run the CLI's entry point (the console script's ``main``, in this process: the
+    refusal is what is under test, not the interpreter's start); assert it fails fast
+    with one line on stderr (containing ``says``)."""
+    import contextlib
+    import io
+
+    from auvrig.host.cli.root import main
+
+    out, err = io.StringIO(), io.StringIO()
     t0 = time.monotonic()
-    r = run_cli(*args, timeout=5 * REFUSED_WITHIN_S)
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
     took = time.monotonic() - t0
+    r = subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
     lines = r.stderr.strip().splitlines()
     assert r.returncode != 0, (args, r.stdout[-300:])
     assert len(lines) == 1, (args, r.stderr[-2000:])
