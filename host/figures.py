@@ -95,14 +95,19 @@ def _unwrap_deg(deg):
     return np.degrees(np.unwrap(np.radians(deg)))
 
 
-def as_drawn(name: str, y) -> np.ndarray:
+def as_drawn(name: str, y, near: float | None = None) -> np.ndarray:
     """A signal as a figure draws it: a heading in degrees (``*heading*_deg``, a compass
     reading of 0-360) unwrapped, so a turn through north is a line, not a jump across
-    the panel, and starting within 0-360; anything else as it is."""
+    the panel, and starting within 0-360, or within 180 of ``near`` (another trace's
+    start, so runs that start either side of north are drawn together); anything else
+    as it is."""
     y = np.asarray(y, float)
     if "heading" in name and name.endswith("_deg") and y.size:
         y = _unwrap_deg(y)
-        y = y - 360.0 * np.floor(y[0] / 360.0)
+        if near is None:
+            y = y - 360.0 * np.floor(y[0] / 360.0)
+        else:
+            y = y - 360.0 * np.round((y[0] - near) / 360.0)
     return y
 
 

@@ -640,3 +640,47 @@ def test_a_heading_through_north_is_drawn_as_a_line_not_a_band():
     assert np.all(np.diff(drawn) > 0) and abs(drawn[0] - 350.0) < 1e-9
     assert np.allclose(as_drawn("fin_rad", heading), heading)  # not an angle in degrees
     assert abs(as_drawn("heading_deg", [359.9, 0.1])[0] - 359.9) < 1e-9
+    # runs that start either side of north are drawn on one branch (the worst-runs
+    # figure drew one at 360 and two at 0)
+    first = as_drawn("heading_deg", [359.9, 1.0, 2.0])
+    other = as_drawn("heading_deg", [0.1, 1.2, 2.2], near=float(first[0]))
+    assert np.all(np.abs(other - first) < 1.0), (first, other)
+    assert abs(as_drawn("heading_deg", [180.0], near=-170.0)[0] + 180.0) < 1e-9
+
+
+def test_the_worst_runs_figure_puts_every_heading_on_one_branch_with_units(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from auvrig.host.campaign import report
+    from auvrig.shared.runlog import RunLogWriter
+
+    logs = []
+    for k, start in enumerate((359.95, 0.05, 0.2)):
+        path = tmp_path / f"r{k}.mcap"
+        w = RunLogWriter(path, ["heading_deg", "x_m"], {"heading_deg": "deg", "x_m": "m"}, "",
+                         {"auvrig.run": {"run_id": f"r{k}"}})
+        for i in range(50):
+            w.signals(i, i * 10_000_000, [(start + 0.5 * i) % 360.0, 0.01 * i])
+        w.close()
+        logs.append({"run": k, "log": str(path), "metrics": {}, "group": {}})
+
+    class Camp:
+        report_signals, group_by, name, worst_by = ["heading_deg", "x_m"], (), "c", "m"
+
+    class Out:
+        campaign = Camp()
+
+    drawn = {}
+    real_save = report.save
+    report.save = lambda fig, path, dpi: drawn.setdefault("fig", fig) and real_save(
+        fig, path, dpi)
+    try:
+        report.worst_figure(Out(), logs, tmp_path / "w.png")
+    finally:
+        report.save = real_save
+    ax = drawn["fig"].axes[0]
+    starts = [line.get_ydata()[0] for line in ax.get_lines()]
+    assert max(starts) - min(starts) < 1.0, starts
+    assert ax.get_ylabel() == "heading_deg (deg)" and drawn["fig"].axes[1].get_ylabel() == \
+        "x_m (m)"

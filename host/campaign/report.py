@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from auvrig.shared.runlog import read_run  # noqa: E402
 from auvrig.shared.safefile import write_regular  # noqa: E402
 
-from ..figures import as_drawn, save  # noqa: E402
+from ..figures import as_drawn, save, signal_units  # noqa: E402
 from ..templates import render  # noqa: E402
 from .results import Outcome, group_of, worst_rows  # noqa: E402
 
@@ -67,6 +67,8 @@ def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
     sigs = camp.report_signals
     fig, axes = plt.subplots(len(sigs), 1, figsize=(9, 1.9 * len(sigs) + 0.8), sharex=True,
                              squeeze=False, constrained_layout=True)
+    units: dict[str, str] = {}
+    starts: dict[str, float | None] = {}
     for r in rows:
         if not r.get("log"):
             continue  # no history of this run (it could not be made again)
@@ -75,11 +77,15 @@ def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
         except Exception:  # noqa: BLE001 (a missing history leaves the rest of the report)
             continue
         lab = f"run {r['run']}: {_label(camp, group_of(camp, r))}"
+        units.update(signal_units(log))
         for a, s in zip(axes[:, 0], sigs, strict=True):
             if s in log.signals:
-                a.plot(log.t_s, as_drawn(s, log.signal(s)), lw=1, label=lab)
+                # every run's heading on the first one's branch (either side of north)
+                y = as_drawn(s, log.signal(s), starts.get(s))
+                starts.setdefault(s, float(y[0]) if y.size else None)
+                a.plot(log.t_s, y, lw=1, label=lab)
     for a, s in zip(axes[:, 0], sigs, strict=True):
-        a.set_ylabel(s, fontsize=8)
+        a.set_ylabel(f"{s} ({units[s]})" if units.get(s) else s, fontsize=8)
     axes[0, 0].legend(fontsize=7)
     axes[-1, 0].set_xlabel("t (s)")
     fig.suptitle(f"{camp.name}: the {len(rows)} worst runs by {camp.worst_by}")
