@@ -173,7 +173,7 @@ def blocks(type_name, json_out):
     ui.table([("  " + s.name, s.default, s.units or "-",
                allowed({"name": s.name, **s.as_dict()}),
                ("" if s.tunable else "read-only ")
-               + ("" if s.per_vehicle or s.type != "float" else "one-per-batch"), s.doc)
+               + ("" if s.per_vehicle or s.type != "float" else "same in a whole batch"), s.doc)
               for s in cls.params], right=(1,))
     ui.json(data)
 
