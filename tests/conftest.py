@@ -33,6 +33,22 @@ def run_cli(*args: str, timeout: float = 120, cwd: Path | None = None):
                           cwd=cwd, env=env)
 
 
+def run_main(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """The console script's entry point (``main``) in this process, stdout and stderr
+    captured: for tests of what a command answers (a refusal, an error line), where a
+    new interpreter's start would be most of the time (``run_cli`` starts one)."""
+    import contextlib
+    import io
+
+    from auvrig.host.cli.root import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+            contextlib.chdir(cwd or Path.cwd()):
+        code = main(list(args))
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+
+
 @pytest.fixture(scope="session")
 def paper():
     return load_model("paper")

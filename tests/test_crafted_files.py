@@ -12,7 +12,6 @@ import datetime
 import json
 import math
 import os
-import subprocess
 import time
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from hypothesis import strategies as st
 from auvrig.host.paramfiles import read_file
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import parse_model
-from conftest import DaemonProcess, run_cli
+from conftest import DaemonProcess, run_cli, run_main
 
 #: how long a refusal may take, the CLI's start and the target's parameter list included:
 #: `campaign run` starts in 0.8 s on an idle 2-core machine and 2.1 s beside the suite's
@@ -69,20 +68,12 @@ reference = "fin_cmd_rad"
 
 
 def refused(*args: str, says: str = "") -> str:
-    """Run the CLI's entry point (the console script's ``main``, in this process: the
-    refusal is what is under test, not the interpreter's start); assert it fails fast
-    with one line on stderr (containing ``says``)."""
-    import contextlib
-    import io
-
-    from auvrig.host.cli.root import main
-
-    out, err = io.StringIO(), io.StringIO()
+    """Run the CLI's entry point in this process (:func:`conftest.run_main`: the refusal
+    is what is under test, not the interpreter's start); assert it fails fast with one
+    line on stderr (containing ``says``)."""
     t0 = time.monotonic()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(list(args))
+    r = run_main(*args)
     took = time.monotonic() - t0
-    r = subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
     lines = r.stderr.strip().splitlines()
     assert r.returncode != 0, (args, r.stdout[-300:])
     assert len(lines) == 1, (args, r.stderr[-2000:])

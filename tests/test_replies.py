@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from auvrig.host.client import Target
 from auvrig.shared import replies
 from auvrig.shared import topics as T
-from conftest import run_cli
+from conftest import run_cli, run_main
 from hostile_target import HONEST, RUN, HostileTarget
 
 
@@ -143,7 +143,7 @@ def test_a_malformed_capture_is_one_line(changed, words, tmp_path):
     with HostileTarget({"q/scopes/get": _capture(**changed)}) as h:
         for extra in ([], ["--out", str(tmp_path / "c.csv")],
                       ["--plot", str(tmp_path / "c.png")]):
-            r = run_cli("--connect", h.endpoint, "scope", "get", "s1", *extra, timeout=60)
+            r = run_main("--connect", h.endpoint, "scope", "get", "s1", *extra)
             assert r.returncode == 1, (changed, extra, r.stdout, r.stderr)
             (line,) = _one_line_each(r.stderr)
             assert "malformed capture" in line or "samples" in line, line
@@ -166,9 +166,8 @@ def _one_line_each(err: str) -> list[str]:
                               for i, c in enumerate(CASES)])
 def test_a_malformed_reply_is_one_line_naming_it(args, replies_, words, rc, tmp_path):
     with HostileTarget(replies_) as h:
-        r = run_cli("--connect", h.endpoint, *args.format(tmp=tmp_path).split(),
-                    *(["--out", str(tmp_path / "out")] if args.startswith("logs pull") else []),
-                    timeout=60)
+        r = run_main("--connect", h.endpoint, *args.format(tmp=tmp_path).split(),
+                     *(["--out", str(tmp_path / "out")] if args.startswith("logs pull") else []))
     err = r.stderr.strip()
     assert "internal error" not in err and "Traceback" not in err, err[:2000]
     assert r.returncode == rc, (r.returncode, r.stdout[:500], err[:2000])

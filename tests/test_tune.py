@@ -23,7 +23,7 @@ from auvrig.host.tune.search import Evaluator, knobs_for
 from auvrig.shared.errors import AuvrigError
 from auvrig.shared.model import load_model, parse_model
 from auvrig.shared.runlog import read_run
-from conftest import run_cli
+from conftest import run_cli, run_main
 from own_sim import simulate
 
 POOL = ("--objective", "paper-pool-robustness")
@@ -143,7 +143,7 @@ def test_a_yes_no_metric_is_a_constraint_not_a_goal():
       *POOL), "runs"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, needle):
-    r = run_cli("tune", *args, cwd=tmp_path)
+    r = run_main("tune", *args, cwd=tmp_path)
     assert r.returncode == 1, (r.stdout, r.stderr)
     assert r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
     assert r.stdout == "" and list(tmp_path.iterdir()) == []
