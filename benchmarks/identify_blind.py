@@ -18,7 +18,8 @@ Per class and overall it prints:
 - ``alias``: a hidden effect not named, but stated as an alias of one named in its
   place ("cannot be told from"): the run cannot decide between them, and says so;
 - ``decided.right_share``: ``right`` among the cases the run decides (not ``alias``);
-- ``coverage``: the share of stated 95 % intervals that hold the true value;
+- ``coverage``: the share of stated 95 % intervals that hold the true value (each
+  interval that misses is printed under its case: truth, estimate, by how much);
 - the median wall time of a case.
 
 Goals (issue 24): right >= 95 % where the data can decide
@@ -88,17 +89,29 @@ def draw(rng: np.random.Generator, klass: str) -> tuple[dict, dict]:
     return truth, kw | effect_kwargs(truth)
 
 
+def interval_misses(truth: dict, rep: dict) -> tuple[list[bool], list[str]]:
+    """Per stated interval of a hidden parameter, whether it holds the true value; and a
+    line for each that does not (truth, estimate, interval, by how many half-widths)."""
+    covered, misses = [], []
+    for e in rep["effects"]:
+        for p in e["detail"]:
+            want = truth.get(e["name"], {}).get(p["name"])
+            if want is not None and p.get("interval"):
+                lo, hi = (float(x) for x in p["interval"])
+                covered.append(bool(lo <= want <= hi))
+                if not covered[-1]:
+                    half = max((hi - lo) / 2.0, 1e-300)
+                    misses.append(f"{e['name']}.{p['name']} truth {want:.4g}, estimate "
+                                  f"{float(e['params'][p['name']]):.4g} in [{lo:.4g}, {hi:.4g}]"
+                                  f": {abs(want - (lo + hi) / 2.0) / half:.1f} half-widths")
+    return covered, misses
+
+
 def judge(truth: dict, rep: dict, klass: str) -> tuple[str, list[bool]]:
     """The case's outcome (right / wrong / miss) and, per stated interval of a hidden
     parameter, whether it holds the true value."""
     named = {e["name"]: e for e in rep["effects"]}
-    covered = []
-    for name, e in named.items():
-        for p in e["detail"]:
-            want = truth.get(name, {}).get(p["name"])
-            if want is not None and p.get("interval"):
-                lo, hi = p["interval"]
-                covered.append(bool(lo <= want <= hi))
+    covered = interval_misses(truth, rep)[0]
     if klass == "none":  # a right model: "none", nothing named (nor anything missing)
         return ("right" if rep["verdict"] == "none" and not named else "wrong"), covered
     if klass in ("disturbance", "model_error"):
@@ -168,6 +181,8 @@ def main(argv=None) -> int:
                     print(f"    {p['name']} interval {p.get('interval')} truth {want}")
         print(f"{k:3d} {klass:12s} {outcome:6s} {rep['verdict']:12s} {wall:5.1f} s  "
               f"hidden {sorted(truth)} named {rows[-1]['named']}", flush=True)
+        for line in interval_misses(truth, rep)[1]:  # what the coverage figure counts
+            print(f"      interval missed: {line}", flush=True)
     fig: dict = {}
     for klass in (*CLASSES, "all"):
         mine = [r for r in rows if klass in ("all", r["class"])]
