@@ -298,3 +298,24 @@ def test_a_perfect_model_is_none_and_leaves_no_more_than_its_floor(k):
         assert left[channel] <= 1.5 * floor[channel], (kw, channel, left, floor)
         if kw["rate_hz"] >= 10 and not kw["closed_loop"]:  # near the noise
             assert left[channel] <= 4.0, (kw, channel, left)
+
+
+def test_the_interval_counts_errors_of_one_moment_in_every_channel_together():
+    # Heading and position errors of one moment are one error (a heading error moves
+    # the track): with the same residual in all three channels, the variance of the
+    # score's sum is nine times one channel's, which the per-channel sandwich gives as
+    # three; batch means, taken with it, counts it.
+    from auvrig.host.sysid.findings import batch_meat, hac_meat
+
+    rng = np.random.default_rng([2026, 990])
+    sums, hac, batch = [], [], []
+    for _ in range(200):
+        one = rng.normal(size=600)
+        resid = np.concatenate([one, one, one])
+        jac = np.ones((resid.size, 1))
+        sums.append(float(resid.sum()))
+        hac.append(hac_meat(jac, resid)[0, 0])
+        batch.append(batch_meat(jac, resid)[0, 0])
+    true = float(np.var(sums))
+    assert 0.25 < np.mean(hac) / true < 0.45  # a third: the cross-channel part missed
+    assert 0.8 < np.mean(batch) / true < 1.2
