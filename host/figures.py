@@ -16,6 +16,7 @@ from auvrig.shared.errors import AuvrigError  # noqa: E402
 from auvrig.shared.runlog import RunLog  # noqa: E402
 from auvrig.shared.safefile import open_regular  # noqa: E402
 
+from .angles import is_heading  # noqa: E402
 from .pool import pool_geometry  # noqa: E402
 
 #: what a figure's suffix may be: matplotlib's formats (the Agg canvas writes each)
@@ -63,8 +64,7 @@ def pool_figure(log: RunLog, path: str | Path, title: str | None = None) -> Path
     a = ax[0, 1]
     # Unwrapped (starting within +-180), so noise around north paints no 0-360
     # stripes; the target is drawn on the same turn as the heading.
-    heading = _unwrap_deg(s["heading_deg"])
-    heading -= 360.0 * np.round(heading[0] / 360.0)
+    heading = as_drawn("heading_deg", s["heading_deg"], near=0.0)
     a.plot(t, heading, label="compass heading")
     if "target_heading_deg" in s:
         target = s["target_heading_deg"]
@@ -102,7 +102,7 @@ def as_drawn(name: str, y, near: float | None = None) -> np.ndarray:
     start, so runs that start either side of north are drawn together); anything else
     as it is."""
     y = np.asarray(y, float)
-    if "heading" in name and name.endswith("_deg") and y.size:
+    if is_heading(name) and y.size:
         y = _unwrap_deg(y)
         if near is None:
             y = y - 360.0 * np.floor(y[0] / 360.0)
@@ -148,15 +148,16 @@ def signal_units(log: RunLog) -> dict[str, str]:
     name's last part says (``range_m``: m); '' when neither says."""
     units: dict[str, str] = {}
     if log.model_text:
-        from auvrig.shared.errors import AuvrigError
         from auvrig.shared.model import parse_model
 
         try:
             units = dict(parse_model(log.model_text, "model.toml").signal_units)
         except AuvrigError:
             units = {}
-    return {n: units.get(n) or SUFFIX_UNITS.get(n.rsplit("_", 1)[-1].lower(), "")
-            if "_" in n else units.get(n, "") for n in log.signals}
+    def suffix(n: str) -> str:  # "range_m": "m"; a name without one says nothing
+        return n.rpartition("_")[2].lower() if "_" in n else ""
+
+    return {n: units.get(n) or SUFFIX_UNITS.get(suffix(n), "") for n in log.signals}
 
 
 def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = None) -> Path:
@@ -314,7 +315,7 @@ def capture_figure(c, path: str | Path) -> Path:
 
     def values(name):
         y = c.signal(name)
-        if "heading" in name and name.endswith("_deg") and len(y):  # 359 -> 0 is no jump
+        if is_heading(name) and len(y):  # 359 -> 0 is no jump
             y = _unwrap_deg(y)
             y = y - 360.0 * np.round(y[c.trigger_index] / 360.0)
         return y

@@ -8,27 +8,9 @@ import sys
 import time
 from collections import deque
 
+from .angles import is_heading, unwrapped_deg
+
 BARS = "▁▂▃▄▅▆▇█"
-
-
-def is_heading(name: str) -> bool:
-    """A compass heading in degrees (0-360, wrapping at north): drawn unwrapped."""
-    return "heading" in name and name.endswith("_deg")
-
-
-def unwrapped_deg(values) -> list:
-    """Degrees with each jump of more than 180 across north taken out (None kept)."""
-    out, shift, prev = [], 0.0, None
-    for v in values:
-        if v is None or not math.isfinite(v):
-            out.append(v)
-            continue
-        if prev is not None:
-            step = v - prev
-            shift -= 360.0 * round(step / 360.0)
-        prev = v
-        out.append(v + shift)
-    return out
 
 
 def sparkline(values, name: str = "") -> str:
@@ -92,11 +74,10 @@ class Watcher:
         out = []
         for s in self.signals:
             v = self.last.get(s)
-            hist = [x for x in self.hist[s] if x is not None and math.isfinite(x)]
-            drawn = unwrapped_deg(hist) if is_heading(s) else hist
-            scale = f"[{min(drawn):.4g} .. {max(drawn):.4g}]" if drawn else ""
-            out.append((s, "-" if v is None else f"{v:.4f}",
-                        sparkline(list(self.hist[s]), s), scale))
+            drawn = unwrapped_deg(self.hist[s]) if is_heading(s) else list(self.hist[s])
+            finite = [x for x in drawn if x is not None and math.isfinite(x)]
+            scale = f"[{min(finite):.4g} .. {max(finite):.4g}]" if finite else ""
+            out.append((s, "-" if v is None else f"{v:.4f}", sparkline(drawn), scale))
         return out
 
     def _table(self):

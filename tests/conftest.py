@@ -49,6 +49,24 @@ def run_main(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess
     return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
+def drawn_figure(module, draw):
+    """The matplotlib figure ``draw()`` saves through ``module.save`` (the figures'
+    one saver), to read its axes; the file is written as usual."""
+    drawn = []
+    real = module.save
+
+    def keep(fig, path, dpi):
+        drawn.append(fig)
+        return real(fig, path, dpi)
+
+    module.save = keep
+    try:
+        draw()
+    finally:
+        module.save = real
+    return drawn[0]
+
+
 @pytest.fixture(scope="session")
 def paper():
     return load_model("paper")

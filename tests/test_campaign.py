@@ -23,7 +23,7 @@ from auvrig.host.campaign.execute import (
 from auvrig.host.campaign.metrics import MetricSpec, Trace
 from auvrig.host.campaign.runner import run_campaign
 from auvrig.shared.errors import AuvrigError
-from conftest import run_cli
+from conftest import drawn_figure, run_cli
 
 SMALL = """
 [campaign]
@@ -671,16 +671,8 @@ def test_the_worst_runs_figure_puts_every_heading_on_one_branch_with_units(tmp_p
     class Out:
         campaign = Camp()
 
-    drawn = {}
-    real_save = report.save
-    report.save = lambda fig, path, dpi: drawn.setdefault("fig", fig) and real_save(
-        fig, path, dpi)
-    try:
-        report.worst_figure(Out(), logs, tmp_path / "w.png")
-    finally:
-        report.save = real_save
-    ax = drawn["fig"].axes[0]
+    fig = drawn_figure(report, lambda: report.worst_figure(Out(), logs, tmp_path / "w.png"))
+    ax = fig.axes[0]
     starts = [line.get_ydata()[0] for line in ax.get_lines()]
     assert max(starts) - min(starts) < 1.0, starts
-    assert ax.get_ylabel() == "heading_deg (deg)" and drawn["fig"].axes[1].get_ylabel() == \
-        "x_m (m)"
+    assert ax.get_ylabel() == "heading_deg (deg)" and fig.axes[1].get_ylabel() == "x_m (m)"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 
-from conftest import run_cli
+from conftest import drawn_figure, run_cli
 
 
 def test_version_and_help():
@@ -198,15 +198,7 @@ def test_a_run_s_figure_names_the_run_and_gives_each_axis_its_unit(tmp_path):
     spec_units = load_model("fin-control").signal_units
     assert all(units[s] == spec_units[s] for s in log.signals if spec_units.get(s)), units
     assert units["fin_rad"] == "rad" and units["fin_cmd_v"] == "V"
-    drawn = {}
-    real_save = figures.save
-    figures.save = lambda fig, path, dpi: drawn.setdefault("fig", fig) and real_save(
-        fig, path, dpi)
-    try:
-        figures.signals_figure(log, tmp_path / "f.png")
-    finally:
-        figures.save = real_save
-    fig = drawn["fig"]
+    fig = drawn_figure(figures, lambda: figures.signals_figure(log, tmp_path / "f.png"))
     labels = [a.get_ylabel() for a in fig.axes]
     assert "fin (rad)" in labels and "fin_cmd_v (V)" in labels, labels
     assert "fin-control" in fig._suptitle.get_text() and "offline" in fig._suptitle.get_text()
@@ -232,6 +224,7 @@ def test_watch_draws_with_rich_live_and_a_heading_through_north_as_a_climb():
                 console=Console(file=out, force_terminal=True, width=120))
     for k, h in enumerate(heading):
         w.add({"tick": k, "t_s": k * 0.1, "signals": {"heading_deg": h, "range_m": 2.0 - k}})
+    w.refresh(force=True)  # as `auvrig watch` ends: the last table drawn, then closed
     w.close()
     text = out.getvalue()
     assert "\x1b[H\x1b[J" not in text  # no clearing of the whole screen by hand

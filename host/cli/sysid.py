@@ -351,10 +351,11 @@ def sysid_synth(kind, out, axis, effect, seed, json_out):
     from ..sysid.effects import EFFECTS
 
     ui = Output(json_out)
-    if effect is not None and (kind != "run" or effect not in EFFECTS):
+    if effect is not None and effect not in EFFECTS:
         raise AuvrigError("--effect goes with 'run' and names an effect of the library "
-                          f"({', '.join(EFFECTS)})" if kind == "run" or effect not in EFFECTS
-                          else "--effect goes with 'run' only")
+                          f"({', '.join(EFFECTS)})")
+    if effect is not None and kind != "run":
+        raise AuvrigError("--effect goes with 'run' only")
     maker = {"damping": lambda: examples.damping(axis, seed),
              "run": lambda: examples.run(seed, effect)}.get(
         kind, lambda: getattr(examples, kind)(seed))

@@ -21,9 +21,6 @@ PROPELLER = {"gain_rps_per_v": 8.0, "time_constant_s": 0.35, "delay_s": 0.1}
 #: b2 cos 2h (soft iron)
 COMPASS_ERROR = {"a0": 2.0, "a1": 3.0, "b1": -1.5, "a2": 0.8, "b2": 0.4}
 
-KINDS = ("damping", "thruster", "propeller", "run", "spin")
-
-
 def _param(name: str) -> float:
     return float(load_model("paper").parameters.defaults[name])
 

@@ -120,6 +120,13 @@ def describe_params(c: Candidate, n_res: int, n_eff_ratio: float,
     return out
 
 
+def _channels(n: int, channels: int | None) -> tuple[int, int]:
+    """How many equal time series ``n`` stacked residuals are (heading, x, y: 3, found
+    from ``n`` when ``channels`` is None), and each one's length."""
+    m = channels or (3 if n % 3 == 0 and n >= 30 else 1)
+    return m, n // m
+
+
 def hac_meat(jac: np.ndarray, resid: np.ndarray, channels: int | None = None) -> np.ndarray:
     """The heteroscedasticity-and-autocorrelation-consistent "meat" of a sandwich
     covariance (Newey-West, Bartlett weights) of a least-squares fit: ``jac`` (n, k)
@@ -128,9 +135,8 @@ def hac_meat(jac: np.ndarray, resid: np.ndarray, channels: int | None = None) ->
     grows with the residual's own lag-1 autocorrelation rho, as 3 (1 + rho) / (1 - rho)
     samples (an AR(1) residual's correlation time, thrice), at most a quarter of a
     channel."""
-    n, k = jac.shape
-    m = channels or (3 if n % 3 == 0 and n >= 30 else 1)
-    size = n // m
+    k = jac.shape[1]
+    m, size = _channels(jac.shape[0], channels)
     g = jac * resid[:, None]
     meat = np.zeros((k, k))
     rhos = []
@@ -166,9 +172,8 @@ def batch_meat(jac: np.ndarray, resid: np.ndarray, channels: int | None = None) 
     the two used: coverage of the stated 95 % intervals 76 -> 83 % (seed 31) and 91 ->
     96 % (seed 59). On one channel of an AR(1) residual of rho 0.995 it is the smaller
     (0.34 of the true variance, the sandwich 0.69): the max keeps the sandwich there."""
-    n, k = jac.shape
-    m = channels or (3 if n % 3 == 0 and n >= 30 else 1)
-    size = n // m
+    k = jac.shape[1]
+    m, size = _channels(jac.shape[0], channels)
     g = (jac * resid[:, None])[: m * size].reshape(m, size, k).sum(axis=0)
     edges = np.linspace(0, size, BATCHES + 1).astype(int)
     sums = np.array([g[a:b].sum(axis=0) for a, b in zip(edges[:-1], edges[1:], strict=True)
