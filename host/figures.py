@@ -154,10 +154,14 @@ def signal_units(log: RunLog) -> dict[str, str]:
             units = dict(parse_model(log.model_text, "model.toml").signal_units)
         except AuvrigError:
             units = {}
-    def suffix(n: str) -> str:  # "range_m": "m"; a name without one says nothing
-        return n.rpartition("_")[2].lower() if "_" in n else ""
+    return {n: unit_of(n, units) for n in log.signals}
 
-    return {n: units.get(n) or SUFFIX_UNITS.get(suffix(n), "") for n in log.signals}
+
+def unit_of(name: str, units: dict[str, str]) -> str:
+    """A signal's unit: ``units``' (a model's), else what its name's last part says
+    (``range_m``: m); '' when neither says."""
+    suffix = name.rpartition("_")[2].lower() if "_" in name else ""
+    return units.get(name) or SUFFIX_UNITS.get(suffix, "")
 
 
 def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = None) -> Path:

@@ -5,7 +5,9 @@ with ``python -m auvrig.host.layout``; a test checks the two agree). It shows
 the 3D view following the vehicle in the pool, heading and its target, fin
 command and angle, thruster voltage and propeller speed, the altimeter range
 with the 2 m detection line, the Parameters panel and the event log: the
-channels of the bridge and of every run log.
+channels of the bridge and of every run log; and a Replay tab, the fin command and
+heading of a run laid over those of its replay (``auvrig replay``, topics under
+``/replay``) when both files are open.
 """
 
 from __future__ import annotations
@@ -24,10 +26,13 @@ def build_layout_json() -> str:
     """The layout as the SDK writes it (the Foxglove layout format)."""
     import foxglove.layouts as fl
 
-    def plot(title: str, *series: tuple[str, str], y_min=None, y_max=None):
+    def plot(title: str, *series: tuple[str, str], y_min=None, y_max=None,
+             topic: str = "/signals"):
+        # a series is (signal, label), or (topic.signal, label) with its topic named
         return fl.PlotPanel(title=title, config=fl.PlotConfig(
-            paths=[fl.PlotSeries(value=f"/signals.{sig}", label=label, enabled=True,
-                                 timestamp_method="receiveTime") for sig, label in series],
+            paths=[fl.PlotSeries(value=sig if sig.startswith("/") else f"{topic}.{sig}",
+                                 label=label, enabled=True, timestamp_method="receiveTime")
+                   for sig, label in series],
             show_legend=True, legend_display="floating", time_window_mode="sliding",
             following_view_width=30.0, min_y_value=y_min, max_y_value=y_max))
 
@@ -48,8 +53,19 @@ def build_layout_json() -> str:
                                   ("range_m", "range"), ("mission_phase", "phase"),
                                   y_min=0.0)),
     ])
+    # `auvrig replay` writes its log under /replay, on the original's time base: opened
+    # with the original (Foxglove opens several files at once), this tab lays them over
+    replay = fl.SplitContainer(direction="column", items=[
+        fl.SplitItem(content=plot("Fin command (V): logged and replayed",
+                                  ("fin_cmd_v", "logged"),
+                                  ("/replay/signals.fin_cmd_v", "replayed"))),
+        fl.SplitItem(content=plot("Heading (deg): logged and replayed",
+                                  ("heading_deg", "logged"),
+                                  ("/replay/signals.heading_deg", "replayed"))),
+    ])
     side = fl.TabContainer(tabs=[
         fl.TabItem(title="Parameters", content=fl.ParametersPanel(title="Parameters")),
+        fl.TabItem(title="Replay", content=replay),
         fl.TabItem(title="Events", content=fl.LogPanel(title="Events", config=fl.LogConfig(
             topic_to_render="/log", show_time=True, show_level=True))),
     ])

@@ -58,6 +58,31 @@ TIMING_SCHEMA = {
                                        "description": "wake-up after the deadline (us)"}},
 }
 
+INPUTS_SCHEMA = {
+    "title": "auvrig.Inputs", "type": "object",
+    "description": "what the controller read from its drivers at a tick, exactly (shortest "
+                   "round-trip decimals): the values a replay feeds it",
+    "properties": {
+        "tick": {"type": "integer"}, "t_s": {"type": "number", "description": "s"},
+        "failsafe": {"type": "integer", "description": "1 while the failsafe drives the "
+                                                       "outputs"},
+        "stale": {"type": "array", "items": {"type": "string"},
+                  "description": "inputs older than their timeout (their last good value "
+                                 "held)"},
+    },
+    "additionalProperties": {"type": ["number", "null"]},
+}
+DIGEST_SCHEMA = {
+    "title": "auvrig.SignalDigest", "type": "object",
+    "description": "SHA-256 of the exact float64 values of /signals rows (the signals of "
+                   "metadata auvrig.replay digest_signals), so a replay can be checked bit "
+                   "for bit where /signals keeps 12 digits",
+    "properties": {
+        "from_tick": {"type": "integer"}, "to_tick": {"type": "integer"},
+        "rows": {"type": "integer"}, "sha256": {"type": "string"},
+    },
+}
+
 SCOPES_SCHEMA = {
     "title": "auvrig.ScopeCapture", "type": "object",
     "properties": {
@@ -91,6 +116,8 @@ SIGNALS = ChannelDef("/signals", "auvrig.Signals", signals_schema)
 PARAMS = ChannelDef("/params", PARAMS_SCHEMA["title"], _fixed(PARAMS_SCHEMA), live=False)
 EVENTS = ChannelDef("/events", EVENTS_SCHEMA["title"], _fixed(EVENTS_SCHEMA), live=False)
 TIMING = ChannelDef("/timing", TIMING_SCHEMA["title"], _fixed(TIMING_SCHEMA), live=False)
+INPUTS = ChannelDef("/inputs", INPUTS_SCHEMA["title"], _fixed(INPUTS_SCHEMA), live=False)
+DIGEST = ChannelDef("/digest", DIGEST_SCHEMA["title"], _fixed(DIGEST_SCHEMA), live=False)
 SCOPES = ChannelDef("/scopes", SCOPES_SCHEMA["title"], _fixed(SCOPES_SCHEMA))
 LOG = ChannelDef("/log", wk.LOG, _well_known(wk.LOG))
 SCENE = ChannelDef("/scene", wk.SCENE_UPDATE, _well_known(wk.SCENE_UPDATE))
@@ -98,4 +125,5 @@ SCENE = ChannelDef("/scene", wk.SCENE_UPDATE, _well_known(wk.SCENE_UPDATE))
 TF = ChannelDef("/tf", wk.FRAME_TRANSFORM, _well_known(wk.FRAME_TRANSFORM))
 
 #: every channel, in the order a log registers them
-CHANNELS: tuple[ChannelDef, ...] = (SIGNALS, PARAMS, EVENTS, TIMING, SCOPES, LOG, SCENE, TF)
+CHANNELS: tuple[ChannelDef, ...] = (SIGNALS, PARAMS, EVENTS, TIMING, SCOPES, LOG, SCENE, TF,
+                                     INPUTS, DIGEST)

@@ -17,7 +17,14 @@ A run log holds, on JSON-schema channels Foxglove opens as they are:
 - ``/scopes``: one message per scope capture (:class:`auvrig.shared.scopes.Capture`):
   its header, ``ticks``, ``t_s`` and ``values`` (one array per signal), the
   values exact (shortest round-trip decimal), where ``/signals`` keeps 12
-  significant digits.
+  significant digits;
+- ``/inputs`` (a run with drivers): every tick, what the controller read from its
+  drivers, exactly, with the failsafe state and which inputs were stale: what a
+  replay feeds the controller (``auvrig replay``);
+- ``/digest``: SHA-256 of the exact float64 values of every :data:`DIGEST_ROWS` rows of
+  ``/signals`` (:class:`SignalDigest`), so a replay is checked bit for bit although
+  ``/signals`` keeps 12 digits. Metadata ``auvrig.replay`` names the inputs and the
+  signals the digest covers.
 
 Message log times are the run's own clock (``t_ns`` from the first tick;
 logical time offline) plus a time base: a real-time run sets it to the wall
@@ -32,6 +39,7 @@ back up to its last complete chunk.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import struct
@@ -64,12 +72,86 @@ from .scopes import Capture, ScopeError
 SIGNALS_TOPIC, PARAMS_TOPIC, EVENTS_TOPIC = CH.SIGNALS.topic, CH.PARAMS.topic, CH.EVENTS.topic
 TIMING_TOPIC, SCOPES_TOPIC, TF_TOPIC = CH.TIMING.topic, CH.SCOPES.topic, CH.TF.topic
 SCENE_TOPIC, LOG_TOPIC = CH.SCENE.topic, CH.LOG.topic
+INPUTS_TOPIC, DIGEST_TOPIC = CH.INPUTS.topic, CH.DIGEST.topic
 SCOPES_SCHEMA = CH.SCOPES_SCHEMA
 #: the highest rate of /tf messages (Hz): the live telemetry rate; a fifth of the writer's
 #: cost per tick that 100 Hz would add
 POSE_MAX_HZ = 20.0
 PROFILE = "auvrig"
 MODEL_ATTACHMENT = "model.toml"
+#: the metadata record naming what a replay needs: inputs, digest signals, format
+REPLAY_META = "auvrig.replay"
+#: the version of the replay records (``/inputs``, ``/digest``) this module writes
+REPLAY_FORMAT = 1
+#: logged rows a ``/digest`` message covers
+DIGEST_ROWS = 100
+
+
+class SignalDigest:
+    """The ``/digest`` records of a sequence of logged rows, however they come in blocks.
+
+    Each record covers ``rows`` consecutive rows: SHA-256 of, row after row, the tick and
+    the values of the signals at ``cols`` (of the row's logged signals), all as
+    little-endian float64 (NaN in one canonical form). The writer makes them as it logs;
+    a replay makes them of its own rows, and equal digests mean equal bits.
+    """
+
+    def __init__(self, cols: list[int], rows: int = DIGEST_ROWS):
+        self.cols = np.asarray(cols, dtype=np.intp)
+        self.rows = rows
+        self._parts: list[np.ndarray] = []   # whole rows: tick, then every logged value
+        self._loose: list[tuple] = []        # rows one at a time, not yet in _parts
+        self._n = 0
+
+    def add_row(self, tick: int, values) -> list[dict[str, Any]]:
+        """One row (the per-tick path: only kept until a record is due)."""
+        self._loose.append((tick, *values))
+        self._n += 1
+        return self._due()
+
+    def add(self, ticks, values) -> list[dict[str, Any]]:
+        """Rows ``ticks`` (n,) with ``values`` (n, logged signals); the records completed."""
+        self._settle()
+        ticks = np.asarray(ticks, dtype=float).reshape(-1, 1)
+        self._parts.append(np.hstack((ticks, np.asarray(values, dtype=float).reshape(
+            len(ticks), -1))))
+        self._n += len(ticks)
+        return self._due()
+
+    def finish(self) -> list[dict[str, Any]]:
+        """The record of the rows left (fewer than ``rows``), if any: at the end of a run."""
+        self._settle()
+        return [self._take(self._n)] if self._n else []
+
+    def _settle(self) -> None:
+        if self._loose:
+            self._parts.append(np.array(self._loose, dtype=float))
+            self._loose = []
+
+    def _due(self) -> list[dict[str, Any]]:
+        if self._n < self.rows:
+            return []
+        self._settle()
+        out = []
+        while self._n >= self.rows:
+            out.append(self._take(self.rows))
+        return out
+
+    def _take(self, n: int) -> dict[str, Any]:
+        rows = np.vstack(self._parts) if len(self._parts) > 1 else self._parts[0]
+        head, rest = rows[:n], rows[n:]
+        self._parts = [rest] if len(rest) else []
+        self._n = len(rest)
+        part = np.hstack((head[:, :1], head[:, 1:][:, self.cols]))
+        part[np.isnan(part)] = np.nan
+        digest = hashlib.sha256(np.ascontiguousarray(part, dtype="<f8").tobytes()).hexdigest()
+        return {"from_tick": int(head[0, 0]), "to_tick": int(head[-1, 0]), "rows": n,
+                "sha256": digest}
+
+
+def _exact(v: float) -> str:
+    """A value as its shortest round-trip decimal (JSON null for NaN and inf)."""
+    return repr(v) if math.isfinite(v) else "null"
 
 def capture_record(c: Capture) -> bytes:
     """A capture as the JSON message of ``/scopes`` (NaN and inf as null)."""
@@ -265,10 +347,15 @@ class RunLogWriter:
     def __init__(self, path: str | Path, signals: list[str], units: dict[str, str],
                  model_text: str, metadata: dict[str, dict[str, str]],
                  chunk_size: int = 256 * 1024, scene: dict[str, Any] | None = None,
-                 logged_hz: float | None = None):
+                 logged_hz: float | None = None, inputs: list[str] | None = None,
+                 digest_signals: list[str] | None = None, prefix: str = ""):
         """``scene``: :func:`auvrig.shared.wellknown.scene_update`'s geometry (``length_m``,
         ``pool``); ``logged_hz``: how often :meth:`signals` is called per second of run
-        time (sets the /tf decimation)."""
+        time (sets the /tf decimation). ``inputs``: the signals the controller reads from
+        drivers, in the order :meth:`inputs` gives them (None: a run without drivers);
+        ``digest_signals``: the logged signals ``/digest`` covers (None: all; a run with
+        drivers leaves out the vehicle's, which no replay recomputes). ``prefix``: put
+        before every topic (``/replay``: a replay's log, opened beside its original)."""
         self.path = Path(path)
         try:  # a regular file only: never a device (/dev/full), FIFO or through a link
             self._file = open_regular(self.path, "wb")  # closed in close()
@@ -283,24 +370,38 @@ class RunLogWriter:
         sig_units = {s: units.get(s, "") for s in signals}
         self._ch = {}
         for c in CH.CHANNELS:
-            if not c.logged or (c is CH.TF and self._pose_idx is None):
+            if not c.logged or (c is CH.TF and self._pose_idx is None) or (
+                    c is CH.INPUTS and inputs is None):
                 continue
             sid = self._w.register_schema(c.schema_name, "jsonschema", c.schema(sig_units))
-            self._ch[c.topic] = self._w.register_channel(c.topic, c.encoding, sid)
+            self._ch[c.topic] = self._w.register_channel(prefix + c.topic, c.encoding, sid)
         self._pose_every = max(1, math.ceil((logged_hz or POSE_MAX_HZ) / POSE_MAX_HZ))
         self._n_logged = 0
         self._scene = scene if scene is not None else {}
         self._scene_due = True
         self._base_ns = 0
-        for name, data in metadata.items():
+        self.input_names = list(inputs or [])
+        digested = self.signal_names if digest_signals is None else list(digest_signals)
+        unknown = [d for d in digested if d not in self.signal_names]
+        if unknown:
+            raise ValueError(f"digest signal '{unknown[0]}' is not logged")
+        self._digest = SignalDigest([self.signal_names.index(d) for d in digested])
+        replay = {"format": REPLAY_FORMAT, "drivers": "true" if inputs is not None else "false",
+                  "inputs": json.dumps(self.input_names), "digest_signals": json.dumps(digested),
+                  "digest_rows": DIGEST_ROWS, "prefix": prefix}
+        for name, data in {**metadata, REPLAY_META: {**metadata.get(REPLAY_META, {}),
+                                                     **replay}}.items():
             self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
         self._w.add_attachment(0, 0, MODEL_ATTACHMENT, "application/toml", model_text.encode())
+        keys_in = "".join(f",{json.dumps(s)}:%s" for s in self.input_names)
+        self._in_fmt = '{"tick":%d,"t_s":%s,"failsafe":%d' + keys_in + "%s}"
         # Field names never change within a run: one format string for every tick.
         # 12 significant digits: far beyond any sensor, and 2.5x cheaper than repr.
         keys = "".join(f",{json.dumps(s)}:%.12g" for s in signals)
         self._sig_fmt = '{"tick":%d,"t_s":%s' + keys + "}"
         self._sig_keys = [json.dumps(s) for s in signals]
         self._seq = {topic: 0 for topic in self._ch}
+        self._last_ns = 0
         self.closed = False
 
     def set_time_base(self, epoch_ns: int) -> None:
@@ -312,6 +413,8 @@ class RunLogWriter:
             "epoch_ns_at_t0": str(self._base_ns)})
 
     def _add(self, topic: str, t_ns: int, data: bytes) -> None:
+        if t_ns > self._last_ns:
+            self._last_ns = t_ns
         seq = self._seq[topic]
         self._seq[topic] = seq + 1
         t = t_ns + self._base_ns
@@ -345,6 +448,7 @@ class RunLogWriter:
                                                              strict=True))
             data = '{"tick":%d,"t_s":%s%s}' % (tick, t_s, body)
         self._add(SIGNALS_TOPIC, t_ns, data.encode())
+        self._digests(t_ns, self._digest.add_row(tick, values))
 
     def tick(self, tick: int, t_ns: int, values, tet_us: float, wake_latency_us: float) -> None:
         """Log one tick: its signal values and its timing (the loop's log sink method)."""
@@ -364,6 +468,11 @@ class RunLogWriter:
             return
         n = len(block)
         run_ns = block[:, 1].astype(np.int64)
+        # a /digest message after the /signals message of the row that completes it, as
+        # signals() places it
+        first_due = self._digest.rows - self._digest._n - 1
+        digests = {first_due + i * self._digest.rows: json.dumps(r).encode() for i, r in
+                   enumerate(self._digest.add(block[:, 0], block[:, 4:]))}
         t_ns = (run_ns + self._base_ns).tolist()   # log times
         # one flat argument list a topic: "%d" takes the tick as a float, "%s" the
         # run time as the Python float that tick() formats
@@ -373,6 +482,7 @@ class RunLogWriter:
         tim = ("\n".join([_TIMING_FMT] * n) % tuple(flat)).encode().split(b"\n")
         seq = self._seq
         ch_sig, ch_tim = self._ch[SIGNALS_TOPIC], self._ch[TIMING_TOPIC]
+        ch_dig = self._ch[DIGEST_TOPIC]
         s_sig, s_tim = seq[SIGNALS_TOPIC], seq[TIMING_TOPIC]
         seq[SIGNALS_TOPIC], seq[TIMING_TOPIC] = s_sig + n, s_tim + n
         tf: dict[int, bytes] = {}   # row -> its /tf message, every _pose_every-th tick
@@ -392,8 +502,35 @@ class RunLogWriter:
                 add((ch_tf, t, tf[j], s_tf))
                 s_tf += 1
             add((ch_sig, t, sig[j], s_sig + j))
+            if j in digests:
+                add((ch_dig, t, digests[j], seq[DIGEST_TOPIC]))
+                seq[DIGEST_TOPIC] += 1
             add((ch_tim, t, tim[j], s_tim + j))
         self._w.add_messages(messages)
+
+    def _digests(self, t_ns: int, records: list[dict[str, Any]]) -> None:
+        for r in records:
+            self._add(DIGEST_TOPIC, t_ns, json.dumps(r).encode())
+
+    def inputs(self, tick: int, t_ns: int, values, failsafe: bool, stale_mask: int) -> None:
+        """Log what the controller read at ``tick`` (the loop's log sink method; see
+        :meth:`inputs_block`). A log opened without inputs records none."""
+        if not self.input_names:
+            return
+        self.inputs_block(np.array([[tick, t_ns, failsafe, stale_mask, *values]], dtype=float))
+
+    def inputs_block(self, block: np.ndarray) -> None:
+        """Log what the controller read at a block of ticks, one row each: ``tick, t_ns,
+        failsafe (0/1), stale mask`` (bit j: input j stale) then the input values, exactly
+        (shortest round-trip decimals)."""
+        names = self.input_names
+        for row in block.tolist():
+            tick, t_ns, failsafe, mask = int(row[0]), int(row[1]), int(row[2]), int(row[3])
+            stale = "" if not mask else ',"stale":' + json.dumps(
+                [n for j, n in enumerate(names) if mask >> j & 1])
+            data = self._in_fmt % (tick, t_ns * 1e-9, failsafe,
+                                   *(_exact(v) for v in row[4:]), stale)
+            self._add(INPUTS_TOPIC, t_ns, data.encode())
 
     def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None:
         """Log parameter values that took effect on ``tick``."""
@@ -431,11 +568,26 @@ class RunLogWriter:
     def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
         if self.closed:
             return
+        self._digests(self._last_ns, self._digest.finish())
         for name, data in (metadata or {}).items():
             self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
         self._w.finish()
         self._file.close()
         self.closed = True
+
+
+@dataclass
+class RecordedInputs:
+    """``/inputs`` read back: what the controller read at each tick, exactly.
+
+    ``tick`` (n,) every tick in order; ``values`` signal -> (n,) float64; ``failsafe`` (n,)
+    bool; ``stale`` (n,) tuple of the inputs stale at that tick."""
+
+    names: list[str]
+    tick: np.ndarray
+    values: dict[str, np.ndarray]
+    failsafe: np.ndarray
+    stale: list[tuple[str, ...]]
 
 
 @dataclass
@@ -455,6 +607,25 @@ class RunLog:
     channels: list[str] = field(default_factory=list)
     #: scope captures, in the order written
     captures: list[Capture] = field(default_factory=list)
+    #: what the controller read from its drivers (a run with drivers; None: no record)
+    inputs: RecordedInputs | None = None
+    #: the ``/digest`` records (:class:`SignalDigest`), in order
+    digests: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def replay_meta(self) -> dict[str, Any] | None:
+        """Metadata ``auvrig.replay`` decoded (None: a log from before replay records)."""
+        m = self.metadata.get(REPLAY_META)
+        if not m:
+            return None
+        try:
+            return {"format": int(m.get("format", "0")), "drivers": m.get("drivers") == "true",
+                    "inputs": json.loads(m.get("inputs", "[]")),
+                    "digest_signals": json.loads(m.get("digest_signals", "[]")),
+                    "digest_rows": int(m.get("digest_rows", str(DIGEST_ROWS))),
+                    "prefix": m.get("prefix", "")}
+        except (ValueError, json.JSONDecodeError) as exc:
+            raise LogError(f"{self.path}: damaged {REPLAY_META} metadata ({exc})") from None
 
     def signal(self, name: str) -> np.ndarray:
         try:
@@ -471,7 +642,11 @@ class RunLog:
 
     @property
     def model_text(self) -> str:
-        return self.attachments.get(MODEL_ATTACHMENT, b"").decode()
+        try:
+            return self.attachments.get(MODEL_ATTACHMENT, b"").decode()
+        except UnicodeDecodeError:
+            raise LogError(f"{self.path}: its model file ({MODEL_ATTACHMENT}) is damaged (not "
+                           "UTF-8 text)") from None
 
 
 def read_run(path: str | Path) -> RunLog:
@@ -483,7 +658,8 @@ def read_run(path: str | Path) -> RunLog:
         raise LogError(f"cannot open log {path}: {exc.strerror}") from None
     channels: dict[int, str] = {}
     rows: dict[str, list[bytes]] = {SIGNALS_TOPIC: [], PARAMS_TOPIC: [], EVENTS_TOPIC: [],
-                                    TIMING_TOPIC: [], SCOPES_TOPIC: []}
+                                    TIMING_TOPIC: [], SCOPES_TOPIC: [], INPUTS_TOPIC: [],
+                                    DIGEST_TOPIC: []}
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     truncated = False
@@ -491,7 +667,10 @@ def read_run(path: str | Path) -> RunLog:
 
     def take(rec):
         if isinstance(rec, Channel):
-            channels[rec.id] = rec.topic
+            prefix = metadata.get(REPLAY_META, {}).get("prefix", "")
+            # a replay's log (its topics under a prefix) reads as a log of its own
+            channels[rec.id] = (rec.topic[len(prefix):] if prefix and
+                                rec.topic.startswith(prefix) else rec.topic)
         elif isinstance(rec, Message):
             topic = channels.get(rec.channel_id)
             if topic in rows:
@@ -526,7 +705,10 @@ def read_run(path: str | Path) -> RunLog:
         events = [json.loads(d) for d in rows[EVENTS_TOPIC]]
         timing_rows = [json.loads(d) for d in rows[TIMING_TOPIC]]
         captures = [capture_from_record(d) for d in rows[SCOPES_TOPIC]]
-    except (json.JSONDecodeError, UnicodeDecodeError, ScopeError) as exc:
+        digests = [json.loads(d) for d in rows[DIGEST_TOPIC]]
+        inputs = _read_inputs(metadata, [json.loads(d) for d in rows[INPUTS_TOPIC]])
+    except (json.JSONDecodeError, UnicodeDecodeError, ScopeError, KeyError, TypeError,
+            ValueError) as exc:
         raise LogError(f"{path}: damaged message ({exc})") from None
     base = metadata.get("auvrig.time", {}).get("epoch_ns_at_t0", "")
     if base.isdigit():  # a real-time run's: its captures line up with it (older ones too)
@@ -542,7 +724,22 @@ def read_run(path: str | Path) -> RunLog:
     return RunLog(path=path, tick=tick, t_s=t_s, signals=signals, params=params, events=events,
                   timing=timing, metadata=metadata, attachments=attachments,
                   truncated=truncated, channels=sorted(set(channels.values())),
-                  captures=captures)
+                  captures=captures, inputs=inputs, digests=digests)
+
+
+def _read_inputs(metadata: dict[str, dict[str, str]], msgs: list[dict]
+                 ) -> RecordedInputs | None:
+    """The ``/inputs`` messages as arrays (None: the log has none)."""
+    meta = metadata.get(REPLAY_META, {})
+    if meta.get("drivers") != "true":
+        return None
+    names = json.loads(meta.get("inputs", "[]"))
+    return RecordedInputs(
+        names=names, tick=np.array([m["tick"] for m in msgs], dtype=np.int64),
+        values={n: np.array([np.nan if m[n] is None else m[n] for m in msgs], dtype=float)
+                for n in names},
+        failsafe=np.array([bool(m["failsafe"]) for m in msgs], dtype=bool),
+        stale=[tuple(m.get("stale", ())) for m in msgs])
 
 
 def signal_message_bytes(path: str | Path) -> list[bytes]:
@@ -558,7 +755,8 @@ def signal_message_bytes(path: str | Path) -> list[bytes]:
     return out
 
 
-__all__ = ["RunLog", "RunLogWriter", "read_run", "signal_message_bytes"]
+__all__ = ["RecordedInputs", "RunLog", "RunLogWriter", "SignalDigest", "read_run",
+           "signal_message_bytes"]
 
 
 def file_sha256(path: str | Path) -> str:

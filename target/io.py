@@ -180,6 +180,11 @@ class DriverIO:
                               and s not in engine.boundary_in])
         self.failsafe = False
         self.stale: set[str] = set()
+        #: what :meth:`read` sets, in the order the log records it every tick: the
+        #: controller's inputs (sensor values, the last good one while stale; health flags)
+        self.recorded: list[str] = list(engine.boundary_in)
+        #: the stale inputs after the last :meth:`read`, bit j for ``recorded[j]``
+        self.stale_mask = 0
 
     @staticmethod
     def _vehicle_written(spec) -> set[str]:
@@ -237,6 +242,8 @@ class DriverIO:
                 self.on_event(tick, t_ns, "stale", {"signal": s})
             for s in sorted(self.stale - stale_now):
                 self.on_event(tick, t_ns, "fresh", {"signal": s})
+            self.stale_mask = sum(1 << j for j, s in enumerate(self.recorded)
+                                  if s in stale_now)
             was, self.failsafe = self.failsafe, bool(stale_now)
             if self.failsafe != was:
                 self.on_event(tick, t_ns, "failsafe_on" if self.failsafe else "failsafe_off",

@@ -35,7 +35,7 @@ import numpy as np
 from auvrig.shared.errors import LogError
 from auvrig.shared.runlog import RunLogWriter, capture_record
 
-_SIGNALS, _PARAMS, _EVENT, _CLOSE, _TIME_BASE = 0, 1, 2, 3, 4
+_SIGNALS, _PARAMS, _EVENT, _CLOSE, _TIME_BASE, _INPUTS = 0, 1, 2, 3, 4, 5
 _HEAD = struct.Struct("<qq")  # a block of signals: its kind, then its number of rows
 FLUSH_S = 0.5  # longest a complete tick may wait before it is in the file
 START_S = 30.0  # longest a writer may take to open its file and say so
@@ -43,7 +43,7 @@ ABANDON_S = 5.0  # longest a failed writer may take to finish its file once drop
 
 
 def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
-                 n_signals: int) -> None:
+                 n_signals: int, n_inputs: int = 0) -> None:
     """Child process: receive records, write the MCAP file, report errors back."""
     # The forked child holds a copy of the loop's end too; close it, or the pipe
     # never reports EOF when the loop's process dies.
@@ -107,6 +107,10 @@ def _writer_main(conn, parent_end, side, side_parent, args: dict[str, Any],
                 block = np.frombuffer(msg, dtype=np.float64, offset=_HEAD.size).reshape(
                     n_rows, n_signals + 4)
                 writer.ticks(block)
+            elif kind == _INPUTS:
+                _, n_rows = _HEAD.unpack_from(msg)
+                writer.inputs_block(np.frombuffer(msg, dtype=np.float64, offset=_HEAD.size).reshape(
+                    n_rows, n_inputs + 4))
             elif kind == _CLOSE:
                 close_meta = pickle.loads(msg[1:])
                 drain_side()  # captures sent before the close are in the file
@@ -148,7 +152,8 @@ class LogProcess:
     def __init__(self, path, signals: list[str], units: dict[str, str], model_text: str,
                  metadata: dict[str, dict[str, str]], batch: int = 256,
                  start_method: str = "fork", handover_s: float | None = 0.25,
-                 scene: dict[str, Any] | None = None, logged_hz: float | None = None):
+                 scene: dict[str, Any] | None = None, logged_hz: float | None = None,
+                 inputs: list[str] | None = None, digest_signals: list[str] | None = None):
         ctx = mp.get_context(start_method)
         self._conn, child = ctx.Pipe()
         self._side, side_child = ctx.Pipe(duplex=False)[::-1]
@@ -161,14 +166,22 @@ class LogProcess:
         self._block = bytearray(_HEAD.size + self._row.size * batch)
         self._count = 0
         self._first_ns = 0
+        # What the controller read, every tick (a run with drivers): rows of tick, t_ns,
+        # failsafe, stale mask, values, in a block of their own, handed over with the
+        # signals' (a tick's inputs go before its signals).
+        self.n_in = len(inputs or [])
+        self._in_row = struct.Struct(f"<{self.n_in + 4}d")
+        self._in_block = bytearray(_HEAD.size + self._in_row.size * batch)
+        self._in_count = 0
         # A real-time run hands ticks over at least every handover_s of run time;
         # an offline run (None) only in full batches.
         self._handover_ns = 1 << 62 if handover_s is None else int(handover_s * 1e9)
         args = {"path": str(path), "signals": list(signals), "units": dict(units),
                 "model_text": model_text, "metadata": metadata, "scene": scene,
-                "logged_hz": logged_hz}
+                "logged_hz": logged_hz, "inputs": inputs, "digest_signals": digest_signals}
         self._proc = ctx.Process(target=_writer_main,
-                                 args=(child, self._conn, side_child, self._side, args, self.n),
+                                 args=(child, self._conn, side_child, self._side, args, self.n,
+                                       self.n_in),
                                  daemon=True, name="auvrig-log-writer")
         try:
             self._proc.start()
@@ -214,7 +227,29 @@ class LogProcess:
         if n == self.batch or t_ns - self._first_ns >= self._handover_ns:
             self._flush_signals()
 
+    def inputs(self, tick: int, t_ns: int, values: tuple, failsafe: bool,
+               stale_mask: int) -> None:
+        """Queue what the controller read at ``tick`` (after the drivers were read, before
+        the model steps): the input values in the order given at open, the failsafe state
+        and the stale inputs (bit j: input j). A log opened without inputs records none."""
+        if not self.n_in:
+            return
+        n = self._in_count
+        self._in_row.pack_into(self._in_block, _HEAD.size + n * self._in_row.size, tick,
+                               t_ns, failsafe, stale_mask, *values)
+        self._in_count = n = n + 1
+        if n == self.batch:
+            self._flush_signals()
+
+    def _flush_inputs(self) -> None:
+        n = self._in_count
+        if n:
+            _HEAD.pack_into(self._in_block, 0, _INPUTS, n)
+            self._send(memoryview(self._in_block)[:_HEAD.size + n * self._in_row.size])
+            self._in_count = 0
+
     def _flush_signals(self) -> None:
+        self._flush_inputs()
         n = self._count
         if n:
             _HEAD.pack_into(self._block, 0, _SIGNALS, n)

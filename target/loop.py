@@ -4,7 +4,10 @@ One tick ``k``:
 
 1. wait for the tick's deadline on the clock (logical clock: no wait);
 2. parameter changes accepted since the last tick are applied (tick boundary);
-3. drivers are read (sensor channels into the model): ``io.read(tick, t_ns)``;
+3. drivers are read (sensor channels into the model): ``io.read(tick, t_ns)``; what the
+   model is given (``io.recorded``, with the failsafe state and the stale inputs) goes to
+   the log sink every tick, so a replay can feed the controller the same
+   (``log.inputs``);
 4. the engine runs every block (``Engine.step``);
 5. drivers are written (actuator channels out of the model): ``io.write(tick, t_ns)``;
    then the armed scopes sample the tick (:mod:`auvrig.target.scopes`);
@@ -38,7 +41,13 @@ from .stats import RollingStats
 
 class TickIO(Protocol):
     """The driver side of a tick (:class:`auvrig.target.io.DriverIO` is the one the target
-    uses): ``read`` before the model steps, ``write`` after it."""
+    uses): ``read`` before the model steps, ``write`` after it. ``recorded``: the signals
+    ``read`` sets, logged every tick; ``failsafe`` and ``stale_mask`` (bit j: recorded
+    signal j stale) their state after ``read``."""
+
+    recorded: list[str]
+    failsafe: bool
+    stale_mask: int
 
     def read(self, tick: int, t_ns: int) -> None: ...
     def write(self, tick: int, t_ns: int) -> None: ...
@@ -47,6 +56,8 @@ class TickIO(Protocol):
 class LogSink(Protocol):
     def tick(self, tick: int, t_ns: int, values: tuple, tet_us: float,
              wake_latency_us: float) -> None: ...
+    def inputs(self, tick: int, t_ns: int, values: tuple, failsafe: bool,
+               stale_mask: int) -> None: ...
     def params(self, tick: int, t_ns: int, values: dict[str, Any], source: str) -> None: ...
     def event(self, tick: int, t_ns: int, kind: str, **detail) -> None: ...
 
@@ -181,6 +192,10 @@ class Loop:
         telemetry, tel_every = self.telemetry, self.telemetry_every
         period_us = self.period_us
         io = self.io
+        recorded = list(getattr(io, "recorded", ()) or ())
+        rec_idx = engine.indices(recorded)
+        gather_in = (itemgetter(*rec_idx) if len(rec_idx) > 1 else
+                     (lambda sig, i=rec_idx[0]: (sig[i],)) if rec_idx else None)
         scopes = self.scopes
         scope_tick = scopes.tick if scopes is not None else None
         now_ns = time.perf_counter_ns
@@ -203,6 +218,14 @@ class Loop:
                     done(k)
             if io is not None:
                 io.read(k, t_ns)
+                if gather_in is not None and self.log is not None:
+                    try:
+                        self.log.inputs(k, t_ns, gather_in(signals), io.failsafe,
+                                        io.stale_mask)
+                    except LogError as exc:
+                        self.log = None
+                        self.log_failed = str(exc)
+                        self.event(k, t_ns, "log_stopped", reason=str(exc))
             step()
             if io is not None:
                 io.write(k, t_ns)

@@ -16,14 +16,15 @@ from typing import Any
 
 import numpy as np
 
-from auvrig.shared import __version__
 from auvrig.shared.model import Engine, ModelSpec
 from auvrig.shared.runlog import RunLogWriter
+from auvrig.shared.version import made_with
 from auvrig.shared.wellknown import scene_of_params
 
 from .clock import LogicalClock
 from .logproc import LogProcess
 from .loop import Loop
+from .replay import TimelineIO
 from .scopes import ScopeSet
 
 
@@ -77,7 +78,8 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
                 out: str | Path | None = None, overrides: dict[str, Any] | None = None,
                 scales: dict[str, float] | None = None, drive=None,
                 inline_log: bool = False,
-                metadata: dict[str, dict[str, Any]] | None = None) -> OfflineResult:
+                metadata: dict[str, dict[str, Any]] | None = None,
+                changes: list[tuple[int, dict[str, Any]]] | None = None) -> OfflineResult:
     """Run ``spec`` for ``duration_s`` (default: the model's) in logical time.
 
     ``overrides``/``scales`` are applied (validated whole) before anything runs;
@@ -86,24 +88,28 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
     this process instead of a writer process: slower for long runs, but
     cheaper for many short ones and usable where a process may not fork
     (a Dask worker). ``metadata``: more records for the log (a campaign's run key).
+    ``changes``: parameter changes ``(tick, {name: value})`` taking effect at the start of
+    that tick, as a live set does on a target (logged with source ``timeline``).
     """
-    made_with = {"set": json.dumps(overrides or {}, default=str),
-                 "scale": json.dumps(scales or {}), "seed": seed}
+    made_from = {"set": json.dumps(overrides or {}, default=str),
+                 "scale": json.dumps(scales or {}), "seed": seed,
+                 "drive": json.dumps(sorted(drive or {}))}
     if overrides or scales:
         spec = spec.with_params(overrides or {}, scales)
     duration = spec.duration_s if duration_s is None else float(duration_s)
     n = ticks_for(duration, spec.rate_hz)
     run_id = uuid.uuid4().hex[:12]
     engine = Engine(spec, seed=seed, drive=drive)
+    timeline = [(int(k), spec.parameters.check(v), "timeline") for k, v in changes or ()]
     writer = None
     if out is not None:
         meta = {
             "auvrig.run": {"run_id": run_id, "seed": seed, "mode": "offline",
                            "started": datetime.now(UTC).isoformat(timespec="seconds"),
-                           "auvrig_version": __version__, "target": "offline"},
+                           **made_with(), "target": "offline"},
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
-            "auvrig.overrides": {**made_with, "duration_s": duration},
+            "auvrig.overrides": {**made_from, "duration_s": duration},
             **(metadata or {}),
         }
         look = {"scene": scene_of_params(spec.parameters.defaults),
@@ -125,7 +131,10 @@ def run_offline(spec: ModelSpec, duration_s: float | None = None, seed: int = 0,
                 writer.capture(c)
 
         scopes.attach(engine.index, run_id, sync=True, on_capture=on_capture)
-    loop = Loop(engine, LogicalClock(spec.rate_hz), writer, scopes=scopes)
+    io = TimelineIO(engine, timeline, None) if timeline else None
+    loop = Loop(engine, LogicalClock(spec.rate_hz), writer, scopes=scopes, io=io)
+    if io is not None:
+        io.start(loop)
     t0 = time.perf_counter()
     try:
         loop.start()

@@ -22,9 +22,9 @@ from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
-from auvrig.shared import __version__
 from auvrig.shared.errors import LogError
 from auvrig.shared.model import Engine, ModelSpec
+from auvrig.shared.version import made_with
 from auvrig.shared.wellknown import scene_of_params
 
 from .clock import MonotonicClock
@@ -81,15 +81,22 @@ class Run:
         log_signals = list(spec.log_signals)
         #: signals this target has values of (None: all; real hardware: not the plant's)
         self.known_signals: set[str] | None = None
+        # what a replay recomputes (the digest covers): everything without drivers; with
+        # them the controller's side only, never the vehicle's truth
+        replayed: list[str] | None = None
         if cfg.channels:
             self.engine = Engine(running, seed=seed, side="controller")
             self.io = DriverIO(running, self.engine, cfg.drivers, cfg.channels, seed=seed)
+            known = set(self.engine.boundary_in) | {
+                sig for b in spec.blocks if b.side == "controller"
+                for sig in b.outputs.values()}
             if self.io.vehicle is None:  # real hardware: log what the target knows only
-                known = set(self.engine.boundary_in) | {
-                    sig for b in spec.blocks if b.side == "controller"
-                    for sig in b.outputs.values()}
                 self.known_signals = known
                 log_signals = [s for s in log_signals if s in known]
+            # what the controller commands through its drivers is always logged: the
+            # first thing a replay checks
+            log_signals += [s for s in self.engine.boundary_out if s not in log_signals]
+            replayed = [s for s in log_signals if s in known]
             self.io.open()
         else:
             self.engine = Engine(running, seed=seed)
@@ -99,7 +106,7 @@ class Run:
                                  "duration_s": self.duration_s},
             "auvrig.run": {"run_id": self.run_id, "seed": seed, "mode": "realtime",
                            "duration_s": self.duration_s,
-                           "started": self.started, "auvrig_version": __version__,
+                           "started": self.started, **made_with(),
                            "target": cfg.name},
             "auvrig.model": {"name": spec.name, "sha256": spec.sha256,
                              "rate_hz": spec.rate_hz, "source": spec.source_name},
@@ -110,7 +117,8 @@ class Run:
             self.log: LogProcess | None = LogProcess(
                 self.log_path, log_signals, spec.signal_units, spec.source_text, meta,
                 start_method="forkserver", scene=scene_of_params(running.parameters.defaults),
-                logged_hz=spec.rate_hz / spec.log_decimation)
+                logged_hz=spec.rate_hz / spec.log_decimation,
+                inputs=None if self.io is None else self.io.recorded, digest_signals=replayed)
         except LogError as exc:
             if cfg.log_full == "refuse":
                 if self.io is not None:  # release the devices opened above

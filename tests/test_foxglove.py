@@ -270,8 +270,10 @@ def test_the_shipped_layout_is_the_sdk_s_export_and_uses_only_published_topics(t
         assert topic in text
     json.loads(text)
     signals = load_model("paper-pool").signal_units
-    for path in (p for p in text.split('"') if p.startswith("/signals.")):
+    for path in (p for p in text.split('"') if p.startswith(("/signals.", "/replay/signals."))):
         assert path.split(".", 1)[1] in signals, path
+    # the replay tab: a replay's log (topics under /replay) beside its original
+    assert "/replay/signals.fin_cmd_v" in text and "/signals.fin_cmd_v" in text
     r = run_cli("foxglove", "--layout", str(tmp_path / "layout.json"))
     assert r.returncode == 0 and (tmp_path / "layout.json").read_text() == text
 
@@ -583,7 +585,9 @@ def test_one_channel_table_names_what_the_logs_and_the_bridge_carry(bridged, tmp
         summary = make_reader(f).get_summary()
     logged = {ch.topic: summary.schemas[ch.schema_id].name
               for ch in summary.channels.values()}
-    assert logged == {c.topic: c.schema_name for c in CH.CHANNELS if c.logged}
+    # an offline run has no drivers: no /inputs
+    assert logged == {c.topic: c.schema_name for c in CH.CHANNELS
+                      if c.logged and c is not CH.INPUTS}
 
 
 ws_values = (st.booleans() | st.integers(-10**6, 10**6)

@@ -11,8 +11,10 @@ from auvrig.shared import topics
 from conftest import ROOT
 
 LAYERS = {"shared": 0, "drivers": 1, "target": 2, "host": 3}
-# host imports target only to start a daemon or an offline run (CLI, demo, campaigns).
-HOST_MAY_IMPORT = {"auvrig.target.offline", "auvrig.target.daemon", "auvrig.target.mavlink"}
+# host imports target only to start a daemon or an offline run (CLI, demo, campaigns), or
+# to replay a log on the target's loop (auvrig replay).
+HOST_MAY_IMPORT = {"auvrig.target.offline", "auvrig.target.daemon", "auvrig.target.mavlink",
+                   "auvrig.target.replay"}
 # ... and drivers only for a driver's own maths the CLI offers (docs/architecture.md).
 HOST_MAY_IMPORT_DRIVERS = {"auvrig.drivers.calibration"}
 

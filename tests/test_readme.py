@@ -1,6 +1,7 @@
 """The README's commands run as written on a fresh clone (issue 26 point 11): those of
-the system identification section and the compass's, which need only the files the
-README makes (``sysid synth``) or the repository ships (tests/data/real-logs), each
+the system identification section, the compass's and the replay's, which need only the
+files the README makes (``sysid synth``) or the repository ships (tests/data/real-logs,
+tests/data/golden), each
 through the real console script, in order, in an empty folder."""
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from conftest import ROOT
 
 #: the README's command lines of these commands (the tuning section's, which run a
 #: search of minutes, are tests/test_tune.py's)
-WALKED = re.compile(r"^    \.venv/bin/auvrig (sysid|compass) ")
+WALKED = re.compile(r"^    \.venv/bin/auvrig (sysid|compass|replay) ")
 
 
 def readme_commands() -> list[list[str]]:
@@ -46,8 +47,18 @@ def test_every_identification_command_of_the_readme_runs_as_written(tmp_path):
     for argv in cmds:
         done = subprocess.run([exe, *argv[1:]], cwd=tmp_path, capture_output=True, text=True,
                               timeout=300)
-        assert done.returncode == 0, (argv, done.stdout[-1500:], done.stderr[-1500:])
+        # a replay that differs exits 3, as its comment in the README says
+        want = 3 if argv[1] == "replay" and ("--set" in argv or "--model" in argv) else 0
+        assert done.returncode == want, (argv, done.stdout[-1500:], done.stderr[-1500:])
     for made in ("surge.png", "gap.png", "found.json", "paper-fixed.toml",
                  "compass-calibration.toml", "dive.csv"):
         assert (tmp_path / made).exists(), made
     assert "current" in (tmp_path / "found.json").read_text()  # the effect synth hid
+    # the replay section: the what-ifs' logs and figures, the changed model's difference
+    assert sum(c[1] == "replay" for c in cmds) == 5
+    for made in ("k3.mcap", "k3.png", "k3-closed.mcap", "k3-closed.png", "fin.json"):
+        assert (tmp_path / made).exists(), made
+    import json
+
+    assert json.loads((tmp_path / "fin.json").read_text())["first_difference"]["signal"] == \
+        "fin_meas_rad"

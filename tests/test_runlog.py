@@ -40,7 +40,7 @@ def test_log_has_channels_schemas_metadata_and_model(fin_log):
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
         assert set(topics) == {"/signals", "/params", "/events", "/timing", "/scopes", "/log",
-                               "/scene"}
+                               "/scene", "/digest"}
         for ch in topics.values():
             assert ch.message_encoding == "json"
             schema = summary.schemas[ch.schema_id]

@@ -15,6 +15,7 @@ from . import (  # noqa: F401
     logs,
     models,
     params,
+    replay,
     run,
     scope,
     sysid,

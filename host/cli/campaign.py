@@ -6,11 +6,9 @@ from pathlib import Path
 
 import click
 
-from auvrig.shared.errors import AuvrigError
-
 from . import complete
 from .output import Output, json_option
-from .root import cli, zenoh_settings
+from .root import assignment_texts, cli, zenoh_settings
 
 
 @cli.group()
@@ -28,16 +26,6 @@ _set_option = click.option(
     "--set", "sets", multiple=True, metavar="NAME=VALUE",
     help="A parameter value for every run, in place of a grid key of that name "
          "(repeatable).")
-
-
-def _overrides(sets) -> dict[str, str]:
-    out = {}
-    for item in sets:
-        name, sep, text = item.partition("=")
-        if not sep or not name.strip():
-            raise AuvrigError(f"--set {item!r}: expected NAME=VALUE")
-        out[name.strip()] = text
-    return out
 
 
 @campaign.command("run")
@@ -77,7 +65,7 @@ def campaign_run(ctx, campaign_ref, workers, dask_address, targets, batch, out_d
                               ("--batch", batch), ("--workers", workers != 1)) if on]
     if len(chosen) > 1:
         raise click.UsageError(f"choose one executor: {' and '.join(chosen)} were both given")
-    camp = load_campaign(campaign_ref, _overrides(sets))
+    camp = load_campaign(campaign_ref, assignment_texts(sets))
     if dask_address:
         executor = DaskExecutor(dask_address)
     elif targets:
@@ -141,7 +129,7 @@ def campaign_check(campaign_ref, show_runs, sets, json_out):
     ui = Output(json_out)
     from ..campaign import load_campaign
 
-    camp = load_campaign(campaign_ref, _overrides(sets))
+    camp = load_campaign(campaign_ref, assignment_texts(sets))
     ui.say(f"{camp.source}: ok: campaign {camp.name}, model {camp.model.name}, "
            f"{len(camp.cases)} runs, {len(camp.metrics)} metrics")
     runs = [{"run": c.index, "scenario": c.scenario, "seed": c.seed,

@@ -22,6 +22,18 @@ EXIT_ERROR = 1
 EXIT_USAGE = 2
 
 
+def assignment_texts(items: tuple[str, ...], what: str = "--set") -> dict[str, str]:
+    """``NAME=VALUE`` strings as ``{NAME: VALUE text}``, for a model not at hand yet (a
+    campaign's, a log's): each NAME is checked once that model is."""
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name.strip():
+            raise AuvrigError(f"{what} {item!r}: expected NAME=VALUE")
+        out[name.strip()] = text
+    return out
+
+
 def parse_assignments(spec, items: tuple[str, ...], what: str = "--set") -> dict[str, Any]:
     """``NAME=VALUE`` strings to checked values, by the model's parameter table;
     ``--scale`` items to factors (NAME may be a glob)."""
