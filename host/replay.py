@@ -357,6 +357,8 @@ def _open_writer(log: RunLog, spec: ModelSpec, signals, compared, out, prefix, i
     meta = {k: v for k, v in log.metadata.items()
             if k not in (REPLAY_META, "auvrig.time", "auvrig.result")}
     meta["auvrig.replay_of"] = about
+    if not prefix:  # a log rewritten by its replay (--update): made by this software now
+        meta["auvrig.run"] = {**meta.get("auvrig.run", {}), **made_with()}
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
     os.close(fd)
     os.unlink(tmp)  # the writer makes it anew, a regular file

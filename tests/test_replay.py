@@ -249,6 +249,27 @@ def test_set_on_the_pool_run_changes_the_commanded_fin_and_the_closed_loop_track
         in title
 
 
+def test_a_real_time_run_without_drivers_replays_whole_bit_for_bit(daemon, tmp_path):
+    # the vehicle in the model on the target's real-time loop, noise and a live switch of
+    # controller: re-simulated whole, every signal, every bit
+    model = tmp_path / "noisy.toml"
+    model.write_text(noisy_fin_control().source_text)
+    d = daemon("--autostart", str(model), "--duration", "0")
+    with d.client() as t:
+        t.wait_alive(20)
+        time.sleep(0.8)
+        tick = t.set({"select.select": "pid"})["tick"]
+        time.sleep(0.6)
+        run = t.stop()["run"]
+        path = t.pull(run, tmp_path)
+    log = read_run(path)
+    assert log.metadata["auvrig.run"]["mode"] == "realtime" and log.inputs is None
+    assert (tick, "pid") in log.param_history("select.select")
+    res = replay(path)
+    assert res.identical and res.bit_for_bit and not res.not_compared, res.lines()
+    assert res.kind == "whole model re-simulated" and res.ticks == int(log.tick[-1]) + 1
+
+
 class Compass:
     """NMEA HDT sentences at 20 Hz into a pseudo-terminal the daemon's serial compass
     reads; ``silence(s)`` stops them for a while (the line goes quiet)."""
@@ -340,24 +361,33 @@ def test_the_golden_logs_replay_identical():
     assert doc["identical"] and all(x["bit_for_bit"] for x in doc["logs"])
 
 
-def test_check_fails_on_a_changed_log_and_update_accepts_it(tmp_path, offline_log):
+def test_check_fails_on_a_changed_log_and_update_accepts_it(tmp_path, offline_log, pool_run):
     folder = tmp_path / "golden"
     folder.mkdir()
     shutil.copy(offline_log, folder / "a.mcap")
-    # a log whose model file says another gain than the one its run used: the replay of
-    # its own model differs, as a block whose maths changed would
+    # logs whose model file says another value than the one their run used: the replay
+    # of their own model differs, as a block whose maths changed would (an offline run,
+    # and a driver run, whose rewrite must keep its driver values)
     log = read_run(offline_log)
     text = log.model_text.replace("amplitude = 0.263,", "amplitude = 0.3,")
     _rewrite_with_model(offline_log, folder / "b.mcap", text)
+    pool = read_run(pool_run[0])
+    _rewrite_with_model(pool_run[0], folder / "c.mcap", pool.model_text.replace(
+        "cruise_speed_rps = 0.27,", "cruise_speed_rps = 0.3,"))
     r = run_main("replay", "--check", str(folder))
     assert r.returncode == 3, r.stdout + r.stderr
-    assert "a.mcap" in r.stdout and "b.mcap" in r.stdout and "1 differ" in r.stdout
+    assert "a.mcap" in r.stdout and "b.mcap" in r.stdout and "2 differ" in r.stdout
     before = sha(folder / "a.mcap")
     r = run_main("replay", "--check", str(folder), "--update")
-    assert r.returncode == 0 and "1 rewritten" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "2 rewritten" in r.stdout, r.stdout + r.stderr
     assert sha(folder / "a.mcap") == before  # an identical log is left as it is
-    r = run_main("replay", "--check", str(folder))
+    r = run_main("replay", "--check", str(folder), "--json", "-")
     assert r.returncode == 0, r.stdout
+    doc = json.loads(r.stdout)
+    assert all(x["bit_for_bit"] and x["software"]["same"] for x in doc["logs"]), doc
+    c = read_run(folder / "c.mcap")
+    assert c.replay_meta["drivers"] and np.array_equal(c.inputs.values["heading_deg"],
+                                                      pool.inputs.values["heading_deg"])
 
 
 def _rewrite_with_model(src: Path, dst: Path, model_text: str) -> None:
@@ -366,7 +396,15 @@ def _rewrite_with_model(src: Path, dst: Path, model_text: str) -> None:
     log = read_run(src)
     names = list(log.signals)
     meta = {k: v for k, v in log.metadata.items() if k not in ("auvrig.replay", "auvrig.time")}
-    w = RunLogWriter(dst, names, {}, model_text, meta)
+    rec = log.inputs
+    w = RunLogWriter(dst, names, {}, model_text, meta,
+                     inputs=None if rec is None else rec.names,
+                     digest_signals=None if rec is None else log.replay_meta["digest_signals"])
+    if rec is not None:
+        for j, k in enumerate(rec.tick.tolist()):
+            mask = sum(1 << i for i, n in enumerate(rec.names) if n in rec.stale[j])
+            w.inputs(k, k * 10_000_000, [rec.values[n][j] for n in rec.names],
+                     bool(rec.failsafe[j]), mask)
     new = parse_model(model_text).parameters.defaults
     init = {k: new.get(k, v) for k, v in log.initial_params().items()}
     w.params(0, 0, init, "initial")

@@ -108,6 +108,14 @@ class Settings:
     # time), and a factor of 3 on an RMS is what separates the missing effects of the
     # tests from a right model.
     noise_floor: float = 3.0
+    # Another round is tried while what the model so far leaves is above this many times
+    # the floor (the verdict still judges against ``noise_floor``): a right model leaves
+    # at most ~1x (perfect-model runs of tests/own_sim.py: median 0.74, 95th percentile
+    # 1.02), and a new effect must still pass every gate to be accepted. At 3 (the
+    # verdict's factor) a 0.41 s thrust delay behind a Munk moment went unnamed with 1.5x
+    # left; benchmarks/identify_blind.py --cases 44: seed 83 named right 81.8 -> 84.1 %,
+    # coverage 94.4 -> 97.3 %; seeds 59 and 31 case for case the same.
+    search_floor: float = 1.25
     # With a residual above the noise left, effects are named only if they explain at
     # least this share of the gap ("partial"); otherwise the verdict is "unexplained":
     # a stand-in effect can explain a fair share of a disturbance's drift, so only most
@@ -247,7 +255,7 @@ class Search:
             # above the noise (a gap shrunk by 90 % can still be 40x the noise).
             if on_trial or first.result["gap_score"] > (self.st.second_effect_share
                                                         * self.base_gap()) \
-                    or self.above_floor(first):
+                    or self.above_floor(first, self.st.search_floor):
                 # Pairs with the first effect, and with a close runner-up: an effect that
                 # only stood in for the right one would otherwise hide its pairs.
                 # With none accepted alone, every pair.
@@ -279,7 +287,7 @@ class Search:
             # noise floor and a new effect passes the same gates (a current, a dead band
             # and a compass bias at once).
             while (len(steps) >= 2 and len(steps[-1][0].effects) < MAX_EFFECTS
-                   and self.above_floor(steps[-1][0])):
+                   and self.above_floor(steps[-1][0], self.st.search_floor)):
                 last = steps[-1][0]
                 ranked_k, nxt = self.timed_round([last], last, len(last.effects),
                                                  last.result["gap_score"])
@@ -422,21 +430,27 @@ class Search:
             ok = ok and self.reported_determined(c, c.effects[-1:])
         if self.progress:
             self.progress(f"round {round_ + 1}: {c.name} dBIC {c.result['delta_bic']:.1f} "
+                          f"(coloured {c.result['delta_bic_eff']:.1f}) "
                           f"held-out share {share:.2f}"
+                          + ("" if c.result["significant"] else " not significant")
+                          + ("" if c.result["determined"] else " not determined")
                           + (f" gap {c.result['gap_score']:.3f} (was {current_score:.3f})"
                              if "gap_score" in c.result and current_score is not None else "")
                           + f" -> {'accept' if ok else 'reject'}")
         return ok
 
-    def against_floor(self, model: Candidate) -> tuple[dict, dict, bool]:
+    def against_floor(self, model: Candidate, factor: float | None = None
+                      ) -> tuple[dict, dict, bool]:
         """What ``model`` (fitted) leaves per channel and its floor, in noise units, and
-        whether it is above the floor in any channel."""
+        whether it is above ``factor`` (default ``noise_floor``) times the floor in any
+        channel."""
+        factor = self.st.noise_floor if factor is None else factor
         left, floor = self.fitter.times_noise(model), self.fitter.replay_floor(model)
-        return left, floor, any(left[k] is not None and left[k] > self.st.noise_floor * floor[k]
+        return left, floor, any(left[k] is not None and left[k] > factor * floor[k]
                                 for k in left)
 
-    def above_floor(self, model: Candidate) -> bool:
-        return self.against_floor(model)[2]
+    def above_floor(self, model: Candidate, factor: float | None = None) -> bool:
+        return self.against_floor(model, factor)[2]
 
     def seeded(self, effects: tuple[str, ...], source: Candidate) -> Candidate:
         """A candidate of ``effects`` starting from ``source``'s values where they share a
