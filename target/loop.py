@@ -3,7 +3,8 @@
 One tick ``k``:
 
 1. wait for the tick's deadline on the clock (logical clock: no wait);
-2. parameter changes accepted since the last tick are applied (tick boundary);
+2. parameter changes accepted since the last tick are applied (tick boundary), then
+   a mission or mode handed to the guidance blocks (:meth:`Loop.submit_guidance`);
 3. drivers are read (sensor channels into the model): ``io.read(tick, t_ns)``;
 4. the engine runs every block (``Engine.step``);
 5. drivers are written (actuator channels out of the model): ``io.write(tick, t_ns)``;
@@ -103,6 +104,8 @@ class Loop:
         self.telemetry_every = telemetry_every
         self.period_us = 1e6 / spec.rate_hz
         self._pending: deque = deque()
+        # Missions and mode changes for the guidance blocks, handed over between ticks.
+        self._guidance: deque = deque()
         # Taken by submitters and by drop_pending only, never by the loop per tick.
         self._submit_lock = threading.Lock()
         self._closed = False
@@ -127,6 +130,14 @@ class Loop:
                 self._pending.append((dict(values), source, done))
         if closed and done is not None:
             done(None)
+
+    def submit_guidance(self, waypoints: list[tuple[int, float, float]] | None,
+                        active: bool | None, restart: bool = False) -> None:
+        """Queue a mission (``waypoints``: ``(seq, x_m, y_m)``; None: unchanged), whether
+        guidance flies (``active``: AUTO; None: unchanged) and whether it starts again at
+        the first waypoint, for the guidance blocks at the next tick boundary
+        (:meth:`Engine.set_guidance`)."""
+        self._guidance.append((waypoints, active, restart))
 
     def drop_pending(self) -> None:
         """After the last tick: refuse what is still queued (``done(None)``) and any later
@@ -174,7 +185,7 @@ class Loop:
         The body binds what it uses to locals once: at 1 kHz every attribute
         lookup in here is paid a thousand times a second.
         """
-        clock, engine, pending = self.clock, self.engine, self._pending
+        clock, engine, pending, guidance = self.clock, self.engine, self._pending, self._guidance
         wait_for, tick_time_ns, step = clock.wait_for, clock.tick_time_ns, engine.step
         gather, decimation, signals = self._gather, self.decimation, engine.signals
         tet_add, wake_add = self.tet.add, self.wake.add
@@ -201,6 +212,8 @@ class Loop:
                     scopes.on_event(k, "params", {"names": sorted(values), "source": source})
                 if done is not None:
                     done(k)
+            while guidance:
+                engine.set_guidance(*guidance.popleft())
             if io is not None:
                 io.read(k, t_ns)
             step()

@@ -15,6 +15,7 @@ from ..plugins import load_registry
 from .actuators import Amplifier, DcMotor, FinServo, Propeller, Thruster
 from .base import Block, BlockContext, Port
 from .controllers import HeadingAutopilot, LqrFin, Pid, SlidingModeFin
+from .guidance import LosGuidance
 from .mathblocks import (
     Convert,
     EncoderSpeed,
@@ -34,7 +35,7 @@ BUILTINS: tuple[type[Block], ...] = (
     Auv3Dof, Thruster, Propeller, FinServo, Amplifier, DcMotor,
     Compass, Altimeter, Encoder, Sensor, Health,
     Pid, SlidingModeFin, LqrFin, HeadingAutopilot,
-    ObstacleAvoidance,
+    ObstacleAvoidance, LosGuidance,
     Constant, Step, Ramp, Sine, Chirp, Prbs, Disturbance,
     Gain, Convert, Sum, Saturation, Selector, Switch, UnitDelay, EncoderSpeed,
 )

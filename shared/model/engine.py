@@ -8,6 +8,7 @@ accepted parameter changes with :meth:`Engine.apply_params` between ticks.
 
 from __future__ import annotations
 
+import contextlib
 import zlib
 from typing import Any
 
@@ -149,6 +150,12 @@ class Engine:
                                    for sig in b.inputs.values() if sig in mine)
         if side == "vehicle":
             self._split_vehicle(order, plan)
+        if spec.mission:  # the model file's mission, flown from tick 0 (offline too)
+            from ..mission import MissionError, waypoints
+
+            # by latitude/longitude it needs a datum: a target hands it over with its own
+            with contextlib.suppress(MissionError):
+                self.set_guidance(waypoints(list(spec.mission), None), True)
 
     def _split_vehicle(self, order, plan) -> None:
         """Phase A: outputs that need no command of this tick; phase B: the rest."""
@@ -304,6 +311,14 @@ class Engine:
 
     def indices(self, signals) -> list[int]:
         return [self.index[s] for s in signals]
+
+    def set_guidance(self, waypoints, active, restart: bool = False) -> None:
+        """Hand every guidance block (one with ``set_guidance``) a mission, whether it
+        flies and whether it starts again (see :class:`~auvrig.shared.blocks.guidance.
+        LosGuidance`); between ticks only."""
+        for blk in self.blocks.values():
+            if hasattr(blk, "set_guidance"):
+                blk.set_guidance(waypoints, active, restart)
 
     def apply_params(self, values: dict[str, Any]) -> None:
         """Apply already-validated changes ``{block.param: value}``; between ticks only."""

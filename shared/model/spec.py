@@ -80,7 +80,7 @@ def too_many_ticks(duration_s: float, rate_hz: float) -> str | None:
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
 _SIGNAL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,127}")
-_TOP_KEYS = {"model", "block", "log", "scale", "scope"}
+_TOP_KEYS = {"model", "block", "log", "scale", "scope", "mission"}
 _MODEL_KEYS = {"name", "rate_hz", "duration_s", "description"}
 _BLOCK_KEYS = {"name", "type", "side", "params", "inputs", "outputs", "mavlink_id"}
 #: a MAVLink parameter id a model file gives (``mavlink_id = { K = "FIN_K" }``)
@@ -123,6 +123,14 @@ class ModelSpec:
     signal_units: dict[str, str] = field(default_factory=dict)
     #: the model's ``[[scope]]`` definitions
     scopes: tuple[ScopeDef, ...] = ()
+    #: the model's ``[mission]``: MAVLink mission items, item 0 home
+    #: (:mod:`auvrig.shared.mission`); empty when the file has none
+    mission: tuple = ()
+
+    @property
+    def has_guidance(self) -> bool:
+        """Whether a block flies missions (takes them between ticks: ``set_guidance``)."""
+        return any(hasattr(b.cls, "set_guidance") for b in self.blocks)
 
     @property
     def dt_s(self) -> float:
@@ -312,10 +320,18 @@ def _build(doc: dict, chk: TomlChecker) -> ModelSpec:
         check_scope_set(scopes)
     except ScopeError as exc:
         raise chk.err("[[scope]]", str(exc), "[[scope]]") from None
+    mission: tuple = ()
+    if "mission" in doc:
+        from ..mission import MissionError, from_table
+
+        try:
+            mission = tuple(from_table(doc["mission"]))
+        except MissionError as exc:
+            raise chk.err("[mission]", str(exc), "[mission]") from None
     return ModelSpec(name=name, rate_hz=rate, duration_s=duration, description=desc,
                      blocks=tuple(blocks), log_signals=tuple(sigs), log_decimation=dec,
                      scale=scale, source_text=text, source_name=source,
-                     signal_units=signal_units, scopes=tuple(scopes))
+                     signal_units=signal_units, scopes=tuple(scopes), mission=mission)
 
 
 def _build_block(rb, index, seen, chk: TomlChecker) -> BlockSpec:
