@@ -391,6 +391,22 @@ class Target:
             time.sleep(0.05)
 
     # --- logs ------------------------------------------------------------------------
+    def mission(self, mission_type: int = 0) -> list[dict[str, Any]]:
+        """The items the target holds of ``mission_type`` (0 mission, item 0 home; 1
+        fence; 2 rally): ``frame, command, x, y, z, param1..param4, autocontinue``."""
+        return self.request("q/mission/get", {"mission_type": mission_type})["items"]
+
+    def set_mission(self, items: list[dict[str, Any]], mission_type: int = 0
+                    ) -> dict[str, Any]:
+        """Replace the target's list of ``mission_type`` with ``items`` (checked whole;
+        a mission's item 0 is home, which the target keeps its own): ``{mission_type,
+        count}``."""
+        return self.request("q/mission/set", {"items": items, "mission_type": mission_type})
+
+    def clear_mission(self, mission_type: int = 0) -> dict[str, Any]:
+        """Empty the target's list of ``mission_type``."""
+        return self.request("q/mission/clear", {"mission_type": mission_type})
+
     def logs(self) -> list[dict[str, Any]]:
         """The target's runs: ``run, model, start, stop, size, sha256``."""
         return self.request("q/logs/list")["runs"]

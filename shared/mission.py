@@ -96,6 +96,18 @@ MANUAL, STABILIZE, AUTO = 19, 0, 3
 TAKEN_MODES = frozenset({MANUAL, STABILIZE, AUTO})
 
 
+def finite(v: int | float) -> bool:
+    """Whether a number is one a float holds (JSON's and TOML's integers have no bound)."""
+    return abs(v) < 1e300 if isinstance(v, int) else math.isfinite(v)
+
+
+def short(v: Any) -> str:
+    """A value as a refusal names it: at most 40 characters, a huge integer by its size."""
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 10**15:
+        return f"a {int(abs(v).bit_length() * math.log10(2)) + 1}-digit number"
+    return str(v)[:40]
+
+
 def item_from_dict(d: Any, where: str = "item") -> Item:
     """An :class:`Item` from its fields (``frame, command, x, y`` and optional ``z``,
     ``param1``..``param4``, ``autocontinue``), as Zenoh carries it."""
@@ -103,15 +115,15 @@ def item_from_dict(d: Any, where: str = "item") -> Item:
         raise MissionError(f"{where} must be an object of an item's fields")
     unknown = sorted(set(d) - set(Item.__dataclass_fields__))
     if unknown:
-        raise MissionError(f"{where} has unknown field '{str(unknown[0])[:40]}'")
+        raise MissionError(f"{where} has unknown field '{short(unknown[0])}'")
     missing = [k for k in ("frame", "command", "x", "y") if k not in d]
     if missing:
         raise MissionError(f"{where} has no '{missing[0]}'")
     for k, v in d.items():
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise MissionError(f"{where}: {k} must be a number, got {str(v)[:40]!r}")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not finite(v):
+            raise MissionError(f"{where}: {k} must be a finite number, got {short(v)}")
     for k in ("frame", "command", "autocontinue"):
-        if k in d and not float(d[k]).is_integer():
+        if k in d and not (float(d[k]).is_integer() and abs(d[k]) < 2**31):
             raise MissionError(f"{where}: {k} must be a whole number")
     return Item(**{k: (int(v) if k in ("frame", "command", "autocontinue") else float(v))
                    for k, v in d.items()})
@@ -209,10 +221,11 @@ def from_table(table: Any, where: str = "") -> list[Item]:
     for i, wp in enumerate(wps, start=1):
         here = f"{pre}waypoints[{i - 1}]"
         if isinstance(wp, list) and len(wp) == 2 and all(
-                isinstance(v, int | float) and not isinstance(v, bool) for v in wp):
+                isinstance(v, int | float) and not isinstance(v, bool) and finite(v) for v in wp):
             items.append(Item(FRAME_LOCAL_NED, NAV_WAYPOINT, float(wp[0]), float(wp[1])))
         elif isinstance(wp, dict) and set(wp) == {"lat", "lon"} and all(
-                isinstance(v, int | float) and not isinstance(v, bool) for v in wp.values()):
+                isinstance(v, int | float) and not isinstance(v, bool) and finite(v)
+                for v in wp.values()):
             items.append(Item(FRAME_GLOBAL_INT, NAV_WAYPOINT, float(wp["lat"]),
                               float(wp["lon"])))
         else:

@@ -96,6 +96,10 @@ PARAM_ROW: Shape = {"name": (NAME, True), "value": (ANY, True), "type": (NAME, T
                     "model_value": (ANY, False), "choices": (list_of(NAME, 1000), False),
                     "mavlink_id": (NAME, False)}
 SIGNAL_ROW: Shape = {"name": (NAME, True), "units": (TEXT, False), "logged": (BOOL, False)}
+MISSION_ITEM: Shape = {k: ((INT if k in ("frame", "command", "autocontinue") else NUM), True)
+                       for k in ("frame", "command", "x", "y", "z", "param1", "param2",
+                                 "param3", "param4", "autocontinue")}
+MISSION_COUNT: Shape = {"mission_type": (COUNT, True), "count": (COUNT, True)}
 CAPTURE_HEAD: Shape = {"trigger_tick": (INT, True), "missing_pre": (COUNT, True)}
 SCOPE_ROW: Shape = {"name": (NAME, True), "signals": (list_of(NAME, 1000), True),
                     "trigger": (TEXT, True), "pre": (COUNT, True), "post": (COUNT, True),
@@ -141,6 +145,8 @@ REPLIES: dict[str, Shape] = {
     "q/params/set": {"tick": (opt(INT), True),
                      "values": (Kind("an object", lambda v: isinstance(v, dict)), True)},
     "q/signals": {"signals": (rows(SIGNAL_ROW), True)},
+    "q/mission/get": {"mission_type": (COUNT, True), "items": (rows(MISSION_ITEM), True)},
+    "q/mission/set": MISSION_COUNT, "q/mission/clear": MISSION_COUNT,
     "q/logs/list": {"runs": (rows(LOG_ROW), True)},
     "q/logs/erase": {"erased": (COUNT, True)},
     "q/scopes/list": {"scopes": (rows(SCOPE_ROW), True)},

@@ -24,7 +24,9 @@ What is sent (rate in Hz), from the model's logged signals where it has them:
 
 =================== ==== ==========================================================
 HEARTBEAT           1    MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_GENERIC; armed while a
-                         model runs; state ACTIVE / STANDBY / CRITICAL (halted)
+                         model runs; state ACTIVE / STANDBY / CRITICAL (halted);
+                         the mode as ArduSub's custom_mode (MANUAL 19, AUTO 3...)
+MISSION_CURRENT     1    the waypoint guidance flies to, the mission's state
 SYS_STATUS          1    load = loop TET p99 / tick period (per mille)
 ATTITUDE            10   yaw = heading_deg (else psi_rad), yawspeed = r_radps
 LOCAL_POSITION_NED  5    x_m, y_m; vx, vy from u_mps, v_mps and the heading
@@ -43,6 +45,11 @@ Logs: the closed runs, oldest first, are log ids 1..N. LOG_REQUEST_LIST,
 LOG_ENTRY, LOG_REQUEST_DATA at any offset and count (LOG_DATA of 90 bytes;
 a request reaching the end of the file ends with a short or empty packet),
 LOG_REQUEST_END, LOG_ERASE (closed runs only).
+
+Missions, fences and rally points (:mod:`.mavlink_missions`): the mission protocol as
+ArduPilot serves it over the target's mission store; item 0 of a mission is home.
+Modes: SET_MODE and MAV_CMD_DO_SET_MODE in ArduSub's numbers, acknowledged with
+COMMAND_ACK (DO_SET_MODE); MAV_CMD_MISSION_START flies the mission from its start.
 
 MAVLink FTP is not supported: every FILE_TRANSFER_PROTOCOL request gets a NAK
 (ERR_UnknownCommand) at once, and AUTOPILOT_VERSION leaves the FTP capability
@@ -68,13 +75,13 @@ from .mavlink_link import (
     signing_now,
     split_frames,
 )
+from .mavlink_missions import Missions, Modes
 from .mavlink_services import (  # noqa: F401 (the names this module has always offered)
     RATES_HZ,
     STREAM_IDS,
     Commands,
     Ftp,
     Logs,
-    Missions,
     Parameters,
     Service,
     TimeSync,
@@ -85,12 +92,13 @@ from .mavlink_streams import Streams, _whole_heading  # noqa: F401
 # What a message may do without a signature when signing is on (what a read-only
 # endpoint refuses is each service's ``changing``, :mod:`.mavlink_services`).
 UNSIGNED_OK = ("HEARTBEAT", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST",
-               "REQUEST_DATA_STREAM", "PING", "TIMESYNC")
+               "REQUEST_DATA_STREAM", "PING", "TIMESYNC", "MISSION_REQUEST_LIST",
+               "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
 #: the endpoint's services, one table: which handles each message type (a new message is
 #: one entry of a service's ``handles``; a new service, one class here), and the
 #: telemetry streams (their work is their pump)
-SERVICES: tuple[type[Service], ...] = (Parameters, Logs, Ftp, Commands, Missions, TimeSync,
-                                       Streams)
+SERVICES: tuple[type[Service], ...] = (Parameters, Logs, Ftp, Commands, Missions, Modes,
+                                       TimeSync, Streams)
 #: what a read-only endpoint refuses: every service's state-changing messages
 CHANGING = frozenset(k for svc in SERVICES for k in svc.changing)
 # The signing streams kept across restarts, beside the logs (see mavlink_link).
@@ -215,10 +223,14 @@ class MavlinkEndpoint:
         self.services = [cls(self) for cls in SERVICES]
         #: the telemetry streams (their rates, which SET_MESSAGE_INTERVAL changes)
         self.streams = next(svc for svc in self.services if isinstance(svc, Streams))
+        #: mode changes (SET_MODE here, MAV_CMD_DO_SET_MODE from the commands)
+        self.modes = next(svc for svc in self.services if isinstance(svc, Modes))
         #: the parameter protocol (the heartbeat of an armed vehicle brings ARMING_CHECK)
         self.parameters = next(svc for svc in self.services if isinstance(svc, Parameters))
         self.dispatch = {kind: getattr(svc, method) for svc in self.services
                          for kind, method in svc.handles.items()}
+        #: what each changing message's service answers when a read-only endpoint refuses it
+        self.refusals = {kind: svc.refuse for svc in self.services for kind in svc.changing}
         # A stable id of this target (AUTOPILOT_VERSION.uid): from its name.
         self.uid = int.from_bytes(hashlib.sha256(target.cfg.name.encode()).digest()[:8],
                                   "little")
@@ -347,5 +359,6 @@ class MavlinkEndpoint:
         if self.cfg.read_only and kind in CHANGING:
             self.stats["refused_read_only"] += 1
             self.status_text(f"{kind} refused: this MAVLink endpoint is read-only", 4)
+            self.refusals[kind](msg)
             return
         handler(msg)

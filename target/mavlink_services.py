@@ -1,10 +1,11 @@
 """The MAVLink endpoint's services (:mod:`.mavlink`): one class per MAVLink service
-(parameters, logs, FTP, commands, missions, time; the telemetry streams are
-:mod:`.mavlink_streams`), each with the messages it handles and which of them change
-state, all listed in the endpoint's table (:data:`.mavlink.SERVICES`). Adding a message is
-one entry of a service's ``handles`` (and its method); adding a service is one class
-and one entry of the table. Signing is not a service: the link layer
-(:mod:`.mavlink_link`) checks it before any frame is dispatched.
+(parameters, logs, FTP, commands, time; missions and modes are
+:mod:`.mavlink_missions`, the telemetry streams :mod:`.mavlink_streams`), each with
+the messages it handles and which of them change state, all listed in the endpoint's
+table (:data:`.mavlink.SERVICES`). Adding a message is one entry of a service's
+``handles`` (and its method); adding a service is one class and one entry of the
+table. Signing is not a service: the link layer (:mod:`.mavlink_link`) checks it
+before any frame is dispatched.
 
 A service is given the endpoint (``ep``): its MAVLink sender ``ep.mav``, the dialect
 ``ep.m``, its settings ``ep.cfg``, the target service ``ep.target`` (every request is
@@ -44,6 +45,7 @@ STREAM_IDS = {0: "heartbeat", 1: "sys_status", 30: "attitude", 32: "position", 1
 #: request for them is denied, not accepted and never served
 NEED_DATUM = frozenset({"global", "home"})
 MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 50.0
+
 RATES_HZ = {"heartbeat": 1.0, "sys_status": 1.0, "attitude": 10.0, "position": 5.0,
             "distance": 5.0, "servo": 5.0, "global": 5.0, "home": 0.2, "hud": 4.0}
 
@@ -62,6 +64,10 @@ class Service:
 
     def pump(self) -> bool:
         return False
+
+    def refuse(self, msg) -> None:
+        """What a read-only endpoint answers to a change it refuses, beside its STATUSTEXT
+        (default nothing more: a refused PARAM_SET is told by that text)."""
 
     def close(self) -> None:
         pass
@@ -277,6 +283,9 @@ class Commands(Service):
         self.ep.mav.autopilot_version_send(caps, (major << 24) | (minor << 16) | (patch << 8),
                                         0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.ep.uid)
 
+    def refuse(self, msg) -> None:
+        self.ep.mav.command_ack_send(msg.command, self.ep.m.MAV_RESULT_DENIED)
+
     def command(self, msg) -> None:
         """COMMAND_LONG and COMMAND_INT: each acknowledged with what was really done."""
         result = self._do(msg)
@@ -332,21 +341,19 @@ class Commands(Service):
             else:
                 return m.MAV_RESULT_DENIED
             return m.MAV_RESULT_ACCEPTED
+        if cmd == m.MAV_CMD_DO_SET_MODE:
+            return self.ep.modes.change(msg.param1, msg.param2)
+        if cmd == m.MAV_CMD_MISSION_START:
+            try:
+                self.ep.target.mission_start()
+            except AuvrigError as exc:
+                self.ep.status_text(f"mission start refused: {exc}", 4)
+                return m.MAV_RESULT_FAILED
+            return m.MAV_RESULT_ACCEPTED
         if cmd == m.MAV_CMD_REQUEST_PROTOCOL_VERSION:
             self.ep.mav.send(protocol_version_class(m)(200, 200, 200, [0] * 8, [0] * 8))
             return m.MAV_RESULT_ACCEPTED
         return m.MAV_RESULT_UNSUPPORTED
-
-
-class Missions(Service):
-    """MISSION_REQUEST_LIST: missions, fences and rally points (the target has none)."""
-
-    handles = {"MISSION_REQUEST_LIST": "list"}
-
-    def list(self, msg) -> None:
-        """Missions, fences and rally points: the target has none of each (count 0)."""
-        self.ep.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                    getattr(msg, "mission_type", 0))
 
 
 class TimeSync(Service):

@@ -12,6 +12,8 @@ import math
 import time
 from typing import Any
 
+from auvrig.shared import mission as M
+
 from .mavlink_services import RATES_HZ, Service
 
 EARTH_RADIUS_M = 6371000.0
@@ -46,11 +48,11 @@ class Streams(Service):
             running = status["state"] == "running"
             state = {"running": m.MAV_STATE_ACTIVE, "halted": m.MAV_STATE_CRITICAL,
                      "faulted": m.MAV_STATE_CRITICAL}.get(status["state"], m.MAV_STATE_STANDBY)
-            base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-                m.MAV_MODE_FLAG_SAFETY_ARMED if running else 0)
+            mode = self.ep.target.missions.mode
             if running:
                 self.ep.parameters.announce_arming_check()
-            mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_GENERIC, base, 0, state)
+            mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_GENERIC,
+                               base_mode(m, mode, running), mode, state)
         if self._due("sys_status", now):
             status = status or self.ep.target.status()
             rate = status.get("rate_hz") or 0.0
@@ -130,6 +132,20 @@ class Streams(Service):
         # error, so ground stations do not report a breach of a fence there is not.
         return present, 0xFFFFFFFF & ~failing
         return False
+
+
+def base_mode(m, mode: int, armed: bool) -> int:
+    """HEARTBEAT base_mode for ArduSub's custom ``mode`` as ArduSub sets it: custom mode
+    enabled, manual input (a pilot's joystick may always drive), stabilised in every mode
+    but MANUAL and ACRO, guided and auto in AUTO, and armed."""
+    flags = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    if mode not in (M.MANUAL, M.SUB_MODES["ACRO"]):
+        flags |= m.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if mode in (M.AUTO, M.SUB_MODES["GUIDED"]):
+        flags |= m.MAV_MODE_FLAG_GUIDED_ENABLED
+    if mode == M.AUTO:
+        flags |= m.MAV_MODE_FLAG_AUTO_ENABLED
+    return flags | (m.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
 
 
 def _heading_rad(sig: dict) -> float | None:

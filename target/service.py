@@ -19,6 +19,7 @@ from typing import Any
 
 from auvrig.shared import __version__
 from auvrig.shared.errors import AuvrigError, LogError, ParamError, clip
+from auvrig.shared.mission import Item
 from auvrig.shared.model import ModelSpec, load_model, parse_model
 from auvrig.shared.model.paramtable import MAX_VALUES_PER_SET
 from auvrig.shared.model.spec import MAX_MODEL_BYTES
@@ -26,6 +27,7 @@ from auvrig.shared.model.spec import MAX_MODEL_BYTES
 from .config import DaemonConfig, check_duration
 from .io import Watchdog
 from .logstore import LogStore
+from .missionstore import MissionStore, guidance_outputs
 from .paramstore import ParamStore
 from .run import Run, RunOutlets
 from .scopes import ScopeSet
@@ -71,6 +73,8 @@ class Target:
         # is built or joined, so status, telemetry and sets never wait behind a stop.
         self._lock = threading.RLock()
         self._starting = False
+        #: missions, fences, rally points and the vehicle's mode
+        self.missions = MissionStore(cfg.mavlink or {}, self.publish_event)
         self._closing = threading.Event()
         self._pump: threading.Thread | None = None
 
@@ -228,6 +232,7 @@ class Target:
             self._refuse_while_changing()
             self.spec = spec
             self.store = ParamStore(spec)
+            self.missions.loaded(spec)
             self.scopes = ScopeSet(spec.scopes, spec.rate_hz)
             self.run = None
             self.last_run = None
@@ -262,6 +267,7 @@ class Target:
                          self.logs.hold, lambda text: self.note(text))
         try:
             run = Run(self.cfg, spec, store, scopes, out, seed, duration_s)
+            self.missions.arming(spec, run.loop)
             run.start()
         except LogError as exc:
             self.start_log_error = str(exc)
@@ -296,6 +302,32 @@ class Target:
                               "s (a driver or block does not return); status shows when it "
                               "has stopped, and no new run starts before")
         return {"run": run.run_id, "ticks": run.loop.tick, "overruns": run.loop.overruns}
+
+    # --- missions and modes (the store: :mod:`.missionstore`) ----------------------
+    def guidance_signals(self) -> dict[str, str]:
+        """The guidance block's outputs (``wp_seq``, ``reached_seq``, ``done``...)."""
+        return guidance_outputs(self.spec)
+
+    def mission(self, mission_type: Any = 0) -> list[Item]:
+        """The items held of ``mission_type`` (0 mission, item 0 home; 1 fence; 2 rally)."""
+        return self.missions.items(mission_type)
+
+    def set_mission(self, items: Any, mission_type: Any = 0, source: str = "host"
+                    ) -> dict[str, Any]:
+        """Replace a list (:meth:`MissionStore.set`)."""
+        return self.missions.set(items, mission_type, source, self._live_loop)
+
+    def set_mode(self, custom_mode: Any, source: str = "host") -> None:
+        """Change the mode, ArduSub's custom_mode (:meth:`MissionStore.set_mode`)."""
+        self.missions.set_mode(custom_mode, source, self.spec, self._live_loop)
+
+    def mission_start(self) -> None:
+        """MAV_CMD_MISSION_START (:meth:`MissionStore.start`)."""
+        self.missions.start(self.spec, self._live_loop)
+
+    def _live_loop(self):
+        run = self.run  # guidance hand-overs go to the running loop
+        return run.loop if run is not None and not run.ended.is_set() else None
 
     @property
     def running(self) -> bool:

@@ -30,6 +30,11 @@ REQUESTS: dict[str, Any] = {
     "q/params/set": lambda t, r: t.set_params(r.get("values"), "host", r.get("text", False),
                                               r.get("model_sha256")),
     "q/signals": lambda t, r: {"signals": t.signals()},
+    "q/mission/get": lambda t, r: {"mission_type": r.get("mission_type", 0),
+                                   "items": [i.as_dict() for i in
+                                             t.mission(r.get("mission_type", 0))]},
+    "q/mission/set": lambda t, r: t.set_mission(r.get("items"), r.get("mission_type", 0)),
+    "q/mission/clear": lambda t, r: t.set_mission([], r.get("mission_type", 0)),
     "q/logs/list": lambda t, r: {"runs": t.runs()},
     "q/logs/erase": lambda t, r: {"erased": t.erase()},
     "q/scopes/list": lambda t, r: {"scopes": t.scopes_list()},

@@ -29,6 +29,13 @@ HONEST: dict[str, dict[str, Any]] = {
                               "stop": "2026-12-24T12:00:01", "size": 10, "sha256": "0" * 64,
                               "log": f"{RUN}.mcap", "ticks": 1, "stop_reason": "stopped"}]},
     "q/logs/erase": {"erased": 1},
+    "q/mission/get": {"mission_type": 0, "items": [
+        {"frame": 1, "command": 16, "x": 0.0, "y": 0.0, "z": 0.0, "param1": 0.0,
+         "param2": 0.0, "param3": 0.0, "param4": 0.0, "autocontinue": 1},
+        {"frame": 1, "command": 16, "x": 10.0, "y": 5.0, "z": 0.0, "param1": 0.0,
+         "param2": 0.0, "param3": 0.0, "param4": 0.0, "autocontinue": 1}]},
+    "q/mission/set": {"mission_type": 0, "count": 2},
+    "q/mission/clear": {"mission_type": 0, "count": 0},
     "q/scopes/list": {"scopes": []},
     "q/start": {"run": RUN, "log_file": f"{RUN}.mcap", "seed": 1, "duration_s": 1.0},
     "q/stop": {"run": RUN, "ticks": 1},

@@ -5,6 +5,7 @@ the telemetry streams)."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import re
@@ -53,6 +54,20 @@ def _mavproxy(port: int, tmp_path):
     transcript = tmp_path / "mavproxy.txt"
     mp.logfile_read = open(transcript, "w")  # noqa: SIM115 (closed with the child)
     return mp, transcript
+
+
+@contextlib.contextmanager
+def mavproxy_session(port: int, tmp_path):
+    """:func:`_mavproxy` for a ``with`` block: told to quit (end of input) when the block
+    ends well, closed (and its transcript file) whatever happens."""
+    mp, transcript = _mavproxy(port, tmp_path)
+    try:
+        yield mp, transcript
+        mp.sendeof()
+        mp.expect(pexpect.EOF, timeout=20)
+    finally:
+        mp.close(force=True)
+        mp.logfile_read.close()
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
@@ -135,16 +150,10 @@ def test_mavproxy_meeting_a_vehicle_already_armed_does_not_warn_of_checks_off(da
     port = _free_udp_port()
     daemon("--autostart", "fin-control", "--duration", "0", "--mavlink",
            f"udpout:127.0.0.1:{port}")
-    mp, transcript = _mavproxy(port, tmp_path)
-    try:
+    with mavproxy_session(port, tmp_path) as (mp, transcript):
         mp.expect("ARMED")
         # a few heartbeats more, whether or not it has fetched the parameters by then
         mp.expect([r"Received \d+ parameters", pexpect.TIMEOUT], timeout=8)
-        mp.sendeof()
-        mp.expect(pexpect.EOF, timeout=20)
-    finally:
-        mp.close(force=True)
-        mp.logfile_read.close()
     said = transcript.read_text()
     assert "ARMED" in said and "Arming checks disabled" not in said, said[-2000:]
 
@@ -667,7 +676,8 @@ def test_a_ground_station_connection_sequence_is_answered_in_full(gcs):
                          m.MAV_MISSION_TYPE_RALLY):
         g.mav.mission_request_list_send(1, 1, mission_type)
         c = g.recv("MISSION_COUNT", where=lambda x, t=mission_type: x.mission_type == t)
-        assert c.count == 0
+        # none held: a mission is its home (item 0, as ArduPilot), the others empty
+        assert c.count == (1 if mission_type == m.MAV_MISSION_TYPE_MISSION else 0)
     # Message intervals: ATTITUDE at 2 Hz, then back to its default.
     g.mav.command_long_send(1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                             m.MAVLINK_MSG_ID_ATTITUDE, 500_000, 0, 0, 0, 0, 0)
@@ -713,7 +723,14 @@ def test_a_ground_station_connection_sequence_is_answered_in_full(gcs):
         g.mav.command_long_send(1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, wanted, 200_000, 0,
                                 0, 0, 0, 0)
         assert ack(m.MAV_CMD_SET_MESSAGE_INTERVAL) == m.MAV_RESULT_DENIED
+    # Modes are ArduSub's: STABILIZE (0) is taken, AUTO (3) is not without guidance in
+    # the model (paper-pool has none), and a mode without the custom-mode flag is not.
     g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_DO_SET_MODE) == m.MAV_RESULT_ACCEPTED
+    assert g.recv("HEARTBEAT").custom_mode == 0
+    g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
+    assert ack(m.MAV_CMD_DO_SET_MODE) == m.MAV_RESULT_FAILED
+    g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MODE, 0, 0, 3, 0, 0, 0, 0, 0)
     assert ack(m.MAV_CMD_DO_SET_MODE) == m.MAV_RESULT_UNSUPPORTED
 
 

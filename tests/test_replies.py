@@ -44,6 +44,9 @@ def test_the_daemons_own_replies_have_their_shapes(daemon):
         t.load("fin-control")
         t.scopes()
         t.status(), t.params(), t.signals()
+        t.set_mission([{"frame": 1, "command": 16, "x": 0.0, "y": 0.0},
+                       {"frame": 1, "command": 16, "x": 5.0, "y": 2.0}])
+        assert len(t.mission()) == 2 and t.clear_mission()["count"] == 0
         t.scope_add("s1", ["fin_rad"], "manual", pre=0, post=5)
         t.scope_disarm("s1"), t.scope_arm("s1")
         t.start(seed=3)
