@@ -13,6 +13,7 @@ from . import (  # noqa: F401
     demo,
     foxglove,
     logs,
+    mission,
     models,
     params,
     run,

@@ -47,7 +47,7 @@ def target_serve(name, listen, connect, log_dir, autostart, duration_s, config_f
         cfg.listen = list(listen)
     if connect:
         cfg.connect = list(connect)
-    if cfg.mavlink:
+    if cfg.mavlink.get("url"):  # (no url: no endpoint, as the daemon reads it)
         from auvrig.target.mavlink import MavlinkConfig, check_security
 
         # a bad setting, or an unsigned endpoint beside authenticated Zenoh: one line now
