@@ -45,7 +45,8 @@ class MissionStore:
 
     @staticmethod
     def _type(mission_type: Any) -> int:
-        if isinstance(mission_type, bool) or mission_type not in M.MAX_ITEMS:
+        if not isinstance(mission_type, int) or isinstance(mission_type, bool) or (
+                mission_type not in M.MAX_ITEMS):
             raise M.MissionError(f"mission type {str(mission_type)[:20]!r} is not mission 0, "
                                  "fence 1 or rally 2", M.UNSUPPORTED)
         return mission_type

@@ -188,3 +188,29 @@ def test_mission_load_show_clear_against_a_target(daemon, tmp_path):
     assert r.returncode == 0 and "cleared the mission" in r.stdout
     r = run_main(*base, "mission", "show")
     assert "no mission items" in r.stdout
+
+
+fields = st.sampled_from(list(M.Item.__dataclass_fields__) + ["seq", "current"])
+values = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=5),
+                   st.lists(st.integers(), max_size=2))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.one_of(st.lists(st.dictionaries(fields, values, max_size=11), max_size=5),
+                 values, st.dictionaries(fields, values)),
+       st.one_of(st.integers(-2, 4), st.booleans(), st.none(), st.text(max_size=3),
+                 st.lists(st.integers(), max_size=2), st.floats(0, 2)))
+def test_any_zenoh_mission_set_is_taken_whole_or_refused_with_one_line(items, mission_type):
+    """What q/mission/set hands the store, from any peer: taken whole or one line."""
+    from auvrig.target.missionstore import MissionStore
+
+    events = []
+    store = MissionStore({}, lambda *a: events.append(a))
+    before = {mt: store.items(mt) for mt in (0, 1, 2)}
+    try:
+        store.set(items, mission_type, "host", lambda: None)
+    except M.MissionError as exc:
+        assert "\n" not in str(exc) and str(exc)
+        assert {mt: store.items(mt) for mt in (0, 1, 2)} == before and not events
+        return
+    assert store.items(mission_type) == M.check_list(store.items(mission_type), mission_type)

@@ -10,7 +10,15 @@ import time
 
 import numpy as np
 import pytest
-from test_mavlink import MAVPROXY, RawGcs, _free_udp_port, _mav_config, mavproxy_session
+from test_mavlink import (
+    MAVPROXY,
+    PASSPHRASE,
+    RawGcs,
+    _free_udp_port,
+    _mav_config,
+    _signed,
+    mavproxy_session,
+)
 
 pytest.importorskip("pymavlink")
 
@@ -371,3 +379,35 @@ def test_every_mission_request_is_answered_whatever_its_fields(gcs_idle):
     assert got and got[0][1] == m.MAV_CMD_NAV_WAYPOINT
     with d.client() as t:
         assert t.status()["state"] == "loaded"
+
+
+def test_with_signing_on_unsigned_uploads_clears_and_modes_change_nothing(daemon):
+    d, g = idle(daemon, "paper-waypoints", signing_passphrase=PASSPHRASE)
+    m = g.m
+    try:
+        # Unsigned: a download is answered (a read, as PARAM_REQUEST_LIST is) ...
+        assert len(download(g)) == 5
+        # ... an upload, a clear and a mode change are ignored: nothing answers them, and
+        # nothing changes.
+        g.mav.mission_count_send(1, 1, 2, 0)
+        g.mav.mission_clear_all_send(1, 1, 0)
+        g.mav.set_mode_send(1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3)
+        g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MODE, 0,
+                                m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0, 0, 0, 0, 0)
+        got = g.gather(2.0)
+        kinds = {x.get_type() for x in got}
+        assert not kinds & {"MISSION_REQUEST_INT", "MISSION_ACK", "COMMAND_ACK"}, kinds
+        assert all(x.custom_mode == 19 for x in got if x.get_type() == "HEARTBEAT")
+        with d.client() as t:
+            assert len(t.mission()) == 5
+            assert t.status()["mavlink"]["unsigned_rejected"] >= 4
+        # Signed, the same upload goes through.
+        _signed(g)
+        assert upload(g, [(0.0, 0.0), (12.0, 3.0)])[0] == m.MAV_MISSION_ACCEPTED
+        g.mav.set_mode_send(1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3)
+        ack = g.recv("COMMAND_ACK", where=lambda x: x.command == m.MAV_CMD_DO_SET_MODE)
+        assert ack.result == m.MAV_RESULT_ACCEPTED
+        with d.client() as t:
+            assert [(i["x"], i["y"]) for i in t.mission()] == [(0.0, 0.0), (12.0, 3.0)]
+    finally:
+        g.close()
