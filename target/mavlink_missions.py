@@ -71,9 +71,10 @@ class Missions(Service):
     handles = {"MISSION_REQUEST_LIST": "list", "MISSION_REQUEST_INT": "request",
                "MISSION_REQUEST": "request", "MISSION_COUNT": "count",
                "MISSION_ITEM_INT": "item", "MISSION_ITEM": "item",
-               "MISSION_CLEAR_ALL": "clear", "MISSION_ACK": "ack"}
+               "MISSION_CLEAR_ALL": "clear", "MISSION_ACK": "ack",
+               "MISSION_SET_CURRENT": "set_current"}
     changing = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
-                          "MISSION_CLEAR_ALL"})
+                          "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT"})
 
     def __init__(self, ep: Any):
         super().__init__(ep)
@@ -215,16 +216,53 @@ class Missions(Service):
         self.upload = None
         self._store(msg, mt, [])
 
+    def set_current(self, msg) -> None:
+        """MISSION_SET_CURRENT: fly to waypoint ``seq`` next; answered with MISSION_CURRENT,
+        the seq current now (changed or not), as ArduPilot answers."""
+        self._send_current(msg.seq if self.jump(msg.seq) else None)
+
+    def jump(self, seq: float) -> bool:
+        """Make waypoint ``seq`` current (MISSION_SET_CURRENT, MAV_CMD_DO_SET_MISSION_CURRENT);
+        False, said in a STATUSTEXT, when the target refuses."""
+        try:
+            self.ep.target.set_current_waypoint(seq)
+        except AuvrigError as exc:
+            self.ep.status_text(f"set current refused: {exc}", 4)
+            return False
+        return True
+
     # --- the mission's progress --------------------------------------------------------
     def _current(self) -> tuple[int, int]:
         """(seq of the waypoint flown to, seq of the last reached) from the guidance's
-        telemetry; (0, 0) without guidance or a run."""
+        telemetry; without a run, the waypoint a run will fly to first, and 0."""
         names = self.ep.target.guidance_signals()
         tel = self.ep.target.latest_telemetry
-        sig = tel["signals"] if tel and self.ep.target.running else {}
-        seq = sig.get(names.get("wp_seq"))
-        reached = sig.get(names.get("reached_seq"))
+        if not (tel and self.ep.target.running):  # what a run will fly to first
+            return self.ep.target.missions.current_seq(), 0
+        seq = tel["signals"].get(names.get("wp_seq"))
+        reached = tel["signals"].get(names.get("reached_seq"))
         return (int(seq) if seq is not None else 0, int(reached) if reached is not None else 0)
+
+    def _send_current(self, made: int | None, seq: int | None = None) -> None:
+        """MISSION_CURRENT: ``made`` the seq just made current, else the one guidance flies
+        to (``seq``, or read now); total and state as ArduPilot fills them."""
+        m = self.ep.m
+        self.next_current = time.monotonic() + 1.0
+        if seq is None:
+            seq = self._current()[0]
+        n = len(self.ep.target.mission(0))
+        total = n - 1 if n > 1 else 0xFFFF  # home excluded; none: UINT16_MAX
+        names = self.ep.target.guidance_signals()
+        tel = self.ep.target.latest_telemetry
+        running = self.ep.target.running
+        done = bool(made is None and tel and running
+                    and tel["signals"].get(names.get("done"), 0.0) >= 0.5)
+        auto = self.ep.target.missions.mode == M.AUTO and running
+        state = (m.MISSION_STATE_NO_MISSION if n <= 1 else
+                 m.MISSION_STATE_COMPLETE if done else
+                 m.MISSION_STATE_ACTIVE if auto else m.MISSION_STATE_NOT_STARTED)
+        self.ep.mav.mission_current_send(seq if made is None else int(made), total, state,
+                                         1 if auto else 2)
 
     def pump(self) -> bool:
         m, now = self.ep.m, time.monotonic()
@@ -238,25 +276,12 @@ class Missions(Service):
             elif now - up["last_req"] > UPLOAD_RETRY_S:
                 self._request_next()
         seq, reached = self._current()
-        if reached < self.last_reached:  # started again
-            self.last_reached = reached
-        if reached > self.last_reached:
-            for s in range(self.last_reached + 1, reached + 1):
-                self.ep.mav.mission_item_reached_send(s)
+        if reached != self.last_reached:  # a waypoint reached (0: started again)
+            if reached:
+                self.ep.mav.mission_item_reached_send(reached)
             self.last_reached = reached
         if now >= self.next_current:
-            self.next_current = now + 1.0
-            n = len(self.ep.target.mission(0))
-            total = n - 1 if n > 1 else 0xFFFF  # home excluded; none: UINT16_MAX
-            names = self.ep.target.guidance_signals()
-            tel = self.ep.target.latest_telemetry
-            done = bool(tel and self.ep.target.running
-                        and tel["signals"].get(names.get("done"), 0.0) >= 0.5)
-            auto = self.ep.target.missions.mode == M.AUTO and self.ep.target.running
-            state = (m.MISSION_STATE_NO_MISSION if n <= 1 else
-                     m.MISSION_STATE_COMPLETE if done else
-                     m.MISSION_STATE_ACTIVE if auto else m.MISSION_STATE_NOT_STARTED)
-            self.ep.mav.mission_current_send(seq, total, state, 1 if auto else 2)
+            self._send_current(None, seq)
         return False
 
 

@@ -40,6 +40,8 @@ class MissionStore:
         self.lists: dict[int, list[M.Item]] = {t: [] for t in M.TYPES.values()}
         #: ArduSub's custom_mode number; MANUAL until a guidance model is armed
         self.mode = M.MANUAL
+        #: the waypoint (index into :meth:`waypoints`) a run starts flying to
+        self.first = 0
         self._publish = publish_event
         self._lock = threading.Lock()
 
@@ -74,7 +76,8 @@ class MissionStore:
             if spec.has_guidance and self.mode != M.AUTO:
                 self.mode = M.AUTO
                 self._publish(0, 0, "mode", {"mode": "AUTO", "source": "arm"})
-            loop.submit_guidance(M.waypoints(self.lists[0], self.datum), self.mode == M.AUTO)
+            loop.submit_guidance(M.waypoints(self.lists[0], self.datum), self.mode == M.AUTO,
+                                 restart=self.first or True)
 
     def set(self, items: Any, mission_type: Any, source: str, live_loop) -> dict[str, Any]:
         """Replace the list of ``mission_type`` with ``items`` (:class:`Item` or their
@@ -95,6 +98,8 @@ class MissionStore:
             wps = M.waypoints(items, self.datum)
         with self._lock:
             self.lists[mt] = items
+            if mt == 0:
+                self.first = 0
             loop = live_loop()
             if mt == 0 and loop is not None:
                 loop.submit_guidance(wps, None)
@@ -132,6 +137,28 @@ class MissionStore:
             raise AuvrigError("not armed: a mission starts on an armed vehicle")
         self.set_mode(M.AUTO, "mission_start", spec, live_loop)
         with self._lock:
+            self.first = 0
             loop = live_loop()
             if loop is not None:
                 loop.submit_guidance(None, True, restart=True)
+
+    def current_seq(self) -> int:
+        """The seq of the waypoint a run starts flying to (0: none)."""
+        with self._lock:
+            wps = M.waypoints(self.lists[0], self.datum)
+            return wps[self.first][0] if self.first < len(wps) else 0
+
+    def set_current(self, seq: Any, live_loop) -> None:
+        """MISSION_SET_CURRENT: fly to waypoint ``seq`` next (now, when running; from the
+        start of the next run, when not). AuvrigError when it is no waypoint's."""
+        with self._lock:
+            wps = M.waypoints(self.lists[0], self.datum)
+            k = next((i for i, (s, _, _) in enumerate(wps) if s == seq), None)
+            if k is None:
+                raise AuvrigError(f"item {str(seq)[:12]} is no waypoint of the mission held"
+                                  + (f" (waypoints: {wps[0][0]}..{wps[-1][0]})" if wps
+                                     else " (it has none)"))
+            self.first = k
+            loop = live_loop()
+            if loop is not None:
+                loop.submit_guidance(None, None, restart=k or True)

@@ -325,6 +325,10 @@ class Target:
         """MAV_CMD_MISSION_START (:meth:`MissionStore.start`)."""
         self.missions.start(self.spec, self._live_loop)
 
+    def set_current_waypoint(self, seq: Any) -> None:
+        """MISSION_SET_CURRENT (:meth:`MissionStore.set_current`)."""
+        self.missions.set_current(seq, self._live_loop)
+
     def _live_loop(self):
         run = self.run  # guidance hand-overs go to the running loop
         return run.loop if run is not None and not run.ended.is_set() else None

@@ -176,3 +176,23 @@ def test_a_bad_mission_table_is_one_clear_line(table, says):
         parse_model(_with_mission(table))
     msg = str(info.value)
     assert says in msg and "\n" not in msg and "[mission]" in msg
+
+
+def test_a_resume_flies_straight_to_the_waypoint_and_a_jump_skips_ahead():
+    wps = [(30.0, 0.0), (30.0, 30.0), (0.0, 30.0)]
+    h, e = fly(wps, 40)
+    assert h["reached_seq"][-1] == 1 and h["wp_seq"][-1] == 2  # on the second leg
+    g = e.blocks["guidance"]
+    # Not AUTO for a while, then AUTO again: the same waypoint, the leg from here.
+    e.set_guidance(None, False)
+    history(e, SIGNALS, 1000)
+    e.set_guidance(None, True)
+    x0, y0 = e.value("x_fix_m"), e.value("y_fix_m")
+    h2 = history(e, SIGNALS, 200)
+    assert np.all(h2["wp_seq"] == 2) and h2["prop_speed_cmd_rps"][-1] > 0
+    assert (g.start_x, g.start_y) != (30.0, 0.0) and math.hypot(g.start_x - x0,
+                                                                g.start_y - y0) < 0.2
+    # A jump to waypoint index 2 (seq 3): flown to next, from here; nothing reached yet.
+    e.set_guidance(None, None, restart=2)
+    h3 = history(e, SIGNALS, 100)
+    assert np.all(h3["wp_seq"] == 3) and np.all(h3["reached_seq"] == 0)

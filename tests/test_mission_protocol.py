@@ -207,9 +207,18 @@ def test_modes_by_set_mode_and_do_set_mode_shown_in_the_heartbeat(gcs_idle):
     g.mav.command_long_send(1, 1, m.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = g.recv("COMMAND_ACK", where=lambda x: x.command == m.MAV_CMD_MISSION_START)
     assert ack.result == m.MAV_RESULT_FAILED
-    # MISSION_CURRENT always comes: no run, the mission not started.
+    # MISSION_CURRENT always comes: no run, the mission not started, its first waypoint
+    # (item 1) the one a run flies to first.
     cur = g.recv("MISSION_CURRENT", timeout_s=3.0)
-    assert cur.seq == 0 and cur.total == 4 and cur.mission_state == m.MISSION_STATE_NOT_STARTED
+    assert cur.seq == 1 and cur.total == 4 and cur.mission_state == m.MISSION_STATE_NOT_STARTED
+    # MISSION_SET_CURRENT: answered with MISSION_CURRENT, the seq now current.
+    g.mav.mission_set_current_send(1, 1, 3)
+    assert g.recv("MISSION_CURRENT", 1.0).seq == 3
+    assert g.recv("MISSION_CURRENT", 3.0).seq == 3  # and it stays
+    g.mav.mission_set_current_send(1, 1, 9)  # no such waypoint: unchanged, and said
+    got = g.gather(0.5)
+    assert [x.seq for x in got if x.get_type() == "MISSION_CURRENT"][:1] == [3]
+    assert "no waypoint" in "".join(x.text for x in got if x.get_type() == "STATUSTEXT")
 
 
 def test_auto_needs_a_model_with_guidance(daemon):
@@ -276,6 +285,21 @@ def test_paper_waypoints_flies_the_uploaded_mission_once_armed(gcs_idle):
     assert ack.result == m.MAV_RESULT_ACCEPTED
     cur = g.recv("MISSION_CURRENT", 3.0, where=lambda x: x.seq == 1)
     assert cur.mission_state == m.MISSION_STATE_ACTIVE
+    # MANUAL while it flies: guidance asks for no speed, the mission is suspended ...
+    g.mav.set_mode_send(1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 19)
+    g.recv("COMMAND_ACK", where=lambda x: x.command == m.MAV_CMD_DO_SET_MODE)
+    cur = g.recv("MISSION_CURRENT", 3.0)
+    assert cur.mission_mode == 2 and cur.mission_state == m.MISSION_STATE_NOT_STARTED
+    time.sleep(1.0)
+    # ... AUTO again resumes (the same waypoint), and MISSION_SET_CURRENT jumps to 2.
+    g.mav.set_mode_send(1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3)
+    g.recv("COMMAND_ACK", where=lambda x: x.command == m.MAV_CMD_DO_SET_MODE)
+    cur = g.recv("MISSION_CURRENT", 3.0, where=lambda x: x.mission_mode == 1)
+    assert cur.seq == 1 and cur.mission_state == m.MISSION_STATE_ACTIVE
+    g.mav.mission_set_current_send(1, 1, 2)
+    assert g.recv("MISSION_CURRENT", 1.0).seq == 2
+    time.sleep(1.5)
+    assert g.recv("MISSION_CURRENT", 3.0).seq == 2  # from the guidance's telemetry now
     # The run's log says where the vehicle was when each was reached.
     with d.client() as t:
         t.stop()
@@ -288,6 +312,9 @@ def test_paper_waypoints_flies_the_uploaded_mission_once_armed(gcs_idle):
         k = int(np.argmax(np.asarray(sig["reached_seq"]) >= seq))
         dist = math.hypot(sig["x_m"][k - 1] - x, sig["y_m"][k - 1] - y)
         assert dist < 2.5 + 0.15, (seq, dist)
+    # The stretch in MANUAL: no speed asked for while the mission was not done.
+    speed, done = np.asarray(sig["prop_speed_cmd_rps"]), np.asarray(sig["mission_done"])
+    assert ((speed == 0.0) & (done == 0.0)).sum() > 50  # over half a second at 100 Hz
     print(f"reached {[s for s, _ in reached]} at {[round(t, 1) for _, t in reached]} s; "
           f"max |cross-track| {np.abs(np.asarray(sig['cross_track_m'])).max():.2f} m")
 

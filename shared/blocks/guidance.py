@@ -19,10 +19,12 @@ class LosGuidance(Block):
     """Fly a mission's waypoints by line of sight; heading and speed references out.
 
     The path is the polyline from where the vehicle was when the mission (re)started
-    through each waypoint in turn. On the segment from ``p_k`` to ``p_k+1`` with course
-    ``alpha_k = atan2(y_k+1 - y_k, x_k+1 - x_k)`` (north x, east y: a heading, from
-    north, clockwise), the cross-track error is ``e = -(x - x_k) sin(alpha_k) + (y -
-    y_k) cos(alpha_k)`` (m, positive right of the path) and the desired heading
+    through each waypoint in turn (a resume or a jump to a waypoint flies straight from
+    where the vehicle is then to that waypoint, and the path goes on from there). On
+    the segment from ``p_k`` to ``p_k+1`` with course ``alpha_k = atan2(y_k+1 - y_k,
+    x_k+1 - x_k)`` (north x, east y: a heading, from north, clockwise), the cross-track
+    error is ``e = -(x - x_k) sin(alpha_k) + (y - y_k) cos(alpha_k)`` (m, positive right
+    of the path) and the desired heading
     ``psi_d = alpha_k + atan(-e / Delta)`` with lookahead distance ``Delta``
     (``lookahead_m``). A waypoint is reached when the vehicle is within its circle of
     acceptance (``acceptance_m``); the next segment begins there.
@@ -50,7 +52,7 @@ class LosGuidance(Block):
                Port("reached_seq", "", "mission seq of the last waypoint reached (0: none)"),
                Port("done", "", "1 once the last waypoint is reached"),
                Port("cross_track_m", "m", "cross-track error, positive right of the path"))
-    states = (Port("index"), Port("start_x_m", "m"), Port("start_y_m", "m"))
+    states = (Port("index"), Port("from_here"), Port("start_x_m", "m"), Port("start_y_m", "m"))
     params = (
         P("lookahead_m", 4.0, "m", "lookahead distance Delta (larger: gentler convergence)",
           min=0.1, max=1000.0),
@@ -66,33 +68,43 @@ class LosGuidance(Block):
 
     def reset(self):
         f = self.full
-        self.seqs: list[float] = []
+        self.seqs = np.zeros(0)
         self.wx = np.zeros(0)
         self.wy = np.zeros(0)
         self.active = True
         self.index = f(0.0)
-        self.start_x = None  # set at the first output after a (re)start
+        # 1 while the leg flown starts where the vehicle was (a start, a resume, a jump),
+        # 0 once it runs from the waypoint before
+        self.from_here = f(1.0)
+        self.start_x = None  # where the vehicle was: set at the next output
         self.start_y = None
         self.reached = f(0.0)
         self._next = None
 
-    def set_guidance(self, waypoints, active, restart: bool = False) -> None:
+    def set_guidance(self, waypoints, active, restart: bool | int = False) -> None:
         """Between ticks: ``waypoints`` ``[(seq, x_m, y_m), ...]`` (None: unchanged; a new
-        list starts again at its first waypoint), ``active`` (None: unchanged),
-        ``restart``: from the first waypoint again."""
+        list is flown from its first waypoint), ``active`` (None: unchanged; AUTO again
+        resumes, straight from where the vehicle is to the waypoint it was flying to, as
+        ArduPilot does by default), ``restart``: True, from the first waypoint again; a
+        whole number k, from waypoint k (0-based) on."""
         if waypoints is not None:
-            self.seqs = [float(s) for s, _, _ in waypoints]
+            self.seqs = np.array([float(s) for s, _, _ in waypoints])
             self.wx = np.array([x for _, x, _ in waypoints], dtype=float)
             self.wy = np.array([y for _, _, y in waypoints], dtype=float)
-            restart = True
+            restart = restart or True
         if active is not None:
             if active and not self.active:
-                restart = True  # AUTO again: the mission from its start, as ArduPilot
+                self._from_here()
             self.active = bool(active)
-        if restart:
-            self.index = self.full(0.0)
-            self.start_x = self.start_y = None
+        if restart is not False and restart is not None:
+            k = 0 if restart is True else int(restart)
+            self.index = self.full(float(min(max(k, 0), len(self.wx))))
             self.reached = self.full(0.0)
+            self._from_here()
+
+    def _from_here(self) -> None:
+        self.from_here = self.full(1.0)
+        self.start_x = self.start_y = None
 
     def _pick(self, arr, i):
         """``arr[i]``: i a float index (scalar) or one per vehicle."""
@@ -107,7 +119,7 @@ class LosGuidance(Block):
         sx = x if self.start_x is None else self.start_x
         sy = y if self.start_y is None else self.start_y
         if not self.active or n == 0:
-            self._next = (self.index, sx, sy, self.reached)
+            self._next = (self.index, self.from_here, sx, sy, self.reached)
             zero = self.full(0.0)
             return (wrap_deg_360(ops, hdg), zero, zero, self.reached,
                     self.full(1.0 if n == 0 else 0.0), zero)
@@ -115,7 +127,8 @@ class LosGuidance(Block):
         last = n - 1
         k = ops.minimum(i, last)  # the waypoint aimed at (the last, once done)
         tx, ty = self._pick(self.wx, k), self._pick(self.wy, k)
-        first = k < 0.5
+        first = (self.from_here > 0.5) | (k < 0.5) if ops.batch else (
+            self.from_here > 0.5 or k < 0.5)
         kp = ops.maximum(k - 1.0, 0.0)
         px = ops.where(first, sx, self._pick(self.wx, kp))
         py = ops.where(first, sy, self._pick(self.wy, kp))
@@ -143,11 +156,12 @@ class LosGuidance(Block):
         dtx, dty = x - tx, y - ty
         inside = (dtx * dtx + dty * dty <= p["acceptance_m"] ** 2) & ~done if ops.batch else (
             dtx * dtx + dty * dty <= p["acceptance_m"] ** 2 and not done)
-        reached = ops.where(inside, self._pick(np.asarray(self.seqs), k), self.reached)
-        self._next = (ops.where(inside, i + 1.0, i), sx, sy, reached)
-        seq = self._pick(np.asarray(self.seqs), k)
+        seq = self._pick(self.seqs, k)
+        reached = ops.where(inside, seq, self.reached)
+        self._next = (ops.where(inside, i + 1.0, i), ops.where(inside, 0.0, self.from_here),
+                      sx, sy, reached)
         return (wrap_deg_360(ops, psi_d * _RAD), speed, seq, self.reached,
                 ops.where(done, 1.0, 0.0), e)
 
     def update(self, t_s, u):
-        self.index, self.start_x, self.start_y, self.reached = self._next
+        self.index, self.from_here, self.start_x, self.start_y, self.reached = self._next
