@@ -438,3 +438,20 @@ def test_with_signing_on_unsigned_uploads_clears_and_modes_change_nothing(daemon
             assert [(i["x"], i["y"]) for i in t.mission()] == [(0.0, 0.0), (12.0, 3.0)]
     finally:
         g.close()
+
+
+def test_the_float_forms_mission_item_and_mission_request(gcs_idle):
+    """MISSION_ITEM (floats) uploads and MISSION_REQUEST downloads, as older clients use."""
+    d, g = gcs_idle
+    m = g.m
+    g.mav.mission_count_send(1, 1, 2, 0)
+    for seq, (x, y) in enumerate([(0.0, 0.0), (12.5, -3.25)]):
+        assert g.recv("MISSION_REQUEST_INT").seq == seq
+        g.mav.mission_item_send(1, 1, seq, m.MAV_FRAME_LOCAL_NED, 16, 0, 1, 0, 0, 0, 0,
+                                x, y, 0.0, 0)
+    assert _ack(g) == m.MAV_MISSION_ACCEPTED
+    g.mav.mission_request_send(1, 1, 1, 0)
+    it = g.recv("MISSION_ITEM", where=lambda x: x.seq == 1)
+    assert (it.frame, it.command, it.x, it.y) == (m.MAV_FRAME_LOCAL_NED, 16, 12.5, -3.25)
+    # The same item as MISSION_ITEM_INT: metres x 1e4 in a local frame (the spec's).
+    assert download(g)[1] == (m.MAV_FRAME_LOCAL_NED, 16, 125_000, -32_500)
