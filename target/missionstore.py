@@ -42,6 +42,10 @@ class MissionStore:
         self.mode = M.MANUAL
         #: the waypoint (index into :meth:`waypoints`) a run starts flying to
         self.first = 0
+        #: the loop of the run armed last: missions and modes go to its guidance (once
+        #: that run has ended, nothing reads them); set before the run's first tick, so
+        #: no change falls between its start and the target's seeing it run
+        self.loop = None
         self._publish = publish_event
         self._lock = threading.Lock()
 
@@ -78,14 +82,15 @@ class MissionStore:
                 self._publish(0, 0, "mode", {"mode": "AUTO", "source": "arm"})
             loop.submit_guidance(M.waypoints(self.lists[0], self.datum), self.mode == M.AUTO,
                                  restart=self.first or True)
+            self.loop = loop
 
-    def set(self, items: Any, mission_type: Any, source: str, live_loop) -> dict[str, Any]:
+    def set(self, items: Any, mission_type: Any, source: str) -> dict[str, Any]:
         """Replace the list of ``mission_type`` with ``items`` (:class:`Item` or their
         fields), checked whole first: a MissionError (its ``result`` the MAVLink code)
         changes nothing. A mission's item 0 is home (ArduPilot's): the store keeps its
         own there, and refuses waypoints it cannot place (by latitude/longitude without
-        a datum). ``live_loop()``: the running loop, whose guidance then flies the new
-        mission from its first waypoint."""
+        a datum). A running model's guidance flies the new mission from its first
+        waypoint, from the next tick."""
         mt = self._type(mission_type)
         if not isinstance(items, list):
             raise M.MissionError("a mission is a list of items")
@@ -100,14 +105,14 @@ class MissionStore:
             self.lists[mt] = items
             if mt == 0:
                 self.first = 0
-            loop = live_loop()
+            loop = self.loop
             if mt == 0 and loop is not None:
                 loop.submit_guidance(wps, None)
         self._publish(0, 0, "mission", {"mission_type": mt, "count": len(items),
                                         "source": source})
         return {"mission_type": mt, "count": len(items)}
 
-    def set_mode(self, custom_mode: Any, source: str, spec, live_loop) -> None:
+    def set_mode(self, custom_mode: Any, source: str, spec) -> None:
         """Change the mode (ArduSub's numbers, :data:`~auvrig.shared.mission.SUB_MODES`);
         only MANUAL, STABILIZE and AUTO mean something here, AUTO with a model that has
         guidance. AuvrigError says why a mode is refused."""
@@ -124,21 +129,21 @@ class MissionStore:
         with self._lock:
             changed = custom_mode != self.mode
             self.mode = custom_mode
-            loop = live_loop()
+            loop = self.loop
             if changed and loop is not None:
                 loop.submit_guidance(None, custom_mode == M.AUTO)
         if changed:
             self._publish(0, 0, "mode", {"mode": name, "source": source})
 
-    def start(self, spec, live_loop) -> None:
+    def start(self, spec, armed: bool) -> None:
         """MAV_CMD_MISSION_START: AUTO, and the mission from its first waypoint; an armed
         vehicle only (ArduPilot's rule)."""
-        if live_loop() is None:
+        if not armed:
             raise AuvrigError("not armed: a mission starts on an armed vehicle")
-        self.set_mode(M.AUTO, "mission_start", spec, live_loop)
+        self.set_mode(M.AUTO, "mission_start", spec)
         with self._lock:
             self.first = 0
-            loop = live_loop()
+            loop = self.loop
             if loop is not None:
                 loop.submit_guidance(None, True, restart=True)
 
@@ -148,7 +153,7 @@ class MissionStore:
             wps = M.waypoints(self.lists[0], self.datum)
             return wps[self.first][0] if self.first < len(wps) else 0
 
-    def set_current(self, seq: Any, live_loop) -> None:
+    def set_current(self, seq: Any) -> None:
         """MISSION_SET_CURRENT: fly to waypoint ``seq`` next (now, when running; from the
         start of the next run, when not). AuvrigError when it is no waypoint's."""
         with self._lock:
@@ -159,6 +164,6 @@ class MissionStore:
                                   + (f" (waypoints: {wps[0][0]}..{wps[-1][0]})" if wps
                                      else " (it has none)"))
             self.first = k
-            loop = live_loop()
+            loop = self.loop
             if loop is not None:
                 loop.submit_guidance(None, None, restart=k or True)

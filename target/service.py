@@ -315,23 +315,19 @@ class Target:
     def set_mission(self, items: Any, mission_type: Any = 0, source: str = "host"
                     ) -> dict[str, Any]:
         """Replace a list (:meth:`MissionStore.set`)."""
-        return self.missions.set(items, mission_type, source, self._live_loop)
+        return self.missions.set(items, mission_type, source)
 
     def set_mode(self, custom_mode: Any, source: str = "host") -> None:
         """Change the mode, ArduSub's custom_mode (:meth:`MissionStore.set_mode`)."""
-        self.missions.set_mode(custom_mode, source, self.spec, self._live_loop)
+        self.missions.set_mode(custom_mode, source, self.spec)
 
     def mission_start(self) -> None:
         """MAV_CMD_MISSION_START (:meth:`MissionStore.start`)."""
-        self.missions.start(self.spec, self._live_loop)
+        self.missions.start(self.spec, self.running)
 
     def set_current_waypoint(self, seq: Any) -> None:
         """MISSION_SET_CURRENT (:meth:`MissionStore.set_current`)."""
-        self.missions.set_current(seq, self._live_loop)
-
-    def _live_loop(self):
-        run = self.run  # guidance hand-overs go to the running loop
-        return run.loop if run is not None and not run.ended.is_set() else None
+        self.missions.set_current(seq)
 
     @property
     def running(self) -> bool:

@@ -208,7 +208,7 @@ def test_any_zenoh_mission_set_is_taken_whole_or_refused_with_one_line(items, mi
     store = MissionStore({}, lambda *a: events.append(a))
     before = {mt: store.items(mt) for mt in (0, 1, 2)}
     try:
-        store.set(items, mission_type, "host", lambda: None)
+        store.set(items, mission_type, "host")
     except M.MissionError as exc:
         assert "\n" not in str(exc) and str(exc)
         assert {mt: store.items(mt) for mt in (0, 1, 2)} == before and not events

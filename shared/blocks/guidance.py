@@ -38,7 +38,8 @@ class LosGuidance(Block):
     (:meth:`set_guidance`: the target's mission store, or the model file's
     ``[mission]``); while not flying (any mode but AUTO) the heading reference is the
     measured heading and the speed reference 0. ``wp_seq`` is the mission item
-    (MAVLink seq) flown to, ``reached_seq`` the last one reached (0: none yet).
+    (MAVLink seq) flown to (or to be flown to, while not flying; 0: no waypoints),
+    ``reached_seq`` the last one reached (0: none yet).
     """
 
     type_name = "los_guidance"
@@ -121,8 +122,10 @@ class LosGuidance(Block):
         if not self.active or n == 0:
             self._next = (self.index, self.from_here, sx, sy, self.reached)
             zero = self.full(0.0)
-            return (wrap_deg_360(ops, hdg), zero, zero, self.reached,
-                    self.full(1.0 if n == 0 else 0.0), zero)
+            # the waypoint it will fly to (a mission's current item, flown or not)
+            seq = self._pick(self.seqs, ops.minimum(self.index, n - 1)) if n else zero
+            return (wrap_deg_360(ops, hdg), zero, seq, self.reached,
+                    ops.where(self.index > n - 0.5, 1.0, 0.0) + zero, zero)
         i = self.index
         last = n - 1
         k = ops.minimum(i, last)  # the waypoint aimed at (the last, once done)
