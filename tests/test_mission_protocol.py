@@ -319,6 +319,16 @@ def test_paper_waypoints_flies_the_uploaded_mission_once_armed(gcs_idle):
           f"max |cross-track| {np.abs(np.asarray(sig['cross_track_m'])).max():.2f} m")
 
 
+def held_when(d, ok, timeout_s: float = 10.0) -> list:
+    """The mission the target holds once ``ok(items)`` (asked over Zenoh)."""
+    deadline = time.monotonic() + timeout_s
+    with d.client() as t:
+        while not ok(items := t.mission()):
+            assert time.monotonic() < deadline, f"the target holds {items}"
+            time.sleep(0.05)
+    return items
+
+
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
 def test_mavproxy_loads_lists_and_flies_a_waypoint_file(daemon, tmp_path):
     """MAVProxy, the real client: ``wp load`` a waypoint file, ``wp list`` it back, ``mode
@@ -335,9 +345,8 @@ def test_mavproxy_loads_lists_and_flies_a_waypoint_file(daemon, tmp_path):
     with mavproxy_session(port, tmp_path) as (mp, transcript):
         mp.expect(r"Received \d+ parameters")
         mp.sendline(f"wp load {wpl}")
-        mp.expect(r"Loaded 3 waypoints in")
-        with d.client() as t:
-            held = t.mission()
+        mp.expect(r"Loaded 3 waypoints in")  # said as it sends the last item: then the ACK
+        held = held_when(d, lambda items: len(items) == 3)
         # (MAVProxy truncates degrees to 1e-7: 47.3978 goes as 473977999)
         assert [(i["frame"], pytest.approx(i["x"], abs=2e-7), pytest.approx(i["y"], abs=2e-7))
                 for i in held[1:]] == [(3, 47.3978, 8.5457), (3, 47.3979, 8.5455)]
@@ -345,16 +354,25 @@ def test_mavproxy_loads_lists_and_flies_a_waypoint_file(daemon, tmp_path):
         mp.expect(r"Requesting 3 waypoints")
         mp.expect(r"16 3 47\.397(8000|7999)\d+ 8\.545(7000|6999)\d+ ")
         mp.expect(r"16 3 47\.397(9000|8999)\d+ 8\.545(5000|4999)\d+ ")
+        # Local waypoints (metres): MAVProxy scales every MISSION_ITEM_INT position by 1e7
+        # (the spec says metres x 1e4), so as floats (MISSION_ITEM), as the README says.
+        local = tmp_path / "local.txt"
+        local.write_text("QGC WPL 110\n0\t1\t1\t16\t0\t0\t0\t0\t0\t0\t0\t1\n"
+                         "1\t0\t1\t16\t0\t0\t0\t0\t25.5\t-4.25\t0\t1\n")
+        mp.sendline("set wp_use_mission_int 0")
+        mp.sendline(f"wp load {local}")
+        mp.expect(r"Loaded 2 waypoints in")
+        held = held_when(d, lambda items: len(items) == 2)
+        assert [(i["frame"], i["x"], i["y"]) for i in held][1:] == [(1, 25.5, -4.25)]
+        mp.sendline("wp list")
+        mp.expect(r"Requesting 2 waypoints")
+        mp.expect(r"16 1 25\.5000000000 -4\.2500000000 ")
         mp.sendline("mode AUTO")
         mp.expect("AUTO>", timeout=10)  # the prompt names the heartbeat's mode
         mp.sendline("mode MANUAL")
         mp.expect("MANUAL>", timeout=10)
         mp.sendline("wp clear")
-        with d.client() as t:
-            deadline = time.monotonic() + 10
-            while len(t.mission()) != 0:
-                assert time.monotonic() < deadline, "wp clear never reached the target"
-                time.sleep(0.1)
+        held_when(d, lambda items: not items)
     said = transcript.read_text()
     assert "mission upload" not in said, said[-2000:]  # nothing refused, nothing timed out
 
