@@ -223,6 +223,8 @@ class MavlinkEndpoint:
         self.services = [cls(self) for cls in SERVICES]
         #: the telemetry streams (their rates, which SET_MESSAGE_INTERVAL changes)
         self.streams = next(svc for svc in self.services if isinstance(svc, Streams))
+        #: the mission protocol (MAV_CMD_DO_SET_MISSION_CURRENT from the commands)
+        self.mission_protocol = next(svc for svc in self.services if isinstance(svc, Missions))
         #: mode changes (SET_MODE here, MAV_CMD_DO_SET_MODE from the commands)
         self.modes = next(svc for svc in self.services if isinstance(svc, Modes))
         #: the parameter protocol (the heartbeat of an armed vehicle brings ARMING_CHECK)

@@ -14,6 +14,7 @@ a call of it), ``ep.status_text`` and ``ep.stats``.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from typing import Any, ClassVar
@@ -343,6 +344,9 @@ class Commands(Service):
             return m.MAV_RESULT_ACCEPTED
         if cmd == m.MAV_CMD_DO_SET_MODE:
             return self.ep.modes.change(msg.param1, msg.param2)
+        if cmd == m.MAV_CMD_DO_SET_MISSION_CURRENT:  # as MISSION_SET_CURRENT (ArduPilot's)
+            ok = math.isfinite(msg.param1) and self.ep.mission_protocol.jump(int(msg.param1))
+            return m.MAV_RESULT_ACCEPTED if ok else m.MAV_RESULT_FAILED
         if cmd == m.MAV_CMD_MISSION_START:
             try:
                 self.ep.target.mission_start()

@@ -214,3 +214,16 @@ def test_any_zenoh_mission_set_is_taken_whole_or_refused_with_one_line(items, mi
         assert {mt: store.items(mt) for mt in (0, 1, 2)} == before and not events
         return
     assert store.items(mission_type) == M.check_list(store.items(mission_type), mission_type)
+
+
+def test_a_plan_by_latitude_on_a_target_without_a_datum_is_one_line(daemon, tmp_path):
+    d = daemon()
+    with d.client() as t:
+        t.load("paper-waypoints")
+    p = tmp_path / "survey.plan"
+    p.write_text(plan([simple(1, 47.398, 8.546)]))
+    r = run_main("--connect", d.endpoint, "mission", "load", str(p))
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "datum" in r.stderr
+    with d.client() as t:
+        assert len(t.mission()) == 5  # the model's own, unchanged

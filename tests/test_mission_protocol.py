@@ -219,6 +219,14 @@ def test_modes_by_set_mode_and_do_set_mode_shown_in_the_heartbeat(gcs_idle):
     got = g.gather(0.5)
     assert [x.seq for x in got if x.get_type() == "MISSION_CURRENT"][:1] == [3]
     assert "no waypoint" in "".join(x.text for x in got if x.get_type() == "STATUSTEXT")
+    # The command form: ACCEPTED, or FAILED for no such waypoint.
+    for seq, result in ((2, m.MAV_RESULT_ACCEPTED), (9, m.MAV_RESULT_FAILED)):
+        g.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MISSION_CURRENT, 0, seq, 0, 0, 0, 0, 0,
+                                0)
+        ack = g.recv("COMMAND_ACK",
+                     where=lambda x: x.command == m.MAV_CMD_DO_SET_MISSION_CURRENT)
+        assert ack.result == result
+    assert g.recv("MISSION_CURRENT", 3.0).seq == 2
 
 
 def test_auto_needs_a_model_with_guidance(daemon):
