@@ -39,6 +39,8 @@ from auvrig.target.replay import Change, ReplayError, ReplayRun, param_timeline,
 PREFIX = "/replay"
 #: events a run's drivers made (a replay has no drivers: it carries them over)
 DRIVER_EVENTS = ("stale", "fresh", "failsafe_on", "failsafe_off")
+#: events that change what the model computes, applied again at their ticks
+REPLAYED_EVENTS = ("guidance",)
 
 
 @dataclass
@@ -290,7 +292,8 @@ def replay(path: str | Path, model: str | Path | None = None,
         kind, side = "open loop: the controller on the re-simulated sensor data", "controller"
         orig = _model_for(log, model, [])
         base = run_replay(orig, seed, n_ticks, _timeline_for(orig, changes, {}, []), [],
-                          tap=ctrl_in)
+                          tap=ctrl_in, events=[e for e in log.events
+                                               if e.get("kind") in REPLAYED_EVENTS])
         feed = base.tapped
         notes.append("the sensor data are those of the run re-simulated (the log keeps every "
                      "tick of them only for a run with drivers)")
@@ -323,7 +326,8 @@ def replay(path: str | Path, model: str | Path | None = None,
     try:
         rr = run_replay(spec, seed, n_ticks, timeline, signals, side=side,
                         feed=feed if side else None, writer=writer,
-                        events=[e for e in log.events if e.get("kind") in DRIVER_EVENTS])
+                        events=[e for e in log.events
+                                if e.get("kind") in DRIVER_EVENTS + REPLAYED_EVENTS])
         if writer is not None:
             writer.close({"auvrig.result": {"ticks": rr.n_ticks}})
             os.replace(tmp, out)

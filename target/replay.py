@@ -73,10 +73,19 @@ class TimelineIO:
     def __init__(self, engine: Engine, changes: list[Change], feed: RecordedInputs | None,
                  tap: list[str] | None = None, events: list[dict[str, Any]] | None = None):
         self.engine = engine
-        # the run's driver events, said again at their ticks (the replay's log has them)
+        # the run's driver events, said again at their ticks (the replay's log has them),
+        # and its guidance hand-overs (a mission, a mode), handed over again at theirs
         self._events: dict[int, list[dict[str, Any]]] = {}
+        self._guidance: dict[int, list[tuple]] = {}
         for e in events or ():
-            self._events.setdefault(int(e["tick"]), []).append(e)
+            if e.get("kind") == "guidance":
+                d = e.get("detail") or {}
+                wps = d.get("waypoints")
+                self._guidance.setdefault(int(e["tick"]), []).append((
+                    None if wps is None else [tuple(w) for w in wps], d.get("active"),
+                    d.get("restart", False)))
+            else:
+                self._events.setdefault(int(e["tick"]), []).append(e)
         self.loop: Loop | None = None
         self._changes: dict[int, list[tuple[dict[str, Any], str]]] = {}
         for tick, values, source in changes:
@@ -96,8 +105,7 @@ class TimelineIO:
     def start(self, loop: Loop) -> None:
         """Before the first tick: the loop it serves, and the changes of tick 0 queued."""
         self.loop = loop
-        for values, source in self.changes_at(0):
-            loop.submit_params(values, source)
+        self._hand_over(0)
 
     def changes_at(self, tick: int) -> list[tuple[dict[str, Any], str]]:
         return self._changes.get(tick, [])
@@ -122,8 +130,15 @@ class TimelineIO:
         if self._tap_idx:
             sig = self.engine.signals
             self.tapped.append(tuple(sig[i] for i in self._tap_idx))
-        for values, source in self.changes_at(tick + 1):
+        self._hand_over(tick + 1)
+
+    def _hand_over(self, tick: int) -> None:
+        """The run's parameter changes and guidance hand-overs of ``tick``, queued for the
+        loop to apply at its start, as the run's loop did."""
+        for values, source in self.changes_at(tick):
             self.loop.submit_params(values, source)
+        for g in self._guidance.get(tick, ()):
+            self.loop.submit_guidance(*g)
 
     def tapped_inputs(self, first_tick: int = 0) -> RecordedInputs:
         """The tapped signals as recorded inputs (what an open-loop replay is fed)."""
