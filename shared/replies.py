@@ -130,7 +130,7 @@ STATUS: Shape = {
     "wake_latency_us": (TIMING, True), "tet_us": (TIMING, True),
     "log_file": (opt(TEXT), True), "run": (opt(NAME), True), "version": (TEXT, False),
     "logging": (BOOL, False), "stop_reason": (opt(TEXT), False),
-    "log_error": (opt(TEXT), False)}
+    "log_error": (opt(TEXT), False), "mode": (TEXT, False), "mission_items": (COUNT, False)}
 STATE: Shape = {"state": (TEXT, True)}
 
 #: request key -> the shape of its reply

@@ -62,6 +62,13 @@ class MissionStore:
         with self._lock:
             return list(self.lists[mt])
 
+    def summary(self) -> dict[str, Any]:
+        """For the target's status: the mode by name, and the mission's items held (home,
+        item 0, not counted)."""
+        with self._lock:
+            return {"mode": M.MODE_NAMES.get(self.mode, str(self.mode)),
+                    "mission_items": max(0, len(self.lists[0]) - 1)}
+
     def waypoints(self) -> list[tuple[int, float, float]]:
         """What guidance flies of the mission held: ``(seq, x_m, y_m)``."""
         with self._lock:

@@ -192,6 +192,7 @@ class Target:
                                # loop threads alive: 1 while running, 0 once a stop is done
                                "loop_threads": sum(t.name.startswith("loop-")
                                                    for t in threading.enumerate())}
+        out.update(self.missions.summary())
         if self.logs.damaged:  # what boot moved aside: the first lines, and how many
             out["damaged_logs"] = {"count": len(self.logs.damaged),
                                    "first": self.logs.damaged[:5]}

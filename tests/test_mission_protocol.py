@@ -193,6 +193,11 @@ def test_modes_by_set_mode_and_do_set_mode_shown_in_the_heartbeat(gcs_idle):
     assert set_mode(3, by_command=False) == m.MAV_RESULT_ACCEPTED  # AUTO
     hb = g.recv("HEARTBEAT")
     assert hb.custom_mode == 3 and hb.base_mode & m.MAV_MODE_FLAG_AUTO_ENABLED
+    # `auvrig status` names it too, with the mission held (the preset's four waypoints)
+    from conftest import run_cli
+
+    r = run_cli("--connect", d.endpoint, "status")
+    assert r.returncode == 0 and "mode AUTO, a mission of 4 items" in r.stdout, r.stdout
     assert set_mode(19, by_command=True) == m.MAV_RESULT_ACCEPTED  # MANUAL
     assert g.recv("HEARTBEAT").custom_mode == 19
     # Not an ArduSub mode, or one this target has no meaning for: FAILED, unchanged.
