@@ -248,8 +248,10 @@ def damping_figure(speed, force, result, path) -> Path:
     return save(fig, path, 100)
 
 
-def compare_figure(run, sim, path) -> Path:
-    """Measured against simulated: track, heading, and each further measured channel.
+def compare_figure(run, sim, path, title: str = "") -> Path:
+    """Measured against simulated: track, heading, and each further measured channel,
+    each axis with its unit; ``title`` above (the models and the gap, as the command
+    that draws it says them).
 
     ``sim`` is one simulation (a dict of signals) or ``{label: simulation}``.
     """
@@ -278,15 +280,19 @@ def compare_figure(run, sim, path) -> Path:
             y = s[name]
             a.plot(t, _unwrap_deg(y) - shift if name == "heading_deg" else y, "--",
                    color=f"C{i + 1}", label=label)
-        a.set_ylabel(name)
+        unit = unit_of(name, {})
+        a.set_ylabel(f"{name} ({unit})" if unit else name)
         a.legend(fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
+    if title:
+        fig.suptitle(title, fontsize=10)
     return save(fig, path, 100)
 
 
-def residuals_figure(run, sims: dict, path, windows=()) -> Path:
+def residuals_figure(run, sims: dict, path, windows=(), title: str = "") -> Path:
     """Heading and position residuals (measured - simulated) of each simulation;
-    ``windows`` (``t0_s``, ``t1_s``, ``regime``, ``share``) shaded: where a gap is left."""
+    ``windows`` (``t0_s``, ``t1_s``, ``regime``, ``share``) shaded: where a gap is left;
+    ``title`` above."""
     t = run.t_s - run.t_s[0]
     out = run.outputs
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True, constrained_layout=True)
@@ -295,12 +301,13 @@ def residuals_figure(run, sims: dict, path, windows=()) -> Path:
             a.axvspan(w["t0_s"], w["t1_s"], color="C3", alpha=0.12, lw=0)
         axes[0].text(w["t0_s"], 1.0, f" {w['regime']} {100 * w['share']:.0f} %", fontsize=7,
                      va="top", transform=axes[0].get_xaxis_transform())
-    for label, s in sims.items():
+    # each simulation in the colour compare_figure gives it (C0 is the measurement's)
+    for i, (label, s) in enumerate(sims.items()):
         eh = (out["heading_deg"] - s["heading_deg"] + 180.0) % 360.0 - 180.0
-        axes[0].plot(t, eh, lw=0.8, label=label)
+        axes[0].plot(t, eh, lw=0.8, color=f"C{i + 1}", label=label)
         if run.has_position:
             ep = np.hypot(out["x_m"] - s["x_m"], out["y_m"] - s["y_m"])
-            axes[1].plot(t, ep, lw=0.8, label=label)
+            axes[1].plot(t, ep, lw=0.8, color=f"C{i + 1}", label=label)
     if not run.has_position:
         axes[1].text(0.5, 0.5, "no positions measured", ha="center", va="center",
                      transform=axes[1].transAxes)
@@ -308,6 +315,8 @@ def residuals_figure(run, sims: dict, path, windows=()) -> Path:
     axes[1].set_ylabel("position error (m)")
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
     return save(fig, path, 100)
 
 

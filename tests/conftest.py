@@ -52,6 +52,11 @@ def run_main(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess
 def drawn_figure(module, draw):
     """The matplotlib figure ``draw()`` saves through ``module.save`` (the figures'
     one saver), to read its axes; the file is written as usual."""
+    return drawn_figures(module, draw)[0]
+
+
+def drawn_figures(module, draw) -> list:
+    """Every figure ``draw()`` saves through ``module.save``, in order."""
     drawn = []
     real = module.save
 
@@ -64,7 +69,7 @@ def drawn_figure(module, draw):
         draw()
     finally:
         module.save = real
-    return drawn[0]
+    return drawn
 
 
 @pytest.fixture(scope="session")

@@ -186,3 +186,39 @@ def test_a_model_that_matches_reports_no_drift():
     run = simulate(11, 60.0)
     c = compare(load_model("paper"), run, inputs="linear").report["channels"]["heading_deg"]
     assert c["drift"] is None and c["max_abs"] < 5.0, c
+
+
+def test_the_compare_and_discover_figures_say_what_they_show(tmp_path):
+    # Issue 26 point 10: a title with the models and the gap, units on every axis, and
+    # one colour per model across a report's two figures.
+    from auvrig.host import figures
+    from conftest import drawn_figure, drawn_figures, run_main
+
+    run = tmp_path / "run.csv"
+    assert run_main("sysid", "synth", "run", "--effect", "current", "--out", str(run)
+                    ).returncode == 0
+    fig = drawn_figure(figures, lambda: run_main("sysid", "compare", "--model", "paper",
+                                                 "--measured", str(run), "--plot",
+                                                 str(tmp_path / "gap.png")))
+    title = fig._suptitle.get_text()
+    assert title.startswith("paper against run.csv: gap score ") and "heading rms" in title
+    assert {a.get_ylabel() for a in fig.axes} >= {"x north (m)", "heading_deg (deg)"}
+    out = {}
+
+    def report():
+        out["r"] = run_main("sysid", "discover", "--model", "paper", "--measured", str(run),
+                            "--report", str(tmp_path / "rep"), "--json",
+                            str(tmp_path / "d.json"))
+
+    drawn = drawn_figures(figures, report)
+    r = out["r"]
+    assert r.returncode == 0, r.stderr
+    overlay, resid = drawn
+    for f in drawn:
+        assert "before and after (current): effects, gap " in f._suptitle.get_text()
+
+    def colours(f, ax):
+        return {ln.get_label(): ln.get_color() for ln in f.axes[ax].get_lines()}
+
+    assert colours(overlay, 1)["before"] == colours(resid, 0)["before"]
+    assert colours(overlay, 1)["after"] == colours(resid, 0)["after"]

@@ -158,7 +158,11 @@ def sysid_compare(model_ref, measured, sets, plot, inputs, json_out):
     if plot:
         from ..figures import compare_figure
 
-        r["figure"] = str(compare_figure(run, sim, plot))
+        r["figure"] = str(compare_figure(
+            run, sim, plot, title=f"{spec.name} against {Path(run.source).name}: gap score "
+                                  f"{r['score']:.3g} (position rms "
+                                  f"{_metres(r['position_rms_m'])}, heading rms "
+                                  f"{r['heading_rms_deg']:.2f} deg)"))
     ui.json(r)
 
 
@@ -204,10 +208,15 @@ def sysid_discover(model_ref, measured, effects, write_model, report_dir, json_o
         d = Path(report_dir)
         d.mkdir(parents=True, exist_ok=True)
         sims = {"before": found.before.simulated, "after": found.after.simulated}
-        r["figures"] = [str(compare_figure(run, sims, d / "overlay.png")),
+        named = ", ".join(e["name"] for e in r["effects"]) or "nothing named"
+        title = (f"{spec.name} on {Path(run.source).name}, before and after ({named}): "
+                 f"{r['verdict']}, gap {r['gap_before']['score']:.3g} -> "
+                 f"{r['gap_after']['score']:.3g}")
+        r["figures"] = [str(compare_figure(run, sims, d / "overlay.png", title=title)),
                         str(residuals_figure(run, sims, d / "residuals.png",
                                              windows=r["residual"]["windows"]
-                                             if r["residual"]["unexplained"] else ()))]
+                                             if r["residual"]["unexplained"] else (),
+                                             title=title))]
     if not quiet:
         click.echo(r["summary"])  # the verdict in words first
         for e in r["effects"]:
