@@ -333,7 +333,8 @@ def capture_figure(c, path: str | Path) -> Path:
             y = y - 360.0 * np.round(y[c.trigger_index] / 360.0)
         return y
 
-    fig, axes = _panel_figure(panels(list(c.signals))[:8], t, values, 0.9)
+    fig, axes = _panel_figure(panels(list(c.signals))[:8], t, values, 0.9,
+                              {n: unit_of(n, {}) for n in c.signals})
     for a in axes[:, 0]:
         a.axvline(0.0, color="crimson", lw=1.2)
         if len(t) and t[0] < 0:
@@ -375,7 +376,8 @@ def before_after_figure(t_s: np.ndarray, before: dict[str, np.ndarray],
         for sig, colour, label in ((before, "0.55", labels[0]), (after, "C0", labels[1])):
             a.plot(t_s, as_drawn(name, sig[name]), color=colour, label=label)
         a.set_xlabel("t (s)")
-        a.set_ylabel(name)
+        unit = unit_of(name, {})
+        a.set_ylabel(f"{name} ({unit})" if unit else name)
         a.legend(loc="best", fontsize="small")
     for a in flat[len(names):]:
         a.set_visible(False)

@@ -408,3 +408,25 @@ def test_every_valid_scope_table_is_accepted_as_written(sigs, trigger, pre, post
                     {"t_s": "s", "wave": ""})
     assert (d.pre, d.post, d.decimate, d.mode, d.armed) == (pre, post, decimate, mode, armed)
     assert set(sigs) <= set(d.signals) <= {"t_s", "wave"}
+
+
+def test_a_capture_figure_gives_every_axis_its_unit(tmp_path):
+    # Issue 26 point 10: no raw names as y labels; the trigger said above
+    from auvrig.host import figures
+    from auvrig.shared.model import parse_model
+    from auvrig.target.offline import run_offline
+    from conftest import drawn_figure
+
+    text = load_model("fin-control").source_text + """
+[[scope]]
+name = "step"
+signals = ["fin_cmd_rad", "fin_meas_rad", "fin_cmd_v"]
+trigger = "fin_cmd_rad rising 0.1"
+pre = 20
+post = 80
+"""
+    c = run_offline(parse_model(text, "scoped.toml"), 2.0).captures[0]
+    fig = drawn_figure(figures, lambda: figures.capture_figure(c, tmp_path / "c.png"))
+    labels = [a.get_ylabel() for a in fig.axes]
+    assert labels == ["fin_cmd_rad (rad)", "fin_meas_rad (rad)", "fin_cmd_v (V)"], labels
+    assert "trigger 'fin_cmd_rad rising 0.1' at tick 50" in fig._suptitle.get_text()
