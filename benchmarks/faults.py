@@ -301,14 +301,21 @@ def unsigned_mavlink() -> dict:
             mav.log_erase_send(1, 1)
             mav.log_request_list_send(1, 1, 0, 0xFFFF)
             mav.log_request_data_send(1, 1, 1, 0, 4096)
+            # a mission upload, a clear and a mode change: state changes too
+            mav.mission_count_send(1, 1, 3, 0)
+            mav.mission_clear_all_send(1, 1, 0)
+            mav.set_mode_send(1, 1, 3)  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AUTO
             time.sleep(1.5)
         finally:
             sock.close()
-        counts = t.status()["mavlink"]
+        st = t.status()
+        counts = st["mavlink"]
         closed = [r for r in t.logs() if r.get("stop")]
-        ok = t.get("fin_ctrl.K") == 2.0 and len(closed) == 1 and counts["unsigned_rejected"] >= 4
+        ok = (t.get("fin_ctrl.K") == 2.0 and len(closed) == 1 and counts["unsigned_rejected"] >= 7
+              and st["mode"] == "MANUAL" and st["mission_items"] == 0)
     return _row("unsigned MAVLink", ok, f"{counts['unsigned_rejected']} unsigned messages "
-                "ignored; nothing set, read or erased", rejected=counts["unsigned_rejected"])
+                "ignored; nothing set, read or erased, no mission uploaded or cleared, the "
+                "mode unchanged", rejected=counts["unsigned_rejected"])
 
 
 def wildcard_query() -> dict:
