@@ -313,8 +313,10 @@ def replay(path: str | Path, model: str | Path | None = None,
             not_compared[s] = ("the vehicle's, recorded from the virtual vehicle, not "
                                "recomputed" if drivers else
                                "the vehicle's: an open-loop replay runs the controller only")
-    signals = [s for s in log.signals if s in probe.index]
-    compared = [s for s in signals if s in computed]
+    # what the replay logs and compares: what it computes (a controller-side replay leaves
+    # the vehicle's signals out of its own log, rather than writing zeros where it was)
+    compared = [s for s in log.signals if s in probe.index and s in computed]
+    signals = compared
     writer, tmp = None, None
     if out is not None:
         writer, tmp = _open_writer(log, spec, signals, compared, out, prefix,

@@ -228,9 +228,11 @@ def test_set_on_the_pool_run_changes_the_commanded_fin_and_the_closed_loop_track
     assert doc["what_if"]["set"] == {"fin_ctrl.K": "3.0"}
     orig, wi = read_run(path), read_run(out)
     assert np.abs(orig.signal("fin_cmd_v") - wi.signal("fin_cmd_v")).max() > 0.05
-    # the replay's log lines up with the original: same time base, same ticks
+    # the replay's log lines up with the original: same time base, same ticks; it holds
+    # what the replay computed, not the vehicle it did not (no track at the origin)
     assert wi.metadata["auvrig.time"] == orig.metadata["auvrig.time"]
     assert list(wi.tick) == list(orig.tick)
+    assert "x_m" not in wi.signals and "/tf" not in wi.channels
     # closed loop: the model's own vehicle, its track drawn against the logged one
     res = replay(path, sets={"fin_ctrl.K": "3.0"}, closed_loop=True)
     assert "x_m" in res.compared and "y_m" in res.compared
