@@ -45,11 +45,9 @@ def driver_log(whole: Path, out: Path) -> Path:
     n = int(log.tick[-1]) + 1
     taps = run_replay(spec, 0, n, changes, [], tap=ctrl.boundary_in).tapped
     names = list(log.signals)
-    computed = set(ctrl.boundary_in) | {s for b in spec.blocks if b.side == "controller"
-                                        for s in b.outputs.values()}
     w = RunLogWriter(out, names, spec.signal_units, spec.source_text,
                      {k: v for k, v in log.metadata.items() if k != "auvrig.replay"},
-                     inputs=taps.names, digest_signals=[s for s in names if s in computed])
+                     inputs=taps.names, digest_signals=[s for s in names if s in ctrl.known])
     run_replay(spec, 0, n, changes, names, side="controller", feed=taps, writer=w)
     w.close()
     return out

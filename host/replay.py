@@ -290,8 +290,8 @@ def replay(path: str | Path, model: str | Path | None = None,
                       else "controller side, fed the recorded driver values"), "controller"
     elif held:
         kind, side = "open loop: the controller on the re-simulated sensor data", "controller"
-        orig = _model_for(log, model, [])
-        base = run_replay(orig, seed, n_ticks, _timeline_for(orig, changes, {}, []), [],
+        # the run as it was (spec0: the held values not applied), its sensor data tapped
+        base = run_replay(spec0, seed, n_ticks, _timeline_for(spec0, changes, {}, []), [],
                           tap=ctrl_in, events=[e for e in log.events
                                                if e.get("kind") in REPLAYED_EVENTS])
         feed = base.tapped
@@ -299,12 +299,8 @@ def replay(path: str | Path, model: str | Path | None = None,
                      "tick of them only for a run with drivers)")
     else:
         kind, side = "whole model re-simulated", None
-    probe = Engine(spec, side=side)
-    if side == "controller":
-        computed = set(probe.boundary_in) | {sig for b in spec.blocks if b.side == "controller"
-                                             for sig in b.outputs.values()}
-    else:
-        computed = set(probe.index)
+    probe = ctrl if side == "controller" else Engine(spec, side=side)
+    computed = probe.known
     not_compared: dict[str, str] = {}
     for s in log.signals:
         if s not in probe.index:
@@ -315,18 +311,17 @@ def replay(path: str | Path, model: str | Path | None = None,
                                "the vehicle's: an open-loop replay runs the controller only")
     # what the replay logs and compares: what it computes (a controller-side replay leaves
     # the vehicle's signals out of its own log, rather than writing zeros where it was)
-    compared = [s for s in log.signals if s in probe.index and s in computed]
-    signals = compared
+    compared = [s for s in log.signals if s in computed]
     writer, tmp = None, None
     if out is not None:
-        writer, tmp = _open_writer(log, spec, signals, compared, out, prefix,
+        writer, tmp = _open_writer(log, spec, compared, out, prefix,
                                    feed.names if feed is not None and side else None,
                                    {"of_run": run_meta.get("run_id", ""), "kind": kind,
                                     "set": json.dumps(sets or {}),
                                     "closed_loop": str(closed_loop).lower(),
                                     "model": str(model or "")})
     try:
-        rr = run_replay(spec, seed, n_ticks, timeline, signals, side=side,
+        rr = run_replay(spec, seed, n_ticks, timeline, compared, side=side,
                         feed=feed if side else None, writer=writer,
                         events=[e for e in log.events
                                 if e.get("kind") in DRIVER_EVENTS + REPLAYED_EVENTS])
@@ -351,10 +346,10 @@ def replay(path: str | Path, model: str | Path | None = None,
                   units=dict(spec.signal_units), **res)
 
 
-def _open_writer(log: RunLog, spec: ModelSpec, signals, compared, out, prefix, inputs,
+def _open_writer(log: RunLog, spec: ModelSpec, signals, out, prefix, inputs,
                  about: dict[str, str]):
     """A writer of the replay's log next to ``out`` (renamed onto it once complete), with
-    the original's metadata and time base."""
+    the original's metadata and time base: ``signals`` (all recomputed, all digested)."""
     out = Path(out)
     if out.resolve() == Path(log.path).resolve() and prefix:
         raise ReplayError(f"{out}: a what-if replay is never written over its original")
@@ -370,11 +365,16 @@ def _open_writer(log: RunLog, spec: ModelSpec, signals, compared, out, prefix, i
     os.unlink(tmp)  # the writer makes it anew, a regular file
     units = {s: spec.signal_units.get(s, "") for s in signals}
     w = RunLogWriter(tmp, signals, units, spec.source_text, meta, inputs=inputs,
-                     digest_signals=compared, prefix=prefix)
+                     prefix=prefix)
     base = log.metadata.get("auvrig.time", {}).get("epoch_ns_at_t0", "")
     if base.isdigit():
         w.set_time_base(int(base))
     return w, tmp
+
+
+def same_values(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Where two series of logged values agree: equal, or both NaN (a null in the log)."""
+    return (a == b) | (np.isnan(a) & np.isnan(b))
 
 
 def _compare(log: RunLog, rr: ReplayRun, compared: list[str], meta) -> dict[str, Any]:
@@ -388,7 +388,7 @@ def _compare(log: RunLog, rr: ReplayRun, compared: list[str], meta) -> dict[str,
         a = log.signals[s][li]
         b = as_logged(rr.values[ri, col[s]])
         series[s] = (log.t_s[li], a, b)
-        same = (a == b) | (np.isnan(a) & np.isnan(b))
+        same = same_values(a, b)
         bad = np.flatnonzero(~same)
         if bad.size:
             k = int(bad[0])

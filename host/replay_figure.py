@@ -10,13 +10,14 @@ import numpy as np
 from auvrig.shared.errors import AuvrigError
 
 from .figures import as_drawn, plt, save, unit_of
+from .replay import same_values
 
 #: signal panels drawn at most (the track aside)
 MAX_PANELS = 6
 
 
 def _first_difference(a: np.ndarray, b: np.ndarray) -> float:
-    bad = np.flatnonzero(~((a == b) | (np.isnan(a) & np.isnan(b))))
+    bad = np.flatnonzero(~same_values(a, b))
     return float(bad[0]) if bad.size else math.inf
 
 

@@ -96,6 +96,10 @@ class TimelineIO:
         self._feed_cols = ([] if feed is None else
                            [feed.values[n].tolist() for n in feed.names])
         self._feed_first = 0 if feed is None or not len(feed.tick) else int(feed.tick[0])
+        # each recorded tick's stale inputs as the loop logs them (bit j: recorded[j])
+        self._stale_masks = [] if feed is None else [
+            sum(1 << j for j, n in enumerate(self.recorded) if n in stale) if stale else 0
+            for stale in feed.stale]
         self.failsafe = False
         self.stale_mask = 0
         self.tap = list(tap or [])
@@ -123,8 +127,7 @@ class TimelineIO:
         for i, col in zip(self._feed_idx, self._feed_cols, strict=True):
             sig[i] = col[row]
         self.failsafe = bool(feed.failsafe[row])
-        stale = feed.stale[row]
-        self.stale_mask = sum(1 << j for j, n in enumerate(self.recorded) if n in stale)
+        self.stale_mask = self._stale_masks[row]
 
     def write(self, tick: int, t_ns: int) -> None:
         if self._tap_idx:

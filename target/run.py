@@ -87,9 +87,7 @@ class Run:
         if cfg.channels:
             self.engine = Engine(running, seed=seed, side="controller")
             self.io = DriverIO(running, self.engine, cfg.drivers, cfg.channels, seed=seed)
-            known = set(self.engine.boundary_in) | {
-                sig for b in spec.blocks if b.side == "controller"
-                for sig in b.outputs.values()}
+            known = set(self.engine.known)
             if self.io.vehicle is None:  # real hardware: log what the target knows only
                 self.known_signals = known
                 log_signals = [s for s in log_signals if s in known]

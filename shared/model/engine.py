@@ -148,6 +148,9 @@ class Engine:
         #: signals this side writes that the other side reads
         self.boundary_out = sorted(sig for b in spec.blocks if b.side != side
                                    for sig in b.inputs.values() if sig in mine)
+        #: the signals this engine has values of: what its blocks write and what it is
+        #: given (``boundary_in``); a controller side's, not the vehicle's
+        self.known = frozenset(mine) | frozenset(self.boundary_in)
         if side == "vehicle":
             self._split_vehicle(order, plan)
         if spec.mission:  # the model file's mission, flown from tick 0 (offline too)
