@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from auvrig.host.sysid.discover import discover
 from auvrig.shared.model import load_model
@@ -148,6 +150,28 @@ def test_three_effects_at_once_are_all_named(names):
                 assert abs(got - want) <= 0.15 * abs(want), (par, got, want)
 
 
+@pytest.mark.parametrize("k", range(2))
+def test_a_third_effect_is_named_when_it_removes_what_is_left_above_the_floor(k):
+    # A current and a dead band explain 99 % of the gap; a small compass bias is what is
+    # left, above the floor but so close to it that no effect can shrink the whole gap
+    # by most of it (the gap's score near the floor is mostly the noise). Judged by what
+    # it removes above the floor, it is named (before: missed, verdict "effects" with
+    # two of the three).
+    from own_sim import effect_kwargs
+
+    rng = np.random.default_rng([2026, 410, k])
+    truth = {"current": {"speed": float(rng.uniform(0.12, 0.2)),
+                         "direction_deg": float(rng.uniform(0, 360))},
+             "thruster_deadband": {"deadband_v": float(rng.uniform(0.1, 0.2))},
+             "heading_bias": {"bias_deg": float(rng.uniform(2.0, 3.5) * rng.choice([-1, 1]))}}
+    run = simulate(int(rng.integers(1 << 30)), 90.0, rate_hz=10.0, **effect_kwargs(truth))
+    rep = discover(load_model("paper"), run).report
+    assert {e["name"] for e in rep["effects"]} == set(truth), (truth, rep["summary"])
+    bias = next(e for e in rep["effects"] if e["name"] == "heading_bias")["params"]["bias_deg"]
+    assert abs(bias - truth["heading_bias"]["bias_deg"]) <= 0.15 * abs(
+        truth["heading_bias"]["bias_deg"]), (bias, truth)
+
+
 # --- what the run can decide ---------------------------------------------------------------
 def test_a_vehicle_that_never_moves_is_insufficient_and_names_nothing():
     rng = np.random.default_rng([2026, 500])
@@ -171,6 +195,24 @@ def test_one_fin_and_one_thrust_level_still_decide_a_current_and_say_what_they_c
     undecided = {u["name"] for u in rep["undecided"]}
     assert {"thruster_deadband", "thrust_saturation"} <= undecided
     assert "cannot decide" in rep["summary"] and "two levels" in rep["summary"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.25, 1.0), min_size=2, max_size=9).filter(
+    lambda v: max(v) - min(v) >= 0.2), st.floats(0.0, 0.01))
+def test_thrust_steps_a_tenth_of_a_volt_apart_are_many_levels_not_one(levels, noise_v):
+    # Levels in neighbouring 0.1 V bins (0.25, 0.35, 0.45 V) chained into one "level"
+    # (before: "the thrust never takes two levels" on a run of nine thrust steps, and
+    # the dead band and saturation were not searched for); one level's noise is not.
+    from auvrig.host.sysid.excitation import excitation
+    from auvrig.host.sysid.measured import MeasuredRun
+
+    t = np.arange(len(levels) * 50) * 0.1
+    volts = np.repeat(levels, 50) + np.random.default_rng(1).normal(0, noise_v, t.size)
+    one = np.full(t.size, levels[0]) + np.random.default_rng(2).normal(0, noise_v, t.size)
+    head = {"heading_deg": np.zeros(t.size)}
+    assert excitation(MeasuredRun(t, volts, np.zeros(t.size), head, "x")).thrust_levels
+    assert not excitation(MeasuredRun(t, one, np.zeros(t.size), head, "x")).thrust_levels
 
 
 # --- every library effect alone, and the stated intervals (issue 24 points 5, 12) -----------

@@ -26,7 +26,9 @@ simulated and experiment are small") as a procedure:
    bounds, or which the Jacobian does not determine, is flagged unidentifiable
    (no interval), in the chosen effects and in every candidate's ``params``.
 5. If a large gap remains, a second effect is sought the same way on top of
-   the first (both fitted together).
+   the first (both fitted together), and more while what the model leaves is above
+   its floor; each must shrink most of the gap, or most of what is above the floor.
+   With three or more, each must still earn its place with the others in.
 
 Residuals are heading (deg) and position (m), each divided by its noise
 level (estimated from the measured run), sampled at the run's times; a run
@@ -88,7 +90,11 @@ class Settings:
     # an effect must change the whole run's replay, not only trim the fitted part.
     min_gap_shrink: float = 0.2
     # A second effect must explain most of what the first left (a lag on top of a
-    # delay can always trim a little more off the replay's own error).
+    # delay can always trim a little more off the replay's own error), or, shrinking
+    # the gap by ``min_gap_shrink`` at least, most of what it leaves above the floor
+    # (near the floor the gap is mostly noise: a 2.5 deg compass bias behind a current
+    # and a dead band shrank it by 35 %, and removed all of its part above the floor;
+    # benchmarks/identify_blind.py --cases 44 --seed 11: named right 88.6 -> 90.9 %).
     second_min_gap_shrink: float = 0.6
     # When the second effect lowers the fit's cost this many times over, the first
     # is chosen again with the second in place (it may only have stood in for it):
@@ -413,9 +419,12 @@ class Search:
                 and c.result["holdout_share"] >= self.st.min_holdout_share
                 and c.result["determined"])
 
-    def gates(self, c: Candidate, round_: int, current_score: float | None) -> bool:
+    def gates(self, c: Candidate, round_: int, current_score: float | None,
+              control: Candidate | None = None) -> bool:
         """BIC margin, held-out share, physical size; then compare's gap against
-        ``current_score`` (None: the model as it is, :meth:`base_gap`)."""
+        ``current_score`` (None: the model as it is, :meth:`base_gap`). A later round's
+        effect that shrinks the gap by less than most of it passes if it removes most of
+        what ``control`` (the model so far) leaves above its floor (:meth:`excess`)."""
         share = c.result["holdout_share"]
         ok = self.acceptable(c)
         if ok:  # the final gate: the whole run, at the model's rate, through compare
@@ -424,6 +433,15 @@ class Search:
             c.result["gap_score"] = self.gap_of(c)
             need = self.st.min_gap_shrink if round_ == 0 else self.st.second_min_gap_shrink
             ok = c.result["gap_score"] <= (1.0 - need) * current_score
+            if not ok and round_ > 0 and control is not None \
+                    and c.result["gap_score"] <= (1.0 - self.st.min_gap_shrink) * current_score:
+                # Near the floor, the gap score is mostly noise and the inputs' timing,
+                # which no effect removes: a third effect on a model that already
+                # explains 99 % of the gap cannot shrink what is left by most of it.
+                # What is left above the floor it can (and must).
+                was = self.excess(control)
+                c.result["excess_shrink"] = 1.0 - self.excess(c) / was if was > 0 else 0.0
+                ok = c.result["excess_shrink"] >= self.st.second_min_gap_shrink
             # ... with its parameters determined as the report states them: with what the
             # run leaves unknown of its inputs, an interval may reach the value meaning
             # "absent" (a 0.1 s delay on a 5 Hz run), and then nothing is named.
@@ -436,6 +454,8 @@ class Search:
                           + ("" if c.result["determined"] else " not determined")
                           + (f" gap {c.result['gap_score']:.3f} (was {current_score:.3f})"
                              if "gap_score" in c.result and current_score is not None else "")
+                          + (f" above the floor {100 * c.result['excess_shrink']:.0f} % less"
+                             if "excess_shrink" in c.result else "")
                           + f" -> {'accept' if ok else 'reject'}")
         return ok
 
@@ -451,6 +471,14 @@ class Search:
 
     def above_floor(self, model: Candidate, factor: float | None = None) -> bool:
         return self.against_floor(model, factor)[2]
+
+    def excess(self, model: Candidate) -> float:
+        """What ``model`` (fitted) leaves above its floor, summed over the channels as
+        independent errors: the sum of ``left**2 - floor**2`` where positive (noise
+        units squared; 0: at the floor)."""
+        left, floor, _ = self.against_floor(model)
+        return float(sum(max(0.0, left[k] ** 2 - floor[k] ** 2) for k in left
+                         if left[k] is not None and floor[k] is not None))
 
     def seeded(self, effects: tuple[str, ...], source: Candidate) -> Candidate:
         """A candidate of ``effects`` starting from ``source``'s values where they share a
@@ -540,11 +568,12 @@ class Search:
                                   | {"round": round_ + 1, "score": c.result["bic"],
                                      "params": c.result["_own_params"]})
 
-    def choose(self, ranked: list[Candidate], round_: int, current_score: float | None
-               ) -> Candidate | None:
+    def choose(self, ranked: list[Candidate], round_: int, current_score: float | None,
+               control: Candidate | None = None) -> Candidate | None:
         """The best by BIC that passes every gate (the first three are examined: one
         that fits the fitted part best can still fail the held-out part)."""
-        return next((c for c in ranked[:3] if self.gates(c, round_, current_score)), None)
+        return next((c for c in ranked[:3] if self.gates(c, round_, current_score,
+                                                           control)), None)
 
     def aliases_of(self, best: Candidate, ranked: list[Candidate]) -> dict[str, list[str]]:
         """Per effect of ``best``, the effects that can take its place (the rest of the
@@ -664,7 +693,7 @@ class Search:
         alone_ok = self.gates(alone, 0, None)
         if "gap_score" not in alone.result:  # gates stopped before compare
             alone.result["gap_score"] = self.gap_of(alone)
-        partner = self.choose(ranked3, 1, alone.result["gap_score"])
+        partner = self.choose(ranked3, 1, alone.result["gap_score"], alone)
         first_step = (alone, self.aliases_of(pair, ranked2))
         if partner is None:
             return [first_step] if alone_ok else steps
@@ -766,7 +795,7 @@ class Search:
             self.replay.set_switch_points({})
             self.timing = None
         ranked = self.fit_round(bases, control)
-        best = self.choose(ranked, round_, current_score)
+        best = self.choose(ranked, round_, current_score, control)
         if best is None and kept[1] is not None:  # nothing new: the timing as it was
             self.replay.set_switch_points(kept[0])
             self.timing = kept[1]
@@ -786,7 +815,7 @@ class Search:
                 break
             self.timing = self.place_steps(contenders)
             ranked = self.fit_round(bases, control)
-            best = self.choose(ranked, round_, current_score)
+            best = self.choose(ranked, round_, current_score, control)
         return ranked, best
 
     def gap(self, r):

@@ -85,8 +85,14 @@ def _levels(volts: np.ndarray, t_s: np.ndarray) -> int:
     for b, d in zip(bins, dt[on], strict=True):
         held[b] = held.get(b, 0.0) + d
     kept = sorted(b for b, s in held.items() if s >= LEVEL_HOLD_S)
-    # neighbouring bins are one level blurred by noise
-    return sum(1 for i, b in enumerate(kept) if i == 0 or b - kept[i - 1] > 1)
+    # Two neighbouring bins are one level blurred by noise, but no more: levels a step
+    # apart each (0.23, 0.27, 0.44, 0.50 ... V) chain bins across the whole range, and
+    # are many levels, not one.
+    levels, first = 0, None
+    for b in kept:
+        if first is None or b - first > 1:
+            levels, first = levels + 1, b
+    return levels
 
 
 def excitation(run: MeasuredRun) -> Excitation:
