@@ -318,6 +318,26 @@ def test_commands_logged_at_the_sample_they_changed_fit_no_thrust_delay(k):
     assert rep["verdict"] == "none" and rep["effects"] == [], (kw, rep["summary"])
 
 
+def test_a_floor_far_above_the_noise_is_said_not_hidden_in_within_the_noise():
+    # At 5 Hz in closed loop with dropped rows, what the inputs' timing alone can leave
+    # is tens or hundreds of times the noise: "none: the model matches the run within
+    # the noise" then hid that a 0.04 m/s current leaving 30x the noise could not show.
+    wide = 0
+    for k in range(3):
+        rng = np.random.default_rng([2026, 960, k])
+        run = simulate(int(rng.integers(1 << 30)), 90.0, rate_hz=5.0, closed_loop=True,
+                       drop_share=0.05, current_mps=float(rng.uniform(0.03, 0.06)),
+                       current_dir_deg=float(rng.uniform(0, 360)))
+        rep = discover(load_model("paper"), run).report
+        floor = rep["residual"]["floor_times_noise"]
+        if max(f for f in floor.values() if f is not None) > 10.0:
+            wide += 1
+            if rep["verdict"] in ("none", "effects"):
+                assert "the floor is" in rep["summary"] and "cannot show" in rep["summary"], \
+                    rep["summary"]
+    assert wide, "no draw had a floor far above the noise"
+
+
 # --- the floor, calibrated on perfect models (issue 24 point 12) --------------------------
 @pytest.mark.parametrize("k", range(6))
 def test_a_perfect_model_is_none_and_leaves_no_more_than_its_floor(k):

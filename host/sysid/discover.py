@@ -131,6 +131,10 @@ class Settings:
 
 #: candidates within this factor of the best cost are timed each with its own switch points
 TIMING_CONTENDERS = 3.0
+#: a floor above this many times the noise is said in the summary: a perfect model at
+#: 10-50 Hz open loop leaves 1-3 times the noise (README), so beyond 10 "within the
+#: noise" would hide how little the run can show
+WIDE_FLOOR = 10.0
 #: effects named at most: beyond four, the library's effects stand in for each other
 #: (a current, a bias and an offset all turn a track) more than the data can tell apart
 MAX_EFFECTS = 4
@@ -162,6 +166,17 @@ def summary_words(verdict: str, shrink: float, residual: dict[str, Any],
         names = ", ".join(e["name"] for e in tentative)
         text += (f"; {names} would explain {100 * max(0.0, shrink):.0f} % of it, too little "
                  "to tell it from a stand-in for what is missing, so it is not named")
+    # "Within the noise" means within the floor: where the floor is far above the noise
+    # (the inputs' timing at a low rate, a closed loop), say how far, since an effect
+    # smaller than that cannot show.
+    wide = {ch: f for ch, f in (residual.get("floor_times_noise") or {}).items()
+            if f is not None and f > WIDE_FLOOR}
+    if verdict in ("none", "effects") and wide:
+        ch = max(wide, key=wide.get)
+        left = residual["times_noise"].get(ch) or 0.0
+        text += (f"; but the floor is {wide[ch]:.0f}x the noise in {ch} (what the inputs' "
+                 f"timing alone can leave; this model leaves {left:.0f}x): an effect "
+                 "smaller than that cannot show in this run")
     if residual["unexplained"]:
         where = ", ".join(f"{k} {100 * v:.0f} %" for k, v in residual["regimes"].items())
         spans = ", ".join(f"{w['t0_s']:.0f}-{w['t1_s']:.0f} s" for w in residual["windows"])
