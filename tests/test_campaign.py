@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -666,7 +667,7 @@ def test_the_worst_runs_figure_puts_every_heading_on_one_branch_with_units(tmp_p
         logs.append({"run": k, "log": str(path), "metrics": {}, "group": {}})
 
     class Camp:
-        report_signals, group_by, name, worst_by = ["heading_deg", "x_m"], (), "c", "m"
+        report_signals, group_by, name, worst_by, metrics = ["heading_deg", "x_m"], (), "c", "m", ()
 
     class Out:
         campaign = Camp()
@@ -676,3 +677,72 @@ def test_the_worst_runs_figure_puts_every_heading_on_one_branch_with_units(tmp_p
     starts = [line.get_ydata()[0] for line in ax.get_lines()]
     assert max(starts) - min(starts) < 1.0, starts
     assert ax.get_ylabel() == "heading_deg (deg)" and fig.axes[1].get_ylabel() == "x_m (m)"
+
+
+FIGURES = """
+[campaign]
+name = "figs"
+model = "fin-control"
+seed = 1
+group_by = ["select.select", "disturbance.enabled"]
+[grid]
+"select.select" = ["smc", "lqr"]
+"disturbance.enabled" = [true]
+"scale:servo.K_m" = [0.9, 1.1]
+[[scenario]]
+name = "step"
+duration_s = 2.0
+[[metric]]
+name = "sse_deg"
+kind = "steady_state_error"
+signal = "fin_rad"
+reference = "fin_cmd_rad"
+window_s = 0.5
+scale = 57.29577951308232
+units = "deg"
+max = 0.5
+[[metric]]
+name = "settling_time_s"
+kind = "settling_time"
+signal = "fin_rad"
+reference = "fin_cmd_rad"
+band = 0.001
+units = "s"
+[report]
+signals = ["fin_rad"]
+worst_by = "sse_deg"
+worst = 2
+"""
+
+
+def test_the_report_s_figures_name_groups_once_bounds_missing_values_and_worst_runs(tmp_path):
+    """The distributions: the groups named once, under the last panel, with their whole
+    names one a line; the criterion's bound named; a group without a value said so.
+    The worst runs: each labelled with its value and what tells it from the other (the
+    servo factor), in a line style of its own, one legend for the figure."""
+    from auvrig.host.campaign import report
+    from conftest import drawn_figures, run_main
+
+    camp = tmp_path / "figs.toml"
+    camp.write_text(FIGURES)
+    figs = drawn_figures(report, lambda: run_main("campaign", "run", str(camp), "--out",
+                                                  str(tmp_path / "out")))
+    dist, worst = figs
+    axes = dist.axes
+    assert all(not [t.get_text() for t in a.get_xticklabels() if t.get_text()]
+               for a in axes[:-1])
+    labels = [t.get_text() for t in axes[-1].get_xticklabels()]
+    assert labels == ["select.select=smc\ndisturbance.enabled=True",
+                      "select.select=lqr\ndisturbance.enabled=True"], labels
+    assert any(t.get_text() == "max 0.5 deg" for t in axes[0].texts)
+    assert axes[0].get_ylabel() == "sse_deg (deg)"
+    texts = [t.get_text() for a in axes for t in a.texts]
+    assert any(t.startswith("no value\nin 2 runs") for t in texts), texts  # band too tight
+    lines = worst.axes[0].get_lines()
+    assert len(lines) == 2 and lines[0].get_linestyle() != lines[1].get_linestyle()
+    said = [t.get_text() for t in worst.legends[0].get_texts()]
+    assert all(re.match(r"run \d+: sse_deg [\d.]+ deg; select\.select=lqr, "
+                        r"disturbance\.enabled=True; servo\.K_m x(0\.9|1\.1)$", s)
+               for s in said), said
+    assert {s[-3:] for s in said} == {"0.9", "1.1"}
+    assert worst._suptitle.get_text() == "figs: the 2 worst runs by sse_deg (deg)"
