@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 
@@ -166,9 +167,30 @@ def unit_of(name: str, units: dict[str, str]) -> str:
 
 def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = None) -> Path:
     """Any run: each signal (up to 8 panels) against time, its unit on the axis; a
-    command and its response share a titled panel; the run named above."""
-    fig, axes = _panel_figure(panels(signals or list(log.signals))[:8], log.t_s, log.signal,
-                              0.9, signal_units(log))
+    command and its response share a titled panel; headings unwrapped, on one branch
+    (from about 0 when they start about north); the run named above. A run that logs
+    ``x_m`` and ``y_m`` also gets its track (y east, x north) on top, with the
+    waypoints of the model's ``[mission]``."""
+    units = signal_units(log)
+    track = signals is None and {"x_m", "y_m"} <= set(log.signals)
+    names = [n for n in (signals or list(log.signals)) if not (track and n in ("x_m", "y_m"))]
+    groups = panels(names)[:8]
+    branch: list[float] = []
+
+    def values(name):
+        raw = log.signal(name)
+        y = as_drawn(name, raw, branch[0] if branch else near_north(name, raw))
+        if is_heading(name) and y.size and not branch:
+            branch.append(float(y[0]))
+        return y
+
+    if track:
+        fig = plt.figure(figsize=(9, 1.8 * len(groups) + 0.9 + 4.5), layout="constrained")
+        top, bottom = fig.subfigures(2, 1, height_ratios=[4.5, 1.8 * len(groups) + 0.9])
+        _track_axes(top.subplots(), log)
+        axes = _panels_on(bottom, groups, log.t_s, values, units)
+    else:
+        fig, axes = _panel_figure(groups, log.t_s, values, 0.9, units)
     axes[-1, 0].set_xlabel("t (s)")
     _mark_param_changes(log, axes[:, 0])
     run = log.metadata.get("auvrig.run", {})
@@ -179,13 +201,45 @@ def signals_figure(log: RunLog, path: str | Path, signals: list[str] | None = No
     return save(fig, path, 100)
 
 
+def _track_axes(a, log: RunLog) -> None:
+    """The run's track (y east, x north, equal scales), its start, and the waypoints of
+    its model's mission (local ones: by latitude they need a datum the log lacks)."""
+    s = log.signals
+    a.plot(s["y_m"], s["x_m"], color="C0", label="track")
+    a.plot(s["y_m"][0], s["x_m"][0], "o", color="C2", label="start")
+    wps = []
+    if log.model_text:
+        from auvrig.shared.mission import MissionError, waypoints
+        from auvrig.shared.model import parse_model
+
+        with contextlib.suppress(AuvrigError, MissionError):
+            wps = waypoints(list(parse_model(log.model_text, "model.toml").mission), None)
+    if wps:
+        a.plot([w[2] for w in wps], [w[1] for w in wps], "x", color="C3", ms=9, mew=2,
+               label="waypoints")
+        for seq, x, y in wps:
+            a.annotate(str(seq), (y, x), xytext=(4, 4), textcoords="offset points",
+                       fontsize=8, color="C3")
+    a.set_xlabel("y east (m)")
+    a.set_ylabel("x north (m)")
+    a.set_aspect("equal", adjustable="datalim")
+    a.set_title("track", fontsize=9)
+    a.legend(fontsize=8, loc="best")
+
+
 def _panel_figure(groups, t, values, head_in: float, units: dict[str, str] | None = None):
     """One panel per group of :func:`panels` against ``t``; ``values(name)`` gives a
     signal's series, ``units`` its unit for the axis label. Returns the figure and its
     axes (n x 1)."""
+    fig = plt.figure(figsize=(9, 1.8 * len(groups) + head_in), layout="constrained")
+    return fig, _panels_on(fig, groups, t, values, units)
+
+
+def _panels_on(container, groups, t, values, units: dict[str, str] | None = None):
+    """:func:`_panel_figure`'s panels on ``container`` (a figure or a subfigure): the
+    axes (n x 1)."""
     units = units or {}
-    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.8 * len(groups) + head_in),
-                             sharex=True, constrained_layout=True, squeeze=False)
+    axes = container.subplots(len(groups), 1, sharex=True, squeeze=False)
     for a, (title, names) in zip(axes[:, 0], groups, strict=True):
         for name in names:
             a.plot(t, values(name), label=name,
@@ -196,7 +250,7 @@ def _panel_figure(groups, t, values, head_in: float, units: dict[str, str] | Non
         unit = units.get(names[-1], "")
         label = names[-1] if len(names) == 1 else names[-1].rsplit("_", 1)[0]
         a.set_ylabel(f"{label} ({unit})" if unit else label, fontsize=8)
-    return fig, axes
+    return axes
 
 
 def _mark_param_changes(log: RunLog, axes) -> None:
@@ -354,33 +408,54 @@ def before_after_figure(t_s: np.ndarray, before: dict[str, np.ndarray],
                         title: str = "", labels: tuple[str, str] = ("before", "after")
                         ) -> Path:
     """The same run with two sets of values (a tuning's start and its best): each
-    signal of ``before`` against time, both drawn, and the track (y east, x north)
-    where ``x_m`` and ``y_m`` are among them. ``path``'s suffix names the format."""
+    signal of ``before`` against time, both drawn (before wide and grey, after thin on
+    it, so where they agree both still show), and the track (y east, x north, its start
+    marked) where ``x_m`` and ``y_m`` are among them; one legend for all. A heading is
+    unwrapped, from about 0 when it starts about north, both on one branch. ``path``'s
+    suffix names the format."""
     names = [n for n in before if n not in ("x_m", "y_m")]
     track = "x_m" in before and "y_m" in before
     panels = len(names) + (1 if track else 0)
     cols = 2 if panels > 1 else 1
     rows = math.ceil(panels / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 3.2 * rows),
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 3.0 * rows + 0.9),
                              constrained_layout=True, squeeze=False)
     flat = list(axes.flat)
+    styles = (dict(color="0.6", lw=2.6), dict(color="C0", lw=1.0))
     if track:
         a = flat.pop(0)
-        for sig, colour, label in ((before, "0.55", labels[0]), (after, "C0", labels[1])):
-            a.plot(sig["y_m"], sig["x_m"], color=colour, label=label)
+        for sig, style, label in zip((before, after), styles, labels, strict=True):
+            a.plot(sig["y_m"], sig["x_m"], label=label, **style)
+        a.plot(before["y_m"][0], before["x_m"][0], "o", color="k", ms=4, label="start")
         a.set_xlabel("y east (m)")
         a.set_ylabel("x north (m)")
+        a.set_title("track", fontsize=9)
         a.set_aspect("equal", adjustable="datalim")
-        a.legend(loc="best", fontsize="small")
     for a, name in zip(flat, names, strict=False):
-        for sig, colour, label in ((before, "0.55", labels[0]), (after, "C0", labels[1])):
-            a.plot(t_s, as_drawn(name, sig[name]), color=colour, label=label)
+        near = near_north(name, before[name])
+        first = as_drawn(name, before[name], near)
+        for y, style, label in ((first, styles[0], labels[0]),
+                                (as_drawn(name, after[name], float(first[0])) if
+                                 len(first) else after[name], styles[1], labels[1])):
+            a.plot(t_s, y, label=label, **style)
         a.set_xlabel("t (s)")
         unit = unit_of(name, {})
         a.set_ylabel(f"{name} ({unit})" if unit else name)
-        a.legend(loc="best", fontsize="small")
     for a in flat[len(names):]:
         a.set_visible(False)
+    handles, texts = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, texts, loc="outside lower center", ncols=len(texts),
+               fontsize="small")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, fontsize=10)
     return save(fig, path, dpi=110)
+
+
+def near_north(name: str, y) -> float | None:
+    """0 for a heading that starts within 30 deg of north (drawn from about 0, not 360),
+    else None (:func:`as_drawn`'s own choice)."""
+    y = np.asarray(y, float)
+    if not is_heading(name) or not y.size:
+        return None
+    start = float(y[0]) % 360.0
+    return 0.0 if min(start, 360.0 - start) < 30.0 else None

@@ -9,7 +9,7 @@ import numpy as np
 
 from auvrig.shared.errors import AuvrigError
 
-from .figures import as_drawn, plt, save, unit_of
+from .figures import as_drawn, near_north, plt, save, unit_of
 from .replay import same_values
 
 #: signal panels drawn at most (the track aside)
@@ -54,9 +54,9 @@ def replay_figure(res, path: str | Path) -> Path:
         a.legend(loc="best", fontsize="small")
     for a, name in zip(flat, names, strict=False):
         t, lo, re = series[name]
-        a.plot(t, as_drawn(name, lo), **logged)
-        a.plot(t, as_drawn(name, re, near=as_drawn(name, lo)[0] if lo.size else None),
-               **replayed)
+        first = as_drawn(name, lo, near_north(name, lo))  # about north: from 0, not 360
+        a.plot(t, first, **logged)
+        a.plot(t, as_drawn(name, re, near=first[0] if lo.size else None), **replayed)
         unit = unit_of(name, res.units)
         a.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
         k = _first_difference(lo, re)

@@ -205,6 +205,36 @@ def test_a_run_s_figure_names_the_run_and_gives_each_axis_its_unit(tmp_path):
     plt.close(fig)
 
 
+def test_a_waypoint_run_s_figure_has_its_track_and_waypoints_and_an_unwrapped_heading(
+        tmp_path):
+    # issue 26 points 9 and 10: `sim paper-waypoints --plot` drew the heading's noise about
+    # north as a solid 0-360 band, and no track of a run that logs one
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import numpy as np
+    from matplotlib import pyplot as plt
+
+    from auvrig.host import figures
+    from auvrig.shared.runlog import read_run
+
+    log_path = tmp_path / "sq.mcap"
+    assert run_cli("sim", "paper-waypoints", "--out", str(log_path)).returncode == 0
+    log = read_run(log_path)
+    fig = drawn_figure(figures, lambda: figures.signals_figure(log, tmp_path / "sq.png"))
+    track = fig.axes[0]
+    assert (track.get_xlabel(), track.get_ylabel()) == ("y east (m)", "x north (m)")
+    wps = next(ln for ln in track.get_lines() if ln.get_label() == "waypoints")
+    assert list(zip(wps.get_ydata(), wps.get_xdata(), strict=True)) == [
+        (30.0, 0.0), (30.0, 30.0), (0.0, 30.0), (0.0, 0.0)]
+    heading = next(a for a in fig.axes if a.get_ylabel() == "heading (deg)")
+    for line in heading.get_lines():
+        y = np.asarray(line.get_ydata())
+        assert np.abs(np.diff(y)).max() < 90 and abs(y[0]) < 30, line.get_label()
+    assert all(a.get_ylabel() not in ("x_m (m)", "y_m (m)") for a in fig.axes)
+    plt.close(fig)
+
+
 def test_watch_draws_with_rich_live_and_a_heading_through_north_as_a_climb():
     # issue 26 point 9: raw ANSI codes gave way to rich's live display, and a heading
     # turning through north flipped between the ends of its sparkline.

@@ -249,6 +249,13 @@ def test_set_on_the_pool_run_changes_the_commanded_fin_and_the_closed_loop_track
     title = fig._suptitle.get_text()
     assert "closed loop" in title and f"first difference at tick {res.first_difference['tick']}" \
         in title
+    # a heading about north (the pool test starts heading north) is drawn from about 0,
+    # not 360, the replayed on the logged one's branch
+    fig = drawn_figure(rf, lambda: rf.replay_figure(replay(path, sets={"fin_ctrl.K": "3.0"}),
+                                                    tmp_path / "ol.png"))
+    heading = next(a for a in fig.axes if a.get_ylabel() == "heading_deg (deg)")
+    assert all(abs(ln.get_ydata()[0]) < 30 for ln in heading.get_lines()), \
+        [ln.get_ydata()[0] for ln in heading.get_lines()]
 
 
 def test_a_real_time_run_without_drivers_replays_whole_bit_for_bit(daemon, tmp_path):

@@ -303,3 +303,25 @@ def test_tuned_values_go_to_a_live_target_only_if_it_runs_the_tuned_model(daemon
         path = t.pull(run["run"], tmp_path)
     history = read_run(path).param_history("mission.hold_kp")
     assert history[-1][1] == best and history[-1][0] == doc["applied"]["tick"], history
+
+
+def test_the_before_and_after_figure_draws_a_heading_from_north_and_one_legend(tmp_path):
+    """A heading that starts just west of north is drawn from about 0 (not 360), the
+    tuned run on the same branch; before and after both show where they agree (wide
+    grey under thin); one legend for the figure, none over a panel; the start marked."""
+    from auvrig.host import figures
+    from conftest import drawn_figure
+
+    t = np.linspace(0.0, 10.0, 101)
+    before = {"x_m": t, "y_m": 0 * t, "heading_deg": (359.5 + 9.0 * t) % 360.0}
+    after = {"x_m": t, "y_m": 0 * t, "heading_deg": (0.4 + 9.0 * t) % 360.0}
+    fig = drawn_figure(figures, lambda: figures.before_after_figure(
+        t, before, after, tmp_path / "t.png", title="c: cost 1 -> 0.5"))
+    track, heading = fig.axes[0], fig.axes[1]
+    b, a = heading.get_lines()
+    assert abs(b.get_ydata()[0] + 0.5) < 1e-9 and abs(a.get_ydata()[0] - 0.4) < 1e-9
+    assert np.all(np.diff(b.get_ydata()) > 0)  # through 0 and on, no jump
+    assert b.get_linewidth() > a.get_linewidth()
+    assert len(fig.legends) == 1 and all(x.get_legend() is None for x in fig.axes)
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["before", "after", "start"]
+    assert heading.get_ylabel() == "heading_deg (deg)" and len(track.get_lines()) == 3

@@ -203,9 +203,13 @@ def _plot(camp, knobs, t, path: str) -> Path:
         if extra in logged and extra not in wanted:
             wanted.append(extra)
     t_s, (before, after) = responses(camp, knobs, [[k.start for k in knobs], t.best], wanted)
-    return before_after_figure(t_s, before, after, path,
-                               title=f"{camp.name}: {camp.cases[0].scenario}, before and after",
-                               labels=("before (model's values)", "after (tuned)"))
+    changed = "; ".join(f"{k.name} {k.start:.4g} -> {v:.4g}" + (f" {k.units}" if k.units else "")
+                        for k, v in zip(knobs, t.best, strict=True))
+    return before_after_figure(
+        t_s, before, after, path,
+        title=f"{camp.name}, its first run ({camp.cases[0].scenario}), before and after "
+              f"tuning: cost {t.cost_before:.3g} -> {t.cost_after:.3g}\n{changed}",
+        labels=("before (model's values)", "after (tuned)"))
 
 
 def _show(ui: Output, doc: dict, camp) -> None:
