@@ -37,9 +37,12 @@ workers: connecting, sending chunks, gathering; and what does), and
 ``small_local_1_s`` and ``small_batch_s``: the whole command ``auvrig campaign
 run`` (a fresh process each, medians of ``--repeat``) for a small campaign, 12
 runs of 3 s of the pool test, on one local process and on the batch path.
+``shipped_batch_s``, ``shipped_dask_local_2_s`` and ``shipped_local_1_s``: the same
+for the shipped ``paper-pool-robustness`` (40 runs of 70 s) with ``--batch``, ``--dask
+local:2`` and ``--workers 1``, once each.
 
     python benchmarks/campaign_scale.py [--runs 2000] [--duration 10] [--repeat 3]
-        [--no-dask] [--no-local] [--json FILE|-]
+        [--no-dask] [--no-local] [--no-shipped] [--json FILE|-]
 """
 
 from __future__ import annotations
@@ -108,6 +111,9 @@ def timed(executor, jobs, log_dir: Path) -> tuple[float, list[dict]]:
     return len(jobs) / wall, results
 
 
+#: the shipped campaign whose whole commands are timed (``shipped_*_s``)
+SHIPPED = "paper-pool-robustness"
+
 SMALL = """
 [campaign]
 name = "small"
@@ -128,17 +134,22 @@ signal = "u_mps"
 """
 
 
-def small_command_s(tmp: Path, option: str, repeat: int) -> float:
-    """Wall time of ``auvrig campaign run`` for :data:`SMALL`, a fresh process each."""
+def small_command_s(tmp: Path, option: str, repeat: int, campaign: str | None = None
+                    ) -> float:
+    """Wall time of ``auvrig campaign run`` for :data:`SMALL` (or the shipped
+    ``campaign``), a fresh process each, median of ``repeat``."""
     path = tmp / "small.toml"
     path.write_text(SMALL)
     exe = Path(sys.executable).with_name("auvrig")
     walls = []
     for i in range(max(1, repeat)):
         t0 = time.perf_counter()
-        subprocess.run([str(exe), "campaign", "run", str(path), *option.split(), "--out",
-                        str(tmp / f"small-{option.strip('-')}-{i}")], check=True,
-                       capture_output=True)
+        done = subprocess.run([str(exe), "campaign", "run", campaign or str(path),
+                               *option.split(), "--out",
+                               str(tmp / f"{campaign or 'small'}-{option.strip('-')}-{i}")],
+                              capture_output=True)
+        if done.returncode not in (0, 3):  # 3: a criterion failed, the runs went
+            raise SystemExit(done.stderr.decode()[-500:])
         walls.append(time.perf_counter() - t0)
     return statistics.median(walls)
 
@@ -166,6 +177,8 @@ def run_groups(groups) -> list[dict]:
 def main(argv=None) -> int:
     ap = parser(__doc__, runs=2000, duration=10.0, repeat=3)
     ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster figures")
+    ap.add_argument("--no-shipped", action="store_true",
+                    help="skip timing the shipped campaign's whole commands")
     ap.add_argument("--no-local", action="store_true",
                     help="skip the (slow) local executors: results are then checked "
                          "against the batch path's, and speedups are not printed")
@@ -214,6 +227,12 @@ def main(argv=None) -> int:
                 fig[f"{name}_over_batch_max"] = max(ratios)
         fig["small_local_1_s"] = small_command_s(tmp, "--workers 1", a.repeat)
         fig["small_batch_s"] = small_command_s(tmp, "--batch", a.repeat)
+        if not a.no_shipped:  # the shipped 40 runs of 70 s, once each (a minute in all)
+            for name, option in (("batch", "--batch"), ("dask_local_2", "--dask local:2"),
+                                 ("local_1", "--workers 1")):
+                if a.no_dask and name.startswith("dask") or a.no_local and name == "local_1":
+                    continue
+                fig[f"shipped_{name}_s"] = small_command_s(tmp, option, 1, SHIPPED)
     first = "batch" if a.no_local else "local_1"
     ref = {r["key"]: (r["status"], r["metrics"]) for r in out[first]}
     for name, results in out.items():
