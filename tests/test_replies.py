@@ -11,7 +11,7 @@ import threading
 import time
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from auvrig.host.client import Target
@@ -270,6 +270,8 @@ def _mutated(draw):
 @settings(max_examples=300, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(case=_mutated())
+# a loaded model whose rate the reply leaves out (null): status printed ":g" of None
+@example(case=("q/status", {**HONEST["q/status"], "state": "loaded", "rate_hz": None}))
 def test_any_mutated_reply_is_shown_or_refused_in_one_line(case, monkeypatch, capsys):
     from auvrig.host.cli import main
 

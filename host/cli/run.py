@@ -56,7 +56,9 @@ def status(t, ui):
     """Show the target's state, model, ticks, overruns and timing."""
     st = t.status()
     ui.show(f"{st['target']}: {st['state']}"
-            + (f", model {st['model']} at {st['rate_hz']:g} Hz" if st["model"] else "")
+            + (f", model {st['model']}" if st["model"] else "")
+            + (f" at {st['rate_hz']:g} Hz" if st["model"] and st.get("rate_hz") is not None
+               else "")
             + (f"; mode {st['mode']}" if st.get("mode") else "")
             + (f", a mission of {st['mission_items']} items" if st.get("mission_items")
                else ""))
