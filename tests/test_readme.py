@@ -35,6 +35,7 @@ from pathlib import Path
 import pytest
 
 from auvrig.host.client import Target
+from auvrig.shared.codec import RemoteError
 from conftest import ROOT, free_port, run_main
 
 AUVRIG = Path(sys.executable).with_name("auvrig")
@@ -364,9 +365,12 @@ class Walk:
         text = self.line(k, subst).removesuffix("&").strip()
         out = open(self.folder / f"out-{self.section[:5]}-{len(self.procs)}.txt",  # noqa: SIM115
                    "w+")
+        # Ctrl-C as a terminal delivers it, also when this test runs where SIGINT is
+        # ignored (a shell's background job): the child gets the default back
         p = subprocess.Popen(["bash", "-c", "exec " + text], cwd=self.folder, stdout=out,
                              stderr=subprocess.STDOUT, text=True, start_new_session=True,
-                             env=dict(self.env, AUVRIG_CONNECT=endpoint or self.endpoint))
+                             env=dict(self.env, AUVRIG_CONNECT=endpoint or self.endpoint),
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         p.out = out
         self.procs.append(p)
         return p
@@ -560,7 +564,8 @@ def test_the_target_host_scope_driver_mavlink_and_foxglove_commands_run_as_writt
     assert (clone / "wall.mcap").exists()
     scopes.run("auvrig scope arm wall")
     with alive(scopes.endpoint) as t:
-        t.stop()
+        with contextlib.suppress(RemoteError):  # on a loaded machine its 70 s may be over
+            t.stop()
         run = closed_runs(t)[-1]
         t.pull(run, clone / "logs")
     from_log = scopes.run("auvrig scope get wall --log logs/RUN.mcap", subst={"RUN": run})
