@@ -399,9 +399,11 @@ class Walk:
             time.sleep(0.1)
         return text
 
-    def interrupt(self, p: subprocess.Popen, timeout: float = 20) -> str:
-        """Ctrl-C (SIGINT to its group): it must end cleanly; what it printed."""
-        os.killpg(p.pid, signal.SIGINT)
+    def interrupt(self, p: subprocess.Popen, timeout: float = 20, sent: bool = False) -> str:
+        """Ctrl-C (SIGINT to its group, unless ``sent``): it must end cleanly; what it
+        printed."""
+        if not sent:
+            os.killpg(p.pid, signal.SIGINT)
         code = p.wait(timeout=timeout)
         text = self.output(p)
         assert code == 0, (p.args, code, text[-2000:])
@@ -541,8 +543,10 @@ def test_the_target_host_scope_driver_mavlink_and_foxglove_commands_run_as_writt
     started = {k: fox.start(k, subst) for k, subst in bridges.items()}
     for k, p in started.items():
         fox.said(p, "waiting" if "auv2" in k else "ws://127.0.0.1:")
+    for p in started.values():  # Ctrl-C to all at once, then each must end cleanly
+        os.killpg(p.pid, signal.SIGINT)
     for p in started.values():
-        fox.interrupt(p)
+        fox.interrupt(p, sent=True)
     fox.check_all_done()
 
     # The driver and MAVLink daemons: booted and serving.
