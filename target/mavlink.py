@@ -23,7 +23,7 @@ signing, the first that signs), until it has been silent for 5 s
 What is sent (rate in Hz), from the model's logged signals where it has them:
 
 =================== ==== ==========================================================
-HEARTBEAT           1    MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_GENERIC; armed while a
+HEARTBEAT           1    MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA; armed while a
                          model runs; state ACTIVE / STANDBY / CRITICAL (halted);
                          the mode as ArduSub's custom_mode (MANUAL 19, AUTO 3...)
 MISSION_CURRENT     1    the waypoint guidance flies to, the mission's state

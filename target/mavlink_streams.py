@@ -51,7 +51,7 @@ class Streams(Service):
             mode = self.ep.target.missions.mode
             if running:
                 self.ep.parameters.announce_arming_check()
-            mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_GENERIC,
+            mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                base_mode(m, mode, running), mode, state)
         if self._due("sys_status", now):
             status = status or self.ep.target.status()

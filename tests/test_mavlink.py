@@ -229,7 +229,9 @@ def test_heartbeat_and_telemetry_streams(gcs):
     d, g = gcs
     hb = g.recv("HEARTBEAT")
     assert hb.type == g.m.MAV_TYPE_SUBMARINE
-    assert hb.autopilot not in (g.m.MAV_AUTOPILOT_PX4,)
+    # ArduPilot's autopilot id: QGroundControl names a custom_mode only through the
+    # firmware plugin the id picks (its generic one shows 'Custom:0x13')
+    assert hb.autopilot == g.m.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & g.m.MAV_MODE_FLAG_SAFETY_ARMED  # a model is running
     att = g.recv("ATTITUDE")
     assert -math.pi <= att.yaw <= math.pi and math.isfinite(att.yawspeed)
