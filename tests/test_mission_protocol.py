@@ -6,6 +6,7 @@ changes the mode (SET_MODE, MAV_CMD_DO_SET_MODE); a read-only endpoint refuses."
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -352,29 +353,50 @@ def held_when(d, ok, timeout_s: float = 10.0) -> list:
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed (make test does)")
 def test_mavproxy_loads_lists_and_flies_a_waypoint_file(daemon, tmp_path):
-    """MAVProxy, the real client: ``wp load`` a waypoint file, ``wp list`` it back, ``mode
-    AUTO`` and ``mode MANUAL`` by name (its ArduSub table), ``wp clear``."""
+    """MAVProxy, the real client: ``wp load`` a waypoint file (latitude and longitude, the
+    target's datum), ``wp list`` it back, ``arm throttle``: the vehicle flies it, each
+    waypoint reached within its acceptance radius (MISSION_ITEM_REACHED in MAVProxy's own
+    log, the position in the target's); then local waypoints, ``mode AUTO`` and ``mode
+    MANUAL`` by name (its ArduSub table), ``wp clear``."""
     port = _free_udp_port()
     d = daemon(config=_mav_config(port, datum_lat_deg=47.3977, datum_lon_deg=8.5456))
     with d.client() as t:
         t.load("paper-waypoints")  # (MAVProxy is the client here: not idle()'s)
+    # 10 m north, then 20 m north and 10 m east of the datum (the vehicle's start): legs
+    # longer than its turning circle (~14 m across), as the README says they must be
+    lat0, lon0 = 47.3977, 8.5456
+    per_m_lat, per_m_lon = 1 / 111195.0, 1 / (111195.0 * math.cos(math.radians(lat0)))
+    wps_m = [(10.0, 0.0), (20.0, 10.0)]
     wpl = tmp_path / "plan.txt"
-    wpl.write_text("QGC WPL 110\n"
-                   "0\t1\t0\t16\t0\t0\t0\t0\t47.3977\t8.5456\t0\t1\n"
-                   "1\t0\t3\t16\t0\t0\t0\t0\t47.3978\t8.5457\t0\t1\n"
-                   "2\t0\t3\t16\t0\t0\t0\t0\t47.3979\t8.5455\t0\t1\n")
+    wpl.write_text("QGC WPL 110\n" f"0\t1\t0\t16\t0\t0\t0\t0\t{lat0}\t{lon0}\t0\t1\n" + "".join(
+        f"{k}\t0\t3\t16\t0\t0\t0\t0\t{lat0 + n * per_m_lat:.7f}\t{lon0 + e * per_m_lon:.7f}"
+        "\t0\t1\n" for k, (n, e) in enumerate(wps_m, 1)))
     with mavproxy_session(port, tmp_path) as (mp, transcript):
         mp.expect(r"Received \d+ parameters")
         mp.sendline(f"wp load {wpl}")
         mp.expect(r"Loaded 3 waypoints in")  # said as it sends the last item: then the ACK
         held = held_when(d, lambda items: len(items) == 3)
-        # (MAVProxy truncates degrees to 1e-7: 47.3978 goes as 473977999)
+        # (MAVProxy truncates degrees to 1e-7, a centimetre)
         assert [(i["frame"], pytest.approx(i["x"], abs=2e-7), pytest.approx(i["y"], abs=2e-7))
-                for i in held[1:]] == [(3, 47.3978, 8.5457), (3, 47.3979, 8.5455)]
+                for i in held[1:]] == [(3, lat0 + n * per_m_lat, lon0 + e * per_m_lon)
+                                       for n, e in wps_m]
         mp.sendline("wp list")
         mp.expect(r"Requesting 3 waypoints")
-        mp.expect(r"16 3 47\.397(8000|7999)\d+ 8\.545(7000|6999)\d+ ")
-        mp.expect(r"16 3 47\.397(9000|8999)\d+ 8\.545(5000|4999)\d+ ")
+        mp.expect(r"16 3 47\.397\d+ 8\.545\d+ ")
+        mp.expect(r"16 3 47\.397\d+ 8\.545\d+ ")
+        # Armed, paper-waypoints flies the mission the target holds, in AUTO: MAVProxy
+        # announces each waypoint it is flying to (MISSION_CURRENT)
+        mp.sendline("arm throttle")
+        mp.expect("ARMED")
+        mp.expect("waypoint 2", timeout=60)
+        with d.client() as t:  # until guidance says the mission is done
+            done = threading.Event()
+            t.watch(["mission_done"], lambda s: s["signals"]["mission_done"] and done.set(),
+                    duration_s=60.0, stop=done)
+            assert done.is_set(), "the mission was never done"
+            t.stop()
+            run = t.logs()[-1]
+        mp.sendline("disarm")
         # Local waypoints (metres): MAVProxy scales every MISSION_ITEM_INT position by 1e7
         # (the spec says metres x 1e4), so as floats (MISSION_ITEM), as the README says.
         local = tmp_path / "local.txt"
@@ -396,6 +418,21 @@ def test_mavproxy_loads_lists_and_flies_a_waypoint_file(daemon, tmp_path):
         held_when(d, lambda items: not items)
     said = transcript.read_text()
     assert "mission upload" not in said, said[-2000:]  # nothing refused, nothing timed out
+    # MAVProxy's own log has the target's MISSION_ITEM_REACHED of both waypoints, in order
+    from pymavlink import mavutil
+
+    from auvrig.shared.runlog import read_run
+
+    tlog = mavutil.mavlink_connection(str(tmp_path / "mav.tlog"))
+    reached = []
+    while (msg := tlog.recv_match(type="MISSION_ITEM_REACHED")) is not None:
+        reached.append(msg.seq)
+    assert reached[:2] == [1, 2], reached
+    # ... each where the vehicle was within the acceptance radius (the target's log)
+    sig = read_run(d.log_dir / f"{run['run']}.mcap").signals
+    for seq, (n, e) in enumerate(wps_m, 1):
+        k = int(np.argmax(np.asarray(sig["reached_seq"]) >= seq))
+        assert k > 0 and math.hypot(sig["x_m"][k - 1] - n, sig["y_m"][k - 1] - e) < 2.5 + 0.15
 
 
 def test_every_mission_request_is_answered_whatever_its_fields(gcs_idle):
