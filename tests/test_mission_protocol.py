@@ -394,6 +394,9 @@ def test_mavproxy_loads_lists_and_flies_a_waypoint_file(daemon, tmp_path):
             t.watch(["mission_done"], lambda s: s["signals"]["mission_done"] and done.set(),
                     duration_s=60.0, stop=done)
             assert done.is_set(), "the mission was never done"
+            # the MAVLink side sends the last MISSION_ITEM_REACHED from the telemetry at its
+            # own rate (a loaded machine: a second late): the run goes on while it does
+            time.sleep(2.0)
             t.stop()
             run = t.logs()[-1]
         mp.sendline("disarm")
