@@ -134,7 +134,7 @@ signal = "u_mps"
 """
 
 
-def small_command_s(tmp: Path, option: str, repeat: int, campaign: str | None = None
+def campaign_command_s(tmp: Path, option: str, repeat: int, campaign: str | None = None
                     ) -> float:
     """Wall time of ``auvrig campaign run`` for :data:`SMALL` (or the shipped
     ``campaign``), a fresh process each, median of ``repeat``."""
@@ -225,14 +225,14 @@ def main(argv=None) -> int:
                 fig[f"{name}_over_batch"] = statistics.median(ratios)
                 fig[f"{name}_over_batch_min"] = min(ratios)
                 fig[f"{name}_over_batch_max"] = max(ratios)
-        fig["small_local_1_s"] = small_command_s(tmp, "--workers 1", a.repeat)
-        fig["small_batch_s"] = small_command_s(tmp, "--batch", a.repeat)
+        fig["small_local_1_s"] = campaign_command_s(tmp, "--workers 1", a.repeat)
+        fig["small_batch_s"] = campaign_command_s(tmp, "--batch", a.repeat)
         if not a.no_shipped:  # the shipped 40 runs of 70 s, once each (a minute in all)
             for name, option in (("batch", "--batch"), ("dask_local_2", "--dask local:2"),
                                  ("local_1", "--workers 1")):
                 if a.no_dask and name.startswith("dask") or a.no_local and name == "local_1":
                     continue
-                fig[f"shipped_{name}_s"] = small_command_s(tmp, option, 1, SHIPPED)
+                fig[f"shipped_{name}_s"] = campaign_command_s(tmp, option, 1, SHIPPED)
     first = "batch" if a.no_local else "local_1"
     ref = {r["key"]: (r["status"], r["metrics"]) for r in out[first]}
     for name, results in out.items():

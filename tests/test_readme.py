@@ -26,13 +26,13 @@ import os
 import re
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+from test_mavlink import _free_udp_port
 
 from auvrig.host.client import Target
 from auvrig.shared.codec import RemoteError
@@ -324,12 +324,6 @@ def clone(tmp_path):
     return tmp_path
 
 
-def _udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class Walk:
     """Runs a section's README lines in ``folder``, as printed, through bash: ``subst``
     replaces text of a line (a fixed port, the ``RUN`` placeholder) before it runs."""
@@ -471,7 +465,7 @@ def test_the_target_host_scope_driver_mavlink_and_foxglove_commands_run_as_writt
     scopes.run("auvrig scope trigger look")
     # Drivers and MAVLink: three daemons booting while the host's commands run.
     _, hil = mav.serve("auvrig target serve --config sim-pool --autostart paper-pool-hil")
-    ports = [_udp_port(), _udp_port()]
+    ports = [_free_udp_port(), _free_udp_port()]
     gcs = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{p}") for p in ports]
     mav.serve("auvrig target serve --autostart paper-pool --mavlink udpout:127.0.0.1:14550",
               {"14550": str(ports[0])})

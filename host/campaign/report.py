@@ -83,13 +83,18 @@ def _scaled(k: str, v) -> str:
     return f"{name} {v:.4g}" if isinstance(v, float) else f"{name}={v}"
 
 
-def _run_label(camp, r: dict, rows: list[dict], units: dict[str, str]) -> str:
+def _worst_unit(camp) -> str:
+    """The unit of the metric the worst runs are chosen by (" deg"; "" without one)."""
+    m = next((x for x in camp.metrics if x.name == camp.worst_by), None)
+    return f" {m.units}" if m is not None and m.units else ""
+
+
+def _run_label(camp, r: dict, rows: list[dict]) -> str:
     """What tells a worst run from the others drawn: its metric's value, its group and
     the overrides that differ between the runs drawn (a Monte-Carlo draw by its
     number)."""
-    m = next((x for x in camp.metrics if x.name == camp.worst_by), None)
     v = r["metrics"].get(camp.worst_by)
-    unit = f" {m.units}" if m is not None and m.units else ""
+    unit = _worst_unit(camp)
     parts = [f"run {r['run']}: {camp.worst_by} " +
              (f"{v:.3g}{unit}" if isinstance(v, float) else str(v))]
     group = _label(camp, group_of(camp, r))
@@ -127,7 +132,7 @@ def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
         except Exception:  # noqa: BLE001 (a missing history leaves the rest of the report)
             continue
         units.update(signal_units(log))
-        lab = _run_label(camp, r, rows, units)
+        lab = _run_label(camp, r, rows)
         for a, s in zip(axes[:, 0], sigs, strict=True):
             if s in log.signals:
                 # every run's heading on the first one's branch (either side of north),
@@ -142,9 +147,9 @@ def worst_figure(o: Outcome, rows: list[dict], path: Path) -> Path | None:
     fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center",
                fontsize=7, ncols=1 if drawn > 2 else drawn)
     axes[-1, 0].set_xlabel("t (s)")
-    m = next((x for x in camp.metrics if x.name == camp.worst_by), None)
+    unit = _worst_unit(camp).strip()
     fig.suptitle(f"{camp.name}: the {len(rows)} worst runs by {camp.worst_by}" +
-                 (f" ({m.units})" if m is not None and m.units else ""), fontsize=10)
+                 (f" ({unit})" if unit else ""), fontsize=10)
     return save(fig, path, 90)
 
 
