@@ -172,6 +172,48 @@ def test_a_third_effect_is_named_when_it_removes_what_is_left_above_the_floor(k)
         truth["heading_bias"]["bias_deg"]), (bias, truth)
 
 
+@pytest.mark.parametrize("k", range(2))
+def test_a_yaw_unstable_triple_is_named(k):
+    # A Munk moment makes the heading unstable; with linear damping and a thrust yaw
+    # moment hidden beside it, no effect alone nor any pair fits (the replay's heading
+    # still diverges, every parameter undetermined), and fitted over the whole fit part
+    # from the model as it is, even the true triple stopped at 90000 times the noise's
+    # cost. Before: "unexplained", nothing named. Now the best pairs go on trial for a
+    # third round, each fit starts on a short horizon (Settings.horizons).
+    from own_sim import effect_kwargs
+
+    rng = np.random.default_rng([2026, 430, k])
+    truth = {"linear_damping": {"X_u": float(rng.uniform(0.5, 2.0)),
+                                "Y_v": float(rng.uniform(15.0, 30.0)), "N_r": 0.0},
+             "munk_moment": {"scale": float(rng.uniform(0.2, 0.3))},
+             "thrust_yaw_moment": {"arm_m": float(rng.uniform(0.01, 0.03)
+                                                  * rng.choice([-1, 1]))}}
+    run = simulate(int(rng.integers(1 << 30)), 90.0, rate_hz=float(rng.choice([5, 10])),
+                   **effect_kwargs(truth))
+    rep = discover(load_model("paper"), run).report
+    assert {e["name"] for e in rep["effects"]} == set(truth), (truth, rep["summary"])
+    for e in rep["effects"]:
+        for par, want in truth[e["name"]].items():
+            if want != 0.0:
+                assert abs(e["params"][par] - want) <= 0.15 * abs(want), (par, e, truth)
+
+
+@pytest.mark.parametrize("k", range(2))
+def test_a_small_munk_moment_at_a_low_rate_is_named(k):
+    # A twentieth of docs/model.md's Munk moment still turns the heading hundreds of
+    # times the noise away over 90 s. Before: a scale under 0.05 was "not significant"
+    # (the effect's least), and the coarse search's points 0 and 0.1 both lay outside
+    # the basin of a yaw-unstable vehicle's cost, so the fit stopped near 0.3.
+    rng = np.random.default_rng([2026, 420, k])
+    scale = float(rng.uniform(0.02, 0.045))
+    run = simulate(int(rng.integers(1 << 30)), 90.0, rate_hz=float(rng.choice([5, 10])),
+                   drop_share=0.05, munk_scale=scale)
+    rep = discover(load_model("paper"), run).report
+    assert [e["name"] for e in rep["effects"]] == ["munk_moment"], (scale, rep["summary"])
+    got = rep["effects"][0]["params"]["scale"]
+    assert abs(got - scale) <= 0.15 * scale, (got, scale)
+
+
 # --- what the run can decide ---------------------------------------------------------------
 def test_a_vehicle_that_never_moves_is_insufficient_and_names_nothing():
     rng = np.random.default_rng([2026, 500])

@@ -109,6 +109,12 @@ class Settings:
     # at the model's rate, does not confirm.
     sim_rate_hz: float | None = None
     effects: tuple[str, ...] = tuple(EFFECTS)
+    # Each round's fits start on these shares of the fit part, each from the last
+    # (:meth:`.fitter.Fitter.fit`): over 60 s a vehicle made yaw-unstable by a Munk
+    # moment diverges so far with a wrong parameter that the cost's basins are narrow,
+    # and a triple with one fitted from the model as it is stopped at 90000 times the
+    # noise's cost; with these five at 1.0x the floor.
+    horizons: tuple[float, ...] = (0.1, 0.2, 0.35, 0.5, 0.75)
     # The residual is "at the noise" within this many times its floor: the floor is
     # estimated (one shift of the inputs' timing, their errors one draw or level at a
     # time), and a factor of 3 on an RMS is what separates the missing effects of the
@@ -135,6 +141,12 @@ TIMING_CONTENDERS = 3.0
 #: 10-50 Hz open loop leaves 1-3 times the noise (README), so beyond 10 "within the
 #: noise" would hide how little the run can show
 WIDE_FLOOR = 10.0
+#: the share of the held-out error above the noise that a model found wholly on trial
+#: (:meth:`Search.deeper_trial`) must explain against the model as it was: an effect that
+#: is there explains a like share of both parts, and a right model all of it
+TRIAL_HOLDOUT_SHARE = 0.9
+#: the best candidates of a round that start their own refit when the inputs are timed
+PREVIOUS_STARTS = 4
 #: effects named at most: beyond four, the library's effects stand in for each other
 #: (a current, a bias and an offset all turn a track) more than the data can tell apart
 MAX_EFFECTS = 4
@@ -298,6 +310,8 @@ class Search:
                         steps = self.rechoose(second, ranked2, steps)
                 elif ahead:
                     steps += ahead
+                elif on_trial:
+                    steps = self.deeper_trial(ranked2) or steps
                 elif not on_trial and ranked2:  # (none: the library had no more)
                     lower = min(ranked2, key=lambda c: c.cost)
                     if lower.cost * self.st.rechoose_ratio < first.cost:
@@ -460,7 +474,9 @@ class Search:
             # ... with its parameters determined as the report states them: with what the
             # run leaves unknown of its inputs, an interval may reach the value meaning
             # "absent" (a 0.1 s delay on a 5 Hz run), and then nothing is named.
-            ok = ok and self.reported_determined(c, c.effects[-1:])
+            if ok and not self.reported_determined(c, c.effects[-1:]):
+                ok = False
+                c.result["reported_undetermined"] = True
         if self.progress:
             self.progress(f"round {round_ + 1}: {c.name} dBIC {c.result['delta_bic']:.1f} "
                           f"(coloured {c.result['delta_bic_eff']:.1f}) "
@@ -471,6 +487,8 @@ class Search:
                              if "gap_score" in c.result and current_score is not None else "")
                           + (f" above the floor {100 * c.result['excess_shrink']:.0f} % less"
                              if "excess_shrink" in c.result else "")
+                          + (" not determined with the inputs' unknowns"
+                             if c.result.get("reported_undetermined") else "")
                           + f" -> {'accept' if ok else 'reject'}")
         return ok
 
@@ -505,11 +523,14 @@ class Search:
                     c.theta[i] = source.theta[j]
         return c
 
-    def fit_round(self, bases: list[Candidate], control: Candidate) -> list[Candidate]:
+    def fit_round(self, bases: list[Candidate], control: Candidate,
+                  previous: list[Candidate] = ()) -> list[Candidate]:
         """Fit every candidate ``base.effects + (e,)`` of each of ``bases`` (seeded from
         it; the same set of effects once) beside ``control`` (the model so far, fitted
         on in the same batches, so a new effect is judged against the best the old
-        model can do, not its last step) and score each against it; ranked by BIC."""
+        model can do, not its last step) and score each against it; ranked by BIC.
+        The best few of ``previous`` (the same round before the inputs were timed
+        again) are start points too, of the candidate with their effects."""
         cands, seen, delayed = [], set(), set()
         for b in bases:
             for e in self.st.effects:
@@ -519,8 +540,16 @@ class Search:
                     if any(not p.smooth for p in b.params):
                         delayed.add(id(cands[-1]))
         self.fitter.starts(cands)
+        # A new timing of the inputs moves the coarse search's best point: an effect
+        # that destabilises the heading (a Munk moment) can then start outside the basin
+        # it was fitted in a moment ago, and be lost from the round.
+        before = {frozenset(p.effects): p for p in previous[:PREVIOUS_STARTS]}
+        for c in cands:
+            p = before.get(frozenset(c.effects))
+            if p is not None and p.params == c.params:
+                c.alternates.append(p.theta.copy())
         control.done, control.lam = False, 1e-2
-        self.fitter.fit(cands + [control], self.st.iterations)
+        self.fitter.fit(cands + [control], self.st.iterations, self.st.horizons)
         # A staircase parameter (a delay) was gridded with the initial conditions
         # as measured; grid it again around its value with the fitted ones, refit.
         # A delay fitted in an earlier round is only refined, tick by tick.
@@ -736,6 +765,40 @@ class Search:
             return []
         return [(trial, self.aliases_of(trial, ranked2)), (third, self.aliases_of(third, ranked3))]
 
+    def deeper_trial(self, ranked2: list[Candidate]) -> list:
+        """No effect passed alone, nor a pair: with three effects hidden, each pair still
+        lacks one, and its parameters stand in for it (a pair of a triple with a Munk
+        moment left the yaw-unstable heading 200x the noise, every parameter undetermined).
+        The best few pairs that beat the model as it was by the BIC margin are taken on
+        trial for a third round; a third effect that passes its gates makes the steps
+        (the pair, then the triple), which must still stand as a whole (the caller's
+        :meth:`stands`); else nothing."""
+        pairs = [c for c in ranked2[:3] if c.result["bic"] - bic(self.base.cost, self.n_res,
+                                                                len(self.base.params))
+                 < -self.st.bic_margin]
+        if not pairs:
+            return []
+        trial = pairs[0]
+        trial.result["gap_score"] = self.gap_of(trial)
+        ranked3, third = self.timed_round(pairs, trial, 2, trial.result["gap_score"])
+        self.record(ranked3, 2)
+        if third is None:
+            return []
+        # A model no part of which passed alone must convince as a whole: three stand-ins
+        # for a 1.5x mass (a current, a dead band, a thrust yaw moment) explained 63 % of
+        # the held-out error and 79 % of the gap; three that are there explain it all.
+        self.score([third], self.base)
+        if third.result["holdout_share"] < TRIAL_HOLDOUT_SHARE or self.above_floor(third):
+            if self.progress:
+                self.progress(f"  trial {third.name}: held-out share "
+                              f"{third.result['holdout_share']:.2f} against the model as it "
+                              "was, or above the floor -> reject")
+            return []
+        pair = next((c for c in pairs if set(c.effects) <= set(third.effects)), trial)
+        if "_effects" not in pair.result:
+            pair.result["gap_score"] = self.gap_of(pair)
+        return [(pair, self.aliases_of(pair, ranked2)), (third, self.aliases_of(third, ranked3))]
+
     def prune(self, final: Candidate) -> Candidate:
         """``final`` less the effects that do not earn their place with the others in
         (see the caller), each removal refitted from ``final``'s values; the model that
@@ -829,7 +892,7 @@ class Search:
                     and contenders[0].effects == tuple(self.timing["fitted_with"])):
                 break
             self.timing = self.place_steps(contenders)
-            ranked = self.fit_round(bases, control)
+            ranked = self.fit_round(bases, control, ranked)
             best = self.choose(ranked, round_, current_score, control)
         return ranked, best
 

@@ -105,7 +105,10 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            "centre line); on a heading-only run it looks like a fin offset",
            (EffectParam("arm_m", "vehicle.yaw_arm_m", -0.05, 0.05, 0.0, "m", least=0.001),)),
     Effect("munk_moment", "the Munk moment of docs/model.md, scaled",
-           (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.05),),
+           # least: a hundredth of the moment is 0.007 N m at 0.5 m/s and 0.05 m/s of
+           # sway on docs/model.md's vehicle ((a22 - a11) = 28 kg), the moment of the
+           # thrust yaw moment's least arm (1 mm) at 5 N; 0.035 left 800x the noise
+           (EffectParam("scale", "vehicle.munk_moment", 0.0, 1.5, 0.5, "", least=0.01),),
            needs=("thrust_on", "fin_moves")),
 )}
 #: an effect's targets that the replay adds as a water current, not as plant parameters

@@ -27,6 +27,9 @@ from .measured import MeasuredRun
 from .replay import Replay
 
 GRID_FINE = 1.0 / 150   # the fine grid's spacing for staircase parameters (of the range)
+#: extra coarse points (shares of the range) of a one-parameter effect absent at its
+#: lower bound: geometric, a step of the plain grid (1/15) down to a fifteenth of it
+NEAR_NEUTRAL = np.array([0.0045, 0.009, 0.018, 0.036])
 #: the start points an effect with :attr:`.effects.Effect.multistart` is fitted from
 MULTISTART_POINTS = 3
 
@@ -302,6 +305,12 @@ class Fitter:
             i = mine[0]
             if stage == "coarse":
                 grid = np.linspace(0.0, 1.0, 16)
+                p = c.params[i]
+                if p.neutral == p.lo and p.smooth:
+                    # Near "absent", finer: a destabilising effect's cost is so steep
+                    # that a grid point a step away from a small true value lies
+                    # outside its basin (a Munk moment of 0.035 against points 0, 0.1).
+                    grid = np.concatenate([grid, NEAR_NEUTRAL])
             else:
                 step = 1.0 / 15
                 grid = np.clip(c.theta[i] + np.linspace(-step, step, 13), 0.0, 1.0)
@@ -408,19 +417,47 @@ class Fitter:
             cols[j] = np.concatenate(parts)
         return cols
 
-    def fit(self, cands: list[Candidate], iterations: int) -> None:
+    def fit(self, cands: list[Candidate], iterations: int,
+            horizons: tuple[float, ...] = ()) -> None:
         """Levenberg-Marquardt on every candidate together, ``iterations`` at most; a
         candidate with :attr:`~Candidate.alternates` is fitted from each of them too
-        (in the same batches) and keeps the lowest cost found."""
+        (in the same batches) and keeps the lowest cost found. With ``horizons``
+        (shares of the fit part, rising), each is fitted first on only that much of
+        the fit part's start, half the iterations each (see :meth:`_continued`)."""
         subs = [(c, Candidate(c.effects, c.params, th.copy())) for c in cands
                 for th in c.alternates]
         for c in cands:
             c.alternates = []
-        self._fit(cands + [sub for _, sub in subs], iterations)
+        everyone = cands + [sub for _, sub in subs]
+        if horizons:
+            self._continued(everyone, max(2, iterations // 2), horizons)
+        self._fit(everyone, iterations)
         for c, sub in subs:
             if sub.cost < c.cost:
                 c.theta, c.cost, c.jac, c.resid = sub.theta, sub.cost, sub.jac, sub.resid
                 c.lam, c.done = sub.lam, sub.done
+
+    def _continued(self, cands: list[Candidate], iterations: int,
+                   horizons: tuple[float, ...]) -> None:
+        """Fit ``cands`` on the first ``h`` of the fit part for each ``h`` of
+        ``horizons`` in turn: a simulation-error cost over a long run is rugged where
+        the vehicle's heading is unstable (a Munk moment), so that a start far from
+        the truth settles in a wrong basin; over a short start of the run it is
+        smooth, and each horizon's fit starts the next one near its basin."""
+        whole_mask = self.mask
+        t_fit = self.replay.t[whole_mask]
+        try:
+            for h in horizons:
+                self.mask = whole_mask & (self.replay.t <= t_fit[0] + h * (t_fit[-1] - t_fit[0]))
+                if self.mask.sum() < 20:
+                    continue
+                for c in cands:
+                    c.cost, c.done, c.lam, c.trial = math.inf, False, 1e-2, None
+                self._fit(cands, iterations)
+        finally:
+            self.mask = whole_mask
+        for c in cands:  # the costs were of a shorter part
+            c.cost, c.done, c.lam, c.trial, c.jac, c.resid = math.inf, False, 1e-2, None, None, None
 
     def _fit(self, cands: list[Candidate], iterations: int) -> None:
         for _ in range(iterations):
