@@ -82,6 +82,9 @@ class Settings:
     # explains a like share of both parts; 0.3 leaves room for a held-out part that
     # excites it less.
     min_holdout_share: float = 0.3
+    # ... in a later round, or explain this share of the held-out excess instead of
+    # passing the coloured margin (see Search.acceptable)
+    later_holdout_share: float = 0.6
     # Look for a second effect if this much of the gap score remains, or the residual is
     # above the noise: a tenth of the gap is more than the floor of a typical run.
     second_effect_share: float = 0.1
@@ -440,11 +443,17 @@ class Search:
         rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if r.size > 3 and r.std() > 0 else 0.0
         return max(1e-3, (1 - rho) / (1 + rho)) if rho > 0 else 1.0
 
-    def acceptable(self, c: Candidate) -> bool:
+    def acceptable(self, c: Candidate, round_: int = 0) -> bool:
         """BIC margin, held-out share, physical size and parameters the data determine
-        (none on a bound, an interval clear of "absent"): the gates before compare."""
+        (none on a bound, an interval clear of "absent"): the gates before compare. In a
+        later round, a held-out share of :attr:`Settings.later_holdout_share` stands for
+        the coloured margin: the colour is then mostly what the run's low rate leaves
+        (the inputs' timing), and what the fit predicts of the part it never saw does
+        not depend on how many samples that colour leaves independent."""
+        coloured = c.result["delta_bic_eff"] < -self.st.bic_margin or (
+            round_ > 0 and c.result["holdout_share"] >= self.st.later_holdout_share)
         return (c.result["delta_bic"] < -self.st.bic_margin
-                and c.result["delta_bic_eff"] < -self.st.bic_margin and c.result["significant"]
+                and coloured and c.result["significant"]
                 and c.result["holdout_share"] >= self.st.min_holdout_share
                 and c.result["determined"])
 
@@ -455,7 +464,7 @@ class Search:
         effect that shrinks the gap by less than most of it passes if it removes most of
         what ``control`` (the model so far) leaves above its floor (:meth:`excess`)."""
         share = c.result["holdout_share"]
-        ok = self.acceptable(c)
+        ok = self.acceptable(c, round_)
         if ok:  # the final gate: the whole run, at the model's rate, through compare
             if current_score is None:
                 current_score = self.base_gap()

@@ -422,16 +422,26 @@ class Fitter:
         """Levenberg-Marquardt on every candidate together, ``iterations`` at most; a
         candidate with :attr:`~Candidate.alternates` is fitted from each of them too
         (in the same batches) and keeps the lowest cost found. With ``horizons``
-        (shares of the fit part, rising), each is fitted first on only that much of
-        the fit part's start, half the iterations each (see :meth:`_continued`)."""
+        (shares of the fit part, rising), a copy of each is fitted first on only that
+        much of the fit part's start, half the iterations each (see
+        :meth:`_continued`), and the better of the two kept."""
         subs = [(c, Candidate(c.effects, c.params, th.copy())) for c in cands
                 for th in c.alternates]
         for c in cands:
             c.alternates = []
         everyone = cands + [sub for _, sub in subs]
-        if horizons:
-            self._continued(everyone, max(2, iterations // 2), horizons)
-        self._fit(everyone, iterations)
+        # ... and each from its own start directly too, the better kept: over a short
+        # horizon some parameters are barely seen (linear damping's three terms at 6 s),
+        # and a continued fit can leave them where the whole part does not recover them.
+        continued = [Candidate(c.effects, c.params, c.theta.copy()) for c in everyone] \
+            if horizons else []
+        if continued:
+            self._continued(continued, max(2, iterations // 2), horizons)
+        self._fit(everyone + continued, iterations)
+        for c, other in zip(everyone, continued, strict=False):
+            if other.cost < c.cost:
+                c.theta, c.cost, c.jac, c.resid = other.theta, other.cost, other.jac, other.resid
+                c.lam, c.done = other.lam, other.done
         for c, sub in subs:
             if sub.cost < c.cost:
                 c.theta, c.cost, c.jac, c.resid = sub.theta, sub.cost, sub.jac, sub.resid
