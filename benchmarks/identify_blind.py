@@ -153,7 +153,10 @@ def main(argv=None) -> int:
             ap.error(f"--setting: no constant {name!r} (known: "
                      + ", ".join(k for k in Settings.__dataclass_fields__ if k != "effects")
                      + ")")
-        settings = replace(settings, **{name: type(getattr(settings, name) or 0.0)(value)})
+        was = getattr(settings, name)
+        settings = replace(settings, **{name: tuple(float(v) for v in value.split(",") if v)
+                                        if isinstance(was, tuple)
+                                        else type(was or 0.0)(value)})
     spec = load_model("paper")
     rng = np.random.default_rng(args.seed)
     rows = []

@@ -116,7 +116,7 @@ class Settings:
     # (:meth:`.fitter.Fitter.fit`): over 60 s a vehicle made yaw-unstable by a Munk
     # moment diverges so far with a wrong parameter that the cost's basins are narrow,
     # and a triple with one fitted from the model as it is stopped at 90000 times the
-    # noise's cost; with these five at 1.0x the floor.
+    # noise's cost (heading 550x the noise); with these five, 2.7x (the floor 30x).
     horizons: tuple[float, ...] = (0.1, 0.2, 0.35, 0.5, 0.75)
     # The residual is "at the noise" within this many times its floor: the floor is
     # estimated (one shift of the inputs' timing, their errors one draw or level at a
