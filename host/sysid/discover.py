@@ -317,7 +317,15 @@ class Search:
                     steps = self.deeper_trial(ranked2) or steps
                 elif not on_trial and ranked2:  # (none: the library had no more)
                     lower = min(ranked2, key=lambda c: c.cost)
-                    if lower.cost * self.st.rechoose_ratio < first.cost:
+                    # A pair fits better by the margin but is not determined, and the first
+                    # leaves more than the noise: it may be a stand-in (a dead band for a
+                    # yaw-unstable triple), and the pairs lack a third effect.
+                    deeper = (self.deeper_trial(ranked2)
+                              if lower.result["delta_bic"] < -self.st.bic_margin
+                              and self.above_floor(first) else [])
+                    if deeper:
+                        steps = deeper
+                    elif lower.cost * self.st.rechoose_ratio < first.cost:
                         steps = [(self.refit_from(first, lower), steps[0][1])]
             if on_trial and not self.stands(steps[-1][0]):
                 steps = []
@@ -780,8 +788,8 @@ class Search:
         moment left the yaw-unstable heading 200x the noise, every parameter undetermined).
         The best few pairs that beat the model as it was by the BIC margin are taken on
         trial for a third round; a third effect that passes its gates makes the steps
-        (the pair, then the triple), which must still stand as a whole (the caller's
-        :meth:`stands`); else nothing."""
+        (the pair, then the triple), if the triple also stands as a whole against the
+        model as it was (:meth:`stands`); else nothing."""
         pairs = [c for c in ranked2[:3] if c.result["bic"] - bic(self.base.cost, self.n_res,
                                                                 len(self.base.params))
                  < -self.st.bic_margin]
@@ -797,7 +805,8 @@ class Search:
         # for a 1.5x mass (a current, a dead band, a thrust yaw moment) explained 63 % of
         # the held-out error and 79 % of the gap; three that are there explain it all.
         self.score([third], self.base)
-        if third.result["holdout_share"] < TRIAL_HOLDOUT_SHARE or self.above_floor(third):
+        if third.result["holdout_share"] < TRIAL_HOLDOUT_SHARE or self.above_floor(third) \
+                or not self.stands(third):
             if self.progress:
                 self.progress(f"  trial {third.name}: held-out share "
                               f"{third.result['holdout_share']:.2f} against the model as it "
