@@ -810,7 +810,7 @@ class Search:
             if self.progress:
                 self.progress(f"  trial {third.name}: held-out share "
                               f"{third.result['holdout_share']:.2f} against the model as it "
-                              "was, or above the floor -> reject")
+                              "was, above the floor, or not standing as a whole -> reject")
             return []
         pair = next((c for c in pairs if set(c.effects) <= set(third.effects)), trial)
         if "_effects" not in pair.result:

@@ -61,6 +61,13 @@ class Candidate:
         return {p.target: p.lo + t * (p.hi - p.lo) for p, t in zip(self.params, theta,
                                                                    strict=True)}
 
+    def keep_better(self, other: Candidate) -> None:
+        """Take ``other``'s fit (the same effects from another start) if it cost less."""
+        if other.cost < self.cost:
+            self.theta, self.cost, self.jac, self.resid = (other.theta, other.cost, other.jac,
+                                                           other.resid)
+            self.lam, self.done = other.lam, other.done
+
     def steps(self) -> np.ndarray:
         return np.array([(p.step or 1e-3 * (p.hi - p.lo)) / (p.hi - p.lo) for p in self.params])
 
@@ -439,13 +446,9 @@ class Fitter:
             self._continued(continued, max(2, iterations // 2), horizons)
         self._fit(everyone + continued, iterations)
         for c, other in zip(everyone, continued, strict=False):
-            if other.cost < c.cost:
-                c.theta, c.cost, c.jac, c.resid = other.theta, other.cost, other.jac, other.resid
-                c.lam, c.done = other.lam, other.done
+            c.keep_better(other)
         for c, sub in subs:
-            if sub.cost < c.cost:
-                c.theta, c.cost, c.jac, c.resid = sub.theta, sub.cost, sub.jac, sub.resid
-                c.lam, c.done = sub.lam, sub.done
+            c.keep_better(sub)
 
     def _continued(self, cands: list[Candidate], iterations: int,
                    horizons: tuple[float, ...]) -> None:
